@@ -134,6 +134,8 @@ class ContactBelief:
         of variances (m^2) or a 3 x 3 matrix, e.g.
         `measurement_covariance_from_joint_noise(J, sigma_q)`.
     widen_factor : default factor (> 1) of `widen`, P <- factor P.
+    segment : index of the plan segment in which the contact is met (None: unknown,
+        the plan segment passing closest is assumed).
 
     Learned attributes: `filter_` (filterpy KalmanFilter, dim_x = dim_z = 3),
     `n_updates_` (measurements absorbed), `n_widened_` (trials not felt).
@@ -149,6 +151,7 @@ class ContactBelief:
         process_std: float = DEFAULT_PROCESS_STD,
         R: Any = None,
         widen_factor: float = DEFAULT_WIDEN_FACTOR,
+        segment: Optional[int] = None,
     ) -> None:
         if kind not in CONTACT_KINDS:
             raise ValueError(f"kind must be one of {CONTACT_KINDS}, got {kind!r}")
@@ -168,6 +171,7 @@ class ContactBelief:
         self.process_std = float(process_std)
         self.R = _as_R(R)
         self.widen_factor = float(widen_factor)
+        self.segment = None if segment is None else int(segment)
 
         kf = KalmanFilter(dim_x=3, dim_z=3)
         kf.x = self.position.reshape(3, 1).copy()
@@ -292,6 +296,7 @@ class ContactBelief:
             "process_std": self.process_std,
             "R": self.R.tolist(),
             "widen_factor": self.widen_factor,
+            "segment": self.segment,
             "mean": self.mean.tolist(),
             "covariance": self.covariance.tolist(),
             "n_updates": self.n_updates_,
@@ -305,6 +310,7 @@ class ContactBelief:
             data["name"], data["kind"], data["position"], data["std"],
             process_std=data.get("process_std", DEFAULT_PROCESS_STD),
             R=data.get("R"), widen_factor=data.get("widen_factor", DEFAULT_WIDEN_FACTOR),
+            segment=data.get("segment"),
         )
         if "mean" in data:
             belief.filter_.x = _vec3(data["mean"], "mean").reshape(3, 1)
@@ -366,15 +372,17 @@ class ContactBeliefs:
     @classmethod
     def from_expected(cls, contacts: Iterable[Any], **params: Any) -> "ContactBeliefs":
         """Build from expected contacts: dicts or objects (e.g. `scenario.ExpectedContact`)
-        with `name`, `kind`, `position`, `std`."""
+        with `name`, `kind`, `position`, `std` and optionally `segment`."""
         beliefs = cls(**params)
         for c in contacts:
-            beliefs.add(beliefs._new(_get(c, "name"), _get(c, "kind"), _get(c, "position"), _get(c, "std")))
+            beliefs.add(beliefs._new(_get(c, "name"), _get(c, "kind"), _get(c, "position"), _get(c, "std"),
+                                     _get(c, "segment")))
         return beliefs
 
-    def _new(self, name: str, kind: str, position: ArrayLike, std: Any) -> ContactBelief:
+    def _new(self, name: str, kind: str, position: ArrayLike, std: Any,
+             segment: Optional[int] = None) -> ContactBelief:
         return ContactBelief(name, kind, position, std, process_std=self.process_std, R=self.R,
-                             widen_factor=self.widen_factor)
+                             widen_factor=self.widen_factor, segment=segment)
 
     def add(self, belief: ContactBelief) -> ContactBelief:
         """Add a belief (its name must be new)."""
@@ -464,20 +472,24 @@ class ContactBeliefs:
     # ------------------------------------------------------ trial bookkeeping
     def associate(
         self, p: ArrayLike, kind: Optional[str] = None, gate_n_std: Optional[float] = None,
-        R: Any = None,
+        R: Any = None, segment: Optional[int] = None,
     ) -> Optional[ContactBelief]:
         """The belief that explains a contact felt at p: the smallest Mahalanobis distance on the
-        innovation covariance P + R, if <= gate_n_std (and of the same kind when given); else None."""
+        innovation covariance P + R, if <= gate_n_std (and of the same kind when given); else None.
+        A contact felt in plan segment `segment` is explained only by beliefs of that segment (or
+        of no known segment)."""
         gate = self.gate_n_std if gate_n_std is None else float(gate_n_std)
         best, best_d = None, math.inf
         for b in self._candidates(None if kind is None else [kind], ()):
+            if segment is not None and b.segment is not None and b.segment != segment:
+                continue
             d = b.mahalanobis(p, b.R if R is None else _as_R(R))
             if d <= gate and d < best_d:
                 best, best_d = b, d
         return best
 
     def discover(self, name: Optional[str], kind: str, p: ArrayLike,
-                 std: Union[float, ArrayLike, None] = None) -> ContactBelief:
+                 std: Union[float, ArrayLike, None] = None, segment: Optional[int] = None) -> ContactBelief:
         """A new belief centred on an unexplained felt contact at p (std default `discovery_std`),
         anticipated from the next trial on. `name=None` picks "discovered_<k>"."""
         if name is None:
@@ -485,7 +497,7 @@ class ContactBeliefs:
             while f"discovered_{k}" in self.beliefs_:
                 k += 1
             name = f"discovered_{k}"
-        return self.add(self._new(name, kind, p, self.discovery_std if std is None else std))
+        return self.add(self._new(name, kind, p, self.discovery_std if std is None else std, segment))
 
     def start_trial(self) -> None:
         """Begin a trial: every belief predicts one trial of process noise; clears `felt_`."""
@@ -493,16 +505,16 @@ class ContactBeliefs:
             b.predict()
         self.felt_ = set()
 
-    def record_contact(self, p: ArrayLike, kind: str, R: Any = None,
-                       name: Optional[str] = None) -> tuple[ContactBelief, bool]:
+    def record_contact(self, p: ArrayLike, kind: str, R: Any = None, name: Optional[str] = None,
+                       segment: Optional[int] = None) -> tuple[ContactBelief, bool]:
         """A contact change of `kind` felt at p: update the belief that explains it, or discover
         one. Returns (belief, is_new) and marks it felt in this trial."""
-        b = self.associate(p, kind, R=R)
+        b = self.associate(p, kind, R=R, segment=segment)
         if b is not None:
             b.update(p, R)
             new = False
         else:
-            b = self.discover(name, kind, p)
+            b = self.discover(name, kind, p, segment=segment)
             new = True
         self.felt_.add(b.name)
         return b, new
