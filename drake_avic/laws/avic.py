@@ -150,15 +150,17 @@ class AVICLaw(HybridForceImpedanceLaw):
         D_pred = model.predict(S)
         w_pred = self._predicted_wrench(s, D_pred)
 
-        motion = kp * s.pose_error + lam_prev * w_pred
+        u_ff = lam_prev * w_pred
+        motion = kp * s.pose_error + u_ff
         u_fc, force_error = self.force_control(s)
         if s.force_axes.any():
             selection = np.concatenate([s.force_axes, np.zeros(3)])
             motion = (1.0 - selection) * motion + selection * np.concatenate([u_fc, np.zeros(3)])
+            u_ff = (1.0 - selection) * u_ff
         wrench = motion + kd @ s.velocity_error
 
         self._S_prev, self._D_pred, self._mode_prev, self._lambda = S, D_pred, mode, lam
-        return LawOutput(wrench=wrench, stiffness=kp, force_error=force_error, extras={
+        return LawOutput(wrench=wrench, stiffness=kp, force_error=force_error, feed_forward=u_ff, extras={
             "lambda": np.array([lam]), "predicted_wrench": w_pred,
             "prediction_error": np.array([min(error, 1e6)])})
 

@@ -38,6 +38,7 @@ class LawOutput:
     stiffness: np.ndarray            # diagonal of Kp in use (6)
     force_error: np.ndarray          # F_d − F_applied on force-controlled axes (3)
     extras: dict = field(default_factory=dict)   # the law's own output ports (OUTPUTS), by name
+    feed_forward: np.ndarray = field(default_factory=lambda: np.zeros(6))   # u_ff within `wrench`
 
 
 def _sqrtm_spd(A: np.ndarray) -> np.ndarray:
@@ -146,6 +147,7 @@ class HybridForceImpedanceLaw:
         if self.force_damping_N_s_m > 0:
             kd = kd + np.diag(selection * self.force_damping_N_s_m)
         u_fc, force_error = self.force_control(s)
+        u_ff = self.feed_forward(s)
         wrench = ((1.0 - selection) * kp * s.pose_error + kd @ s.velocity_error
-                  + selection * np.concatenate([u_fc, np.zeros(3)]) + self.feed_forward(s))
-        return LawOutput(wrench=wrench, stiffness=kp, force_error=force_error)
+                  + selection * np.concatenate([u_fc, np.zeros(3)]) + u_ff)
+        return LawOutput(wrench=wrench, stiffness=kp, force_error=force_error, feed_forward=u_ff)
