@@ -23,16 +23,17 @@ plan:
   start: [0.5, -0.2, 0.33]
   segments:
     - {to: [0.5, -0.2, 0.215], duration: 2.5}                           # 1: down onto A
-    - {to: [0.5, 0.167, 0.215], duration: 3.5, force: [0, 0, -10]}      # 2: A -> B, into wall_1
-    - {to: [0.65, 0.167, 0.215], duration: 2.5, force: [0, 10, -10]}    # 3: along wall_1, on B
-    - {to: [0.65, -0.267, 0.215], duration: 4.0, force: [0, 0, -10]}    # 4: B -> A, into wall_2
+    - {to: [0.5, 0.175, 0.215], duration: 3.5, force: [0, 0, -10]}      # 2: A -> B, into wall_1
+    - {to: [0.65, 0.175, 0.215], duration: 2.5, force: [0, 10, -10]}    # 3: along wall_1, on B
+    - {to: [0.65, -0.275, 0.215], duration: 4.0, force: [0, 0, -10]}    # 4: B -> A, into wall_2
     - {to: [0.62, -0.2, 0.28], duration: 1.5}                           # lift off
 expected_contacts:             # true: table z 0.22, wall_1 y 0.16, wall_2 y -0.26
-  - {name: table, kind: collision, position: [0.51, -0.19, 0.32], std: [0.3, 0.3, 0.3]}
-  - {name: wall_1, kind: collision, position: [0.51, 0.09, 0.23], std: [0.2, 0.2, 0.2]}
-  - {name: wall_2, kind: collision, position: [0.64, -0.18, 0.23], std: [0.2, 0.2, 0.2]}
-controller:
-  kind: impedance
-  impedance_gains: max
+  - {name: table, kind: collision, position: [0.51, -0.19, 0.32], std: [0.3, 0.3, 0.3], segment: 0}
+  - {name: wall_1, kind: collision, position: [0.51, 0.09, 0.23], std: [0.2, 0.2, 0.2], segment: 1}
+  - {name: wall_2, kind: collision, position: [0.64, -0.18, 0.23], std: [0.2, 0.2, 0.2], segment: 3}
+controller:                    # the whole framework: AVIC, modes, contact handling
+  kind: avic
   stiffness_free: [300, 300, 300, 30, 30, 30]
   stiffness_max: [2000, 2000, 2000, 150, 150, 150]
+mode_detection: {enabled: true}
+contact_handling: {enabled: true, desired_impact_force_N: 8.0, initial_approach_speed_m_s: 0.05}

@@ -17,17 +17,18 @@ obstacles:
 plan:
   start: [0.5, -0.2, 0.33]
   segments:
-    - {to: [0.5, -0.2, 0.215], duration: 2.5}                       # 1: down to the table
-    - {to: [0.5, 0.167, 0.215], duration: 3.5, force: [0, 0, -10]}  # 2: slide +y into the wall (face 0.20)
-    - {to: [0.667, 0.167, 0.215], duration: 3.0, force: [0, 10, -10]}  # 3: along the wall into the block (face 0.70)
-    - {to: [0.667, 0.167, 0.215], duration: 1.0, force: [0, 10, -10]}  # hold against all three
-    - {to: [0.62, 0.12, 0.28], duration: 2.0}                       # back off and lift
+    - {to: [0.5, -0.2, 0.215], duration: 1.5}                       # 1: down to the table
+    - {to: [0.5, 0.175, 0.215], duration: 2.5, force: [0, 0, -10]}  # 2: slide +y into the wall (face 0.20)
+    - {to: [0.675, 0.175, 0.215], duration: 2.0, force: [0, 10, -10]}  # 3: along the wall into the block (face 0.70)
+    - {to: [0.675, 0.175, 0.215], duration: 0.5, force: [0, 10, -10]}  # hold against all three
+    - {to: [0.62, 0.12, 0.28], duration: 1.5}                       # back off and lift
 expected_contacts:             # true: table z 0.22, wall y 0.16, block x 0.66
-  - {name: table, kind: collision, position: [0.51, -0.21, 0.34], std: [0.3, 0.3, 0.3]}
-  - {name: wall, kind: collision, position: [0.51, 0.07, 0.23], std: [0.2, 0.2, 0.2]}
-  - {name: block, kind: collision, position: [0.76, 0.15, 0.23], std: [0.2, 0.2, 0.2]}
-controller:
-  kind: impedance
-  impedance_gains: max
+  - {name: table, kind: collision, position: [0.51, -0.21, 0.34], std: [0.3, 0.3, 0.3], segment: 0}
+  - {name: wall, kind: collision, position: [0.51, 0.07, 0.23], std: [0.2, 0.2, 0.2], segment: 1}
+  - {name: block, kind: collision, position: [0.76, 0.15, 0.23], std: [0.2, 0.2, 0.2], segment: 2}
+controller:                    # the whole framework: AVIC, modes, contact handling
+  kind: avic
   stiffness_free: [300, 300, 300, 30, 30, 30]
   stiffness_max: [2000, 2000, 2000, 150, 150, 150]
+mode_detection: {enabled: true}
+contact_handling: {enabled: true, desired_impact_force_N: 8.0, initial_approach_speed_m_s: 0.05}

@@ -40,6 +40,11 @@ def plot_trial(log: Mapping[str, np.ndarray], path: Path, title: str = "") -> Pa
     for a in ax:
         a.grid(alpha=0.3)
     fig.suptitle(title)
+    return _save(fig, path)
+
+
+def _save(fig, path: Path) -> Path:
+    """Write the figure atomically (a temporary file, then a rename)."""
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -48,3 +53,33 @@ def plot_trial(log: Mapping[str, np.ndarray], path: Path, title: str = "") -> Pa
     plt.close(fig)
     tmp.replace(path)
     return path
+
+
+def plot_contact_learning(summary: Mapping, path: Path) -> Path:
+    """Across trials (summary.json): task duration, each contact's impact force and its
+    estimate's largest standard deviation (the learning of contact handling)."""
+    trials = summary["trials"]
+    k = [t["trial"] for t in trials]
+    fig, ax = plt.subplots(3, 1, figsize=(7, 8), sharex=True)
+    ax[0].plot(k, [t["duration_s"] for t in trials], "o-", label="task")
+    ax[0].plot(k, [t["time_in_transition_s"] for t in trials], "s--", label="in transition")
+    ax[0].axhline(summary["nominal_duration_s"], color="k", lw=0.8, ls=":", label="nominal")
+    ax[0].set_ylabel("duration (s)")
+    ax[0].legend(fontsize=8)
+    names = sorted({c["name"] for t in trials for c in t["contacts"]})
+    for name in names:
+        rows = [(t["trial"], c) for t in trials for c in t["contacts"] if c["name"] == name]
+        impacts = [(i, c["impact_force_N"]) for i, c in rows if c.get("impact_force_N") is not None]
+        if impacts:
+            ax[1].plot(*zip(*impacts), "o-", label=name)
+        ax[2].semilogy([i for i, _ in rows], [max(c["estimate_std"]) for _, c in rows], "o-", label=name)
+    ax[1].set_ylabel("impact force (N)")
+    ax[2].set_ylabel("estimate std (m)")
+    ax[2].set_xlabel("trial")
+    for a in ax:
+        a.grid(alpha=0.3)
+    if names:
+        ax[1].legend(fontsize=8)
+        ax[2].legend(fontsize=8)
+    fig.suptitle(f"{summary['scenario']}: contact handling from trial to trial")
+    return _save(fig, path)

@@ -21,6 +21,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import EventStatus
 
 from drake_avic import metrics, plots, results
+from drake_avic.learning.contact_learning import ImpactlessTransition
 from drake_avic.learning.modes import ModeLibrary
 from drake_avic.scenario import Scenario
 from drake_avic.station import Station, build_station
@@ -63,7 +64,6 @@ def _make_monitor(station: Station, progress: Callable[[float], None] | None):
     plant, iiwa = station.plant, station.iiwa
     lower = plant.GetPositionLowerLimits() + JOINT_LIMIT_MARGIN_RAD
     upper = plant.GetPositionUpperLimits() - JOINT_LIMIT_MARGIN_RAD
-    plan = station.plan
 
     def monitor(root_context):
         plant_ctx = plant.GetMyContextFromRoot(root_context)
@@ -78,7 +78,7 @@ def _make_monitor(station: Station, progress: Callable[[float], None] | None):
             return EventStatus.Failed(plant, f"joint {j + 1} reached its limit ({q[j]:.3f} rad) "
                                              f"at t = {t:.3f} s")
         p = station.tool_position(plant_ctx)
-        err = np.linalg.norm(plan.sample(t).position - p)
+        err = np.linalg.norm(station.plan_source.sample(t).position - p)
         if err > MAX_TRACKING_ERROR_M:
             return EventStatus.Failed(plant, f"diverged: tool {err:.3f} m from the plan at t = {t:.3f} s")
         if progress is not None:
@@ -111,7 +111,14 @@ def simulate_trial(station: Station, trial: int, label: str = "", progress: bool
     if station.mode_detector is not None:
         station.mode_detector.reset()
     station.sensor.reset(seed + trial - 1)
-    end_s = station.plan.duration_s + SETTLE_S
+    plan_end_s = station.plan.duration_s
+    learner = station.contact_learner
+    if learner is not None:
+        station.plan_source.set_schedule(learner.start_trial(station.plan))
+        station.collision_detector.reset()
+        station.anticipator.reset()
+        plan_end_s = float(station.plan_source.schedule.time_map.t_of_tau(plan_end_s))
+    end_s = plan_end_s + SETTLE_S
     simulator = Simulator(station.diagram)
     context = simulator.get_mutable_context()
     station.set_initial_state(context)
@@ -135,8 +142,11 @@ def simulate_trial(station: Station, trial: int, label: str = "", progress: bool
         station.visualizer.PublishRecording()
     log = _logs(station, context)
     sim_time = context.get_time()
-    entry.update(metrics.trial_metrics(log, station.plan.duration_s))
-    entry.update({"completed": failure is None, "duration_s": station.plan.duration_s,
+    if learner is not None:             # contacts come before the schedule's final end
+        entry.update(_learn_contacts(station))
+        plan_end_s = entry["duration_s"]
+    entry.update(metrics.trial_metrics(log, plan_end_s))
+    entry.update({"completed": failure is None, "duration_s": plan_end_s,
                   "wall_time_s": wall, "real_time_factor": sim_time / wall if wall > 0 else 0.0})
     if station.mode_detector is not None:
         entry["modes"] = [{"t": d.t, "position": d.position, "mode": d.mode, "new": d.new,
@@ -148,6 +158,24 @@ def simulate_trial(station: Station, trial: int, label: str = "", progress: bool
     if failure is not None:
         entry["failure"] = failure
     return log, entry
+
+
+def _learn_contacts(station: Station) -> dict:
+    """Between trials: beliefs and approach speeds learn from the contacts felt (contacts[])."""
+    schedule = station.plan_source.schedule          # as the collisions changed it
+    transitions = []
+    if station.mode_detector is not None:
+        decisions = station.mode_detector.detector.decisions
+        free = decisions[0].mode if decisions and decisions[0].trigger == "start" else None
+        # mode changes between contact modes; not the start, nor lift-off into free space
+        transitions = [ImpactlessTransition(d.trigger_t, np.asarray(d.trigger_position or d.position))
+                       for d in decisions if d.transition and d.trigger != "start" and d.mode != free]
+    contacts = station.contact_learner.learn(
+        station.collision_detector.detector.events, transitions,
+        lambda t: float(schedule.time_map.tau(t)), station.plan.segment_index)
+    duration = float(schedule.time_map.t_of_tau(station.plan.duration_s))
+    return {"contacts": contacts, "duration_s": duration,
+            "time_in_transition_s": schedule.time_in_transition_s(duration)}
 
 
 def run_trials(scenario: Scenario, out_dir: Path, options: RunOptions | None = None,
@@ -184,8 +212,11 @@ def run_trials(scenario: Scenario, out_dir: Path, options: RunOptions | None = N
         results.write_json(out_dir / results.LEARNED_STATE, {
             "format": 1, "scenario": scenario.name, "controller": kind, "trials_completed": trial,
             "controller_state": station.controller.law.export_learned_state(),
-            "mode_library": station.mode_detector.library.to_dict() if station.mode_detector else None})
+            "mode_library": station.mode_detector.library.to_dict() if station.mode_detector else None,
+            "contact_handling": station.contact_learner.to_dict() if station.contact_learner else None})
         results.write_json(out_dir / results.SUMMARY, summary)
+        if station.contact_learner is not None:
+            plots.plot_contact_learning(summary, out_dir / "contact_learning.png")
         if not entry["completed"]:
             break
     return summary
@@ -211,3 +242,6 @@ def _import_learned_state(station: Station, state: dict) -> None:
     if station.mode_detector is not None and state.get("mode_library"):
         library = ModeLibrary.from_dict(state["mode_library"])
         station.mode_detector.library = station.mode_detector.detector.library = library
+    if station.contact_learner is not None and state.get("contact_handling"):
+        station.contact_learner.import_state(state["contact_handling"])
+        station.anticipator.beliefs = station.contact_learner.beliefs

@@ -166,6 +166,7 @@ class ExpectedContact:
     kind: str = _required("")  # "collision" | "impactless"
     position: list[float] = _required(factory=list)  # 3, tool frame T
     std: list[float] = _required(factory=list)  # 3
+    segment: Optional[int] = None  # plan segment the contact is met in (None: the closest one)
 
 
 @dataclass
@@ -228,6 +229,24 @@ class ModeDetection:
 
 
 @dataclass
+class ContactHandling:
+    """Anticipation, transition-phase controllers and retiming (docs/architecture.md, "Contact handling")."""
+    enabled: bool = False
+    region_n_std: float = 2.0  # the region C: the belief's ellipsoid at this many standard deviations
+    blend_time_s: float = 0.2  # T of eq:ctrl_interp and of the eq:vel_prof speed blends
+    collision_stiffness: list[float] = _vec(1000, 1000, 1000, 100, 100, 100)  # Kp* for collisions
+    desired_impact_force_N: float = 8.0  # F_d of eq:vel_update
+    initial_approach_speed_m_s: float = 0.05  # the safe first-trial approach speed
+    min_approach_speed_m_s: float = 0.005  # slower impacts stay below the detection threshold
+    velocity_learning_rate: float = 0.001  # beta of eq:vel_update, (m/s)/N
+    process_std_m: float = 0.0005  # Kalman process noise per trial
+    measurement_std_m: float = 0.001  # sensor model: tool position from the joint encoders
+    discovery_std_m: float = 0.01  # std of a belief discovered from an unexpected contact change
+    collision_force_threshold_N: float = 3.0
+    collision_velocity_loss: float = 0.7
+
+
+@dataclass
 class Scenario:
     name: str = _required("")
     plan: Plan = _required(factory=Plan)
@@ -244,6 +263,7 @@ class Scenario:
     expected_contacts: list[ExpectedContact] = field(default_factory=list)
     controller: Controller = field(default_factory=Controller)
     mode_detection: ModeDetection = field(default_factory=ModeDetection)
+    contact_handling: ContactHandling = field(default_factory=ContactHandling)
 
     @property
     def nominal_duration_s(self) -> float:
@@ -774,6 +794,9 @@ def validate(scenario: Scenario, source: str = "<scenario>") -> None:
         c.choice(f"{p}.kind", ec.kind, CONTACT_KINDS, "contact kind")
         c.length(f"{p}.position", ec.position, 3)
         c.positive_vec(f"{p}.std", ec.std, 3)
+        if ec.segment is not None and not 0 <= ec.segment < len(scenario.plan.segments):
+            c.fail(f"{p}.segment", f"must index a plan segment (0..{len(scenario.plan.segments) - 1}), "
+                                   f"got {ec.segment}")
 
     # controller
     ctrl = scenario.controller
@@ -801,6 +824,18 @@ def validate(scenario: Scenario, source: str = "<scenario>") -> None:
         c.fail("mode_detection.confidence_threshold", f"must be in (0.5, 1], got {md.confidence_threshold}")
     if md.batch_size < 20:
         c.fail("mode_detection.batch_size", f"must be >= 20, got {md.batch_size}")
+    ch = scenario.contact_handling
+    for name in ("region_n_std", "blend_time_s", "desired_impact_force_N", "initial_approach_speed_m_s",
+                 "min_approach_speed_m_s", "velocity_learning_rate", "measurement_std_m", "discovery_std_m",
+                 "collision_force_threshold_N"):
+        c.positive(f"contact_handling.{name}", getattr(ch, name))
+    c.nonnegative("contact_handling.process_std_m", ch.process_std_m)
+    c.positive_vec("contact_handling.collision_stiffness", ch.collision_stiffness, 6)
+    if not 0.0 < ch.collision_velocity_loss < 1.0:
+        c.fail("contact_handling.collision_velocity_loss", f"must be in (0, 1), got {ch.collision_velocity_loss}")
+    if ch.min_approach_speed_m_s > ch.initial_approach_speed_m_s:
+        c.fail("contact_handling.min_approach_speed_m_s",
+               f"{ch.min_approach_speed_m_s} is above initial_approach_speed_m_s {ch.initial_approach_speed_m_s}")
     for name in ("mrac_omega", "aic_belief_rate", "aic_action_rate", "bac_kappa"):
         c.positive(f"controller.{name}", getattr(ctrl, name))
     c.nonnegative("controller.mrac_zeta", ctrl.mrac_zeta)

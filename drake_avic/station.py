@@ -35,6 +35,13 @@ from drake_avic.learning.mode_detection import DetectorParams
 from drake_avic.learning.modes import ModeLibrary
 from drake_avic.systems.force_field import ForceField
 from drake_avic.systems.mode_detector import ModeDetector
+from drake_avic.learning.collision_detection import CollisionParams
+from drake_avic.learning.contact_beliefs import ContactBeliefs
+from drake_avic.learning.contact_learning import ApproachSettings, ContactLearner
+from drake_avic.laws.transition import TransitionBlendLaw
+from drake_avic.systems.collision_detector import CollisionDetector
+from drake_avic.systems.contact_anticipator import ContactAnticipator
+from drake_avic.systems.trajectory_retimer import TrajectoryRetimer
 from drake_avic.systems.task_plan_source import TaskPlanSource
 from drake_avic.laws import make_control_law
 from drake_avic.systems.task_space_controller import TaskSpaceController
@@ -175,6 +182,9 @@ class Station:
     loggers: dict[str, VectorLogSink] = field(default_factory=dict)
     visualizer: MeshcatVisualizer | None = None
     mode_detector: ModeDetector | None = None
+    collision_detector: CollisionDetector | None = None      # with contact handling
+    anticipator: ContactAnticipator | None = None
+    contact_learner: ContactLearner | None = None
 
     def set_initial_state(self, root_context) -> None:
         """The arm at rest at its initial positions."""
@@ -253,15 +263,23 @@ def build_station(scenario: Scenario, meshcat: Meshcat | None = None, *,
     c = scenario.controller
     period = 1.0 / c.control_rate_hz
 
-    plan_source = builder.AddNamedSystem("plan", TaskPlanSource(plan))
+    ch = scenario.contact_handling
+    if ch.enabled:
+        plan_source = builder.AddNamedSystem("plan", TrajectoryRetimer(
+            plan, collision_stiffness=ch.collision_stiffness, impactless_stiffness=c.stiffness_max,
+            period_s=period))
+    else:
+        plan_source = builder.AddNamedSystem("plan", TaskPlanSource(plan))
     sensor = builder.AddNamedSystem("wrench_sensor", WrenchSensor(
         plant, plant.GetBodyByName(TOOL_FRAME, tool_instance), plant.GetFrameByName(SENSOR_FRAME),
         period_s=scenario.time_step, force_noise_std=scenario.sensor.force_noise_std,
         torque_noise_std=scenario.sensor.torque_noise_std, cutoff_hz=scenario.sensor.cutoff_hz,
         seed=scenario.seed, spike_times_s=scenario.sensor.spike_times_s,
         spike_force_N=scenario.sensor.spike_force_N))
-    law = make_control_law(controller_kind or c.kind, c)
+    law = base_law = make_control_law(controller_kind or c.kind, c)
     host = AVICController if isinstance(law, AVICLaw) else TaskSpaceController
+    if ch.enabled:
+        law, host = TransitionBlendLaw(base_law), TaskSpaceController
     controller = builder.AddNamedSystem("controller", host(
         controller_plant, law, period_s=period, nominal_posture=q0,
         nullspace_stiffness=c.nullspace_stiffness, nullspace_damping=c.nullspace_damping))
@@ -287,7 +305,7 @@ def build_station(scenario: Scenario, meshcat: Meshcat | None = None, *,
 
     mode_detector = None
     md = scenario.mode_detection
-    if md.enabled and isinstance(law, AVICLaw):
+    if md.enabled and isinstance(base_law, AVICLaw):
         params = DetectorParams(**{k: getattr(md, k) for k in DetectorParams.__dataclass_fields__ if hasattr(md, k)})
         library = ModeLibrary(threshold=md.threshold, confidence_threshold=md.confidence_threshold)
         mode_detector = builder.AddNamedSystem("mode_detector", ModeDetector(library, params, period))
@@ -296,6 +314,11 @@ def build_station(scenario: Scenario, meshcat: Meshcat | None = None, *,
             builder.Connect(controller.GetOutputPort(name), mode_detector.GetInputPort(name))
         builder.Connect(mode_detector.GetOutputPort("mode"), controller.GetInputPort("mode"))
         builder.Connect(mode_detector.GetOutputPort("in_detection"), controller.GetInputPort("force_max_stiffness"))
+
+    collision_detector = anticipator = learner = None
+    if ch.enabled:
+        collision_detector, anticipator, learner = _add_contact_handling(
+            builder, scenario, plan_source, controller, sensor, period)
 
     systems = {"plan_source": plan_source, "sensor": sensor, "controller": controller,
                "mode_detector": mode_detector}
@@ -308,6 +331,13 @@ def build_station(scenario: Scenario, meshcat: Meshcat | None = None, *,
         if mode_detector is not None:
             for name in ("mode", "confidence", "runner_up_confidence", "in_detection"):
                 loggers[name] = LogVectorOutput(mode_detector.GetOutputPort(name), builder, period)
+        if ch.enabled:
+            extra = {plan_source: ("plan_time", "transition_alpha", "transition_stiffness", "desired_jerk"),
+                     collision_detector: ("collision_count", "collision_state"),
+                     anticipator: ("next_contact_kind", "distance_to_region", "in_region")}
+            for system, names in extra.items():
+                for name in names:
+                    loggers[name] = LogVectorOutput(system.GetOutputPort(name), builder, period)
         loggers["robot_state"] = LogVectorOutput(plant.get_state_output_port(iiwa), builder, period)
 
     visualizer = None
@@ -319,4 +349,29 @@ def build_station(scenario: Scenario, meshcat: Meshcat | None = None, *,
     return Station(diagram=diagram, plant=plant, scene_graph=scene_graph,
                    controller_plant=controller_plant, controller=controller, sensor=sensor,
                    plan_source=plan_source, plan=plan, iiwa=iiwa, initial_positions=q0,
-                   loggers=loggers, visualizer=visualizer, mode_detector=mode_detector)
+                   loggers=loggers, visualizer=visualizer, mode_detector=mode_detector,
+                   collision_detector=collision_detector, anticipator=anticipator, contact_learner=learner)
+
+
+def _add_contact_handling(builder: DiagramBuilder, scenario: Scenario, retimer: TrajectoryRetimer,
+                          controller: TaskSpaceController, sensor: WrenchSensor, period: float):
+    """The CollisionDetector and ContactAnticipator, wired to the retimer and the blended law."""
+    ch = scenario.contact_handling
+    beliefs = ContactBeliefs.from_expected(
+        scenario.expected_contacts, process_std=ch.process_std_m, R=np.full(3, ch.measurement_std_m**2),
+        region_n_std=ch.region_n_std, discovery_std=ch.discovery_std_m)
+    learner = ContactLearner(beliefs, ApproachSettings(
+        ch.desired_impact_force_N, ch.velocity_learning_rate, ch.min_approach_speed_m_s,
+        ch.initial_approach_speed_m_s), ch.region_n_std, ch.blend_time_s)
+    detector = builder.AddNamedSystem("collision_detector", CollisionDetector(CollisionParams(
+        force_threshold_N=ch.collision_force_threshold_N, velocity_loss=ch.collision_velocity_loss), period))
+    anticipator = builder.AddNamedSystem("contact_anticipator", ContactAnticipator(
+        beliefs, period, ch.region_n_std))
+    for system in (detector, anticipator):
+        for name in ("tool_pose", "tool_velocity"):
+            builder.Connect(controller.GetOutputPort(name), system.GetInputPort(name))
+    builder.Connect(sensor.GetOutputPort("force"), detector.GetInputPort("measured_force"))
+    builder.Connect(detector.GetOutputPort("collision_count"), retimer.GetInputPort("collision_count"))
+    for name in ("transition_alpha", "transition_stiffness", "transition_kind"):
+        builder.Connect(retimer.GetOutputPort(name), controller.GetInputPort(name))
+    return detector, anticipator, learner

@@ -37,7 +37,8 @@ def test_builtin_diagram_runs_end_to_end_with_constant_stiffness(name):
     scenario = load_scenario(builtin_diagrams()[name])
     check_plan_reachable(scenario, name)
     text = builtin_diagrams()[name].read_text()
-    log = simulate(text, scenario.nominal_duration_s + 0.3)
+    log = simulate(text, scenario.nominal_duration_s + 0.3,
+                   ["controller.kind=impedance", "contact_handling.enabled=false"])
     assert np.isfinite(log["joint_positions"]).all()
     err = np.linalg.norm(log["desired_pose"][:, :3] - log["tool_pose"][:, :3], axis=1)
     motion = (log["force_axes"] < 0.5).all(axis=1)

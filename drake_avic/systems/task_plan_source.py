@@ -33,12 +33,12 @@ class TaskPlanSource(LeafSystem):
         self.DeclareVectorOutputPort("force_axes", 3, self._output(lambda s: s.force_axes),
                                      prerequisites_of_calc={self.time_ticket()})
 
-    def _sample(self, t: float) -> PlanSample:
+    def sample(self, t: float) -> PlanSample:
         if t != self._cache_time:           # five ports read the same sample each tick
             self._cache, self._cache_time = self.plan.sample(t), t
         return self._cache
 
     def _output(self, pick):
         def calc(context, output: BasicVector) -> None:
-            output.SetFromVector(pick(self._sample(context.get_time())))
+            output.SetFromVector(pick(self.sample(context.get_time())))
         return calc

@@ -1,43 +1,69 @@
-"""TrajectoryRetimer: the task plan under a time map (C∞ speed changes, `eq:vel_prof`).
+"""TrajectoryRetimer: the task plan under the transition schedule's time map (`eq:vel_prof`).
 
-The plan P is sampled at plan time τ(t) of a `learning.retiming.TimeMap`, and
-the desired motion follows by the chain rule: ẋ = p′τ̇, ẍ = p″τ̇² + p′τ̈, and the
-jerk. Same ports as `TaskPlanSource` (a drop-in replacement) plus
-`desired_jerk` (6) and `plan_time` (1, the time map). Force targets follow plan
-time. With the identity map it reproduces the plan. The map is the system's
-attribute (`set_time_map`), set between trials; the ContactAnticipator of the
-contact-handling issue will choose it (not wired into the station yet).
+The plan P is sampled at plan time τ(t) of the schedule's `retiming.TimeMap`,
+and the desired motion follows by the chain rule: ẋ = p′τ̇, ẍ = p″τ̇² + p′τ̈, and
+the jerk. Same ports as `TaskPlanSource` (a drop-in replacement) plus
+`desired_jerk` (6), `plan_time` (1, the time map), `transition_alpha` (1, α
+of `eq:ctrl_interp`), `transition_stiffness` (6, Kp* of the window in
+force: `collision_stiffness` or `impactless_stiffness`) and `transition_kind`
+(1: 0 collision, 1 impact-less, −1 none). Force targets follow
+plan time. With an empty schedule it reproduces the plan.
+
+The input `collision_count` (from the CollisionDetector; optional) ends the
+window in force when it grows: speed and α blend back to the base controller
+at once (`TransitionSchedule.after_contact`). The schedule is the system's
+attribute, set between trials with `set_schedule`; its changes during a trial
+are kept in `schedule` (read by the runner).
 """
 from __future__ import annotations
 
 import numpy as np
-from pydrake.systems.framework import BasicVector
+from pydrake.systems.framework import BasicVector, EventStatus
 
-from drake_avic.learning.retiming import TimeMap, retime_sample
+from drake_avic.learning.contact_beliefs import CONTACT_KINDS
+from drake_avic.learning.retiming import retime_sample
+from drake_avic.learning.transition_schedule import TransitionSchedule
 from drake_avic.plan import PlanSample, TaskPlan
 from drake_avic.systems.task_plan_source import TaskPlanSource
 
 
 class TrajectoryRetimer(TaskPlanSource):
-    def __init__(self, plan: TaskPlan, time_map: TimeMap | None = None) -> None:
-        self.time_map = time_map or TimeMap()
+    def __init__(self, plan: TaskPlan, schedule: TransitionSchedule | None = None, *,
+                 collision_stiffness=np.zeros(6), impactless_stiffness=np.zeros(6),
+                 period_s: float = 1e-3) -> None:
+        self._stiffness = {"collision": np.asarray(collision_stiffness, dtype=float),
+                           "impactless": np.asarray(impactless_stiffness, dtype=float)}
         self._jerk = np.zeros(3)
         self._tau = 0.0
+        self._alpha = 0.0
+        self._kstar = np.zeros(6)
+        self._kind = -1.0
         super().__init__(plan)
-        self.DeclareVectorOutputPort("desired_jerk", 6, self._extra(lambda: np.concatenate([self._jerk, np.zeros(3)])),
-                                     prerequisites_of_calc={self.time_ticket()})
-        self.DeclareVectorOutputPort("plan_time", 1, self._extra(lambda: np.array([self._tau])),
-                                     prerequisites_of_calc={self.time_ticket()})
+        self.set_schedule(schedule or TransitionSchedule())
+        self._count_port = self.DeclareVectorInputPort("collision_count", 1)
+        self._seen = self.DeclareDiscreteState(1)      # collisions already acted upon
+        self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self.CalcCollisionResponse)
+        for name, size, value in (("desired_jerk", 6, lambda: np.concatenate([self._jerk, np.zeros(3)])),
+                                  ("plan_time", 1, lambda: np.array([self._tau])),
+                                  ("transition_alpha", 1, lambda: np.array([self._alpha])),
+                                  ("transition_stiffness", 6, lambda: self._kstar),
+                                  ("transition_kind", 1, lambda: np.array([self._kind]))):
+            self.DeclareVectorOutputPort(name, size, self._extra(value), prerequisites_of_calc={
+                self.time_ticket(), self.discrete_state_ticket(self._seen)})
 
-    def set_time_map(self, time_map: TimeMap) -> None:
-        """Use another time map (between trials)."""
-        self.time_map = time_map
+    def set_schedule(self, schedule: TransitionSchedule) -> None:
+        """Use another schedule (between trials)."""
+        self.schedule = schedule
         self._cache_time = None
 
-    def _sample(self, t: float) -> PlanSample:
+    def sample(self, t: float) -> PlanSample:
         if t != self._cache_time:
-            r = retime_sample(self.plan.sample, self.time_map, t)
+            r = retime_sample(self.plan.sample, self.schedule.time_map, t)
             self._jerk, self._tau = r.jerk, float(r.tau)
+            self._alpha = self.schedule.alpha(t)
+            active = self.schedule.active(t)
+            self._kstar = self._stiffness[active.window.kind] if active else np.zeros(6)
+            self._kind = float(CONTACT_KINDS.index(active.window.kind)) if active else -1.0
             self._cache = PlanSample(position=r.position, velocity=r.velocity, acceleration=r.acceleration,
                                      force=r.source.force, force_axes=r.source.force_axes)
             self._cache_time = t
@@ -45,6 +71,16 @@ class TrajectoryRetimer(TaskPlanSource):
 
     def _extra(self, value):
         def calc(context, output: BasicVector) -> None:
-            self._sample(context.get_time())
+            self.sample(context.get_time())
             output.SetFromVector(value())
         return calc
+
+    def CalcCollisionResponse(self, context, discrete_state) -> EventStatus:
+        if not self._count_port.HasValue(context):
+            return EventStatus.DidNothing()
+        count = self._count_port.Eval(context)[0]
+        seen = context.get_discrete_state(self._seen).value()[0]
+        if count > seen:
+            self.set_schedule(self.schedule.after_contact(context.get_time()))
+            discrete_state.get_mutable_vector(self._seen).SetFromVector([count])
+        return EventStatus.Succeeded()
