@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/drake-avic run diagrams/sliding_surfaces.yaml --out results --record-html
+	$(BIN)/drake-avic run diagrams/multi_collision.yaml --trials 3 --out results --record-html
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
@@ -22,6 +22,7 @@ test: $(STAMP)
 reproduce: $(STAMP)
 	$(BIN)/drake-avic reproduce h1 --out results/h1
 	$(BIN)/drake-avic reproduce h2 --out results/h2
+	$(BIN)/drake-avic reproduce h4 --out results/h4
 
 benchmark: $(STAMP)
 	$(BIN)/python benchmarks/bench_station.py

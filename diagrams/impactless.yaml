@@ -27,10 +27,13 @@ plan:
     - {to: [0.65, 0.175, 0.215], duration: 2.5, force: [0, 10, -10]}    # 3: along wall_1, on B
     - {to: [0.65, -0.275, 0.215], duration: 4.0, force: [0, 0, -10]}    # 4: B -> A, into wall_2
     - {to: [0.62, -0.2, 0.28], duration: 1.5}                           # lift off
+# The collision guesses are a few cm off with 4-5 cm standard deviations, so that in trial 1
+# the tool crosses A/B at the plan's speed on the base controller (a region of 0.2 m std
+# would slow it over the whole slide and hide the surface change).
 expected_contacts:             # true: table z 0.22, wall_1 y 0.16, wall_2 y -0.26
-  - {name: table, kind: collision, position: [0.51, -0.19, 0.32], std: [0.3, 0.3, 0.3], segment: 0}
-  - {name: wall_1, kind: collision, position: [0.51, 0.09, 0.23], std: [0.2, 0.2, 0.2], segment: 1}
-  - {name: wall_2, kind: collision, position: [0.64, -0.18, 0.23], std: [0.2, 0.2, 0.2], segment: 3}
+  - {name: table, kind: collision, position: [0.5, -0.2, 0.25], std: [0.05, 0.05, 0.05], segment: 0}
+  - {name: wall_1, kind: collision, position: [0.5, 0.13, 0.22], std: [0.04, 0.04, 0.04], segment: 1}
+  - {name: wall_2, kind: collision, position: [0.65, -0.23, 0.22], std: [0.04, 0.04, 0.04], segment: 3}
 controller:                    # the whole framework: AVIC, modes, contact handling
   kind: avic
   stiffness_free: [300, 300, 300, 30, 30, 30]
