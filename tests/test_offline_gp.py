@@ -215,3 +215,27 @@ def test_errors():
         as_state_action((np.zeros((5, 2)), np.zeros((2, 1))))
     with pytest.raises(KeyError):
         as_state_action({"X": np.zeros((5, 2))})
+
+
+def test_transition_stride_keeps_the_one_row_step(data):
+    """Every 4th transition, Δx still x_{t+1} − x_t: the same dynamics from a quarter of the samples."""
+    trajs = [d for d, _ in data]
+    m = OfflineHybridGPModel(transition_stride=4, max_points_per_mode=250, random_state=0).fit(trajs)
+    T = len(trajs[0]["X"]) - 1
+    assert [len(lab) for lab in m.trajectory_labels_] == [len(range(0, T, 4))] * len(trajs)
+    held_out, _ = slide(HELD_OUT_SEEDS[0])
+    X, U = held_out["X"], held_out["U"]
+    err = m.predict_one_step(X[:-1], U[:-1]) - X[1:]
+    assert np.sqrt(np.mean(err[:, 1] ** 2)) < 5 * SIGMA_V
+    with pytest.raises(ValueError, match="transition_stride"):
+        OfflineHybridGPModel(transition_stride=0).fit(trajs)
+
+
+def test_kernel_bounds_are_respected(data):
+    m = OfflineHybridGPModel(max_points_per_mode=100, amplitude_bounds=(1e-2, 4.0), length_scale_bounds=(0.3, 1e3),
+                             random_state=0).fit([d for d, _ in data])
+    for mode in m.gps_:
+        for gp in mode:
+            params = gp.kernel_.get_params()
+            assert 1e-2 - 1e-9 <= params["k1__k1__constant_value"] <= 4.0 + 1e-9
+            assert np.all(np.asarray(params["k1__k2__length_scale"]) >= 0.3 - 1e-9)

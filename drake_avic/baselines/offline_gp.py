@@ -16,7 +16,10 @@ F and u = end-effector velocity ẋ, i.e. p(F_{t+1} | F_t, ẋ_t).
 Pipeline (`OfflineHybridGPModel.fit`)
 -------------------------------------
 Data: trajectories of states X (T, n) and actions U (T, m) (or (T-1, m)); every
-transition t = 0..T-2 gives the sample (x_t, u_t, Δx_t = x_{t+1} - x_t).
+transition t = 0..T-2 gives the sample (x_t, u_t, Δx_t = x_{t+1} - x_t). With
+``transition_stride=k`` only every k-th transition of each trajectory is used
+(t = 0, k, 2k, ...), while Δx stays the one-row step: a model of the 1 ms
+dynamics trained on a sample every 10 ms (H3's task-space model).
 
 1. Mode discovery. A Dirichlet-process Gaussian mixture
    (``BayesianGaussianMixture(weight_concentration_prior_type="dirichlet_process",
@@ -69,7 +72,12 @@ transition t = 0..T-2 gives the sample (x_t, u_t, Δx_t = x_{t+1} - x_t).
    maps the standardised (x_t, u_t) to Δx_t[i] — independent GPs with their own
    hyperparameters per output, the usual choice for GP dynamics models (PILCO);
    a multi-output GP with one shared kernel would force the same length scales
-   on, e.g., positions and velocities. The predictive variance includes the
+   on, e.g., positions and velocities. The kernel's bounds are parameters
+   (``amplitude_bounds``, ``length_scale_bounds``): in H3's joint-space model a
+   mode whose output barely changes (joint 1 while the tool goes down) reached the
+   default bounds (signal variance 1e3, length scales 0.05), so far from its data
+   its predictive σ was ~30× its targets' spread and blew up the unscented rollout
+   within a few steps; H3 bounds them to ≤ 4 and ≥ 0.3. The predictive variance includes the
    learned White noise. Each mode's data is randomly subsampled to at most
    ``max_points_per_mode`` points (exact GP cost is cubic in them).
 
@@ -189,6 +197,11 @@ class OfflineHybridGPModel(BaseEstimator):
     guard_class_weight : SVC class weights.
     guard_probability : also fit Platt-scaled class probabilities (`predict_mode_proba`).
     max_points_per_mode : subsample each mode to at most this many GP training points.
+    transition_stride : use every k-th transition of each trajectory (Δx still over one row).
+    length_scale_bounds : bounds of the GPs' ARD length scales (standardised inputs); a
+        larger lower bound gives smoother models that extrapolate less wildly in a rollout.
+    amplitude_bounds : bounds of the GPs' signal variance (of the normalised targets); with an
+        upper bound of a few, a GP far from its data predicts about its targets' own spread.
     gp_restarts : extra random restarts of the GP hyperparameter optimiser.
     initial_noise_level : initial (normalised) White-kernel noise level.
     ut_alpha, ut_beta, ut_kappa : unscented-transform parameters (see module doc).
@@ -231,6 +244,9 @@ class OfflineHybridGPModel(BaseEstimator):
         guard_class_weight=None,
         guard_probability: bool = False,
         max_points_per_mode: int = 400,
+        transition_stride: int = 1,
+        length_scale_bounds: tuple[float, float] = (1e-2, 1e3),
+        amplitude_bounds: tuple[float, float] = (1e-3, 1e3),
         gp_restarts: int = 0,
         initial_noise_level: float = 1e-2,
         ut_alpha: float = 1.0,
@@ -256,6 +272,9 @@ class OfflineHybridGPModel(BaseEstimator):
         self.guard_class_weight = guard_class_weight
         self.guard_probability = guard_probability
         self.max_points_per_mode = max_points_per_mode
+        self.transition_stride = transition_stride
+        self.length_scale_bounds = length_scale_bounds
+        self.amplitude_bounds = amplitude_bounds
         self.gp_restarts = gp_restarts
         self.initial_noise_level = initial_noise_level
         self.ut_alpha = ut_alpha
@@ -287,17 +306,21 @@ class OfflineHybridGPModel(BaseEstimator):
             and all(isinstance(a, np.ndarray) for a in trajectories)
         ):
             trajectories = [trajectories]  # a single trajectory: a dict, or a tuple of two arrays
+        stride = int(self.transition_stride)
+        if stride < 1:
+            raise ValueError(f"transition_stride must be >= 1, got {self.transition_stride!r}")
         xs, us, ds, taus, lengths = [], [], [], [], []
         for traj in trajectories:
             X, U = as_state_action(traj)
             T = X.shape[0] - 1
             if T < 1:
                 continue
-            xs.append(X[:-1])
-            us.append(U[:T])
-            ds.append(np.diff(X, axis=0))
-            taus.append(np.linspace(0.0, 1.0, T) if T > 1 else np.zeros(1))
-            lengths.append(T)
+            keep = slice(0, T, stride)
+            xs.append(X[:-1][keep])
+            us.append(U[:T][keep])
+            ds.append(np.diff(X, axis=0)[keep])
+            taus.append((np.linspace(0.0, 1.0, T) if T > 1 else np.zeros(1))[keep])
+            lengths.append(len(xs[-1]))
         if not xs:
             raise ValueError("no transitions: every trajectory needs at least two states")
         n_state, n_action = xs[0].shape[1], us[0].shape[1]
@@ -409,7 +432,7 @@ class OfflineHybridGPModel(BaseEstimator):
             mode_gps = []
             for i in range(n_state):
                 kernel = (
-                    ConstantKernel(1.0, (1e-3, 1e3)) * RBF(np.ones(d_in), (1e-2, 1e3))
+                    ConstantKernel(1.0, self.amplitude_bounds) * RBF(np.ones(d_in), self.length_scale_bounds)
                     + WhiteKernel(self.initial_noise_level, (1e-9, 1e1))
                 )
                 gp = GaussianProcessRegressor(
