@@ -26,6 +26,7 @@ reproduce: $(STAMP)
 
 benchmark: $(STAMP)
 	$(BIN)/python benchmarks/bench_station.py
+	$(BIN)/python benchmarks/bench_contact_handling.py
 
 clean:
 	rm -rf $(VENV) results build *.egg-info

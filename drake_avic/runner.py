@@ -27,6 +27,7 @@ from drake_avic.scenario import Scenario
 from drake_avic.station import Station, build_station
 
 SETTLE_S = 0.5                 # simulated after the plan ends
+CHECK_END_S = 0.5              # with contact handling, how often the re-timed end is looked at
 MAX_TRACKING_ERROR_M = 0.25    # beyond this a trial has diverged
 JOINT_LIMIT_MARGIN_RAD = 1e-3  # SAP holds a joint at its limit: reaching it fails the trial
 
@@ -87,11 +88,13 @@ def _make_monitor(station: Station, progress: Callable[[float], None] | None):
     return monitor
 
 
-def _progress_printer(label: str, end_s: float) -> Callable[[float], None]:
+def _progress_printer(label: str, end: Callable[[], float]) -> Callable[[float], None]:
+    """A progress bar on stderr; `end()` is the trial's end time (it may move earlier)."""
     state = {"last": -1.0}
 
     def show(t: float) -> None:
-        if t - state["last"] < 0.1 and t < end_s:
+        end_s = end()
+        if t - state["last"] < 0.1 and t < end_s - 1e-9:
             return
         state["last"] = t
         n = 30
@@ -111,18 +114,16 @@ def simulate_trial(station: Station, trial: int, label: str = "", progress: bool
     if station.mode_detector is not None:
         station.mode_detector.reset()
     station.sensor.reset(seed + trial - 1)
-    plan_end_s = station.plan.duration_s
     learner = station.contact_learner
     if learner is not None:
         station.plan_source.set_schedule(learner.start_trial(station.plan))
         station.collision_detector.reset()
         station.anticipator.reset()
-        plan_end_s = float(station.plan_source.schedule.time_map.t_of_tau(plan_end_s))
-    end_s = plan_end_s + SETTLE_S
+    end_s = _plan_end_s(station) + SETTLE_S
     simulator = Simulator(station.diagram)
     context = simulator.get_mutable_context()
     station.set_initial_state(context)
-    printer = _progress_printer(label or f"trial {trial}", end_s) if progress else None
+    printer = _progress_printer(label or f"trial {trial}", lambda: end_s) if progress else None
     simulator.set_monitor(_make_monitor(station, printer))
     if station.visualizer is not None:
         station.visualizer.DeleteRecording()
@@ -131,7 +132,11 @@ def simulate_trial(station: Station, trial: int, label: str = "", progress: bool
     failure = None
     try:
         simulator.Initialize()
-        simulator.AdvanceTo(end_s)
+        # A collision felt ends its slow window (the retimer's schedule shortens): the trial
+        # ends SETTLE_S after the re-timed plan does, so advance in pieces and look again.
+        while context.get_time() < end_s - 1e-9:
+            simulator.AdvanceTo(min(end_s, context.get_time() + CHECK_END_S))
+            end_s = min(end_s, _plan_end_s(station) + SETTLE_S)
     except RuntimeError as exc:        # the monitor's failure, or a solver's
         failure = str(exc).strip().splitlines()[-1]
         if printer is not None:
@@ -142,9 +147,9 @@ def simulate_trial(station: Station, trial: int, label: str = "", progress: bool
         station.visualizer.PublishRecording()
     log = _logs(station, context)
     sim_time = context.get_time()
-    if learner is not None:             # contacts come before the schedule's final end
+    plan_end_s = _plan_end_s(station)
+    if learner is not None:
         entry.update(_learn_contacts(station))
-        plan_end_s = entry["duration_s"]
     entry.update(metrics.trial_metrics(log, plan_end_s))
     entry.update({"completed": failure is None, "duration_s": plan_end_s,
                   "wall_time_s": wall, "real_time_factor": sim_time / wall if wall > 0 else 0.0})
@@ -160,6 +165,13 @@ def simulate_trial(station: Station, trial: int, label: str = "", progress: bool
     return log, entry
 
 
+def _plan_end_s(station: Station) -> float:
+    """When the plan ends: its duration, or with contact handling the re-timed one (so far)."""
+    if station.contact_learner is None:
+        return station.plan.duration_s
+    return float(station.plan_source.schedule.time_map.t_of_tau(station.plan.duration_s))
+
+
 def _learn_contacts(station: Station) -> dict:
     """Between trials: beliefs and approach speeds learn from the contacts felt (contacts[])."""
     schedule = station.plan_source.schedule          # as the collisions changed it
@@ -173,9 +185,7 @@ def _learn_contacts(station: Station) -> dict:
     contacts = station.contact_learner.learn(
         station.collision_detector.detector.events, transitions,
         lambda t: float(schedule.time_map.tau(t)), station.plan.segment_index)
-    duration = float(schedule.time_map.t_of_tau(station.plan.duration_s))
-    return {"contacts": contacts, "duration_s": duration,
-            "time_in_transition_s": schedule.time_in_transition_s(duration)}
+    return {"contacts": contacts, "time_in_transition_s": schedule.time_in_transition_s(_plan_end_s(station))}
 
 
 def run_trials(scenario: Scenario, out_dir: Path, options: RunOptions | None = None,
