@@ -13,7 +13,7 @@ from typing import Sequence
 from drake_avic.resources import builtin_diagrams, resolve_scenario_path
 from drake_avic.scenario import CONTROLLER_KINDS, ScenarioError, load_scenario
 
-EXPERIMENTS = ("h1", "h2")
+EXPERIMENTS = ("h1", "h2", "h3")
 
 
 def _parser() -> argparse.ArgumentParser:
