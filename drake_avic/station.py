@@ -332,7 +332,7 @@ def build_station(scenario: Scenario, meshcat: Meshcat | None = None, *,
             for name in ("mode", "confidence", "runner_up_confidence", "in_detection"):
                 loggers[name] = LogVectorOutput(mode_detector.GetOutputPort(name), builder, period)
         if ch.enabled:
-            extra = {plan_source: ("plan_time", "transition_alpha", "transition_stiffness", "desired_jerk"),
+            extra = {plan_source: ("plan_time", "transition_alpha", "transition_stiffness"),
                      collision_detector: ("collision_count", "collision_state"),
                      anticipator: ("next_contact_kind", "distance_to_region", "in_region")}
             for system, names in extra.items():

@@ -291,3 +291,12 @@ def test_retimed_task_plan_reaches_p_c_at_v2():
 def test_plot_profiles(tmp_path):
     out = plot_profiles(tmp_path / "velprofeg.png")
     assert out.exists() and out.stat().st_size > 10_000
+
+
+def test_derivatives_at_one_time_match_the_array_form_in_holds_and_blends():
+    from drake_avic.learning.retiming import ScaleSegment
+    tm = TimeMap([ScaleSegment(1.0, 1.5, 0.3), ScaleSegment(3.0, 3.4, 1.0), ScaleSegment(5.0, 5.2, 0.5)])
+    for t in np.linspace(-1.0, 7.0, 801):
+        fast = tm.derivatives_at(float(t))
+        slow = [float(x) for x in tm.derivatives(float(t))]
+        assert np.allclose(fast, slow, rtol=1e-12, atol=1e-12), t

@@ -33,6 +33,7 @@ Building blocks
 """
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import math
 from dataclasses import dataclass
@@ -322,6 +323,10 @@ class TimeMap:
                                 blend, t0=t0)
         if np.any(self.rate.levels <= 0.0):
             raise ValueError("scale factors must be positive (tau must increase)")
+        # Hold pieces (between blends): start time, tau there and the held scale, for `derivatives_at`.
+        self._breaks = [float(x) for x in self.rate.breakpoints()]
+        starts = [self._breaks[0] - 1.0 if self._breaks else t0] + self._breaks[1::2]
+        self._holds = [(t, float(self.tau(t)), float(level)) for t, level in zip(starts, self.rate.levels)]
 
     @classmethod
     def slowdown(cls, tau_c: float, scale: float, T: float, hold: float | None = None,
@@ -354,6 +359,15 @@ class TimeMap:
         """tau, tau', tau'', tau'''."""
         r, r1, r2, _ = self.rate.derivatives(t)
         return self.tau(t), r, r1, r2
+
+    def derivatives_at(self, t: float) -> tuple[float, float, float, float]:
+        """`derivatives` at one time; while the scale is held, in closed form without numpy
+        (the retimer calls this every control tick)."""
+        j = bisect.bisect_right(self._breaks, t)
+        if j % 2 == 0:
+            start, tau, level = self._holds[j // 2]
+            return tau + level * (t - start), level, 0.0, 0.0
+        return tuple(float(x) for x in self.derivatives(t))
 
     def t_of_tau(self, tau: ArrayLike) -> np.ndarray:
         """The inverse map: t with tau(t) = tau."""
@@ -412,7 +426,7 @@ def retime_sample(sample: Callable[[float], object], time_map: TimeMap, t: float
     ``acceleration`` (d/dtau); p''' is estimated by a central difference of the
     sampler's acceleration with step ``jerk_step`` (None: no jerk).
     """
-    tau, tau1, tau2, tau3 = (float(x) for x in time_map.derivatives(float(t)))
+    tau, tau1, tau2, tau3 = time_map.derivatives_at(float(t))
     raw = sample(tau)
     P, D1, D2 = (np.asarray(getattr(raw, k), dtype=float) for k in ("position", "velocity", "acceleration"))
     D3 = None

@@ -33,7 +33,6 @@ class TrajectoryRetimer(TaskPlanSource):
                  period_s: float = 1e-3) -> None:
         self._stiffness = {"collision": np.asarray(collision_stiffness, dtype=float),
                            "impactless": np.asarray(impactless_stiffness, dtype=float)}
-        self._jerk = np.zeros(3)
         self._tau = 0.0
         self._alpha = 0.0
         self._kstar = np.zeros(6)
@@ -43,8 +42,9 @@ class TrajectoryRetimer(TaskPlanSource):
         self._count_port = self.DeclareVectorInputPort("collision_count", 1)
         self._seen = self.DeclareDiscreteState(1)      # collisions already acted upon
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self.CalcCollisionResponse)
-        for name, size, value in (("desired_jerk", 6, lambda: np.concatenate([self._jerk, np.zeros(3)])),
-                                  ("plan_time", 1, lambda: np.array([self._tau])),
+        self.DeclareVectorOutputPort("desired_jerk", 6, self.CalcJerk, prerequisites_of_calc={
+            self.time_ticket(), self.discrete_state_ticket(self._seen)})
+        for name, size, value in (("plan_time", 1, lambda: np.array([self._tau])),
                                   ("transition_alpha", 1, lambda: np.array([self._alpha])),
                                   ("transition_stiffness", 6, lambda: self._kstar),
                                   ("transition_kind", 1, lambda: np.array([self._kind]))):
@@ -58,8 +58,8 @@ class TrajectoryRetimer(TaskPlanSource):
 
     def sample(self, t: float) -> PlanSample:
         if t != self._cache_time:
-            r = retime_sample(self.plan.sample, self.schedule.time_map, t)
-            self._jerk, self._tau = r.jerk, float(r.tau)
+            r = retime_sample(self.plan.sample, self.schedule.time_map, t, jerk_step=None)
+            self._tau = float(r.tau)
             self._alpha = self.schedule.alpha(t)
             active = self.schedule.active(t)
             self._kstar = self._stiffness[active.window.kind] if active else np.zeros(6)
@@ -68,6 +68,11 @@ class TrajectoryRetimer(TaskPlanSource):
                                      force=r.source.force, force_axes=r.source.force_axes)
             self._cache_time = t
         return self._cache
+
+    def CalcJerk(self, context, output: BasicVector) -> None:
+        """The jerk (on demand: it costs two more plan samples, and the controller does not use it)."""
+        r = retime_sample(self.plan.sample, self.schedule.time_map, context.get_time())
+        output.SetFromVector(np.concatenate([r.jerk, np.zeros(3)]))
 
     def _extra(self, value):
         def calc(context, output: BasicVector) -> None:
