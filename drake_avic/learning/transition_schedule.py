@@ -100,20 +100,19 @@ def transition_windows(plan, beliefs: Iterable, approach_speeds: Mapping[str, fl
     P = np.array([s.position for s in samples])
     speed = np.array([np.linalg.norm(s.velocity) for s in samples])
     seg = np.array([plan.segment_index(t) for t in taus])
-    moving = [i for i in range(len(plan.durations)) if speed[seg == i].max() > 1e-6]
     motion_axes = [np.flatnonzero(f == 0) for f in plan.forces]
+    candidates = [i for i in range(len(plan.durations))          # moving, not all force-controlled
+                  if speed[seg == i].max() > 1e-6 and motion_axes[i].size]
     windows = []
     for b in beliefs:
+        if not candidates:
+            break
         m = np.full(len(taus), np.inf)
-        for i in moving:
-            if motion_axes[i].size:
-                m[seg == i] = _mahalanobis(P[seg == i], np.asarray(b.mean, float),
-                                           np.asarray(b.covariance, float), motion_axes[i])
-        moving_here = [i for i in moving if motion_axes[i].size]
-        if not moving_here:
-            continue
+        for i in candidates:
+            m[seg == i] = _mahalanobis(P[seg == i], np.asarray(b.mean, float),
+                                       np.asarray(b.covariance, float), motion_axes[i])
         nearest = b.segment if getattr(b, "segment", None) is not None else \
-            min(moving_here, key=lambda i: m[seg == i].min())
+            min(candidates, key=lambda i: m[seg == i].min())
         idx = np.flatnonzero((seg == nearest) & (m <= n_std))
         if idx.size == 0:
             continue                       # the plan does not reach this region
