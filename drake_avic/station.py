@@ -372,6 +372,7 @@ def _add_contact_handling(builder: DiagramBuilder, scenario: Scenario, retimer: 
             builder.Connect(controller.GetOutputPort(name), system.GetInputPort(name))
     builder.Connect(sensor.GetOutputPort("force"), detector.GetInputPort("measured_force"))
     builder.Connect(detector.GetOutputPort("collision_count"), retimer.GetInputPort("collision_count"))
+    builder.Connect(detector.GetOutputPort("collision_count"), anticipator.GetInputPort("collision_count"))
     for name in ("transition_alpha", "transition_stiffness", "transition_kind"):
         builder.Connect(retimer.GetOutputPort(name), controller.GetInputPort(name))
     return detector, anticipator, learner

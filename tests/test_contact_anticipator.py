@@ -43,3 +43,13 @@ def test_inside_a_region_and_with_nothing_ahead():
     assert inside["in_region"][0] == 1.0 and inside["distance_to_region"][0] == 0.0
     nothing = _outputs(np.array([0.5, 0.0, 0.22]), np.array([0.1, 0.0, 0.0]))    # moving +x: no belief
     assert nothing["next_contact_kind"][0] == -1.0 and np.isnan(nothing["next_contact_position"]).all()
+
+
+def test_a_felt_collision_is_no_longer_anticipated_in_the_trial():
+    anticipator = ContactAnticipator(ContactBeliefs.from_expected(BELIEFS), region_n_std=2.0)
+    p, v = np.array([0.5, 0.19, 0.22]), np.array([0.0, 0.1, 0.0])
+    assert anticipator.anticipate(p, v, 0.0)[4] == 0.0                # inside the wall's region
+    out = anticipator.anticipate(p, v, 1.0)                            # the detector felt it
+    assert out[3] == -1.0 and np.isnan(out[:3]).all()                  # nothing else ahead along +y
+    anticipator.reset()                                                # a new trial: anticipated again
+    assert anticipator.anticipate(p, v, 0.0)[4] == 0.0
