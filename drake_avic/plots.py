@@ -69,13 +69,18 @@ def plot_contact_learning(summary: Mapping, path: Path) -> Path:
     names = sorted({c["name"] for t in trials for c in t["contacts"]})
     for name in names:
         rows = [(t["trial"], c) for t in trials for c in t["contacts"] if c["name"] == name]
-        impacts = [(i, c["impact_force_N"]) for i, c in rows if c.get("impact_force_N") is not None]
+        impacts = [(i, c["impact_force_N"]) for i, c in rows
+                   if c.get("impact_force_N") is not None and not c.get("recontact")]
         if impacts:
             ax[1].plot(*zip(*impacts), "o-", label=name)
         ax[2].semilogy([i for i, _ in rows], [max(c["estimate_std"]) for _, c in rows], "o-", label=name)
     ax[1].set_ylabel("impact force (N)")
+    target = summary.get("desired_impact_force_N")
+    if target:
+        ax[1].axhline(target, color="k", lw=0.8, ls=":", label="target")
     ax[2].set_ylabel("estimate std (m)")
     ax[2].set_xlabel("trial")
+    ax[2].set_xticks(k)
     for a in ax:
         a.grid(alpha=0.3)
     if names:

@@ -13,8 +13,9 @@ collision (`approach_velocity.ApproachVelocityModel`, `eq:vel_update`). Per tria
   (measured approach speed, impact force) pair. The model works in measured
   speeds (the physics: impact force against the speed the tool hit at); the
   speed commanded to the retimer is its answer times the ratio commanded /
-  measured of the last trial (the tool lags the plan, which decelerates
-  towards the segment's end, so it meets the contact a little slower); each impact-less transition
+  measured of the last trial whose belief was already tight (the tool lags
+  the plan, which decelerates towards the segment's end, so it meets the
+  contact a little slower); each impact-less transition
   (a mode change the ModeDetector confirmed that no collision explains)
   likewise; beliefs not felt are widened. A collision at a contact already felt
   in the trial (the tool bounced back onto it) is reported as a re-contact and
@@ -35,6 +36,9 @@ from drake_avic.learning.transition_schedule import TransitionSchedule, transiti
 
 __all__ = ["ApproachSettings", "ContactLearner", "ImpactlessTransition"]
 
+#: The commanded/measured speed ratio is learned only from windows planned around a belief this
+#: tight (m): with trial 1's 0.2 m regions the slow-down is scaled at the wrong place on the plan.
+RATIO_TRUSTED_STD_M = 0.01
 #: A mode change this close to a collision's onset is that collision's, not an impact-less one.
 COLLISION_MODE_CHANGE_S = 0.6
 
@@ -110,7 +114,8 @@ class ContactLearner:
                        normal=e.normal.tolist(), pre_impact_force_N=e.pre_impact_force.tolist())
             if model is not None:
                 model.update(e.approach_speed_m_s, e.impact_force_N)
-                self.command_ratio_[rec["name"]] = commanded / max(e.approach_speed_m_s, 1e-6)
+                if rec["prior_std"] is not None and max(rec["prior_std"]) <= RATIO_TRUSTED_STD_M:
+                    self.command_ratio_[rec["name"]] = commanded / max(e.approach_speed_m_s, 1e-6)
                 rec["next_approach_velocity_m_s"] = self.commanded_speed(rec["name"], model.v_nominal)
             records.append(rec)
         for tr in transitions:
