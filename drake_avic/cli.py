@@ -32,8 +32,9 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--record-html", action="store_true", help="write a self-contained replay.html")
     sub.add_parser("list", help="list the built-in diagrams")
     rep = sub.add_parser("reproduce", help="reproduce an experiment of the paper (figures, tables)")
-    rep.add_argument("experiment", choices=EXPERIMENTS, help="which hypothesis")
-    rep.add_argument("--out", type=Path, help="output folder (default: results/EXPERIMENT)")
+    rep.add_argument("experiment", choices=EXPERIMENTS + ("all",),
+                     help="which hypothesis; all: every one and report.md / report.html")
+    rep.add_argument("--out", type=Path, help="output folder (default: results/EXPERIMENT; all: results)")
     rep.add_argument("--quick", action="store_true", help="a shortened run (minutes, for CI)")
     return p
 
@@ -80,6 +81,11 @@ def _run(args: argparse.Namespace) -> int:
 def _reproduce(args: argparse.Namespace) -> int:
     import importlib
 
+    if args.experiment == "all":
+        from drake_avic.experiments import report
+
+        summary = report.run_all(args.out or Path("results"), quick=args.quick)
+        return 1 if any(e["status"] != "ok" for e in summary["experiments"]) else 0
     experiment = importlib.import_module(f"drake_avic.experiments.{args.experiment}")
     out = args.out or Path("results") / args.experiment
     numbers = experiment.run(out, quick=args.quick)

@@ -1,7 +1,10 @@
 """Shared helpers: short scenarios simulated for real."""
 from __future__ import annotations
 
+import json
+
 import numpy as np
+import pytest
 from pydrake.systems.analysis import Simulator
 
 from drake_avic.runner import _logs
@@ -24,3 +27,27 @@ def simulate(text: str, duration_s: float | None = None, overrides=()) -> dict[s
 def window(log: dict, start: float, end: float) -> np.ndarray:
     return (log["t"] >= start) & (log["t"] <= end)
 
+
+
+@pytest.fixture(scope="session")
+def quick_reproduction(tmp_path_factory):
+    """`drake-avic reproduce all --quick`, once per test session, through the real command.
+
+    The quick tests of every experiment (h1, h2, h3, ...) and of the report read their
+    outputs from this folder (DIR/<name>/, DIR/report.md, report.html, report.json)
+    instead of each running its experiment again.
+    """
+    from drake_avic.cli import main
+
+    out = tmp_path_factory.mktemp("reproduce_all_quick")
+    main(["reproduce", "all", "--quick", "--out", str(out)])
+    return out
+
+
+def experiment_status(out, name: str) -> dict:
+    """The report.json entry of one experiment of `quick_reproduction` (fails the test if it failed)."""
+    summary = json.loads((out / "report.json").read_text())
+    entry = next((e for e in summary["experiments"] if e["name"] == name), None)
+    assert entry is not None, f"{name} is not in the report"
+    assert entry["status"] == "ok", entry.get("traceback", entry)
+    return entry

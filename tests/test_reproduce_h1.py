@@ -1,10 +1,11 @@
-"""`drake-avic reproduce h1`: every table filled from its own run (quick in CI, full in `make reproduce`)."""
+"""`drake-avic reproduce h1`: every table filled from its own run (quick in CI, through the shared
+`reproduce all --quick` of conftest.quick_reproduction; full in `make reproduce`)."""
 import json
 import math
 
 import pytest
 
-from drake_avic.cli import main
+from conftest import experiment_status
 from drake_avic.experiments import h1
 
 
@@ -22,9 +23,10 @@ def _check_report(out, numbers):
     assert json.loads((out / "h1.json").read_text()) == json.loads(json.dumps(numbers))
 
 
-def test_reproduce_h1_quick_fills_every_table_from_its_run(tmp_path):
-    out = tmp_path / "h1"
-    assert main(["reproduce", "h1", "--quick", "--out", str(out)]) == 0
+def test_reproduce_h1_quick_fills_every_table_from_its_run(quick_reproduction):
+    # `reproduce all --quick` ran h1 quick into quick_reproduction/h1 (shared with the report test)
+    experiment_status(quick_reproduction, "h1")
+    out = quick_reproduction / "h1"
     numbers = json.loads((out / "h1.json").read_text())
     _check_report(out, numbers)
     pred = numbers["prediction"]

@@ -1,9 +1,10 @@
-"""`drake-avic reproduce h2`: the mode-detection experiment, from its own runs."""
+"""`drake-avic reproduce h2`: the mode-detection experiment, from its own runs (quick through the
+shared `reproduce all --quick` of conftest.quick_reproduction)."""
 import json
 
 import pytest
 
-from drake_avic.cli import main
+from conftest import experiment_status
 from drake_avic.experiments import h2
 
 
@@ -18,9 +19,10 @@ def _check(out, numbers):
     assert json.loads((out / "h2.json").read_text()) == json.loads(json.dumps(numbers))
 
 
-def test_reproduce_h2_quick_detects_every_transition_and_recognises_revisits(tmp_path):
-    out = tmp_path / "h2"
-    assert main(["reproduce", "h2", "--quick", "--out", str(out)]) == 0
+def test_reproduce_h2_quick_detects_every_transition_and_recognises_revisits(quick_reproduction):
+    # `reproduce all --quick` ran h2 quick into quick_reproduction/h2 (shared with the report test)
+    experiment_status(quick_reproduction, "h2")
+    out = quick_reproduction / "h2"
     numbers = json.loads((out / "h2.json").read_text())
     _check(out, numbers)
     missed = [f"{name}: {detail}" for name, ok, detail in h2.targets(numbers) if not ok]

@@ -628,8 +628,9 @@ def claims(numbers: dict) -> list[tuple[str, bool, str]]:
     return [
         ("trained on 0.6: joint 1 predicted worse at the unseen 0.9 than at 0.6",
          single09["rms"] > single06["rms"], f"RMS {1e3 * single09['rms']:.1f} vs {1e3 * single06['rms']:.1f} mrad"),
-        ("trained on 0.6: at 0.9 the true joint 1 lags the prediction (final error > 0)",
-         single09["final_error"] > 0, f"final error {1e3 * single09['final_error']:+.1f} mrad"),
+        ("trained on 0.6: at 0.9 the true joint 1 lags the prediction more than at 0.6",
+         single09["final_error"] > max(single06["final_error"], 0.0),
+         f"final error {1e3 * single09['final_error']:+.1f} vs {1e3 * single06['final_error']:+.1f} mrad"),
         ("trained on 0.1–0.7: a wider band than trained on 0.6",
          range09["mean_band_2sd"] > single09["mean_band_2sd"],
          f"mean ±2σ {1e3 * range09['mean_band_2sd']:.1f} vs {1e3 * single09['mean_band_2sd']:.1f} mrad"),
