@@ -13,7 +13,7 @@ from typing import Sequence
 from drake_avic.resources import builtin_diagrams, resolve_scenario_path
 from drake_avic.scenario import CONTROLLER_KINDS, ScenarioError, load_scenario
 
-EXPERIMENTS = ("h1", "h2", "h3")
+EXPERIMENTS = ("h1", "h2", "h3", "h4")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -74,6 +74,11 @@ def _run(args: argparse.Namespace) -> int:
         status = "ok" if t["completed"] else f"FAILED: {t.get('failure', '')}"
         print(f"trial {t['trial']}: {status}; tracking rms {1e3 * t['tracking_error_rms_m']:.2f} mm, "
               f"peak force {t['peak_force_N']:.1f} N, real-time factor {t['real_time_factor']:.2f}")
+        impacts = [f"{c['name']} {c['impact_force_N']:.1f} N" for c in t["contacts"]
+                   if c["kind"] == "collision" and not c["recontact"]]
+        if impacts:
+            print(f"  task {t['duration_s']:.2f} s ({t['time_in_transition_s']:.2f} s in transition); "
+                  f"impacts: {', '.join(impacts)}")
     print(f"results in {out}/ (summary.json, trial_K/log.npz, figures)")
     return 0 if all(t["completed"] for t in summary["trials"]) else 1
 

@@ -1,9 +1,10 @@
-"""`drake-avic reproduce h4`: contact handling over trials, every table from its own runs."""
+"""`drake-avic reproduce h4`: contact handling over trials, every table from its own runs (quick in
+CI, through the shared `reproduce all --quick` of conftest.quick_reproduction; full in `make reproduce`)."""
 import json
 
 import pytest
 
-from drake_avic.cli import main
+from conftest import experiment_status
 from drake_avic.experiments import h4
 
 
@@ -22,9 +23,9 @@ def _check(out, numbers):
     assert json.loads((out / "h4.json").read_text()) == json.loads(json.dumps(numbers))
 
 
-def test_reproduce_h4_quick_learns_the_contacts_and_shortens_the_task(tmp_path):
-    out = tmp_path / "h4"
-    assert main(["reproduce", "h4", "--quick", "--out", str(out)]) == 0
+def test_reproduce_h4_quick_learns_the_contacts_and_shortens_the_task(quick_reproduction):
+    experiment_status(quick_reproduction, "h4")
+    out = quick_reproduction / "h4"
     numbers = json.loads((out / "h4.json").read_text())
     _check(out, numbers)
     met = {name: ok for name, ok, _ in h4.targets(numbers)}
