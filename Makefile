@@ -20,9 +20,7 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 reproduce: $(STAMP)
-	$(BIN)/drake-avic reproduce h1 --out results/h1
-	$(BIN)/drake-avic reproduce h2 --out results/h2
-	$(BIN)/drake-avic reproduce h4 --out results/h4
+	$(BIN)/drake-avic reproduce all --out results
 
 benchmark: $(STAMP)
 	$(BIN)/python benchmarks/bench_station.py
