@@ -414,3 +414,21 @@ def test_scenario_error_is_value_error_and_pickles():
 def test_combined_friction():
     assert combined_friction(0.6, 0.15) == pytest.approx(0.24)
     assert combined_friction(0.3, 0.3) == pytest.approx(0.3)
+
+
+def test_expected_contact_segment_must_index_the_plan():
+    raw = base()
+    raw["expected_contacts"] = [
+        {"name": "t", "kind": "collision", "position": [0, 0, 0], "std": [0.1, 0.1, 0.1], "segment": 7}
+    ]
+    err = expect_error(dump(raw), "expected_contacts[0].segment")
+    assert "7" in err.message
+
+
+@pytest.mark.parametrize("key, value", [("blend_time_s", 0.0), ("collision_velocity_loss", 1.0),
+                                        ("desired_impact_force_N", -8.0),
+                                        ("min_approach_speed_m_s", 0.5)])
+def test_impossible_contact_handling_parameters_are_named(key, value):
+    raw = base()
+    raw["contact_handling"] = {"enabled": True, key: value}
+    expect_error(dump(raw), f"contact_handling.{key}")
