@@ -49,7 +49,7 @@ class ApproachSettings:
 
     desired_force_N: float = 8.0
     beta: float = 0.001
-    v_min: float = 0.003
+    v_min: float = 0.005            # slower impacts stay below the collision detector's threshold
     initial_velocity: float = 0.05
 
 

@@ -11,9 +11,10 @@ the runner after the trial.
 """
 from __future__ import annotations
 
-from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
+from pydrake.systems.framework import EventStatus, LeafSystem
 
 from drake_avic.learning.collision_detection import CollisionDetector as _Detector, CollisionParams
+from drake_avic.systems.state_outputs import declare_state_outputs
 
 
 class CollisionDetector(LeafSystem):
@@ -23,16 +24,8 @@ class CollisionDetector(LeafSystem):
         self._pose_port = self.DeclareVectorInputPort("tool_pose", 6)
         self._velocity_port = self.DeclareVectorInputPort("tool_velocity", 6)
         self._force_port = self.DeclareVectorInputPort("measured_force", 3)
-        self._state = self.DeclareDiscreteState(2)
-        for i, name in enumerate(("collision_count", "collision_state")):
-            self.DeclareVectorOutputPort(name, 1, self._make_output(i),
-                                         prerequisites_of_calc={self.discrete_state_ticket(self._state)})
+        self._state, _ = declare_state_outputs(self, {"collision_count": 1, "collision_state": 1})
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self.CalcDetection)
-
-    def _make_output(self, i: int):
-        def calc(context, output: BasicVector) -> None:
-            output.SetAtIndex(0, context.get_discrete_state(self._state).value()[i])
-        return calc
 
     def reset(self) -> None:
         """A new trial: forget the history and the events."""

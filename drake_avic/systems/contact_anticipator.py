@@ -18,9 +18,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
+from pydrake.systems.framework import EventStatus, LeafSystem
 
 from drake_avic.learning.contact_beliefs import CONTACT_KINDS, ContactBeliefs
+from drake_avic.systems.state_outputs import declare_state_outputs
 
 _MIN_SPEED = 1e-3     # m/s: slower than this, the last direction of motion is kept
 _OUTPUTS = {"next_contact_position": 3, "next_contact_kind": 1, "distance_to_region": 1, "in_region": 1}
@@ -38,20 +39,8 @@ class ContactAnticipator(LeafSystem):
         self._pose_port = self.DeclareVectorInputPort("tool_pose", 6)
         self._velocity_port = self.DeclareVectorInputPort("tool_velocity", 6)
         self._count_port = self.DeclareVectorInputPort("collision_count", 1)
-        self._slices, start = {}, 0
-        for name, size in _OUTPUTS.items():
-            self._slices[name] = slice(start, start + size)
-            start += size
-        self._state = self.DeclareDiscreteState(_NOTHING_AHEAD)
-        for name, size in _OUTPUTS.items():
-            self.DeclareVectorOutputPort(name, size, self._make_output(self._slices[name]),
-                                         prerequisites_of_calc={self.discrete_state_ticket(self._state)})
+        self._state, _ = declare_state_outputs(self, _OUTPUTS, _NOTHING_AHEAD)
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self.CalcAnticipation)
-
-    def _make_output(self, sl: slice):
-        def calc(context, output: BasicVector) -> None:
-            output.SetFromVector(context.get_discrete_state(self._state).value()[sl])
-        return calc
 
     def reset(self) -> None:
         """A new trial: forget the direction of motion and what was felt (the beliefs are kept)."""

@@ -14,10 +14,11 @@ the system's attributes (`library`, `detector.decisions`), kept across trials.
 from __future__ import annotations
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
+from pydrake.systems.framework import EventStatus, LeafSystem
 
 from drake_avic.learning.mode_detection import DetectorParams, TransitionDetector
 from drake_avic.learning.modes import ModeLibrary
+from drake_avic.systems.state_outputs import declare_state_outputs
 
 _OUTPUTS = ("mode", "confidence", "runner_up_confidence", "in_detection")
 
@@ -33,16 +34,8 @@ class ModeDetector(LeafSystem):
         self._velocity_port = self.DeclareVectorInputPort("tool_velocity", 6)
         self._position_port = self.DeclareVectorInputPort("tool_pose", 6)
         self._error_port = self.DeclareVectorInputPort("prediction_error", 1)
-        self._state = self.DeclareDiscreteState(len(_OUTPUTS))
-        for i, name in enumerate(_OUTPUTS):
-            self.DeclareVectorOutputPort(name, 1, self._make_output(i),
-                                         prerequisites_of_calc={self.discrete_state_ticket(self._state)})
+        self._state, _ = declare_state_outputs(self, {name: 1 for name in _OUTPUTS})
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self.CalcDetection)
-
-    def _make_output(self, i: int):
-        def calc(context, output: BasicVector) -> None:
-            output.SetAtIndex(0, context.get_discrete_state(self._state).value()[i])
-        return calc
 
     def reset(self) -> None:
         """A new trial: the library (what was learned) is kept."""

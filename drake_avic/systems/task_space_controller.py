@@ -16,10 +16,11 @@ from __future__ import annotations
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable
-from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
+from pydrake.systems.framework import EventStatus, LeafSystem
 
 from drake_avic.kinematics import matrix_to_rpy, rotation_error, rpy_to_matrix
 from drake_avic.laws.hybrid import HybridForceImpedanceLaw, TaskSpaceState
+from drake_avic.systems.state_outputs import declare_state_outputs
 
 # The outputs every law has, in the discrete state: name -> size. The law's own
 # OUTPUTS follow them; each is also an output port.
@@ -58,24 +59,9 @@ class TaskSpaceController(LeafSystem):
         self._law_inputs = {name: (self.DeclareVectorInputPort(name, size), np.full(size, default))
                             for name, (size, default) in law.INPUTS.items()}
 
-        layout = {**_STATE_LAYOUT, **law.OUTPUTS}
-        self._slices: dict[str, slice] = {}
-        start = 0
-        for name, size in layout.items():
-            self._slices[name] = slice(start, start + size)
-            start += size
-        self._state_index = self.DeclareDiscreteState(start)
-        for name, size in layout.items():
-            self.DeclareVectorOutputPort(
-                name, size, self._make_output(self._slices[name]),
-                prerequisites_of_calc={self.discrete_state_ticket(self._state_index)})
+        self._state_index, self._slices = declare_state_outputs(self, {**_STATE_LAYOUT, **law.OUTPUTS})
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self.CalcControl)
         self.DeclareInitializationDiscreteUpdateEvent(self.CalcControl)
-
-    def _make_output(self, sl: slice):
-        def calc(context, output: BasicVector) -> None:
-            output.SetFromVector(context.get_discrete_state(self._state_index).value()[sl])
-        return calc
 
     def _desired_rotation(self, rpy: np.ndarray) -> np.ndarray:
         key = tuple(rpy)                  # the plan holds one orientation: convert it once

@@ -12,7 +12,9 @@ from __future__ import annotations
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import Frame, RigidBody
-from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
+from pydrake.systems.framework import EventStatus, LeafSystem
+
+from drake_avic.systems.state_outputs import declare_state_outputs
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -50,20 +52,12 @@ class WrenchSensor(LeafSystem):
             "body_spatial_velocities", plant.get_body_spatial_velocities_output_port().Allocate())
         self._accelerations_port = self.DeclareAbstractInputPort(
             "body_spatial_accelerations", plant.get_body_spatial_accelerations_output_port().Allocate())
-        self._state_index = self.DeclareDiscreteState(6)
-        ticket = {self.discrete_state_ticket(self._state_index)}
-        self.DeclareVectorOutputPort("force", 3, self._make_output(slice(0, 3)), prerequisites_of_calc=ticket)
-        self.DeclareVectorOutputPort("torque", 3, self._make_output(slice(3, 6)), prerequisites_of_calc=ticket)
+        self._state_index, _ = declare_state_outputs(self, {"force": 3, "torque": 3})
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self.CalcSample)
 
     def reset(self, seed: int | None = None) -> None:
         """Restart the noise stream (seeded: the same trial gives the same noise)."""
         self._rng = np.random.default_rng(self._seed if seed is None else seed)
-
-    def _make_output(self, sl: slice):
-        def calc(context, output: BasicVector) -> None:
-            output.SetFromVector(context.get_discrete_state(self._state_index).value()[sl])
-        return calc
 
     def contact_wrench(self, context) -> np.ndarray:
         """[force, torque about the sensor origin] the environment exerts on the tool, world frame."""
