@@ -49,6 +49,10 @@ def _check_report(out, numbers):
     for name, r in numbers["one_step"].items():
         assert math.isfinite(r["rms_N"]) and r["rms_N"] > 0, name
         assert f"| {name} | {_cell(r['rms_N'])} | {_cell(r['rms_after_wall_N'])} |" in report, name
+    assert set(numbers["one_step_10ms"]) == PREDICTORS - {"AVIC feed-forward W_pred (logged)"}
+    for name, r in numbers["one_step_10ms"].items():
+        assert math.isfinite(r["rms_N"]) and r["rms_N"] > 0, name
+        assert f"| {name} | {_cell(r['rms_N'])} | {_cell(r['rms_after_wall_N'])} |" in report, name
     for name, r in numbers["timing"].items():
         assert r["fit_time_s"] > 0 and r["n_modes"] >= 1, name
         assert f"| {name} | {r['n_demos']} | {r['n_transitions']} | {r['n_modes']} | {_cell(r['fit_time_s'])} |" \
@@ -70,11 +74,14 @@ def _check_facts(numbers):
     # Our replay of AVIC's forward model is the controller's own (its logged feed-forward).
     assert a["replay_vs_logged_median_N"] < 0.05
     assert a["tick_median_us"] < 1000.0                       # within the 1 ms control tick
-    one = numbers["one_step"]
-    hold = one["zero-order hold (F_{t+1} = F_t)"]["rms_N"]
-    # At the 1 ms tick the force barely changes: both models stay close to a zero-order hold.
-    for name in ("baseline (hybrid GP)", "AVIC forward model (online)"):
-        assert 0.5 * hold < one[name]["rms_N"] < 1.5 * hold, (name, one[name], hold)
+    # Fed the measured state, both models stay close to a zero-order hold, at 1 ms and at
+    # 10 ms; the hold's error is mostly the few largest changes (impacts, the stop).
+    for one in (numbers["one_step"], numbers["one_step_10ms"]):
+        hold = one[h3.ONE_STEP_HOLD]["rms_N"]
+        for name in (h3.ONE_STEP_BASELINE, h3.ONE_STEP_OURS):
+            assert 0.5 * hold < one[name]["rms_N"] < 1.5 * hold, (name, one[name], hold)
+    assert numbers["one_step_10ms"][h3.ONE_STEP_HOLD]["rms_N"] > numbers["one_step"][h3.ONE_STEP_HOLD]["rms_N"]
+    assert 0.5 < numbers["one_step_hold_error_share_in_largest_changes"] <= 1.0
     # The offline models cost far more than AVIC's learning over the whole test run.
     assert max(r["fit_time_s"] for r in numbers["timing"].values()) > a["learning_total_s"]
 
@@ -87,6 +94,21 @@ def test_reproduce_h3_quick_fills_every_table_from_its_run(quick_reproduction):
     _check_report(out, numbers)
     _check_facts(numbers)
     assert [t["name"] for t in entry["targets"]] == [name for name, _, _ in h3.targets(numbers)]
+
+
+def test_avic_rolled_one_tick_is_its_one_step_prediction(quick_reproduction):
+    out = quick_reproduction / "h3"
+    train, test = h3.avic_dirs(out, h3.QUICK)
+    log = read_log(test / "trial_1" / "log.npz")
+    state = json.loads((train[-1] / "learned_state.json").read_text())
+    scenario = h3.load_scenario(h3.builtin_diagrams()[h3.DIAGRAM])
+    one = h3.avic_forward_predictions(log, state, scenario, horizon=1)
+    assert np.allclose(one["F_hat_rolled"], one["F_hat"][:-1])
+    ten = h3.avic_forward_predictions(log, state, scenario, horizon=10)
+    assert ten["F_hat_rolled"].shape == (len(log["t"][10::10]), 3)
+    assert np.allclose(ten["F_hat"], one["F_hat"])
+    # rolled on, the prediction moves away from the one-tick one where the force changes
+    assert np.abs(ten["F_hat_rolled"] - one["F_hat"][:-1:10][:len(ten["F_hat_rolled"])]).max() > 0.1
 
 
 def test_demonstrations_differ_and_the_test_runs_are_nominal(quick_reproduction):

@@ -74,6 +74,10 @@ TS_LONG_TERM_STEP = 10          # long-term task-space model: 10 ms steps
 GP_AMPLITUDE_BOUNDS = (1e-2, 4.0)       # normalised signal variance: no wild prior far from the data
 GP_LENGTH_SCALE_BOUNDS = (0.3, 1e3)     # standardised inputs: no overfitting of near-constant outputs
 CONTACT_N = 3.0                 # a contact is felt beyond this force
+LARGEST_CHANGES = 0.02          # the share of ticks with the largest |ΔF_y| (impacts, the stop)
+ONE_STEP_BASELINE = "baseline (hybrid GP)"
+ONE_STEP_OURS = "AVIC forward model (online)"
+ONE_STEP_HOLD = "zero-order hold (F_{t+1} = F_t)"
 SEED_BASE = {"medium": 10_000, "high": 20_000, "avic": 30_000}
 TEST_SEED = 999
 
@@ -301,7 +305,7 @@ def _fit_specs(out_dir: Path, settings: Settings) -> list[dict]:
             {"name": f"task_1ms_{kind}", "space": "task", "train": dirs["range"], "stride": TS_STRIDE,
              "one_step": {"avic_mu0.9": avic_test, "medium_mu0.9": test_dir(out_dir, "medium", TEST_FRICTION)}},
             {"name": f"task_range_{kind}", "space": "task", "train": dirs["range"], "step": TS_LONG_TERM_STEP,
-             "long_term": medium_tests},
+             "long_term": medium_tests, "one_step": {"avic_mu0.9": avic_test}},
             {"name": f"joint_range_{kind}", "space": "joint", "train": dirs["range"], "long_term": medium_tests},
             {"name": f"joint_single_{kind}", "space": "joint", "train": dirs["single"], "long_term": medium_tests},
             {"name": f"joint_high_{kind}", "space": "joint", "train": dirs["high"], "long_term": high_tests},
@@ -324,12 +328,16 @@ def _fit_all(specs: list[dict], workers: int) -> dict[str, dict]:
 
 
 # -------------------------------------------------------------------- AVIC
-def avic_forward_predictions(log: dict[str, np.ndarray], learned_state: dict | None, scenario) -> dict:
+def avic_forward_predictions(log: dict[str, np.ndarray], learned_state: dict | None, scenario,
+                             horizon: int = TS_LONG_TERM_STEP) -> dict:
     """AVIC's forward model replayed on a run: update on (S_{t−1}, D_t), then predict D̂_{t+1}.
 
     Starts from the mode-0 model of `learned_state` (what the run started with), or a new
     model with the scenario's IGMM parameters. Returns D̂ (N, 2) (row t predicts t+1; NaN
-    before the first update), F̂ (N, 3) = ‖F̂_{t+1}‖ F_t / ‖F_t‖ and the per-tick cost (ns).
+    before the first update), F̂ (N, 3) = ‖F̂_{t+1}‖ F_t / ‖F_t‖, the per-tick cost (ns)
+    and F̂_rolled: at every `horizon`-th tick k the model as learned so far is rolled on
+    `horizon` ticks from S_k (velocities held, as the baseline's step holds v_t); row j
+    predicts F at tick (j + 1)·horizon.
     """
     from drake_avic.learning.forward_model import IncrementalForwardModel, state_features
 
@@ -343,6 +351,7 @@ def avic_forward_predictions(log: dict[str, np.ndarray], learned_state: dict | N
         model = IncrementalForwardModel(novelty_p=g.novelty_p, initial_std=g.initial_std, v_min=g.v_min,
                                         sp_min=g.sp_min, max_components=g.max_components)
     D_hat = np.full((len(S), 2), np.nan)
+    rolled = np.full(len(S), np.nan)              # row k (every `horizon`-th): ‖F̂_{k+horizon}‖
     tick_ns = np.zeros(len(S), dtype=np.int64)
     for k in range(len(S)):
         t0 = time.perf_counter_ns()
@@ -350,12 +359,19 @@ def avic_forward_predictions(log: dict[str, np.ndarray], learned_state: dict | N
             model.update(S[k - 1], S[k, 2:])
         p = model.predict(S[k])
         tick_ns[k] = time.perf_counter_ns() - t0
-        if p is not None:
-            D_hat[k] = p
+        if p is None:
+            continue
+        D_hat[k] = p
+        if k % horizon == 0:                      # roll f_fm on, the velocities held at S_k
+            s = S[k].copy()
+            for _ in range(horizon):
+                s[2:] = model.predict(s)
+            rolled[k] = s[2]
     F = log["measured_force"]
     norm = np.linalg.norm(F, axis=1)
     direction = np.divide(F, norm[:, None], out=np.zeros_like(F), where=norm[:, None] > 1e-6)
     F_hat = np.nan_to_num(D_hat[:, :1]) * direction
+    F_hat_rolled = (np.nan_to_num(rolled)[:, None] * direction)[::horizon][:-1]   # the last one is past the log
     # The logged feed-forward W_pred (made at tick t+1 from S_t, so row t+1 pairs with D̂ row t):
     # ‖F̂‖² = ‖W_pred‖² + ‖force-axis part of F‖² where W_pred is defined.
     W = log["predicted_wrench"][:, :3]
@@ -364,8 +380,8 @@ def avic_forward_predictions(log: dict[str, np.ndarray], learned_state: dict | N
     logged_mag = np.sqrt(w_norm**2 + np.sum(fa[:-1] ** 2, axis=1))
     check = (w_norm > 0.5) & np.isfinite(D_hat[:-1, 0])
     agreement = float(np.median(np.abs(logged_mag[check] - D_hat[:-1, 0][check]))) if check.any() else float("nan")
-    return {"D_hat": D_hat, "F_hat": F_hat, "tick_ns": tick_ns, "replay_vs_logged_median_N": agreement,
-            "components": model.n_components}
+    return {"D_hat": D_hat, "F_hat": F_hat, "F_hat_rolled": F_hat_rolled, "tick_ns": tick_ns,
+            "replay_vs_logged_median_N": agreement, "components": model.n_components}
 
 
 # -------------------------------------------------------------- the numbers
@@ -405,15 +421,30 @@ def _numbers(out_dir: Path, settings: Settings, fits: dict, avic: dict, quick: b
     fy_next = avic_log["measured_force"][1:, 1]
     after = t[1:] >= contacts["avic_mu0.9"]["wall_s"]
     predictors = {
-        "baseline (hybrid GP)": fits["task_1ms_hybrid"]["one_step"]["avic_mu0.9"]["pred"][:, 1],
+        ONE_STEP_BASELINE: fits["task_1ms_hybrid"]["one_step"]["avic_mu0.9"]["pred"][:, 1],
         "baseline (one GP)": fits["task_1ms_one_gp"]["one_step"]["avic_mu0.9"]["pred"][:, 1],
-        "AVIC forward model (online)": avic["F_hat"][:-1, 1],
+        ONE_STEP_OURS: avic["F_hat"][:-1, 1],
         "AVIC feed-forward W_pred (logged)": -avic_log["predicted_wrench"][1:, 1],
-        "zero-order hold (F_{t+1} = F_t)": avic_log["measured_force"][:-1, 1],
+        ONE_STEP_HOLD: avic_log["measured_force"][:-1, 1],
     }
     # the logged feed-forward's row t+1 is the controller's prediction of F_{t+1}; the others' row t
     one_step = {name: {"rms_N": _rms(pred - fy_next), "rms_after_wall_N": _rms((pred - fy_next)[after])}
                 for name, pred in predictors.items()}
+    change = np.abs(np.diff(avic_log["measured_force"][:, 1]))
+    largest = change >= np.quantile(change, 1.0 - LARGEST_CHANGES)
+    hold_error2 = np.square(change)
+    # The same at the long-term model's step: the baseline given the measured state every 10 ms.
+    h = TS_LONG_TERM_STEP
+    fy_h = avic_log["measured_force"][h::h, 1]
+    after_h = t[h::h] >= contacts["avic_mu0.9"]["wall_s"]
+    predictors_h = {
+        ONE_STEP_BASELINE: fits["task_range_hybrid"]["one_step"]["avic_mu0.9"]["pred"][:, 1],
+        "baseline (one GP)": fits["task_range_one_gp"]["one_step"]["avic_mu0.9"]["pred"][:, 1],
+        ONE_STEP_OURS: avic["F_hat_rolled"][:, 1],
+        ONE_STEP_HOLD: avic_log["measured_force"][::h, 1][:len(fy_h)],
+    }
+    one_step_long = {name: {"rms_N": _rms(pred - fy_h), "rms_after_wall_N": _rms((pred - fy_h)[after_h])}
+                     for name, pred in predictors_h.items()}
     medium_one = fits["task_1ms_hybrid"]["one_step"]["medium_mu0.9"]
     one_step_medium = {"rms_N": _rms(medium_one["pred"][:, 1] - medium_one["true"][:, 1]),
                        "zero_order_hold_rms_N": _rms(np.diff(_log(test_dir(out_dir, "medium", 0.9))
@@ -441,6 +472,8 @@ def _numbers(out_dir: Path, settings: Settings, fits: dict, avic: dict, quick: b
         "joint_long_term": joint,
         "task_long_term": task_lt,
         "one_step": one_step,
+        "one_step_hold_error_share_in_largest_changes": float(hold_error2[largest].sum() / hold_error2.sum()),
+        "one_step_10ms": one_step_long,
         "one_step_medium_run": one_step_medium,
         "avic": {"tick_median_us": float(np.median(ticks_us)), "tick_p99_us": float(np.percentile(ticks_us, 99)),
                  "learning_total_s": float(avic["tick_ns"].sum() / 1e9), "ticks": int(len(ticks_us) + 1),
@@ -570,7 +603,8 @@ def _save_predictions(path: Path, fits: dict, avic: dict) -> None:
                 for key, value in p.items():
                     if isinstance(value, np.ndarray):
                         arrays[f"{name}/{group}/{label}/{key}"] = value
-    arrays["avic/D_hat"], arrays["avic/F_hat"], arrays["avic/tick_ns"] = avic["D_hat"], avic["F_hat"], avic["tick_ns"]
+    for key in ("D_hat", "F_hat", "F_hat_rolled", "tick_ns"):
+        arrays[f"avic/{key}"] = avic[key]
     results.write_log(path, arrays)
 
 
@@ -607,16 +641,17 @@ def run(out_dir: Path, quick: bool = False, workers: int = 2) -> dict:
 
 
 # ------------------------------------------------------------ targets, report
-ONE_STEP_BASELINE = "baseline (hybrid GP)"
-ONE_STEP_OURS = "AVIC forward model (online)"
 
 
 def targets(numbers: dict) -> list[tuple[str, bool, str]]:
     """The issue's H3 target: (target, met, the numbers behind it)."""
     ours = numbers["one_step"][ONE_STEP_OURS]["rms_N"]
     base = numbers["one_step"][ONE_STEP_BASELINE]["rms_N"]
+    hold = numbers["one_step"][ONE_STEP_HOLD]["rms_N"]
+    ours_10, base_10 = (numbers["one_step_10ms"][k]["rms_N"] for k in (ONE_STEP_OURS, ONE_STEP_BASELINE))
     return [("one-step task-space force prediction at wall friction 0.9: AVIC RMS ≤ ½ the baseline's",
-             ours <= 0.5 * base, f"{ours:.3f} vs {base:.3f} N (ratio {ours / base:.2f})")]
+             ours <= 0.5 * base, f"{ours:.3f} vs {base:.3f} N (ratio {ours / base:.2f}; zero-order hold "
+             f"{hold:.3f} N; at a 10 ms step {ours_10:.3f} vs {base_10:.3f} N)")]
 
 
 def claims(numbers: dict) -> list[tuple[str, bool, str]]:
@@ -656,6 +691,7 @@ def markdown(numbers: dict) -> str:
                 r["rms_after_wall"], r["mean_band_2sd"], f"{100 * r['inside_band_after_wall']:.0f} %"]
                for r in numbers["task_long_term"].values()]
     os_rows = [[name, r["rms_N"], r["rms_after_wall_N"]] for name, r in numbers["one_step"].items()]
+    os_rows_10 = [[name, r["rms_N"], r["rms_after_wall_N"]] for name, r in numbers["one_step_10ms"].items()]
     timing_rows = []
     for name, r in numbers["timing"].items():
         timing_rows.append([name, r["n_demos"], r["n_transitions"], r["n_modes"], r["fit_time_s"],
@@ -681,6 +717,11 @@ def markdown(numbers: dict) -> str:
         "![](shahbaz-ts-lt.png)", "",
         "One-step prediction of F_y on the AVIC run at wall friction 0.9, every 1 ms tick (N):", "",
         markdown_table(["predictor", "RMS", "RMS after wall contact"], os_rows), "",
+        f"{100 * numbers['one_step_hold_error_share_in_largest_changes']:.0f} % of the zero-order hold's squared "
+        f"error is in the {100 * LARGEST_CHANGES:.0f} % of ticks with the largest change of F_y (the impacts, "
+        "the stop). The same at the long-term model's 10 ms step (the baseline given the measured state every "
+        "10 ms; AVIC's model rolled on 10 ticks from the measured state, velocities held) (N):", "",
+        markdown_table(["predictor", "RMS", "RMS after wall contact"], os_rows_10), "",
         f"On the medium-stiffness test run at 0.9 the baseline's one-step RMS is "
         f"{numbers['one_step_medium_run']['rms_N']:.3f} N (zero-order hold "
         f"{numbers['one_step_medium_run']['zero_order_hold_rms_N']:.3f} N). The AVIC forward model replayed on the "
