@@ -10,6 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from drake_avic import results  # noqa: E402
 from drake_avic.metrics import motion_axis_tracking_error  # noqa: E402
 
 AXES = "xyz"
@@ -43,16 +44,18 @@ def plot_trial(log: Mapping[str, np.ndarray], path: Path, title: str = "") -> Pa
     return _save(fig, path)
 
 
-def _save(fig, path: Path) -> Path:
-    """Write the figure atomically (a temporary file, then a rename)."""
-    fig.tight_layout()
+def save_figure(fig, path: Path, dpi: int = 110) -> Path:
+    """Write the figure atomically (results' temporary file, then a rename) and close it."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    tmp.replace(path)
-    return path
+    try:
+        return results._atomic(path, lambda f: fig.savefig(f, format=path.suffix.lstrip(".") or "png", dpi=dpi))
+    finally:
+        plt.close(fig)
+
+
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    return save_figure(fig, path)
 
 
 def plot_contact_learning(summary: Mapping, path: Path) -> Path:

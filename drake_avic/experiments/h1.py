@@ -26,6 +26,7 @@ import numpy as np  # noqa: E402
 from drake_avic import metrics, results  # noqa: E402
 from drake_avic.experiments.common import Job, lag_s, markdown_table, run_jobs  # noqa: E402
 from drake_avic.learning.forward_model import state_features  # noqa: E402
+from drake_avic.plots import save_figure  # noqa: E402
 from drake_avic.laws import fit_fixed_model  # noqa: E402
 
 TRAIN_DAMPING_END = 80.0
@@ -148,8 +149,7 @@ def _plot_predictions(p: dict[str, np.ndarray], path: Path) -> None:
         a.grid(alpha=0.3)
     ax[0].set_title("porridge test run, b: 0→150 N·s/m (dotted: b = 80, the end of the training range)")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def _plot_tracking(env_dir: Path, path: Path, env: str) -> None:
@@ -169,8 +169,7 @@ def _plot_tracking(env_dir: Path, path: Path, env: str) -> None:
         a.grid(alpha=0.3)
     fig.suptitle(f"H1 controller comparison: {env}")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def targets(numbers: dict) -> list[tuple[str, bool, str]]:

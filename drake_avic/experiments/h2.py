@@ -22,6 +22,7 @@ import numpy as np  # noqa: E402
 
 from drake_avic import metrics, results  # noqa: E402
 from drake_avic.experiments.common import Job, markdown_table, run_jobs  # noqa: E402
+from drake_avic.plots import save_figure  # noqa: E402
 from drake_avic.resources import builtin_diagrams  # noqa: E402
 from drake_avic.scenario import load_scenario  # noqa: E402
 
@@ -183,8 +184,7 @@ def _plot_modes(log, modes, rows, path, label):
     for a in ax:
         a.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def _plot_stiffness(out_dir: Path, path: Path) -> None:
@@ -201,8 +201,7 @@ def _plot_stiffness(out_dir: Path, path: Path) -> None:
     for a in ax:
         a.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def targets(numbers: dict) -> list[tuple[str, bool, str]]:

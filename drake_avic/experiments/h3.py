@@ -55,6 +55,7 @@ import numpy as np  # noqa: E402
 
 from drake_avic import results  # noqa: E402
 from drake_avic.experiments.common import Job, markdown_table, run_job  # noqa: E402
+from drake_avic.plots import save_figure  # noqa: E402
 from drake_avic.resources import builtin_diagrams  # noqa: E402
 from drake_avic.scenario import load_scenario  # noqa: E402
 
@@ -510,8 +511,7 @@ def _plot_joint(fits: dict, panels: list[tuple[str, str]], reference: dict, cont
     axes[0, 0].legend(fontsize=7, loc="upper left")
     axes[-1, 0].set_xlabel("time (s) — dotted: contact with the wall")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def _plot_task_long_term(fits: dict, contacts: dict, path: Path) -> None:
@@ -530,8 +530,7 @@ def _plot_task_long_term(fits: dict, contacts: dict, path: Path) -> None:
     ax.legend(fontsize=7, loc="lower left")
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def _plot_one_step(fits: dict, avic: dict, avic_log: dict, contacts: dict, numbers: dict, path: Path) -> None:
@@ -553,8 +552,7 @@ def _plot_one_step(fits: dict, avic: dict, avic_log: dict, contacts: dict, numbe
         a.grid(alpha=0.3)
     ax[1].set_xlabel("time (s) — AVIC run at wall friction 0.9; dotted: contact with the wall")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def _plot_task(out_dir: Path, path: Path) -> None:
@@ -591,8 +589,7 @@ def _plot_task(out_dir: Path, path: Path) -> None:
     b.legend(fontsize=7)
     b.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def _save_predictions(path: Path, fits: dict, avic: dict) -> None:

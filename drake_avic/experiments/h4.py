@@ -32,6 +32,7 @@ from drake_avic import metrics, results  # noqa: E402
 from drake_avic.experiments import h2  # noqa: E402
 from drake_avic.experiments.common import Job, markdown_table, run_jobs  # noqa: E402
 from drake_avic.learning.collision_detection import CollisionDetector  # noqa: E402
+from drake_avic.plots import save_figure  # noqa: E402
 from drake_avic.resources import builtin_diagrams  # noqa: E402
 from drake_avic.scenario import load_scenario  # noqa: E402
 
@@ -162,8 +163,7 @@ def _plot_collisions(out_dir: Path, numbers: dict, path: Path) -> None:
         a.grid(alpha=0.3)
     fig.suptitle("fig:expt_all_collisions — multi_collision, first and last trial")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 # ------------------------------------------------------------------ (b) impact-less
@@ -231,8 +231,7 @@ def _plot_impactless(out_dir: Path, numbers: dict, which: list[int], path: Path)
     label = "fig:expt_cc_task2_trial_1" if which == [1] else "fig:expt_cc_task2_trials_2and3"
     fig.suptitle(f"{label} — impactless, around each surface change (the tool's leading edge crossing)")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 # ------------------------------------------------------------------ targets and report

@@ -463,9 +463,9 @@ class RetimedPlan:
 def plot_profiles(path, v1: float = 1.2, v2: float = 0.5, T: float = 1.0, margin: float = 0.25):
     """fig:velprofeg: velocity v1 -> v2 in time T with matched position, acceleration and jerk,
     the C-infinity profile (left) beside the septic one (right). Saves to ``path``, returns it."""
-    import matplotlib
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from drake_avic.plots import save_figure          # Agg backend; an atomic write
 
     t = np.linspace(-margin * T, (1.0 + margin) * T, 1501)
     fig, axes = plt.subplots(4, 2, figsize=(9, 8), sharex=True, sharey="row")
@@ -485,6 +485,4 @@ def plot_profiles(path, v1: float = 1.2, v2: float = 0.5, T: float = 1.0, margin
         axes[-1, col].set_xlabel("time (s)")
     fig.suptitle(f"Velocity {v1:g} \u2192 {v2:g} in {T:g} s (fig:velprofeg)")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=120)
