@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
 from pathlib import Path
 from typing import Sequence
 
@@ -23,7 +24,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("scenario", help="a scenario YAML file, or the name of a built-in diagram")
     run.add_argument("--trials", type=int, help="number of trials (default: the scenario's)")
     run.add_argument("--controller", choices=CONTROLLER_KINDS, help="controller kind")
-    run.add_argument("--out", type=Path, default=Path("results"), help="output folder (default: results)")
+    run.add_argument("--out", type=Path, help="output folder (default: results; not with --resume)")
     run.add_argument("--resume", type=Path, metavar="DIR",
                      help="continue the trials in DIR from its learned_state.json (writes into DIR)")
     run.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
@@ -44,6 +45,19 @@ def _fail(message: str) -> int:
     return 2
 
 
+def _out_problem(out: Path) -> str | None:
+    """Why results cannot be written into `out` (created here if missing), or None."""
+    if out.exists() and not out.is_dir():
+        return f"--out {out}: exists and is not a folder"
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out):
+            pass
+    except OSError as exc:
+        return f"--out {out}: cannot write there ({exc.strerror or exc})"
+    return None
+
+
 def _list() -> int:
     for name, path in builtin_diagrams().items():
         first = next((ln[1:].strip() for ln in path.read_text().splitlines() if ln.startswith("#")), "")
@@ -58,10 +72,14 @@ def _run(args: argparse.Namespace) -> int:
 
     if args.trials is not None and args.trials < 1:
         return _fail(f"--trials: must be >= 1, got {args.trials}")
+    if args.resume is not None and args.out is not None:
+        return _fail(f"--out and --resume: give one (--resume {args.resume} writes into {args.resume})")
     path = resolve_scenario_path(args.scenario)
     scenario = load_scenario(path, args.overrides)
     check_plan_reachable(scenario, str(path))
-    out = args.resume or args.out
+    out = args.resume or args.out or Path("results")
+    if args.resume is None and (problem := _out_problem(out)):
+        return _fail(problem)
     meshcat = None
     if args.meshcat:
         from pydrake.geometry import Meshcat

@@ -5,13 +5,18 @@
 `learned_state.json` after every trial, so a failing trial never loses the
 ones before it. The controller's learned state carries over from trial to
 trial and, through `learned_state.json`, to `--resume`.
+
+After each trial `learned_state.json` is written first and `summary.json` last:
+the summary is the commit point. `learned_state.json` records the trials it
+has learned from (`trials_completed`), and `--resume` refuses a folder where
+that is not the summary's trial count (a run that stopped between the writes).
 """
 from __future__ import annotations
 
-import shutil
+import json
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -30,6 +35,7 @@ SETTLE_S = 0.5                 # simulated after the plan ends
 CHECK_END_S = 0.5              # with contact handling, how often the re-timed end is looked at
 MAX_TRACKING_ERROR_M = 0.25    # beyond this a trial has diverged
 JOINT_LIMIT_MARGIN_RAD = 1e-3  # SAP holds a joint at its limit: reaching it fails the trial
+_MISSING = object()
 
 
 class ResumeError(ValueError):
@@ -137,8 +143,8 @@ def simulate_trial(station: Station, trial: int, label: str = "", progress: bool
         while context.get_time() < end_s - 1e-9:
             simulator.AdvanceTo(min(end_s, context.get_time() + CHECK_END_S))
             end_s = min(end_s, _plan_end_s(station) + SETTLE_S)
-    except RuntimeError as exc:        # the monitor's failure, or a solver's
-        failure = str(exc).strip().splitlines()[-1]
+    except Exception as exc:           # the monitor's failure, a solver's, or any system's
+        failure = _failure_message(exc, context.get_time())
         if printer is not None:
             sys.stderr.write("\n")
     wall = time.perf_counter() - wall
@@ -163,6 +169,15 @@ def simulate_trial(station: Station, trial: int, label: str = "", progress: bool
     if failure is not None:
         entry["failure"] = failure
     return log, entry
+
+
+def _failure_message(exc: Exception, t: float) -> str:
+    """One line: a RuntimeError's last (Drake's and the monitor's say when); else type, message, t."""
+    lines = str(exc).strip().splitlines()
+    message = lines[-1] if lines else ""
+    if isinstance(exc, RuntimeError) and message:
+        return message
+    return f"{type(exc).__name__}: {message} (at t = {t:.3f} s)"
 
 
 def _plan_end_s(station: Station) -> float:
@@ -193,8 +208,10 @@ def run_trials(scenario: Scenario, out_dir: Path, options: RunOptions | None = N
     """Simulate the scenario's trials into out_dir; returns the summary (also on disk)."""
     options = options or RunOptions()
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     kind = options.controller_kind or scenario.controller.kind
+    # A bad --resume folder is told before the slow build, and nothing is created.
+    resumed = _read_resume(out_dir, scenario, kind) if options.resume else None
+    out_dir.mkdir(parents=True, exist_ok=True)
     summary = {"scenario": scenario.name, "controller": kind, **results.versions(),
                "nominal_duration_s": scenario.nominal_duration_s, "trials": []}
     if scenario.contact_handling.enabled:
@@ -205,8 +222,13 @@ def run_trials(scenario: Scenario, out_dir: Path, options: RunOptions | None = N
     station = build_station(scenario, meshcat, controller_kind=kind, source=source)
     if options.learned_state is not None:
         _import_learned_state(station, options.learned_state)
-    if options.resume:
-        summary["trials"] = _resume(out_dir, scenario, kind, station)
+    if resumed is not None:
+        summary["trials"], state = resumed
+        try:
+            _import_learned_state(station, state)
+        except (AttributeError, KeyError, TypeError, ValueError, IndexError) as exc:
+            raise ResumeError(f"--resume: {out_dir / results.LEARNED_STATE}: its learned state does not "
+                              f"fit this controller ({type(exc).__name__}: {exc})") from None
     progress = sys.stderr.isatty() if options.progress is None else options.progress
     first = len(summary["trials"]) + 1
     count = options.trials or scenario.trials
@@ -217,12 +239,13 @@ def run_trials(scenario: Scenario, out_dir: Path, options: RunOptions | None = N
         results.write_log(trial_dir / "log.npz", log)
         plots.plot_trial(log, trial_dir / "overview.png", f"{scenario.name}, {kind}, trial {trial}")
         if options.record_html and meshcat is not None:
-            html = trial_dir / "replay.html"
-            results.write_text(html, meshcat.StaticHtml())
-            shutil.copyfile(html, out_dir / "replay.html")
+            html = meshcat.StaticHtml()
+            results.write_text(trial_dir / "replay.html", html)
+            results.write_text(out_dir / "replay.html", html)   # the latest trial's
         summary["trials"].append(entry)
         results.write_json(out_dir / results.LEARNED_STATE, {
             "format": 1, "scenario": scenario.name, "controller": kind, "trials_completed": trial,
+            "scenario_fields": _scenario_fields(scenario),
             "controller_state": station.controller.law.export_learned_state(),
             "mode_library": station.mode_detector.library.to_dict() if station.mode_detector else None,
             "contact_handling": station.contact_learner.to_dict() if station.contact_learner else None})
@@ -234,18 +257,67 @@ def run_trials(scenario: Scenario, out_dir: Path, options: RunOptions | None = N
     return summary
 
 
-def _resume(out_dir: Path, scenario: Scenario, kind: str, station: Station) -> list[dict]:
-    """Earlier trials from out_dir; their learned state goes into the controller."""
+def _read_resume(out_dir: Path, scenario: Scenario, kind: str) -> tuple[list[dict], dict]:
+    """(earlier trials, learned state) from out_dir, checked; ResumeError names what is wrong."""
     summary_path, state_path = out_dir / results.SUMMARY, out_dir / results.LEARNED_STATE
+    if not out_dir.is_dir():
+        raise ResumeError(f"--resume {out_dir}: no such folder")
     if not summary_path.exists() or not state_path.exists():
         raise ResumeError(f"--resume {out_dir}: no {results.SUMMARY} and {results.LEARNED_STATE} there")
-    previous = results.read_json(summary_path)
-    state = results.read_json(state_path)
+    previous, state = _read_object(summary_path), _read_object(state_path)
+    trials = previous.get("trials")
+    if not isinstance(trials, list) or not all(isinstance(t, dict) for t in trials):
+        raise ResumeError(f"--resume: {summary_path}: 'trials' is not a list of trials")
+    optional = (dict, type(None))
+    for key, kinds in (("controller_state", dict), ("mode_library", optional), ("contact_handling", optional)):
+        if not isinstance(state.get(key, {}), kinds):
+            raise ResumeError(f"--resume: {state_path}: {key!r} is a JSON {type(state[key]).__name__}, "
+                              "not an object")
     for key, expected in (("scenario", scenario.name), ("controller", kind)):
         if previous.get(key) != expected:
             raise ResumeError(f"--resume {out_dir}: it holds {key} {previous.get(key)!r}, not {expected!r}")
-    _import_learned_state(station, state)
-    return list(previous.get("trials", []))
+    if state.get("trials_completed") != len(trials):
+        raise ResumeError(f"--resume: {state_path}: trials_completed is {state.get('trials_completed')!r} "
+                          f"but {summary_path} holds {len(trials)} trials (the run stopped between the two)")
+    if "scenario_fields" in state:
+        changed = _changed_fields(state["scenario_fields"], _scenario_fields(scenario))
+        if changed:
+            print(f"warning: --resume {out_dir}: the scenario differs from the resumed run's "
+                  f"in {', '.join(changed)}", file=sys.stderr)
+    return list(trials), state
+
+
+def _read_object(path: Path) -> dict:
+    """A JSON object from path; ResumeError if it is not readable or not an object."""
+    try:
+        data = results.read_json(path)
+    except (OSError, ValueError) as exc:      # ValueError: JSONDecodeError, UnicodeDecodeError
+        raise ResumeError(f"--resume: {path}: not readable JSON ({exc})") from None
+    if not isinstance(data, dict):
+        raise ResumeError(f"--resume: {path}: a JSON {type(data).__name__}, not an object")
+    return data
+
+
+def _scenario_fields(scenario: Scenario) -> dict:
+    """The scenario as JSON would give it back (tuples as lists)."""
+    return json.loads(json.dumps(asdict(scenario)))
+
+
+def _flatten(value, path: str = "") -> dict:
+    """{'surfaces[0].friction': 0.3, ...}; lists of numbers stay one value."""
+    if isinstance(value, dict):
+        items = [(f"{path}.{k}" if path else str(k), v) for k, v in value.items()]
+    elif isinstance(value, list) and any(isinstance(v, (dict, list)) for v in value):
+        items = [(f"{path}[{i}]", v) for i, v in enumerate(value)]
+    else:
+        return {path: value}
+    return {k: v for key, item in items for k, v in _flatten(item, key).items()}
+
+
+def _changed_fields(old: dict, new: dict) -> list[str]:
+    """Fields that differ between two `_scenario_fields` (the trial count may change)."""
+    a, b = _flatten(old), _flatten(new)
+    return sorted(k for k in a.keys() | b.keys() if k != "trials" and a.get(k, _MISSING) != b.get(k, _MISSING))
 
 
 def _import_learned_state(station: Station, state: dict) -> None:

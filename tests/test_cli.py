@@ -119,3 +119,23 @@ def test_console_script_lists_the_builtin_diagrams():
                          text=True, check=True).stdout
     for name in ("sliding_surfaces", "multi_collision", "impactless"):
         assert name in out
+
+
+@pytest.mark.parametrize("where, problem", [
+    ("afile", "exists and is not a folder"),
+    ("afile/sub", "cannot write there"),
+])
+def test_a_bad_out_folder_is_one_line_exit_2(scenario_file, tmp_path, capsys, where, problem):
+    (tmp_path / "afile").write_text("not a folder")
+    out = tmp_path / where
+    assert main(["run", str(scenario_file), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert f"--out {out}: {problem}" in err
+
+
+def test_out_together_with_resume_is_bad_input(scenario_file, tmp_path, capsys):
+    other = tmp_path / "other"
+    assert main(["run", str(scenario_file), "--resume", str(tmp_path), "--out", str(other)]) == 2
+    assert "--out and --resume" in capsys.readouterr().err
+    assert not other.exists()

@@ -83,10 +83,15 @@ class WrenchSensor(LeafSystem):
         return np.concatenate([f_ext, tau_ext_S])
 
     def CalcSample(self, context, discrete_state) -> EventStatus:
+        """One sample; a non-finite wrench raises RuntimeError (the runner records it, the trial fails)."""
         raw = self.contact_wrench(context)
+        t = context.get_time()
+        if not np.isfinite(raw).all():
+            # Raised, not EventStatus.Failed(self, ...): that crashes pydrake 1.51 from a Python handler.
+            raise RuntimeError(f"wrench sensor {self.get_name()!r}: non-finite measured wrench "
+                               f"{np.round(raw, 3).tolist()} at t = {t:.3f} s")
         if self._noise_std.any():
             raw = raw + self._rng.normal(0.0, 1.0, 6) * self._noise_std
-        t = context.get_time()
         if any(a <= t < b for a, b in self._spikes):
             raw = raw + self._spike
         xd = discrete_state.get_mutable_vector(self._state_index)
