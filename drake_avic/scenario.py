@@ -440,6 +440,8 @@ def _field_default(cls: type, name: str) -> Any:
 def _parse_override_value(text: str, leaf_tp: Any, path: str) -> Any:
     try:
         value = yaml_load(data="v: " + text)["v"]
+        node = yaml.compose("v: " + text, Loader=yaml.SafeLoader).value[0][1]
+        _reject_duplicate_keys(node, path, "--set", set())
     except yaml.YAMLError as e:
         problem = getattr(e, "problem", None) or str(e)
         raise ScenarioError("--set", path, f"cannot parse value {text!r}: {problem}") from None
@@ -522,11 +524,34 @@ def apply_override(raw: dict, assignment: str) -> None:
 # --------------------------------------------------------------------------
 
 
+def _reject_duplicate_keys(node: Any, path: str, source: str, seen_nodes: set) -> None:
+    """Raise ScenarioError at the first mapping key given twice (YAML would keep the last)."""
+    if id(node) in seen_nodes:
+        return
+    seen_nodes.add(id(node))
+    if isinstance(node, yaml.MappingNode):
+        lines: dict[str, int] = {}
+        for key, value in node.value:
+            name = key.value if isinstance(key, yaml.ScalarNode) else None
+            sub_path = _join(path, str(name))
+            line = key.start_mark.line + 1
+            if name in lines:
+                raise ScenarioError(source, sub_path, f"duplicate key '{name}' at line {line} "
+                                                      f"(first given at line {lines[name]})")
+            if name is not None:
+                lines[name] = line
+            _reject_duplicate_keys(value, sub_path, source, seen_nodes)
+    elif isinstance(node, yaml.SequenceNode):
+        for i, item in enumerate(node.value):
+            _reject_duplicate_keys(item, f"{path}[{i}]", source, seen_nodes)
+
+
 def _load_raw(text: str, source: str) -> dict:
     if not text.strip():
         raise ScenarioError(source, "<root>", "empty scenario (expected a mapping with 'name' and 'plan')")
     try:
         raw = yaml_load(data=text)
+        _reject_duplicate_keys(yaml.compose(text, Loader=yaml.SafeLoader), "", source, set())
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
@@ -566,6 +591,9 @@ def parse_scenario(text: str, source: str = "<string>", overrides: Sequence[str]
     except ScenarioError as e:
         if overridden and _blame(e.field, overridden):
             raise ScenarioError("--set", e.field, e.message) from None
+        if overrides:
+            applied = ", ".join(overrides)
+            raise ScenarioError(e.source, e.field, f"{e.message} (after --set {applied})") from None
         raise
     return scenario
 
@@ -841,7 +869,7 @@ def validate(scenario: Scenario, source: str = "<scenario>") -> None:
     c.nonnegative("controller.mrac_zeta", ctrl.mrac_zeta)
     if ctrl.fixed_gmm_components < 1:
         c.fail("controller.fixed_gmm_components", f"must be >= 1, got {ctrl.fixed_gmm_components}")
-    if ctrl.kind == "fixed_gmm" and ctrl.fixed_gmm_log and not Path(ctrl.fixed_gmm_log).is_file():
+    if ctrl.fixed_gmm_log and not Path(ctrl.fixed_gmm_log).is_file():   # whatever kind --controller picks
         c.fail("controller.fixed_gmm_log", f"no such file: {ctrl.fixed_gmm_log}")
     c.positive_vec("controller.stiffness_free", ctrl.stiffness_free, 6)
     c.positive_vec("controller.stiffness_max", ctrl.stiffness_max, 6)

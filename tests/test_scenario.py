@@ -432,3 +432,39 @@ def test_impossible_contact_handling_parameters_are_named(key, value):
     raw = base()
     raw["contact_handling"] = {"enabled": True, key: value}
     expect_error(dump(raw), f"contact_handling.{key}")
+
+
+# -- duplicate keys and messages after --set -----------------------------------------
+
+
+def test_duplicate_top_level_key_is_named_with_its_line():
+    n = MINIMAL.count("\n")
+    err = expect_error(MINIMAL + "seed: 0\nseed: 5\n", "seed")
+    assert err.message == f"duplicate key 'seed' at line {n + 2} (first given at line {n + 1})"
+
+
+def test_duplicate_key_in_a_flow_mapping():
+    err = expect_error(MINIMAL + "tool: {mass: 0.4, mass: -1}\n", "tool.mass")
+    assert err.message.startswith(f"duplicate key 'mass' at line {MINIMAL.count(chr(10)) + 1}")
+
+
+def test_duplicate_key_inside_a_list_item():
+    text = MINIMAL.replace("duration: 2.0}", "duration: 2.0, duration: 1}")
+    expect_error(text, "plan.segments[0].duration")
+
+
+def test_duplicate_key_in_an_override_value():
+    with pytest.raises(ScenarioError) as info:
+        parse_scenario(MINIMAL, source=SOURCE, overrides=["tool={mass: -1, mass: 0.4}"])
+    assert (info.value.source, info.value.field) == ("--set", "tool.mass")
+
+
+def test_error_caused_by_an_override_elsewhere_mentions_the_override():
+    err = expect_error(MINIMAL, "force_field.springs", overrides=["force_field.kind=springs"])
+    assert err.message.endswith("(after --set force_field.kind=springs)")
+
+
+def test_error_without_overrides_does_not_mention_set():
+    raw = base()
+    raw["force_field"] = {"kind": "springs"}
+    assert "--set" not in expect_error(dump(raw), "force_field.springs").message

@@ -7,8 +7,8 @@ wrench-to-torque map, limits). `make_control_law` maps `controller.kind` to its 
 from drake_avic.laws.hybrid import HybridForceImpedanceLaw, LawOutput, TaskSpaceState, critical_damping
 
 
-def make_control_law(kind: str, params) -> HybridForceImpedanceLaw:
-    """The law of a `controller.kind`, configured from a `scenario.Controller`."""
+def make_control_law(kind: str, params, source: str = "<scenario>") -> HybridForceImpedanceLaw:
+    """The law of a `controller.kind`, configured from a `scenario.Controller` (of file `source`)."""
     force = dict(damping_ratio=params.damping_ratio, force_p_gain=params.force_p_gain,
                  force_i_gain=params.force_i_gain, force_integral_limit_N=params.force_integral_limit_N,
                  force_damping_N_s_m=params.force_damping_N_s_m)
@@ -27,7 +27,7 @@ def make_control_law(kind: str, params) -> HybridForceImpedanceLaw:
             return AVICLaw(params.stiffness_free, params.stiffness_max, **avic)
         model = None
         if params.fixed_gmm_log:
-            model = fit_fixed_model(params.fixed_gmm_log, params.fixed_gmm_components)
+            model = fit_fixed_model(params.fixed_gmm_log, params.fixed_gmm_components, source)
         return FixedGMMLaw(params.stiffness_free, params.stiffness_max, fixed_model=model, **avic)
     if kind == "mrac":
         from drake_avic.baselines.mrac import MRACLaw
@@ -46,15 +46,33 @@ def make_control_law(kind: str, params) -> HybridForceImpedanceLaw:
     raise ValueError(f"controller.kind: unknown kind {kind!r}")
 
 
-def fit_fixed_model(log_path, n_components: int = 5):
-    """The fixed_gmm baseline's model: batch EM on the [S_{t−1}, D_t] rows of a trial's log."""
+def fit_fixed_model(log_path, n_components: int = 5, source: str = "<scenario>"):
+    """The fixed_gmm baseline's model: batch EM on the [S_{t−1}, D_t] rows of a trial's log.
+
+    A log that cannot be read or fitted raises ScenarioError at `controller.fixed_gmm_log`.
+    """
+    import zipfile
+    from pathlib import Path
+
     from drake_avic.learning.forward_model import FixedForwardModel, state_features, training_rows
     from drake_avic.results import read_log
+    from drake_avic.scenario import ScenarioError
 
-    log = read_log(log_path)
-    S = state_features(log["tool_velocity"][:, :3], log["tool_velocity"][:, 3:],
-                       log["measured_force"], log["measured_torque"])
-    return FixedForwardModel.fit(training_rows(S), n_components)
+    try:
+        if Path(log_path).is_file() and not zipfile.is_zipfile(log_path):
+            raise ValueError("not an .npz archive")
+        log = read_log(log_path)
+        S = state_features(log["tool_velocity"][:, :3], log["tool_velocity"][:, 3:],
+                           log["measured_force"], log["measured_torque"])
+        return FixedForwardModel.fit(training_rows(S), n_components)
+    except KeyError as e:
+        cause = f"the log has no {e.args[0]!r} signal"
+    except FileNotFoundError:
+        cause = "no such file"
+    except (OSError, ValueError, TypeError, AttributeError, IndexError, EOFError, zipfile.BadZipFile) as e:
+        cause = str(e) or type(e).__name__
+    raise ScenarioError(source, "controller.fixed_gmm_log",
+                        f"cannot fit the fixed GMM on {log_path} (expected a trial's log.npz): {cause}")
 
 
 __all__ = ["HybridForceImpedanceLaw", "LawOutput", "TaskSpaceState", "critical_damping", "make_control_law"]
