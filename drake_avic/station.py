@@ -300,6 +300,7 @@ def check_plan_reachable(scenario: Scenario, source: str = "<scenario>",
         for s, point in _path_samples(path):
             q_next = ik.solve(point, q)
             if q_next is None:
+                _solve_facing_down(ik, seg.to, f"plan.segments[{i}].to", source)   # the end itself?
                 shape = "line" if seg.circle_center is None else "arc"
                 raise ScenarioError(source, f"plan.segments[{i}]",
                                     f"the {shape} leaves the arm's reach (tool facing down) at {_point(point)}, "
