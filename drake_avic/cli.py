@@ -6,8 +6,8 @@ still holds every finished trial), 2 bad input (one line, no traceback).
 from __future__ import annotations
 
 import argparse
+import os
 import sys
-import tempfile
 from pathlib import Path
 from typing import Sequence
 
@@ -46,15 +46,12 @@ def _fail(message: str) -> int:
 
 
 def _out_problem(out: Path) -> str | None:
-    """Why results cannot be written into `out` (created here if missing), or None."""
-    if out.exists() and not out.is_dir():
-        return f"--out {out}: exists and is not a folder"
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=out):
-            pass
-    except OSError as exc:
-        return f"--out {out}: cannot write there ({exc.strerror or exc})"
+    """Why results cannot be written into `out`, or None (nothing is created here)."""
+    existing = next(p for p in (out, *out.absolute().parents) if p.exists())
+    if not existing.is_dir():
+        return f"--out {out}: {existing} exists and is not a folder"
+    if not os.access(existing, os.W_OK | os.X_OK):
+        return f"--out {out}: cannot write in {existing}"
     return None
 
 

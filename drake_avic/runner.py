@@ -211,7 +211,6 @@ def run_trials(scenario: Scenario, out_dir: Path, options: RunOptions | None = N
     kind = options.controller_kind or scenario.controller.kind
     # A bad --resume folder is told before the slow build, and nothing is created.
     resumed = _read_resume(out_dir, scenario, kind) if options.resume else None
-    out_dir.mkdir(parents=True, exist_ok=True)
     summary = {"scenario": scenario.name, "controller": kind, **results.versions(),
                "nominal_duration_s": scenario.nominal_duration_s, "trials": []}
     if scenario.contact_handling.enabled:
@@ -220,6 +219,7 @@ def run_trials(scenario: Scenario, out_dir: Path, options: RunOptions | None = N
     if options.record_html and meshcat is None:
         meshcat = Meshcat()
     station = build_station(scenario, meshcat, controller_kind=kind, source=source)
+    out_dir.mkdir(parents=True, exist_ok=True)      # after the build: bad input leaves no folder
     if options.learned_state is not None:
         _import_learned_state(station, options.learned_state)
     if resumed is not None:

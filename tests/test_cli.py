@@ -121,17 +121,23 @@ def test_console_script_lists_the_builtin_diagrams():
         assert name in out
 
 
-@pytest.mark.parametrize("where, problem", [
-    ("afile", "exists and is not a folder"),
-    ("afile/sub", "cannot write there"),
-])
-def test_a_bad_out_folder_is_one_line_exit_2(scenario_file, tmp_path, capsys, where, problem):
+@pytest.mark.parametrize("where", ["afile", "afile/sub/deeper"])
+def test_a_bad_out_folder_is_one_line_exit_2(scenario_file, tmp_path, capsys, where):
     (tmp_path / "afile").write_text("not a folder")
     out = tmp_path / where
     assert main(["run", str(scenario_file), "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
-    assert f"--out {out}: {problem}" in err
+    assert f"--out {out}: {tmp_path / 'afile'} exists and is not a folder" in err
+
+
+def test_bad_input_leaves_no_out_folder(scenario_file, tmp_path, capsys):
+    out = tmp_path / "new" / "results"
+    code = main(["run", str(scenario_file), "--out", str(out), "--controller", "fixed_gmm",
+                 "--set", f"controller.fixed_gmm_log={scenario_file}"])       # a YAML file, not a log
+    assert code == 2
+    assert "controller.fixed_gmm_log" in capsys.readouterr().err
+    assert not (tmp_path / "new").exists()
 
 
 def test_out_together_with_resume_is_bad_input(scenario_file, tmp_path, capsys):
