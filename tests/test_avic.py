@@ -5,8 +5,10 @@ import numpy as np
 import pytest
 
 from conftest import simulate, window
+from drake_avic.laws import make_control_law
 from drake_avic.laws.avic import AVICLaw, logistic_lambda
 from drake_avic.laws.hybrid import TaskSpaceState
+from drake_avic.scenario import CONTROLLER_KINDS, Controller
 
 K_FREE = np.array([300.0] * 3 + [30.0] * 3)
 K_MAX = np.array([2000.0] * 3 + [150.0] * 3)
@@ -34,10 +36,15 @@ def _state(rng, t):
 def test_stiffness_and_lambda_stay_within_their_bounds():
     rng = np.random.default_rng(3)
     law = AVICLaw(K_FREE, K_MAX)
+    previous = law._lambda
     for k in range(3000):
-        out = law.compute(_state(rng, k * 1e-3))
+        s = _state(rng, k * 1e-3)
+        out = law.compute(s)
         lam = out.extras["lambda"][0]
         assert 0.0 <= lam <= 1.0
+        if s.inputs["force_max_stiffness"][0] < 0.5:      # eq:kp_update uses the previous tick's λ
+            assert out.stiffness == pytest.approx(K_FREE + (1.0 - previous) * (K_MAX - K_FREE), rel=1e-12)
+        previous = lam
         assert np.all(out.stiffness >= K_FREE - 1e-9) and np.all(out.stiffness <= K_MAX + 1e-9)
         assert np.isfinite(out.wrench).all()
     assert len(law.models_) == 3
@@ -107,3 +114,18 @@ def test_the_station_hosts_avic_in_an_avic_controller_with_its_ports():
     for name in ("mode", "force_max_stiffness"):
         assert c.HasInputPort(name)
     assert c.GetOutputPort("predicted_wrench").size() == 6
+
+
+@pytest.mark.parametrize("kind", CONTROLLER_KINDS)
+def test_every_law_adds_the_force_damping_on_force_axes_only(kind):
+    rng = np.random.default_rng(1)
+    s = _state(rng, 0.0)
+    s.force_axes, s.force_target = np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, -10.0])
+    s.velocity_error = np.array([0.01, 0.02, -0.03, 0.0, 0.0, 0.0])
+    s.tool_velocity = s.desired_velocity - s.velocity_error          # MRAC damps its own error
+
+    def wrench(damping):
+        return make_control_law(kind, Controller(force_damping_N_s_m=damping)).compute(s).wrench
+
+    extra = wrench(500.0) - wrench(0.0)
+    assert extra == pytest.approx([0.0, 0.0, 500.0 * -0.03, 0.0, 0.0, 0.0], abs=1e-9)

@@ -186,9 +186,8 @@ class AICLaw(HybridForceImpedanceLaw):
         # rotation: base impedance; translational motion axes: the action alone (no damping);
         # force-controlled axes: the base class' damping and PI force loop
         k_rot = np.concatenate([np.zeros(3), self.stiffness_[3:]])
-        kd = critical_damping(s.inertia, k_rot + selection * self.stiffness_, self.damping_ratio)
-        if self.force_damping_N_s_m > 0:
-            kd = kd + np.diag(selection * self.force_damping_N_s_m)
+        kd = self.with_force_damping(critical_damping(s.inertia, k_rot + selection * self.stiffness_,
+                                                      self.damping_ratio), s.force_axes)
         u_fc, force_error = self.force_control(s)
         wrench = k_rot * s.pose_error + kd @ s.velocity_error
         wrench[:3] += motion * self.u

@@ -189,8 +189,7 @@ class BACLaw(HybridForceImpedanceLaw):
 
         kp = self.stiffness(s)
         kd = critical_damping(s.inertia, kp, self.damping_ratio) + np.diag(self._learned(self.D, k))
-        if self.force_damping_N_s_m > 0:
-            kd = kd + np.diag(selection * self.force_damping_N_s_m)
+        kd = self.with_force_damping(kd, s.force_axes)
         u_fc, force_error = self.force_control(s)
         wrench = (mask * kp * s.pose_error + kd @ s.velocity_error
                   + selection * np.concatenate([u_fc, np.zeros(3)]) + mask * self.feed_forward(s))

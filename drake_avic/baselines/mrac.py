@@ -211,9 +211,7 @@ class MRACLaw(HybridForceImpedanceLaw):
         self.f = np.clip(d1 * self._int_q + d2 * q, -self.ff_limit_N, self.ff_limit_N)
 
         kp = self.stiffness(s)
-        kd = critical_damping(s.inertia, kp, self.damping_ratio)
-        if self.force_damping_N_s_m > 0:
-            kd = kd + np.diag(selection * self.force_damping_N_s_m)
+        kd = self.with_force_damping(critical_damping(s.inertia, kp, self.damping_ratio), s.force_axes)
         u_fc, force_error = self.force_control(s)
         # error vector: translational vs the model, rotational vs the plan
         err = np.concatenate([e, s.pose_error[3:]])

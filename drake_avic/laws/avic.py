@@ -144,6 +144,7 @@ class AVICLaw(HybridForceImpedanceLaw):
             kd = np.diag(np.sqrt(kp / 4.0))
         else:
             kd = self.damping_matrix(s.inertia, kp)
+        kd = self.with_force_damping(kd, s.force_axes)
         if self.feedforward_direction == "force":
             self._force_dir = _unit(s.measured_force, _MIN_FORCE)
             self._torque_dir = _unit(s.measured_torque, _MIN_FORCE)

@@ -140,12 +140,16 @@ class HybridForceImpedanceLaw:
         u_fc = s.force_target + self.force_p_gain * error + self.force_i_gain * self._force_integral
         return np.where(active, u_fc, 0.0), error
 
+    def with_force_damping(self, kd: np.ndarray, force_axes: np.ndarray) -> np.ndarray:
+        """Kd plus `force_damping_N_s_m` on the force-controlled axes (every law adds it)."""
+        if self.force_damping_N_s_m <= 0:
+            return kd
+        return kd + np.diag(np.concatenate([force_axes, np.zeros(3)]) * self.force_damping_N_s_m)
+
     def compute(self, s: TaskSpaceState) -> LawOutput:
         kp = self.stiffness(s)
-        kd = self.damping_matrix(s.inertia, kp)
+        kd = self.with_force_damping(self.damping_matrix(s.inertia, kp), s.force_axes)
         selection = np.concatenate([s.force_axes, np.zeros(3)])       # 1 = force-controlled
-        if self.force_damping_N_s_m > 0:
-            kd = kd + np.diag(selection * self.force_damping_N_s_m)
         u_fc, force_error = self.force_control(s)
         u_ff = self.feed_forward(s)
         wrench = ((1.0 - selection) * kp * s.pose_error + kd @ s.velocity_error
