@@ -214,7 +214,7 @@ def run_trials(scenario: Scenario, out_dir: Path, options: RunOptions | None = N
     summary = {"scenario": scenario.name, "controller": kind, **results.versions(),
                "nominal_duration_s": scenario.nominal_duration_s, "trials": []}
     if scenario.contact_handling.enabled:
-        summary["desired_impact_force_N"] = scenario.contact_handling.desired_impact_force_N
+        summary["desired_impact_force_N"] = scenario.desired_impact_force_N
     meshcat = options.meshcat
     if options.record_html and meshcat is None:
         meshcat = Meshcat()

@@ -17,6 +17,8 @@ from pathlib import Path
 from typing import Any, Optional, Sequence, Union
 
 import yaml
+
+from drake_avic.learning.collision_detection import CollisionParams
 from pydrake.common.yaml import yaml_dump, yaml_load, yaml_load_typed
 
 __all__ = [
@@ -235,7 +237,7 @@ class ContactHandling:
     region_n_std: float = 2.0  # the region C: the belief's ellipsoid at this many standard deviations
     blend_time_s: float = 0.2  # T of eq:ctrl_interp and of the eq:vel_prof speed blends
     collision_stiffness: list[float] = _vec(1000, 1000, 1000, 100, 100, 100)  # Kp* for collisions
-    desired_impact_force_N: float = 8.0  # F_d of eq:vel_update
+    desired_impact_force_N: Optional[float] = None  # F_d of eq:vel_update; None: controller's
     initial_approach_speed_m_s: float = 0.05  # the safe first-trial approach speed
     min_approach_speed_m_s: float = 0.005  # slower impacts stay below the detection threshold
     velocity_learning_rate: float = 0.001  # beta of eq:vel_update, (m/s)/N
@@ -269,6 +271,12 @@ class Scenario:
     def nominal_duration_s(self) -> float:
         """Sum of the plan's segment durations."""
         return float(sum(s.duration for s in self.plan.segments))
+
+    @property
+    def desired_impact_force_N(self) -> float:
+        """F_d of eq:vel_update: contact_handling's if given, else controller's (design.md's field)."""
+        given = self.contact_handling.desired_impact_force_N
+        return self.controller.desired_impact_force_N if given is None else given
 
 
 # --------------------------------------------------------------------------
@@ -853,10 +861,15 @@ def validate(scenario: Scenario, source: str = "<scenario>") -> None:
     if md.batch_size < 20:
         c.fail("mode_detection.batch_size", f"must be >= 20, got {md.batch_size}")
     ch = scenario.contact_handling
-    for name in ("region_n_std", "blend_time_s", "desired_impact_force_N", "initial_approach_speed_m_s",
-                 "min_approach_speed_m_s", "velocity_learning_rate", "measurement_std_m", "discovery_std_m",
-                 "collision_force_threshold_N"):
+    if ch.desired_impact_force_N is not None:
+        c.positive("contact_handling.desired_impact_force_N", ch.desired_impact_force_N)
+    for name in ("region_n_std", "blend_time_s", "initial_approach_speed_m_s", "min_approach_speed_m_s",
+                 "velocity_learning_rate", "measurement_std_m", "discovery_std_m", "collision_force_threshold_N"):
         c.positive(f"contact_handling.{name}", getattr(ch, name))
+    onset = CollisionParams.onset_force_N
+    if ch.collision_force_threshold_N <= onset:
+        c.fail("contact_handling.collision_force_threshold_N",
+               f"must be above the collision onset force {onset:g} N, got {ch.collision_force_threshold_N}")
     c.nonnegative("contact_handling.process_std_m", ch.process_std_m)
     c.positive_vec("contact_handling.collision_stiffness", ch.collision_stiffness, 6)
     if not 0.0 < ch.collision_velocity_loss < 1.0:
@@ -894,4 +907,5 @@ def validate(scenario: Scenario, source: str = "<scenario>") -> None:
             f"the control period 1/{_fmt(ctrl.control_rate_hz)} s must be an integer"
             f" multiple of time_step ({_fmt(scenario.time_step)} s)",
         )
-    c.nonnegative("controller.desired_impact_force_N", ctrl.desired_impact_force_N)
+    c.positive("controller.desired_impact_force_N", ctrl.desired_impact_force_N)
+    c.nonnegative("controller.force_damping_N_s_m", ctrl.force_damping_N_s_m)

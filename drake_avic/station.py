@@ -449,7 +449,7 @@ def _add_contact_handling(builder: DiagramBuilder, scenario: Scenario, retimer: 
         scenario.expected_contacts, process_std=ch.process_std_m, R=np.full(3, ch.measurement_std_m**2),
         region_n_std=ch.region_n_std, discovery_std=ch.discovery_std_m)
     learner = ContactLearner(beliefs, ApproachSettings(
-        ch.desired_impact_force_N, ch.velocity_learning_rate, ch.min_approach_speed_m_s,
+        scenario.desired_impact_force_N, ch.velocity_learning_rate, ch.min_approach_speed_m_s,
         ch.initial_approach_speed_m_s), ch.region_n_std, ch.blend_time_s)
     detector = builder.AddNamedSystem("collision_detector", CollisionDetector(CollisionParams(
         force_threshold_N=ch.collision_force_threshold_N, velocity_loss=ch.collision_velocity_loss), period))

@@ -427,11 +427,28 @@ def test_expected_contact_segment_must_index_the_plan():
 
 @pytest.mark.parametrize("key, value", [("blend_time_s", 0.0), ("collision_velocity_loss", 1.0),
                                         ("desired_impact_force_N", -8.0),
-                                        ("min_approach_speed_m_s", 0.5)])
+                                        ("min_approach_speed_m_s", 0.5),
+                                        ("collision_force_threshold_N", 0.4)])   # below the 0.5 N onset
 def test_impossible_contact_handling_parameters_are_named(key, value):
     raw = base()
     raw["contact_handling"] = {"enabled": True, key: value}
     expect_error(dump(raw), f"contact_handling.{key}")
+
+
+@pytest.mark.parametrize("key, value", [("desired_impact_force_N", 0.0), ("force_damping_N_s_m", -1.0)])
+def test_impossible_controller_parameters_are_named(key, value):
+    raw = base()
+    raw["controller"] = {key: value}
+    expect_error(dump(raw), f"controller.{key}")
+
+
+def test_the_impact_force_target_is_the_controllers_unless_contact_handling_gives_one():
+    raw = base()
+    raw["controller"] = {"desired_impact_force_N": 6.0}
+    raw["contact_handling"] = {"enabled": True}
+    assert parse_scenario(dump(raw)).desired_impact_force_N == 6.0        # design.md's field
+    raw["contact_handling"]["desired_impact_force_N"] = 9.0
+    assert parse_scenario(dump(raw)).desired_impact_force_N == 9.0
 
 
 # -- duplicate keys and messages after --set -----------------------------------------

@@ -123,7 +123,7 @@ def _collisions(out_dir: Path) -> dict:
             "completed": [t["completed"] for t in summary["trials"]],
             "nominal_duration_s": summary["nominal_duration_s"],
             "base_completed": nominal["completed"], "base_impacts_N": base_impacts,
-            "desired_impact_force_N": scenario.contact_handling.desired_impact_force_N}
+            "desired_impact_force_N": scenario.desired_impact_force_N}
 
 
 def _impacts_from_log(log: dict) -> list[float]:
