@@ -22,7 +22,8 @@ changes" and "Smooth Transition between Controllers" (`eq:ctrl_interp`,
 2. `TransitionSchedule`: the time map tau(t) (`retiming.TimeMap`) and the
    blending weight alpha(t). Before each window the speed scale and alpha
    blend over T with the C-infinity sigma so that both are complete when the
-   plan reaches p_c (tau_in); they hold through the window and blend back over
+   plan reaches p_c (tau_in) (alpha = sigma(t/T) rather than eq:ctrl_interp's linear
+   t/T, so that the blended command is C-infinity too); they hold through the window and blend back over
    T from tau_out. `after_contact(t)` returns the schedule in which the
    window active at t ends at t (the return to the nominal speed "after the
    contact"); its past is identical (the map is rebuilt from the same windows).

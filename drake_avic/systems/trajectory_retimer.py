@@ -10,8 +10,9 @@ force: `collision_stiffness` or `impactless_stiffness`) and `transition_kind`
 plan time. With an empty schedule it reproduces the plan.
 
 The input `collision_count` (from the CollisionDetector; optional) ends the
-window in force when it grows: speed and α blend back to the base controller
-at once (`TransitionSchedule.after_contact`). The schedule is the system's
+window in force when it grows (`TransitionSchedule.after_contact`): the speed
+blends back to the plan's at once, α stays on the transition-phase controller
+until the window's planned end (`tau_release`) and then blends back. The schedule is the system's
 attribute, set between trials with `set_schedule`; its changes during a trial
 are kept in `schedule` (read by the runner).
 """
