@@ -5,15 +5,16 @@ import json
 
 import numpy as np
 import pytest
-from pydrake.systems.analysis import Simulator
-
-from drake_avic.runner import _logs
-from drake_avic.scenario import parse_scenario
-from drake_avic.station import build_station
 
 
 def simulate(text: str, duration_s: float | None = None, overrides=()) -> dict[str, np.ndarray]:
     """Build the scenario's station, simulate, return the logs (see drake_avic.metrics)."""
+    from pydrake.systems.analysis import Simulator         # here: the learning tests load no Drake
+
+    from drake_avic.runner import _logs
+    from drake_avic.scenario import parse_scenario
+    from drake_avic.station import build_station
+
     scenario = parse_scenario(text, "<test>", overrides)
     station = build_station(scenario)
     simulator = Simulator(station.diagram)

@@ -20,6 +20,9 @@ def _check_report(out, numbers):
             assert math.isfinite(row["tracking_error_rms_m"]) and row["tracking_error_rms_m"] > 0, label
             assert f"| {label} |" in report
     assert (out / "fig_exp_inc_compare_porridge.png").stat().st_size > 10_000
+    # The report is these numbers: h1.md regenerates from them, and h1.json holds them
+    # (the quick tests read them from h1.json; the full ones get them from run()).
+    assert (out / "h1.md").read_text() == h1.markdown(json.loads(json.dumps(numbers)))
     assert json.loads((out / "h1.json").read_text()) == json.loads(json.dumps(numbers))
 
 

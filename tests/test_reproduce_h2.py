@@ -16,6 +16,9 @@ def _check(out, numbers):
         if "transitions" in n:
             assert (out / f"fig_diff_surf_mode_switch_{h2._slug(label)}.png").stat().st_size > 10_000
             assert len(n["transitions"]) == 8                         # 4 patch edges, there and back
+    # The report is these numbers: h2.md regenerates from them, and h2.json holds them
+    # (the quick tests read them from h2.json; the full ones get them from run()).
+    assert (out / "h2.md").read_text() == h2.markdown(json.loads(json.dumps(numbers)))
     assert json.loads((out / "h2.json").read_text()) == json.loads(json.dumps(numbers))
 
 

@@ -33,6 +33,9 @@ def _check_report(out, numbers):
     for name in FIGURES:
         assert (out / name).stat().st_size > 10_000, name
         assert f"![]({name})" in report
+    # The report is these numbers: h3.md regenerates from them, and h3.json holds them
+    # (the quick tests read them from h3.json; the full ones get them from run()).
+    assert (out / "h3.md").read_text() == h3.markdown(json.loads(json.dumps(numbers)))
     assert json.loads((out / "h3.json").read_text()) == json.loads(json.dumps(numbers))
     # every table row is this run's numbers
     assert set(numbers["joint_long_term"]) == JOINT_ROWS
@@ -133,13 +136,11 @@ def test_bad_settings_are_clear_errors():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="the one-step target is missed in our reproduction: at the 1 ms tick the baseline, "
-                          "AVIC's forward model and a zero-order hold are within a few % of each other "
-                          "(docs/experiments.md, H3)", strict=False)
 def test_reproduce_h3_full_meets_the_targets(tmp_path):
     out = tmp_path / "h3"
     numbers = h3.run(out)
     _check_report(out, numbers)
     _check_facts(numbers)
     missed = [f"{name}: {detail}" for name, ok, detail in h3.targets(numbers) if not ok]
-    assert not missed, missed
+    if missed:   # expected: the baseline, AVIC's model and a zero-order hold agree (docs/experiments.md, H3)
+        pytest.xfail(f"the one-step target is missed in our reproduction: {missed}")

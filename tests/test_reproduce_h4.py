@@ -20,6 +20,9 @@ def _check(out, numbers):
         assert [r["trial"] for r in c["trials"]] == list(range(1, n + 1)), name   # felt in every trial
     assert len(col["base_impacts_N"]) == 3                   # all three felt at nominal speed too
     assert all(t["completed"] for t in numbers["impactless"]["trials"])
+    # The report is these numbers: h4.md regenerates from them, and h4.json holds them
+    # (the quick tests read them from h4.json; the full ones get them from run()).
+    assert (out / "h4.md").read_text() == h4.markdown(json.loads(json.dumps(numbers)))
     assert json.loads((out / "h4.json").read_text()) == json.loads(json.dumps(numbers))
 
 
