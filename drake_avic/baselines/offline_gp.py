@@ -164,13 +164,13 @@ def as_state_action(trajectory) -> tuple[np.ndarray, np.ndarray]:
 class _ConstantGuard:
     """Stand-in for the SVC when only one mode was found."""
 
-    def __init__(self, label: int = 0):
+    def __init__(self, label: int = 0) -> None:
         self.label = label
 
-    def predict(self, Z):
+    def predict(self, Z: np.ndarray) -> np.ndarray:
         return np.full(len(Z), self.label, dtype=int)
 
-    def predict_proba(self, Z):
+    def predict_proba(self, Z: np.ndarray) -> np.ndarray:
         return np.ones((len(Z), 1))
 
 
@@ -532,13 +532,13 @@ class OfflineHybridGPModel(BaseEstimator):
         return mean, var
 
     # --------------------------------------------------------- prediction
-    def predict_mode(self, x, u) -> np.ndarray:
+    def predict_mode(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Guard: the mode producing the next state from (x, u); shape (N,)."""
         self._check_fitted()
         _, _, Zs = self._inputs(x, u)
         return np.asarray(self.guard_.predict(Zs[:, self.guard_columns_]), dtype=int)
 
-    def predict_mode_proba(self, x, u) -> np.ndarray:
+    def predict_mode_proba(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Guard class probabilities (N, K); needs guard_probability=True (or one mode)."""
         self._check_fitted()
         _, _, Zs = self._inputs(x, u)
@@ -546,7 +546,8 @@ class OfflineHybridGPModel(BaseEstimator):
             raise AttributeError("fit with guard_probability=True for class probabilities")
         return self.guard_.predict_proba(Zs[:, self.guard_columns_])
 
-    def predict_one_step(self, x, u, return_var: bool = False, return_mode: bool = False):
+    def predict_one_step(self, x: np.ndarray, u: np.ndarray, return_var: bool = False,
+                         return_mode: bool = False) -> np.ndarray | tuple[np.ndarray, ...]:
         """Next state x + E[Δx] from the measured (x, u); mode chosen by the guard.
 
         x (n,) / u (m,) give (n,); batches x (N, n), u (N, m) give (N, n). Optionally
@@ -581,7 +582,8 @@ class OfflineHybridGPModel(BaseEstimator):
         wc[0] = lam / c + (1.0 - a**2 + b)
         return c, wm, wc
 
-    def predict_long_term(self, x0, U, P0=None):
+    def predict_long_term(self, x0: np.ndarray, U: np.ndarray,
+                          P0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Open-loop UT propagation of N(x0, P0) through the hybrid model under actions U.
 
         x0 (n,), U (H, m) (or (H,) for m = 1), P0 (n, n) or (n,) variances (default 0).

@@ -4,10 +4,19 @@ Every controller kind is one law hosted by `systems.TaskSpaceController`,
 which owns the shared machinery (kinematics, dynamics compensation H, the
 wrench-to-torque map, limits). `make_control_law` maps `controller.kind` to its law.
 """
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
 from drake_avic.laws.hybrid import HybridForceImpedanceLaw, LawOutput, TaskSpaceState, critical_damping
 
+if TYPE_CHECKING:
+    from drake_avic.learning.forward_model import FixedForwardModel
+    from drake_avic.scenario import Controller
 
-def make_control_law(kind: str, params, source: str = "<scenario>") -> HybridForceImpedanceLaw:
+
+def make_control_law(kind: str, params: Controller, source: str = "<scenario>") -> HybridForceImpedanceLaw:
     """The law of a `controller.kind`, configured from a `scenario.Controller` (of file `source`)."""
     force = dict(damping_ratio=params.damping_ratio, force_p_gain=params.force_p_gain,
                  force_i_gain=params.force_i_gain, force_integral_limit_N=params.force_integral_limit_N,
@@ -46,13 +55,12 @@ def make_control_law(kind: str, params, source: str = "<scenario>") -> HybridFor
     raise ValueError(f"controller.kind: unknown kind {kind!r}")
 
 
-def fit_fixed_model(log_path, n_components: int = 5, source: str = "<scenario>"):
+def fit_fixed_model(log_path: str | Path, n_components: int = 5, source: str = "<scenario>") -> FixedForwardModel:
     """The fixed_gmm baseline's model: batch EM on the [S_{t−1}, D_t] rows of a trial's log.
 
     A log that cannot be read or fitted raises ScenarioError at `controller.fixed_gmm_log`.
     """
     import zipfile
-    from pathlib import Path
 
     from drake_avic.learning.forward_model import FixedForwardModel, state_features, training_rows
     from drake_avic.results import read_log

@@ -201,12 +201,12 @@ class IncrementalGMM(BaseEstimator):
         return X, single
 
     # --------------------------------------------------------------- learning
-    def fit(self, X, y=None):
+    def fit(self, X: np.ndarray, y: None = None) -> "IncrementalGMM":
         """Forget everything, then `partial_fit(X)`."""
         self._reset()
         return self.partial_fit(X)
 
-    def partial_fit(self, X, y=None):
+    def partial_fit(self, X: np.ndarray, y: None = None) -> "IncrementalGMM":
         """Process the rows of X (shape (n, D) or (D,)) in order; returns self."""
         X, _ = self._as_rows(X, getattr(self, "n_features_in_", None), "X")
         if not hasattr(self, "n_features_in_"):
@@ -347,7 +347,7 @@ class IncrementalGMM(BaseEstimator):
         self._lam_lb[idx] = lam.min(axis=1)
 
     # -------------------------------------------------------------- inference
-    def predict(self, S):
+    def predict(self, S: np.ndarray) -> np.ndarray:
         """Gaussian mixture regression E[D | S]: (n, n_outputs), or (n_outputs,) for one row."""
         self._check_fitted()
         S, single = self._as_rows(S, self.n_inputs, "S")
@@ -373,7 +373,7 @@ class IncrementalGMM(BaseEstimator):
         h = np.exp(logh - m)
         return h / h.sum(axis=1, keepdims=True)
 
-    def score_samples(self, X):
+    def score_samples(self, X: np.ndarray) -> np.ndarray:
         """Log density log p(x) of full rows: (n,)."""
         self._check_fitted()
         X, _ = self._as_rows(X, self.n_features_in_, "X")
@@ -386,7 +386,7 @@ class IncrementalGMM(BaseEstimator):
             out = m[:, 0] + np.log(np.exp(logp - m).sum(axis=1))
         return np.where(np.isfinite(m[:, 0]), out, -np.inf)
 
-    def score(self, X, y=None):
+    def score(self, X: np.ndarray, y: None = None) -> float:
         """Average log-likelihood of the rows of X."""
         return float(np.mean(self.score_samples(X)))
 

@@ -57,8 +57,8 @@ FREE_SPACE_FEATURE = -1.0
 _FORMAT = "drake_avic.ModeLibrary"
 
 
-def friction_feature(tangential_force_N, normal_force_N, min_normal_force_N: float = 1.0,
-                     *, axis: int | None = None):
+def friction_feature(tangential_force_N: np.ndarray | float, normal_force_N: np.ndarray | float,
+                     min_normal_force_N: float = 1.0, *, axis: int | None = None) -> np.ndarray | float:
     """mu_hat = ||F_t|| / R (``eq:mu_f_R``), vectorised; free space -> FREE_SPACE_FEATURE.
 
     ``tangential_force_N`` holds magnitudes (``axis=None``; the absolute value is
