@@ -52,3 +52,12 @@ def experiment_status(out, name: str) -> dict:
     assert entry is not None, f"{name} is not in the report"
     assert entry["status"] == "ok", entry.get("traceback", entry)
     return entry
+
+
+def assert_report_is_its_numbers(out, experiment, numbers: dict) -> None:
+    """NAME.md regenerates from `numbers` and NAME.json holds them (the quick tests read
+    them from NAME.json; the full ones get them from run())."""
+    name = experiment.__name__.rsplit(".", 1)[-1]
+    as_json = json.loads(json.dumps(numbers))
+    assert (out / f"{name}.md").read_text() == experiment.markdown(as_json)
+    assert json.loads((out / f"{name}.json").read_text()) == as_json

@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from conftest import experiment_status
+from conftest import assert_report_is_its_numbers, experiment_status
 from drake_avic.experiments import h1
 
 
@@ -20,10 +20,7 @@ def _check_report(out, numbers):
             assert math.isfinite(row["tracking_error_rms_m"]) and row["tracking_error_rms_m"] > 0, label
             assert f"| {label} |" in report
     assert (out / "fig_exp_inc_compare_porridge.png").stat().st_size > 10_000
-    # The report is these numbers: h1.md regenerates from them, and h1.json holds them
-    # (the quick tests read them from h1.json; the full ones get them from run()).
-    assert (out / "h1.md").read_text() == h1.markdown(json.loads(json.dumps(numbers)))
-    assert json.loads((out / "h1.json").read_text()) == json.loads(json.dumps(numbers))
+    assert_report_is_its_numbers(out, h1, numbers)
 
 
 def test_reproduce_h1_quick_fills_every_table_from_its_run(quick_reproduction):

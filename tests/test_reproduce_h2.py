@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from conftest import experiment_status
+from conftest import assert_report_is_its_numbers, experiment_status
 from drake_avic.experiments import h2
 
 
@@ -16,10 +16,7 @@ def _check(out, numbers):
         if "transitions" in n:
             assert (out / f"fig_diff_surf_mode_switch_{h2._slug(label)}.png").stat().st_size > 10_000
             assert len(n["transitions"]) == 8                         # 4 patch edges, there and back
-    # The report is these numbers: h2.md regenerates from them, and h2.json holds them
-    # (the quick tests read them from h2.json; the full ones get them from run()).
-    assert (out / "h2.md").read_text() == h2.markdown(json.loads(json.dumps(numbers)))
-    assert json.loads((out / "h2.json").read_text()) == json.loads(json.dumps(numbers))
+    assert_report_is_its_numbers(out, h2, numbers)
 
 
 def test_reproduce_h2_quick_detects_every_transition_and_recognises_revisits(quick_reproduction):

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from conftest import experiment_status
+from conftest import assert_report_is_its_numbers, experiment_status
 from drake_avic.experiments import h3
 from drake_avic.experiments.common import markdown_table
 from drake_avic.results import read_log
@@ -33,10 +33,7 @@ def _check_report(out, numbers):
     for name in FIGURES:
         assert (out / name).stat().st_size > 10_000, name
         assert f"![]({name})" in report
-    # The report is these numbers: h3.md regenerates from them, and h3.json holds them
-    # (the quick tests read them from h3.json; the full ones get them from run()).
-    assert (out / "h3.md").read_text() == h3.markdown(json.loads(json.dumps(numbers)))
-    assert json.loads((out / "h3.json").read_text()) == json.loads(json.dumps(numbers))
+    assert_report_is_its_numbers(out, h3, numbers)
     # every table row is this run's numbers
     assert set(numbers["joint_long_term"]) == JOINT_ROWS
     for key, r in numbers["joint_long_term"].items():

@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from conftest import experiment_status
+from conftest import assert_report_is_its_numbers, experiment_status
 from drake_avic.experiments import h4
 
 
@@ -20,10 +20,7 @@ def _check(out, numbers):
         assert [r["trial"] for r in c["trials"]] == list(range(1, n + 1)), name   # felt in every trial
     assert len(col["base_impacts_N"]) == 3                   # all three felt at nominal speed too
     assert all(t["completed"] for t in numbers["impactless"]["trials"])
-    # The report is these numbers: h4.md regenerates from them, and h4.json holds them
-    # (the quick tests read them from h4.json; the full ones get them from run()).
-    assert (out / "h4.md").read_text() == h4.markdown(json.loads(json.dumps(numbers)))
-    assert json.loads((out / "h4.json").read_text()) == json.loads(json.dumps(numbers))
+    assert_report_is_its_numbers(out, h4, numbers)
 
 
 def test_reproduce_h4_quick_learns_the_contacts_and_shortens_the_task(quick_reproduction):
