@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test reproduce benchmark clean
+.PHONY: demo test check reproduce benchmark clean
 
 $(STAMP): pyproject.toml
 	test -d $(VENV) || $(PYTHON) -m venv $(VENV)
@@ -16,8 +16,13 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/drake-avic run diagrams/multi_collision.yaml --trials 3 --out results --record-html
 
+# Every tier (unit, systems, sim, repro) on all cores.
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto
+
+# The fast unit tier: numpy cores and scenario checks, no simulation.
+check: $(STAMP)
+	$(BIN)/python -m pytest -q tests/unit
 
 reproduce: $(STAMP)
 	$(BIN)/drake-avic reproduce all --out results

@@ -21,8 +21,8 @@ from importlib import metadata
 import numpy as np
 from pydrake.systems.analysis import Simulator
 
-from drake_avic.laws import make_control_law
-from drake_avic.resources import builtin_diagrams
+from drake_avic.law_factory import make_control_law
+from drake_avic.io.resources import builtin_diagrams
 from drake_avic.scenario import load_scenario
 from drake_avic.station import build_station
 

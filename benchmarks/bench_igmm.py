@@ -26,7 +26,7 @@ import time
 
 import numpy as np
 
-from drake_avic.learning.igmm import IncrementalGMM
+from drake_avic.core.estimators.igmm import IncrementalGMM
 
 
 def drifting_stream(n: int, seed: int = 0, dt: float = 1e-3) -> np.ndarray:

@@ -44,7 +44,7 @@ import time
 import numpy as np
 from pydrake.systems.analysis import Simulator
 
-from drake_avic.resources import builtin_diagrams
+from drake_avic.io.resources import builtin_diagrams
 from drake_avic.scenario import load_scenario
 from drake_avic.station import build_station
 

@@ -11,10 +11,10 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
-from drake_avic.resources import builtin_diagrams, resolve_scenario_path
+from drake_avic.experiments.registry import EXPERIMENTS
+from drake_avic.io.resources import builtin_diagrams, resolve_scenario_path
 from drake_avic.scenario import CONTROLLER_KINDS, ScenarioError, load_scenario
 
-EXPERIMENTS = ("h1", "h2", "h3", "h4")
 
 
 def _parser() -> argparse.ArgumentParser:

@@ -9,7 +9,7 @@ from pydrake.multibody.inverse_kinematics import InverseKinematics
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.solvers import Solve
 
-from drake_avic.plan import FACING_DOWN_RPY
+from drake_avic.core.motion.plan import FACING_DOWN_RPY
 
 #: A comfortable elbow-up posture with the flange pointing down; IK's first guess.
 NOMINAL_POSTURE = np.array([0.0, 0.6, 0.0, -1.5, 0.0, 1.0, 0.0])

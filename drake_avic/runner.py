@@ -25,9 +25,9 @@ from pydrake.geometry import Meshcat
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import EventStatus
 
-from drake_avic import metrics, plots, results
-from drake_avic.learning.contact_learning import ImpactlessTransition
-from drake_avic.learning.modes import ModeLibrary
+from drake_avic.io import metrics, plots, results
+from drake_avic.core.estimators.contact_learning import ImpactlessTransition
+from drake_avic.core.estimators.modes import ModeLibrary
 from drake_avic.scenario import Scenario
 from drake_avic.station import Station, build_station
 

@@ -18,7 +18,7 @@ from typing import Any, Optional, Sequence, Union
 
 import yaml
 
-from drake_avic.learning.collision_detection import CollisionParams
+from drake_avic.core.events.collision_detection import CollisionParams
 from pydrake.common.yaml import yaml_dump, yaml_load, yaml_load_typed
 
 __all__ = [

@@ -26,24 +26,24 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
 from drake_avic.kinematics import ToolIK, tool_pose
-from drake_avic.plan import FACING_DOWN_RPY, TaskPlan
-from drake_avic.resources import models_dir
+from drake_avic.core.motion.plan import FACING_DOWN_RPY, TaskPlan
+from drake_avic.io.resources import models_dir
 from drake_avic.scenario import Scenario, ScenarioError, Tool
-from drake_avic.laws.avic import AVICLaw
+from drake_avic.core.laws.avic import AVICLaw
 from drake_avic.systems.avic_controller import AVICController
-from drake_avic.learning.mode_detection import DetectorParams
-from drake_avic.learning.modes import ModeLibrary
+from drake_avic.core.events.mode_detection import DetectorParams
+from drake_avic.core.estimators.modes import ModeLibrary
 from drake_avic.systems.force_field import ForceField
 from drake_avic.systems.mode_detector import ModeDetector
-from drake_avic.learning.collision_detection import CollisionParams
-from drake_avic.learning.contact_beliefs import ContactBeliefs
-from drake_avic.learning.contact_learning import ApproachSettings, ContactLearner
-from drake_avic.laws.transition import TransitionBlendLaw
+from drake_avic.core.events.collision_detection import CollisionParams
+from drake_avic.core.estimators.contact_beliefs import ContactBeliefs
+from drake_avic.core.estimators.contact_learning import ApproachSettings, ContactLearner
+from drake_avic.core.laws.transition import TransitionBlendLaw
 from drake_avic.systems.collision_detector import CollisionDetector
 from drake_avic.systems.contact_anticipator import ContactAnticipator
 from drake_avic.systems.trajectory_retimer import TrajectoryRetimer
 from drake_avic.systems.task_plan_source import TaskPlanSource
-from drake_avic.laws import make_control_law
+from drake_avic.law_factory import make_control_law
 from drake_avic.systems.task_space_controller import TaskSpaceController
 from drake_avic.systems.wrench_sensor import WrenchSensor
 

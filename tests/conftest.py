@@ -8,7 +8,7 @@ import pytest
 
 
 def simulate(text: str, duration_s: float | None = None, overrides=()) -> dict[str, np.ndarray]:
-    """Build the scenario's station, simulate, return the logs (see drake_avic.metrics)."""
+    """Build the scenario's station, simulate, return the logs (see drake_avic.io.metrics)."""
     from pydrake.systems.analysis import Simulator         # here: the learning tests load no Drake
 
     from drake_avic.runner import _logs

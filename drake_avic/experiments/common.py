@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drake_avic.resources import builtin_diagrams
+from drake_avic.io.resources import builtin_diagrams
 
 
 @dataclass
@@ -27,7 +27,7 @@ class Job:
 def run_job(job: Job) -> dict:
     # Imported in the worker: each run builds its diagrams in a fresh process
     # (rebuilding diagrams in one long-lived process leaks in some Drake versions).
-    from drake_avic.results import read_json
+    from drake_avic.io.results import read_json
     from drake_avic.runner import RunOptions, run_trials
     from drake_avic.scenario import load_scenario
 

@@ -23,11 +23,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from drake_avic import metrics, results  # noqa: E402
+from drake_avic.io import metrics, results  # noqa: E402
 from drake_avic.experiments.common import Job, lag_s, markdown_table, run_jobs  # noqa: E402
-from drake_avic.learning.forward_model import state_features  # noqa: E402
-from drake_avic.plots import save_figure  # noqa: E402
-from drake_avic.laws import fit_fixed_model  # noqa: E402
+from drake_avic.core.estimators.forward_model import state_features  # noqa: E402
+from drake_avic.io.plots import save_figure  # noqa: E402
+from drake_avic.law_factory import fit_fixed_model  # noqa: E402
 
 TRAIN_DAMPING_END = 80.0
 TEST_DAMPING_END = 150.0

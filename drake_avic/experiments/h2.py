@@ -20,10 +20,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from drake_avic import metrics, results  # noqa: E402
+from drake_avic.io import metrics, results  # noqa: E402
 from drake_avic.experiments.common import Job, markdown_table, run_jobs  # noqa: E402
-from drake_avic.plots import save_figure  # noqa: E402
-from drake_avic.resources import builtin_diagrams  # noqa: E402
+from drake_avic.io.plots import save_figure  # noqa: E402
+from drake_avic.io.resources import builtin_diagrams  # noqa: E402
 from drake_avic.scenario import load_scenario  # noqa: E402
 
 AVIC = ["controller.kind=avic", "mode_detection.enabled=true"]

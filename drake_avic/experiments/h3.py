@@ -53,10 +53,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from drake_avic import results  # noqa: E402
+from drake_avic.io import results  # noqa: E402
 from drake_avic.experiments.common import Job, markdown_table, run_job  # noqa: E402
-from drake_avic.plots import save_figure  # noqa: E402
-from drake_avic.resources import builtin_diagrams  # noqa: E402
+from drake_avic.io.plots import save_figure  # noqa: E402
+from drake_avic.io.resources import builtin_diagrams  # noqa: E402
 from drake_avic.scenario import load_scenario  # noqa: E402
 
 DIAGRAM = "wall_friction"
@@ -245,7 +245,7 @@ def _rms(e: np.ndarray) -> float:
 
 # ------------------------------------------------------------- baseline fits
 def _model(kind: str, settings: Settings):
-    from drake_avic.baselines.offline_gp import OfflineHybridGPModel
+    from drake_avic.experiments.offline_gp import OfflineHybridGPModel
 
     if kind not in ("hybrid", "one_gp"):
         raise ValueError(f"model kind must be 'hybrid' or 'one_gp', not {kind!r}")
@@ -340,7 +340,7 @@ def avic_forward_predictions(log: dict[str, np.ndarray], learned_state: dict | N
     `horizon` ticks from S_k (velocities held, as the baseline's step holds v_t); row j
     predicts F at tick (j + 1)·horizon.
     """
-    from drake_avic.learning.forward_model import IncrementalForwardModel, state_features
+    from drake_avic.core.estimators.forward_model import IncrementalForwardModel, state_features
 
     S = state_features(log["tool_velocity"][:, :3], log["tool_velocity"][:, 3:],
                        log["measured_force"], log["measured_torque"])

@@ -28,12 +28,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from drake_avic import metrics, results  # noqa: E402
+from drake_avic.io import metrics, results  # noqa: E402
 from drake_avic.experiments import h2  # noqa: E402
 from drake_avic.experiments.common import Job, markdown_table, run_jobs  # noqa: E402
-from drake_avic.learning.collision_detection import CollisionDetector  # noqa: E402
-from drake_avic.plots import save_figure  # noqa: E402
-from drake_avic.resources import builtin_diagrams  # noqa: E402
+from drake_avic.core.events.collision_detection import CollisionDetector  # noqa: E402
+from drake_avic.io.plots import save_figure  # noqa: E402
+from drake_avic.io.resources import builtin_diagrams  # noqa: E402
 from drake_avic.scenario import load_scenario  # noqa: E402
 
 AXES = "xyz"

@@ -1,4 +1,4 @@
-"""`drake-avic reproduce all`: every experiment in `cli.EXPERIMENTS`, then one report.
+"""`drake-avic reproduce all`: every experiment in `registry.EXPERIMENTS`, then one report.
 
 Each experiment module (`drake_avic.experiments.<name>`) has the interface of
 h1/h2/h3: `run(out_dir, quick=False, workers=2) -> numbers`, `targets(numbers)
@@ -28,7 +28,7 @@ from pathlib import Path
 from types import ModuleType
 from typing import Callable, Sequence, TextIO
 
-from drake_avic import results
+from drake_avic.io import results
 
 #: The paper's hypotheses (changing_contact_framework.tex, the list before sec:exp-...).
 HYPOTHESES = {
@@ -60,7 +60,7 @@ def import_experiment(name: str) -> ModuleType:
 
 
 def _default_experiments() -> tuple[str, ...]:
-    from drake_avic.cli import EXPERIMENTS
+    from drake_avic.experiments.registry import EXPERIMENTS
 
     return tuple(EXPERIMENTS)
 

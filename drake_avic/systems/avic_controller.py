@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 
-from drake_avic.laws.avic import AVICLaw
+from drake_avic.core.laws.avic import AVICLaw
 from drake_avic.systems.task_space_controller import TaskSpaceController
 
 

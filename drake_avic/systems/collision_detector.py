@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from pydrake.systems.framework import EventStatus, LeafSystem
 
-from drake_avic.learning.collision_detection import CollisionDetector as _Detector, CollisionParams
+from drake_avic.core.events.collision_detection import CollisionDetector as _Detector, CollisionParams
 from drake_avic.systems.state_outputs import declare_state_outputs
 
 

@@ -20,7 +20,7 @@ import math
 import numpy as np
 from pydrake.systems.framework import EventStatus, LeafSystem
 
-from drake_avic.learning.contact_beliefs import CONTACT_KINDS, ContactBeliefs
+from drake_avic.core.estimators.contact_beliefs import CONTACT_KINDS, ContactBeliefs
 from drake_avic.systems.state_outputs import declare_state_outputs
 
 _MIN_SPEED = 1e-3     # m/s: slower than this, the last direction of motion is kept

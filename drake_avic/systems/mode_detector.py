@@ -16,8 +16,8 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import EventStatus, LeafSystem
 
-from drake_avic.learning.mode_detection import DetectorParams, TransitionDetector
-from drake_avic.learning.modes import ModeLibrary
+from drake_avic.core.events.mode_detection import DetectorParams, TransitionDetector
+from drake_avic.core.estimators.modes import ModeLibrary
 from drake_avic.systems.state_outputs import declare_state_outputs
 
 _OUTPUTS = ("mode", "confidence", "runner_up_confidence", "in_detection")

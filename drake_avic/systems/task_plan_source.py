@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from drake_avic.plan import FACING_DOWN_RPY, PlanSample, TaskPlan
+from drake_avic.core.motion.plan import FACING_DOWN_RPY, PlanSample, TaskPlan
 
 
 class TaskPlanSource(LeafSystem):

@@ -19,7 +19,7 @@ from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.framework import EventStatus, LeafSystem
 
 from drake_avic.kinematics import matrix_to_rpy, rotation_error, rpy_to_matrix
-from drake_avic.laws.hybrid import HybridForceImpedanceLaw, TaskSpaceState
+from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, TaskSpaceState
 from drake_avic.systems.state_outputs import declare_state_outputs
 
 # The outputs every law has, in the discrete state: name -> size. The law's own

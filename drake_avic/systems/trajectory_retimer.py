@@ -21,10 +21,10 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import BasicVector, EventStatus
 
-from drake_avic.learning.contact_beliefs import CONTACT_KINDS
-from drake_avic.learning.retiming import retime_sample
-from drake_avic.learning.transition_schedule import TransitionSchedule
-from drake_avic.plan import PlanSample, TaskPlan
+from drake_avic.core.estimators.contact_beliefs import CONTACT_KINDS
+from drake_avic.core.motion.retiming import retime_sample
+from drake_avic.core.motion.transition_schedule import TransitionSchedule
+from drake_avic.core.motion.plan import PlanSample, TaskPlan
 from drake_avic.systems.task_plan_source import TaskPlanSource
 
 

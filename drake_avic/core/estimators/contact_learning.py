@@ -1,0 +1,157 @@
+"""What the robot learns about its contacts from trial to trial (H4; no Drake import).
+
+`ContactLearner` holds the contact beliefs (`contact_beliefs.ContactBeliefs`,
+one Kalman filter per contact location) and one approach-velocity model per
+collision (`approach_velocity.ApproachVelocityModel`, `eq:vel_update`). Per trial:
+
+* `start_trial(plan)` -> the `TransitionSchedule` for the trial: every
+  belief takes one step of process noise, and its region (at
+  `region_n_std`) and learned approach speed give the windows;
+* `learn(collisions, transitions, plan_time)` after the trial: each felt
+  collision updates the belief that explains it (or is discovered as a new
+  one) with the tool position at its onset, and its approach model with the
+  (measured approach speed, impact force) pair. The model works in measured
+  speeds (the physics: impact force against the speed the tool hit at); the
+  speed commanded to the retimer is its answer times the ratio commanded /
+  measured of the last trial whose belief was already tight (the tool lags
+  the plan, which decelerates towards the segment's end, so it meets the
+  contact a little slower); each impact-less transition
+  (a mode change the ModeDetector confirmed that no collision explains)
+  likewise; beliefs not felt are widened. A collision at a contact already felt
+  in the trial (the tool bounced back onto it) is reported as a re-contact and
+  teaches nothing. Returns the per-contact records
+  of summary.json `contacts[]`.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from drake_avic.core.estimators.approach_velocity import ApproachVelocityModel
+from drake_avic.core.events.collision_detection import CollisionEvent
+from drake_avic.core.estimators.contact_beliefs import ContactBeliefs
+from drake_avic.core.motion.transition_schedule import TransitionSchedule, transition_windows
+
+__all__ = ["ApproachSettings", "ContactLearner", "ImpactlessTransition"]
+
+#: The commanded/measured speed ratio is learned only from windows planned around a belief this
+#: tight (m): with trial 1's 0.2 m regions the slow-down is scaled at the wrong place on the plan.
+RATIO_TRUSTED_STD_M = 0.01
+#: A mode change this close to a collision's onset is that collision's, not an impact-less one.
+COLLISION_MODE_CHANGE_S = 0.6
+
+
+@dataclass(frozen=True)
+class ApproachSettings:
+    """Parameters of every approach-velocity model (`eq:vel_update`)."""
+
+    desired_force_N: float = 8.0
+    beta: float = 0.001
+    v_min: float = 0.005            # slower impacts stay below the collision detector's threshold
+    initial_velocity: float = 0.05
+
+
+@dataclass(frozen=True)
+class ImpactlessTransition:
+    """A confirmed mode change: when and where it was first felt."""
+
+    t: float
+    position: np.ndarray
+
+
+class ContactLearner:
+    """Beliefs and approach speeds across trials (module docstring)."""
+
+    def __init__(self, beliefs: ContactBeliefs, approach: ApproachSettings | None = None,
+                 region_n_std: float = 2.0, blend_s: float = 0.3) -> None:
+        self.beliefs = beliefs
+        self.approach = approach or ApproachSettings()
+        self.region_n_std = float(region_n_std)
+        self.blend_s = float(blend_s)
+        self.approach_models_: dict[str, ApproachVelocityModel] = {}
+        self.command_ratio_: dict[str, float] = {}      # commanded / measured approach speed
+
+    def approach_model(self, name: str, v_nominal: float) -> ApproachVelocityModel:
+        """The approach-velocity model of a collision (created at the safe initial speed)."""
+        if name not in self.approach_models_:
+            a = self.approach
+            self.approach_models_[name] = ApproachVelocityModel(
+                a.desired_force_N, a.beta, a.v_min, max(v_nominal, a.v_min), min(a.initial_velocity, v_nominal))
+        return self.approach_models_[name]
+
+    def commanded_speed(self, name: str, v_nominal: float) -> float:
+        """The approach speed to command for a collision: the model's, corrected by the ratio."""
+        model = self.approach_model(name, v_nominal)
+        v = model.velocity_ * self.command_ratio_.get(name, 1.0)
+        return float(min(max(v, model.v_min), model.v_nominal))
+
+    def start_trial(self, plan) -> TransitionSchedule:
+        """Begin a trial (process noise on every belief); the trial's transition schedule."""
+        self.beliefs.start_trial()
+        v_nominal = plan_speed_max(plan)
+        speeds = {b.name: self.commanded_speed(b.name, v_nominal) for b in self.beliefs if b.kind == "collision"}
+        return TransitionSchedule(transition_windows(plan, self.beliefs, speeds, self.region_n_std), self.blend_s)
+
+    def learn(self, collisions: Sequence[CollisionEvent], transitions: Iterable[ImpactlessTransition],
+              plan_time: Callable[[float], float], segment_of: Callable[[float], int]) -> list[dict]:
+        """Update the beliefs and approach models from a trial (module docstring)."""
+        records, felt = [], []
+        for e in collisions:
+            again = next((b for b in felt if b.mahalanobis(e.position, b.R) <= self.beliefs.gate_n_std), None)
+            if again is not None:           # the tool bounced and touched the same contact again
+                records.append({"name": again.name, "kind": "collision", "t": float(e.t), "recontact": True,
+                                "measured_position": e.position.tolist(), "impact_force_N": e.impact_force_N,
+                                "approach_velocity_m_s": e.approach_speed_m_s, "discovered": False})
+                continue
+            rec = self._record(e.t, e.position, "collision", plan_time, segment_of)
+            felt.append(self.beliefs[rec["name"]])
+            model = self.approach_models_.get(rec["name"])
+            commanded = self.commanded_speed(rec["name"], model.v_nominal) if model else None
+            rec.update(impact_force_N=e.impact_force_N, approach_velocity_m_s=e.approach_speed_m_s,
+                       commanded_approach_velocity_m_s=commanded,
+                       normal=e.normal.tolist(), pre_impact_force_N=e.pre_impact_force.tolist())
+            if model is not None:
+                model.update(e.approach_speed_m_s, e.impact_force_N)
+                if rec["prior_std"] is not None and max(rec["prior_std"]) <= RATIO_TRUSTED_STD_M:
+                    self.command_ratio_[rec["name"]] = commanded / max(e.approach_speed_m_s, 1e-6)
+                rec["next_approach_velocity_m_s"] = self.commanded_speed(rec["name"], model.v_nominal)
+            records.append(rec)
+        for tr in transitions:
+            if any(abs(tr.t - e.t) <= COLLISION_MODE_CHANGE_S for e in collisions):
+                continue
+            records.append(self._record(tr.t, tr.position, "impactless", plan_time, segment_of))
+        widened = set(self.beliefs.end_of_trial())
+        for rec in records:
+            b = self.beliefs[rec["name"]]
+            rec.update(estimate_mean=b.mean.tolist(), estimate_std=b.std.tolist())
+            rec.setdefault("recontact", False)
+        self.widened_ = sorted(widened)
+        return records
+
+    def _record(self, t, p, kind, plan_time, segment_of) -> dict:
+        tau = float(plan_time(t))
+        prior = self.beliefs.associate(p, kind, segment=segment_of(tau))
+        prior_mean, prior_std = (prior.mean.tolist(), prior.std.tolist()) if prior else (None, None)
+        b, new = self.beliefs.record_contact(p, kind, segment=segment_of(tau))
+        return {"name": b.name, "kind": kind, "t": float(t), "plan_time": tau, "segment": segment_of(tau),
+                "measured_position": np.asarray(p, float).tolist(), "discovered": new,
+                "prior_mean": prior_mean, "prior_std": prior_std}
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"beliefs": self.beliefs.to_dict(),
+                "approach_models": {k: m.to_dict() for k, m in self.approach_models_.items()},
+                "command_ratio": dict(self.command_ratio_)}
+
+    def import_state(self, state: Mapping[str, Any]) -> None:
+        """Restore what `to_dict` wrote (the learned beliefs and approach models)."""
+        self.beliefs = ContactBeliefs.from_dict(state["beliefs"])
+        self.approach_models_ = {k: ApproachVelocityModel.from_dict(d)
+                                 for k, d in state.get("approach_models", {}).items()}
+        self.command_ratio_ = {k: float(v) for k, v in state.get("command_ratio", {}).items()}
+
+
+def plan_speed_max(plan, step_s: float = 0.01) -> float:
+    """The plan's highest tool speed (m/s), the nominal speed that bounds the approach speeds."""
+    return max(float(np.linalg.norm(plan.sample(t).velocity)) for t in np.arange(0.0, plan.duration_s, step_s))

@@ -1,0 +1,123 @@
+"""The forward model of a contact mode (no Drake import).
+
+The paper's state space (right before `eq:final_control_eq`):
+S_t = [‖v_lin‖, ‖v_rot‖, ‖F‖, ‖τ‖] and D_t = [‖F‖, ‖τ‖]; a mixture model is fitted over
+X_t = [S_{t−1}, D_t], and Gaussian mixture regression gives f_fm: S_t ↦ D_{t+1}
+(`eq:w1-fmodel_function`). Features are divided by `FEATURE_SCALE` before they reach
+the mixture, so that one isotropic initial covariance suits all of them.
+"""
+from __future__ import annotations
+
+import numpy as np
+from sklearn.mixture import GaussianMixture
+
+from drake_avic.core.estimators.igmm import IncrementalGMM
+
+#: Typical magnitudes: m/s, rad/s, N, N·m (S), then N, N·m (D).
+FEATURE_SCALE = np.array([0.05, 0.05, 2.0, 0.2, 2.0, 0.2])
+N_INPUTS = 4
+_INV_SCALE = 1.0 / FEATURE_SCALE
+
+
+def state_features(linear_velocity: np.ndarray, angular_velocity: np.ndarray, force: np.ndarray,
+                   torque: np.ndarray) -> np.ndarray:
+    """S = [‖v_lin‖, ‖v_rot‖, ‖F‖, ‖τ‖] (rows for 2-D inputs)."""
+    if np.ndim(force) == 1:             # the control tick: one sample, without norm()'s overhead
+        return np.sqrt([linear_velocity @ linear_velocity, angular_velocity @ angular_velocity,
+                        force @ force, torque @ torque])
+    return np.stack([np.linalg.norm(linear_velocity, axis=-1), np.linalg.norm(angular_velocity, axis=-1),
+                     np.linalg.norm(force, axis=-1), np.linalg.norm(torque, axis=-1)], axis=-1)
+
+
+def training_rows(S: np.ndarray) -> np.ndarray:
+    """X_t = [S_{t−1}, D_t] for a sequence of states S (n, 4): (n − 1, 6), unscaled."""
+    return np.hstack([S[:-1], S[1:, 2:]])
+
+
+class IncrementalForwardModel:
+    """f_fm learned online: `update(S_prev, D)` then `predict(S)` (IGMM + GMR)."""
+
+    def __init__(self, **igmm_params) -> None:
+        params = {"novelty_p": 0.001, "initial_std": 0.5, "max_components": 12, **igmm_params}
+        self.gmm = IncrementalGMM(n_inputs=N_INPUTS, **params)
+
+    def update(self, S_prev: np.ndarray, D: np.ndarray) -> None:
+        x = np.empty(6)
+        x[:N_INPUTS], x[N_INPUTS:] = S_prev, D
+        self.gmm.partial_fit(x * _INV_SCALE)
+
+    def predict(self, S: np.ndarray) -> np.ndarray | None:
+        """D̂_{t+1} (2) for S_t, or None before the first update."""
+        if getattr(self.gmm, "n_components_", 0) == 0:
+            return None
+        return self.gmm.predict(S * _INV_SCALE[:N_INPUTS]) * FEATURE_SCALE[N_INPUTS:]
+
+    @property
+    def n_components(self) -> int:
+        return int(getattr(self.gmm, "n_components_", 0))
+
+    def to_dict(self) -> dict:
+        return {"kind": "incremental", "gmm": self.gmm.to_dict() if self.n_components else None}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "IncrementalForwardModel":
+        model = cls()
+        if d.get("gmm"):
+            model.gmm = IncrementalGMM.from_dict(d["gmm"])
+        return model
+
+
+def gmr_predict(weights: np.ndarray, means: np.ndarray, covariances: np.ndarray, n_inputs: int,
+                S: np.ndarray) -> np.ndarray:
+    """Gaussian mixture regression E[D | S] for full-covariance mixture parameters."""
+    S = np.atleast_2d(S)
+    mu_s, mu_d = means[:, :n_inputs], means[:, n_inputs:]
+    c_ss, c_ds = covariances[:, :n_inputs, :n_inputs], covariances[:, n_inputs:, :n_inputs]
+    inv = np.linalg.inv(c_ss)
+    diff = S[:, None, :] - mu_s[None]                                       # (n, K, ni)
+    d2 = np.einsum("nki,kij,nkj->nk", diff, inv, diff)
+    logdet = np.linalg.slogdet(c_ss)[1]
+    logh = np.log(weights)[None] - 0.5 * (d2 + logdet[None])
+    h = np.exp(logh - logh.max(axis=1, keepdims=True))
+    h /= h.sum(axis=1, keepdims=True)
+    cond = mu_d[None] + np.einsum("kij,kjl,nkl->nki", c_ds, inv, diff)      # (n, K, no)
+    return np.einsum("nk,nki->ni", h, cond)
+
+
+class FixedForwardModel:
+    """The `fixed_gmm` baseline's model: scikit-learn's batch EM on a training run, never updated."""
+
+    def __init__(self, weights=None, means=None, covariances=None) -> None:
+        self.weights = None if weights is None else np.asarray(weights, dtype=float)
+        self.means = None if means is None else np.asarray(means, dtype=float)
+        self.covariances = None if covariances is None else np.asarray(covariances, dtype=float)
+
+    @classmethod
+    def fit(cls, X: np.ndarray, n_components: int = 5, seed: int = 0) -> "FixedForwardModel":
+        """Fit on unscaled rows X_t = [S_{t−1}, D_t] (see `training_rows`)."""
+        gm = GaussianMixture(n_components=n_components, covariance_type="full", reg_covar=1e-4,
+                             random_state=seed).fit(X / FEATURE_SCALE)
+        return cls(gm.weights_, gm.means_, gm.covariances_)
+
+    def update(self, S_prev: np.ndarray, D: np.ndarray) -> None:
+        """Fixed: learns nothing online."""
+
+    def predict(self, S: np.ndarray) -> np.ndarray | None:
+        if self.weights is None:
+            return None
+        return gmr_predict(self.weights, self.means, self.covariances, N_INPUTS,
+                           S / FEATURE_SCALE[:N_INPUTS])[0] * FEATURE_SCALE[N_INPUTS:]
+
+    @property
+    def n_components(self) -> int:
+        return 0 if self.weights is None else len(self.weights)
+
+    def to_dict(self) -> dict:
+        if self.weights is None:
+            return {"kind": "fixed", "gmm": None}
+        return {"kind": "fixed", "gmm": {"weights": self.weights.tolist(), "means": self.means.tolist(),
+                                         "covariances": self.covariances.tolist()}}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "FixedForwardModel":
+        return cls(**d["gmm"]) if d.get("gmm") else cls()

@@ -1,0 +1,225 @@
+"""Model-reference adaptive control (MRAC), the first H1 baseline (sec:ctrl-compare-mrac).
+
+The paper compares its adaptive variable impedance controller with "an
+established MRAC method" whose reference model is a second-order
+spring-damper per task dimension i with natural frequency ω_i and damping
+ratio ζ_i. We implement the classical decentralised, Lyapunov-based MRAC of
+robot manipulators (Dubowsky & DesForges 1979, "The application of
+model-referenced adaptive control to robotic manipulators", J. Dyn. Syst.
+Meas. Control 101(3); in the PI-adaptation form of Seraji 1989,
+"Decentralized adaptive control of manipulators: theory, simulation, and
+experimentation", IEEE T-RA 5(2)), per translational task axis instead of
+per joint:
+
+reference model (integrated every tick from x_m = x_d(0), ẋ_m = ẋ_d(0))
+    ẍ_m = ω² (x_d − x_m) − 2 ζ ω ẋ_m
+
+model-following error e = x_m − x, ė = ẋ_m − ẋ, weighted error q = w_p e + w_v ė,
+and the PI adaptation laws (the Lyapunov design: the ∫ terms, plus a
+proportional "σ" part)
+
+    f(t)   = δ₁ ∫ q dt     + δ₂ q
+    k_p(t) = k_p(0) + α₁ ∫ q e dt + α₂ q e          (clipped to [k_p,min, k_p,max])
+    Δk_v(t)=          β₁ ∫ q ė dt + β₂ q ė          (clipped to [Δk_v,min, Δk_v,max])
+
+with the law (the host adds Λ(ẍ_d − J̇q̇), Coriolis and gravity)
+
+    u = f + k_p e + (K_d(Λ, k_p) + Δk_v) ė + Λ (ẍ_m − ẍ_d)
+
+K_d(Λ, k_p) is the operational-space critical damping of the current k_p
+(`critical_damping`), so the adapted velocity gain rides on a damping that
+scales with the adapted stiffness (with k_v adapted from a fixed value alone,
+k_p reaching k_p,max leaves the heavy iiwa under-damped). The model's
+acceleration is fed forward through Λ so that, with the host's
+inertia/Coriolis/gravity compensation, the tool is asked to move like the
+reference model rather than like the plan: MRAC makes the plant follow the
+model, not the target. The three rotational axes keep the base-class
+constant impedance (the paper's task is planar; its reference model is on
+the motion dimensions). Force-controlled axes use the base-class PI force
+loop and freeze adaptation there.
+
+Why it lags (fig:exp-ctrl-compare-mrac-natfreq): the model is the low-pass
+ω²/(s + ω)² for ζ = 1. On porridge the circle (r = 0.1 m, 12 s) has
+Ω = 0.52 rad/s, so |1 − ω²/(jΩ + ω)²|·r = 6.3 cm for ω = 1.5 rad/s and
+8.5 cm for ω = 1 rad/s before any adaptation error: the model itself lags
+the target. A higher ω tracks better but demands large accelerations and
+drives the adapted k_p into its bound (a stiff controller).
+
+Parameters and tuning (the shared protocol is in the module docstring of
+`drake_avic.core.laws.bac`): the paper studies ω = 1.5 and 1 rad/s with
+ζ = 1; ω = 1.5 is the default so that its figure is reproduced. The
+adaptation was tuned on the porridge training run (damping 0 -> 80 N s/m,
+12 s, one trial) with w_p = 10 /s, w_v = 1, β = α/10, α₂ = α₁/10, δ₂ = δ₁/5,
+on the grid α₁ ∈ {1e5, 1e6, 1e7}, δ₁ ∈ {10, 50, 200} at ω = 20 rad/s, then
+ω ∈ {1.5, 5, 10, 20, 40, 80}. RMS tracking errors (mm): ω = 1.5: 64,
+5: 23, 10: 12.6, 20: 7.3 (δ₁ = 10: 8.7, δ₁ = 200: 5.8; α₁ = 1e5: 7.4, 1e7:
+6.8 with k_p → 644 N/m), ω = 40 & δ₁ = 200: 3.1, ω = 80 & δ₁ = 200: 1.8
+(constant impedance on the same run: 1.25 mm at 2000 N/m, 7.3 mm at
+300 N/m). Defaults: α₁ = 1e6, δ₁ = 200; the best
+tuned setting is ω = 80 rad/s (the same gains). With ω ≤ 1.5 rad/s the
+error is the model's own lag whatever the adaptation gains; a fast model
+turns MRAC into model-following computed-torque control with an adaptive
+integral feed-forward (δ₁∫q), which tracks well on this smooth task.
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, LawOutput, TaskSpaceState, critical_damping
+
+#: Kmax of the comparison (N/m): the bound of the adapted translational stiffness.
+KMAX_N_M = 2000.0
+
+
+class TargetIntegrator:
+    """The plan's position relative to where it started, from the desired velocity.
+
+    `TaskSpaceState` carries errors, not absolute positions; laws that need
+    x_d and x themselves (a reference model, beliefs) integrate V_d by the
+    trapezoidal rule from 0 at the trial start and take x = x_d − Δx. A tick
+    repeated at the same time (the controller's initialisation and first
+    periodic update both run at t = 0) integrates nothing.
+    """
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        self.t: float | None = None
+        self.x_d = np.zeros(6)
+        self.v_d = np.zeros(6)
+        self.a_d = np.zeros(6)
+
+    def update(self, s: TaskSpaceState) -> float:
+        """Advance to s.t; returns the step h (0 on the first or a repeated tick)."""
+        v_d = np.asarray(s.desired_velocity, dtype=float)
+        if self.t is None:
+            h = 0.0
+        else:
+            h = max(float(s.t) - self.t, 0.0)
+        if h > 0.0:
+            self.x_d = self.x_d + 0.5 * h * (v_d + self.v_d)
+            self.a_d = (v_d - self.v_d) / h
+        self.t = float(s.t)
+        self.v_d = v_d.copy()
+        return h
+
+    def position(self, s: TaskSpaceState) -> np.ndarray:
+        """x (6), in the same relative frame as x_d."""
+        return self.x_d - np.asarray(s.pose_error, dtype=float)
+
+
+class MRACLaw(HybridForceImpedanceLaw):
+    """Decentralised Lyapunov MRAC per translational task axis (Dubowsky & DesForges 1979; Seraji 1989).
+
+    Reference model ẍ_m = ω²(x_d − x_m) − 2ζω ẋ_m; adaptive feed-forward f and
+    gains k_p, Δk_v from the weighted model-following error q = w_p e + w_v ė
+    (PI adaptation, see the module docstring); u = f + k_p e + (K_d + Δk_v) ė
+    + Λ(ẍ_m − ẍ_d) on the translational axes, base impedance on rotation.
+
+    Parameters
+    ----------
+    stiffness : base stiffness (6); its first three entries are k_p(0), the last three
+        the constant rotational stiffness.
+    omega : natural frequency ω of the reference model (rad/s), scalar or per axis (3).
+    zeta : its damping ratio ζ.
+    position_weight, velocity_weight : w_p (1/s), w_v (-) of q = w_p e + w_v ė.
+    kp_integral_gain, kp_proportional_gain : α₁, α₂ (N/m per m², per m²/s).
+    kv_integral_gain, kv_proportional_gain : β₁, β₂.
+    ff_integral_gain, ff_proportional_gain : δ₁ (N/m), δ₂ (N·s/m).
+    kp_bounds : (min, max) of the adapted k_p (N/m); max = Kmax.
+    kv_bounds : (min, max) of Δk_v (N·s/m).
+    ff_limit_N : |f| bound (N).
+    model_feedforward : feed Λ(ẍ_m − ẍ_d) forward (the tool is asked to move like the model).
+    damping_ratio, force_* : as `HybridForceImpedanceLaw`.
+    """
+
+    def __init__(self, stiffness: Sequence[float] = (300, 300, 300, 30, 30, 30), omega: float | Sequence[float] = 1.5,
+                 zeta: float | Sequence[float] = 1.0, position_weight: float = 10.0,
+                 velocity_weight: float = 1.0, kp_integral_gain: float = 1e6,
+                 kp_proportional_gain: float = 1e5, kv_integral_gain: float = 1e5,
+                 kv_proportional_gain: float = 1e4, ff_integral_gain: float = 200.0,
+                 ff_proportional_gain: float = 40.0, kp_bounds: tuple[float, float] = (50.0, KMAX_N_M),
+                 kv_bounds: tuple[float, float] = (0.0, 200.0), ff_limit_N: float = 50.0,
+                 model_feedforward: bool = True, damping_ratio: float = 1.0, force_p_gain: float = 0.5,
+                 force_i_gain: float = 5.0, force_integral_limit_N: float = 20.0,
+                 force_damping_N_s_m: float = 0.0) -> None:
+        self.omega = np.broadcast_to(np.asarray(omega, dtype=float), (3,)).copy()
+        self.zeta = np.broadcast_to(np.asarray(zeta, dtype=float), (3,)).copy()
+        if np.any(self.omega <= 0) or np.any(self.zeta < 0):
+            raise ValueError("MRACLaw: omega must be > 0 and zeta >= 0")
+        self.position_weight, self.velocity_weight = position_weight, velocity_weight
+        self.alpha = (kp_integral_gain, kp_proportional_gain)
+        self.beta = (kv_integral_gain, kv_proportional_gain)
+        self.delta = (ff_integral_gain, ff_proportional_gain)
+        self.kp_bounds, self.kv_bounds = tuple(kp_bounds), tuple(kv_bounds)
+        self.ff_limit_N = ff_limit_N
+        self.model_feedforward = model_feedforward
+        self._target = TargetIntegrator()
+        super().__init__(stiffness, damping_ratio, force_p_gain, force_i_gain, force_integral_limit_N,
+                         force_damping_N_s_m)
+
+    def reset(self) -> None:
+        """New trial: the reference model restarts at the target, adaptation at its initial gains."""
+        super().reset()
+        self._target.reset()
+        self.x_m = np.zeros(3)          # relative to x_d(0)
+        self.v_m = None                 # set to ẋ_d(0) on the first tick
+        self.a_m = np.zeros(3)
+        self._int_q = np.zeros(3)
+        self._int_qe = np.zeros(3)
+        self._int_qde = np.zeros(3)
+        self.kp = np.clip(self.stiffness_[:3].copy(), *self.kp_bounds)
+        self.dkv = np.zeros(3)
+        self.f = np.zeros(3)
+
+    def step_reference_model(self, x_d: np.ndarray, h: float) -> None:
+        """One semi-implicit Euler step of ẍ_m = ω²(x_d − x_m) − 2ζω ẋ_m."""
+        w, z = self.omega, self.zeta
+        self.a_m = w * w * (x_d - self.x_m) - 2.0 * z * w * self.v_m
+        self.v_m = self.v_m + h * self.a_m
+        self.x_m = self.x_m + h * self.v_m
+
+    def stiffness(self, s: TaskSpaceState) -> np.ndarray:
+        return np.concatenate([self.kp, self.stiffness_[3:]])
+
+    def compute(self, s: TaskSpaceState) -> LawOutput:
+        h = self._target.update(s)
+        x_d = self._target.x_d[:3]
+        if self.v_m is None:
+            self.v_m = np.asarray(s.desired_velocity[:3], dtype=float).copy()
+        self.step_reference_model(x_d, h)
+        x = self._target.position(s)[:3]
+        v = np.asarray(s.tool_velocity[:3], dtype=float)
+        e, de = self.x_m - x, self.v_m - v
+        selection = np.concatenate([s.force_axes, np.zeros(3)])
+        motion = 1.0 - selection[:3]
+
+        # PI adaptation (frozen on force-controlled axes)
+        q = self.position_weight * e + self.velocity_weight * de
+        self._int_q += h * motion * q
+        self._int_qe += h * motion * q * e
+        self._int_qde += h * motion * q * de
+        a1, a2 = self.alpha
+        b1, b2 = self.beta
+        d1, d2 = self.delta
+        kp0 = self.stiffness_[:3]
+        self.kp = np.clip(kp0 + a1 * self._int_qe + a2 * q * e, *self.kp_bounds)
+        self.dkv = np.clip(b1 * self._int_qde + b2 * q * de, *self.kv_bounds)
+        self.f = np.clip(d1 * self._int_q + d2 * q, -self.ff_limit_N, self.ff_limit_N)
+
+        kp = self.stiffness(s)
+        kd = self.with_force_damping(critical_damping(s.inertia, kp, self.damping_ratio), s.force_axes)
+        u_fc, force_error = self.force_control(s)
+        # error vector: translational vs the model, rotational vs the plan
+        err = np.concatenate([e, s.pose_error[3:]])
+        derr = np.concatenate([de, s.velocity_error[3:]])
+        wrench = (1.0 - selection) * kp * err + kd @ derr
+        wrench[:3] += motion * (self.dkv * de + self.f)
+        if self.model_feedforward and h > 0.0:
+            a_extra = np.concatenate([self.a_m - self._target.a_d[:3], np.zeros(3)])
+            wrench += (1.0 - selection) * (s.inertia @ a_extra)
+        wrench += selection * np.concatenate([u_fc, np.zeros(3)])
+        return LawOutput(wrench=wrench, stiffness=kp, force_error=force_error)

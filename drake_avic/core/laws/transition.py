@@ -1,0 +1,72 @@
+"""Blending the base controller with a transition-phase controller (`eq:ctrl_interp`).
+
+    u = (1 − α)·u1 + α·u2
+
+u1 is the base law's wrench (AVIC, or any other kind); u2 is the
+transition-phase controller of `eq:transition_ctrl_law`,
+u2 = Kp*·Δx + Kd*·Δẋ + u_ff (+ H, which the host adds to both), with
+critically damped Kd* and the same force control on force-controlled axes.
+α, Kp* and the kind of transition arrive each tick on the inputs
+`transition_alpha` (1), `transition_stiffness` (6) and `transition_kind` (1:
+0 collision, 1 impact-less) from the TrajectoryRetimer's transition schedule
+(sec:transition-ctrlr): an impact-less transition gets Kmax and the base law's
+u_ff; an expected collision a lowered Kp* and the base's u_ff as it was when
+α reached 1 (at p_c), held from then on. AVIC's u_ff pushes along the motion
+with the predicted contact-force magnitude: before the contact that
+compensates friction, but at an impact it would "compensate" the obstacle's
+reaction and push the tool into it (a 0.03 m/s table contact rose to 93 N).
+The logged stiffness is the blend (1 − α)·K1 + α·K*.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, LawOutput, TaskSpaceState
+
+_OFF = 1e-9      # below this α the transition controller is not evaluated
+_IMPACTLESS = 1.0
+
+
+class TransitionBlendLaw:
+    """Wraps a base law; the host sees its ports plus `transition_alpha` / `transition_stiffness`."""
+
+    def __init__(self, base: HybridForceImpedanceLaw) -> None:
+        self.base = base
+        self.transition = HybridForceImpedanceLaw(
+            np.zeros(6), damping_ratio=base.damping_ratio, force_p_gain=base.force_p_gain,
+            force_i_gain=base.force_i_gain, force_integral_limit_N=base.force_integral_limit_N,
+            force_damping_N_s_m=base.force_damping_N_s_m)
+        self.INPUTS = {**base.INPUTS, "transition_alpha": (1, 0.0), "transition_stiffness": (6, 0.0),
+                       "transition_kind": (1, -1.0)}
+        self.OUTPUTS = dict(base.OUTPUTS)
+        self._held_ff = None
+
+    def reset(self) -> None:
+        self.base.reset()
+        self.transition.reset()
+        self._held_ff: np.ndarray | None = None
+
+    def export_learned_state(self) -> dict:
+        return self.base.export_learned_state()
+
+    def import_learned_state(self, state: dict) -> None:
+        self.base.import_learned_state(state)
+
+    def compute(self, s: TaskSpaceState) -> LawOutput:
+        u1 = self.base.compute(s)
+        alpha = float(np.clip(s.inputs["transition_alpha"][0], 0.0, 1.0))
+        if alpha < 1.0:
+            self._held_ff = None
+        elif self._held_ff is None:
+            self._held_ff = u1.feed_forward.copy()
+        if alpha < _OFF:
+            self.transition.reset()          # its force integrator starts afresh next time
+            return u1
+        self.transition.stiffness_ = np.asarray(s.inputs["transition_stiffness"], dtype=float)
+        u2 = self.transition.compute(s)
+        collision = s.inputs["transition_kind"][0] != _IMPACTLESS
+        u_ff = self._held_ff if collision and self._held_ff is not None else u1.feed_forward
+        return LawOutput(
+            wrench=(1.0 - alpha) * u1.wrench + alpha * (u2.wrench + u_ff),
+            stiffness=(1.0 - alpha) * u1.stiffness + alpha * u2.stiffness,
+            force_error=u1.force_error, extras=u1.extras, feed_forward=u1.feed_forward)

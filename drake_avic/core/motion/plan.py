@@ -1,0 +1,128 @@
+"""The task plan P: segments of the tool frame as functions of time.
+
+Pure numpy. Each segment moves the tool-frame origin along a straight line
+(or a horizontal circular arc) with a cruise speed reached and left through the C-infinity blend of
+`eq:vel_prof` (so velocity and acceleration are continuous at every
+waypoint); force targets and force-controlled axes change through the same
+blend at the start of the segment that sets them (see `TaskPlan.sample`). The tool's orientation is
+held facing down throughout.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from drake_avic.core.motion.profiles import smooth_step_integral_scalar, smooth_step_scalar
+
+#: Roll-pitch-yaw of the tool frame facing down: its z axis along world -z and
+#: its x axis along world -x, the orientation the flange has in the arm's
+#: nominal posture (so the last joint starts near the middle of its range).
+FACING_DOWN_RPY = np.array([np.pi, 0.0, np.pi])
+
+
+@dataclass(frozen=True)
+class PlanSample:
+    """The plan at one instant: tool-frame origin and the force target (world frame)."""
+
+    position: np.ndarray
+    velocity: np.ndarray
+    acceleration: np.ndarray
+    force: np.ndarray        # N, the force the tool should apply to the environment
+    force_axes: np.ndarray   # per world axis, 0 = motion-controlled, 1 = force-controlled
+
+
+def ramp_time(duration_s: float) -> float:
+    """Time to reach or leave a segment's cruise speed."""
+    return min(0.3 * duration_s, 1.0)
+
+
+class Line:
+    """p(s) = p0 + s (p1 − p0), s in [0, 1]."""
+
+    def __init__(self, p0: np.ndarray, p1: np.ndarray) -> None:
+        self.p0, self.delta = p0, p1 - p0
+
+    def at(self, s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """p, dp/ds, d²p/ds²."""
+        return self.p0 + s * self.delta, self.delta, np.zeros(3)
+
+
+class Arc:
+    """A horizontal arc around `center` from p0, `turns` turns (counter-clockwise if > 0)."""
+
+    def __init__(self, p0: np.ndarray, center: np.ndarray, turns: float) -> None:
+        r = p0[:2] - center[:2]
+        self.center, self.radius = np.array([center[0], center[1], p0[2]]), float(np.hypot(*r))
+        self.theta0, self.sweep = float(np.arctan2(r[1], r[0])), 2.0 * np.pi * turns
+
+    def at(self, s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        th = self.theta0 + s * self.sweep
+        c, sn = np.cos(th), np.sin(th)
+        R, W = self.radius, self.sweep
+        return (self.center + R * np.array([c, sn, 0.0]), R * W * np.array([-sn, c, 0.0]),
+                -R * W * W * np.array([c, sn, 0.0]))
+
+
+class TaskPlan:
+    """Time -> desired tool position, velocity, acceleration, force target."""
+
+    def __init__(self, start: np.ndarray, waypoints: list[np.ndarray], durations: list[float],
+                 forces: list[np.ndarray], circle_centers: list | None = None,
+                 circle_turns: list[float] | None = None) -> None:
+        self.start = np.asarray(start, dtype=float)
+        self.ends = [np.asarray(p, dtype=float) for p in waypoints]
+        self.durations = np.asarray(durations, dtype=float)
+        centers = circle_centers or [None] * len(self.ends)
+        turns = circle_turns or [1.0] * len(self.ends)
+        starts = [self.start] + self.ends[:-1]
+        self.paths = [Line(p0, p1) if c is None else Arc(p0, np.asarray(c, dtype=float), n)
+                      for p0, p1, c, n in zip(starts, self.ends, centers, turns)]
+        self.forces = [np.asarray(f, dtype=float) for f in forces]
+        self.start_times = np.concatenate([[0.0], np.cumsum(self.durations)[:-1]])
+        self.duration_s = float(np.sum(self.durations))
+
+    @classmethod
+    def from_scenario(cls, plan) -> "TaskPlan":
+        """From a `scenario.Plan`."""
+        segs = plan.segments
+        return cls(plan.start, [s.to for s in segs], [s.duration for s in segs], [s.force for s in segs],
+                   [s.circle_center for s in segs], [s.circle_turns for s in segs])
+
+    def segment_index(self, t: float) -> int:
+        """The segment active at time t (the last one after the plan ends)."""
+        return int(np.clip(np.searchsorted(self.start_times, t, side="right") - 1,
+                           0, len(self.durations) - 1))
+
+    def sample(self, t: float) -> PlanSample:
+        i = self.segment_index(t)
+        D = self.durations[i]
+        tl = float(np.clip(t - self.start_times[i], 0.0, D))
+        r = ramp_time(D)
+        cruise = 1.0 / (D - r)              # path parameter rate; each ramp covers r/2 of it
+        if tl < r:
+            sigma, dsigma = smooth_step_scalar(tl / r)
+            s = cruise * r * smooth_step_integral_scalar(tl / r)
+            sd, sdd = cruise * sigma, cruise * dsigma / r
+        elif tl <= D - r:
+            s, sd, sdd = cruise * (0.5 * r + tl - r), cruise, 0.0
+        else:
+            sigma, dsigma = smooth_step_scalar((D - tl) / r)
+            s = 1.0 - cruise * r * smooth_step_integral_scalar((D - tl) / r)
+            sd, sdd = cruise * sigma, -cruise * dsigma / r
+        f_prev = self.forces[i - 1] if i > 0 else np.zeros(3)
+        blend = smooth_step_scalar(tl / r)[0]
+        axes_prev = (f_prev != 0).astype(float)
+        axes_now = (self.forces[i] != 0).astype(float)
+        # An axis entering force control takes its target at once (its weight ramps
+        # in); one leaving keeps the old target while its weight ramps out.
+        force = np.where(axes_prev == 0, self.forces[i],
+                         np.where(axes_now == 0, f_prev, f_prev + blend * (self.forces[i] - f_prev)))
+        p, dp, d2p = self.paths[i].at(s)
+        return PlanSample(
+            position=p,
+            velocity=sd * dp,
+            acceleration=sdd * dp + sd * sd * d2p,
+            force=force,
+            force_axes=axes_prev + blend * (axes_now - axes_prev),
+        )

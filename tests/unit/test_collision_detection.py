@@ -1,0 +1,70 @@
+"""Collision detection on synthetic impacts: force against the motion and the loss of velocity."""
+import numpy as np
+import pytest
+
+from drake_avic.core.events.collision_detection import CollisionDetector, CollisionParams
+
+DT = 1e-3
+
+
+def _impact(speed=0.05, k=30000.0, mass=20.0, preload=np.zeros(3), direction=(0, 1, 0), duration=0.4):
+    """A mass moving at `speed` along `direction` into a spring wall met after 0.1 s, with a constant
+    extra load (friction) `preload`; returns t, p, v, F (force on the tool)."""
+    d = np.asarray(direction, float)
+    wall_at = 0.1 * speed
+    x, v, rows = 0.0, speed, []
+    for i in range(int(duration / DT)):
+        f_wall = -k * max(x - wall_at, 0.0)
+        a = f_wall / mass
+        F = f_wall * d + preload
+        rows.append((i * DT, x * d, v * d, F))
+        v += a * DT
+        x += v * DT
+    t, p, vv, F = (np.array(c) for c in zip(*rows))
+    return t, p, vv, F
+
+
+def _run(detector, t, p, v, F):
+    for row in zip(t, p, v, F):
+        detector.step(*row)
+    return detector.events
+
+
+def test_an_impact_is_detected_at_its_onset_with_its_peak_force_along_the_normal():
+    t, p, v, F = _impact(speed=0.05)
+    (e,) = _run(CollisionDetector(), t, p, v, F)
+    assert e.position[1] == pytest.approx(0.005, abs=1e-4)       # where the wall is
+    assert np.allclose(e.normal, [0, -1, 0], atol=1e-6)
+    peak = np.max(-F[:, 1])
+    assert e.impact_force_N == pytest.approx(peak, rel=1e-6)
+    assert e.impact_force_N == pytest.approx(0.05 * np.sqrt(30000 * 20), rel=0.05)   # v·sqrt(k m)
+    assert e.approach_speed_m_s == pytest.approx(0.05, rel=1e-6)
+
+
+def test_the_pre_impact_load_is_taken_out():
+    friction = np.array([0.0, -4.0, 10.0])            # sliding friction and the pressing force
+    t, p, v, F = _impact(speed=0.02, preload=friction)
+    (e,) = _run(CollisionDetector(), t, p, v, F)
+    assert np.allclose(e.pre_impact_force, friction, atol=1e-9)
+    assert e.impact_force_N == pytest.approx(np.max(-(F[:, 1] - friction[1])), rel=1e-6)
+
+
+def test_a_force_rise_without_loss_of_velocity_is_no_collision():
+    t = np.arange(0, 0.5, DT)
+    v = np.tile([0.0, 0.05, 0.0], (len(t), 1))
+    p = np.cumsum(v, axis=0) * DT
+    F = np.zeros((len(t), 3))
+    F[t > 0.2, 1] = -6.0                              # friction steps up (a surface change), speed kept
+    assert _run(CollisionDetector(), t, p, v, F) == []
+
+
+def test_no_detection_at_rest_and_bad_parameters_are_named():
+    t = np.arange(0, 0.3, DT)
+    zeros = np.zeros((len(t), 3))
+    F = zeros.copy()
+    F[t > 0.1, 2] = 20.0
+    assert _run(CollisionDetector(), t, zeros, zeros, F) == []
+    with pytest.raises(ValueError, match="velocity_loss"):
+        CollisionParams(velocity_loss=1.5)
+    with pytest.raises(ValueError, match="onset_force_N"):
+        CollisionParams(onset_force_N=5.0, force_threshold_N=3.0)

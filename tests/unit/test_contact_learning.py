@@ -1,0 +1,65 @@
+"""ContactLearner between trials, on synthetic events: association, re-contacts, impact-less changes,
+approach speeds and the learned state's round trip."""
+import json
+
+import numpy as np
+import pytest
+
+from drake_avic.core.events.collision_detection import CollisionEvent
+from drake_avic.core.estimators.contact_beliefs import ContactBeliefs
+from drake_avic.core.estimators.contact_learning import ContactLearner, ImpactlessTransition
+from drake_avic.core.motion.plan import TaskPlan
+
+# down 10 cm in 2 s, then +y 40 cm in 4 s (pressing); contacts: the table (segment 0), a wall (1)
+PLAN = TaskPlan([0.5, -0.2, 0.33], [[0.5, -0.2, 0.215], [0.5, 0.175, 0.215]], [2.0, 4.0],
+                [np.zeros(3), np.array([0, 0, -10.0])])
+EXPECTED = [{"name": "table", "kind": "collision", "position": [0.51, -0.21, 0.34], "std": 0.3, "segment": 0},
+            {"name": "wall", "kind": "collision", "position": [0.51, 0.07, 0.23], "std": 0.2, "segment": 1}]
+TABLE, WALL = np.array([0.5, -0.2, 0.22]), np.array([0.5, 0.16, 0.22])
+
+
+def _event(t, p, force, speed):
+    return CollisionEvent(t=t, position=np.asarray(p, float), normal=np.array([0, 0, 1.0]),
+                          direction=np.array([0, 0, -1.0]), approach_speed_m_s=speed,
+                          pre_impact_force=np.zeros(3), impact_force_N=force, detected_t=t + 0.03)
+
+
+def _learner():
+    return ContactLearner(ContactBeliefs.from_expected(EXPECTED, R=np.full(3, 1e-6)))
+
+
+def test_a_trial_updates_each_contact_once_reports_a_bounce_and_an_impactless_change():
+    learner = _learner()
+    learner.start_trial(PLAN)
+    tau = {1.8: 1.8, 2.3: 1.9, 4.0: 3.5, 5.5: 5.8}                 # time -> plan time (a re-timed trial)
+    events = [_event(1.8, TABLE, 26.0, 0.03), _event(2.3, TABLE + [0, 0, 0.0005], 4.0, 0.006),
+              _event(5.5, WALL, 10.0, 0.02)]
+    changes = [ImpactlessTransition(1.85, TABLE), ImpactlessTransition(4.0, [0.5, -0.04, 0.22])]
+    records = learner.learn(events, changes, lambda t: tau[t], PLAN.segment_index)
+    names = [(r["name"], r["kind"], r["recontact"], r["discovered"]) for r in records]
+    assert names == [("table", "collision", False, False), ("table", "collision", True, False),
+                     ("wall", "collision", False, False), ("discovered_1", "impactless", False, True)]
+    for r, true in ((records[0], TABLE), (records[2], WALL)):
+        assert np.allclose(r["estimate_mean"], true, atol=1e-3) and max(r["estimate_std"]) < 0.002
+    assert learner.beliefs["discovered_1"].segment == 1               # felt in the slide
+    # trial 1's regions were wide: the speed ratio is not learned from them
+    assert learner.command_ratio_ == {}
+    assert records[0]["commanded_approach_velocity_m_s"] == pytest.approx(0.05)
+    assert records[0]["next_approach_velocity_m_s"] == pytest.approx(0.03 + 0.001 * (8.0 - 26.0))
+
+
+def test_an_unfelt_contact_is_widened_and_the_state_round_trips():
+    learner = _learner()
+    learner.start_trial(PLAN)
+    learner.learn([_event(1.8, TABLE, 26.0, 0.03)], [], lambda t: t, PLAN.segment_index)
+    assert learner.widened_ == ["wall"]
+    state = json.loads(json.dumps(learner.to_dict()))
+    again = _learner()
+    again.import_state(state)
+    assert again.beliefs.names == learner.beliefs.names
+    assert np.allclose(again.beliefs["table"].covariance, learner.beliefs["table"].covariance)
+    assert again.approach_models_["table"].velocity_ == learner.approach_models_["table"].velocity_
+    schedule = again.start_trial(PLAN)
+    (w_table, w_wall) = schedule.windows
+    assert w_table.name == "table" and w_table.tau_in > 1.5           # only just before the table now
+    assert w_wall.tau_in <= 2.0 + 1e-9                                # the wide wall region: all of segment 1

@@ -1,0 +1,61 @@
+"""eq:ctrl_interp: u = (1 − α) u1 + α u2, with u2 the transition-phase law of eq:transition_ctrl_law."""
+import copy
+
+import numpy as np
+import pytest
+
+from drake_avic.core.laws.avic import AVICLaw
+from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, TaskSpaceState
+from drake_avic.core.laws.transition import TransitionBlendLaw
+
+K_FREE = np.array([300.0] * 3 + [30.0] * 3)
+K_MAX = np.array([2000.0] * 3 + [150.0] * 3)
+K_STAR = np.array([500.0] * 3 + [50.0] * 3)
+
+
+def _state(rng, alpha, kind):
+    v = rng.normal(size=6) * 0.05
+    return TaskSpaceState(t=0.0, dt=1e-3, pose_error=rng.normal(size=6) * 0.01,
+                          velocity_error=rng.normal(size=6) * 0.01, tool_velocity=v,
+                          inertia=np.diag(rng.uniform(1, 20, 6)), measured_force=rng.normal(size=3) * 5,
+                          measured_torque=rng.normal(size=3), force_target=np.array([0, 0, -10.0]),
+                          force_axes=np.array([0, 0, 1.0]), desired_velocity=v,
+                          inputs={"mode": np.array([0.0]), "force_max_stiffness": np.array([0.0]),
+                                  "transition_alpha": np.array([alpha]), "transition_stiffness": K_STAR,
+                                  "transition_kind": np.array([kind])})
+
+
+@pytest.mark.parametrize("alpha, kind", [(0.0, 0.0), (0.3, 1.0), (1.0, 1.0), (0.6, 0.0)])
+def test_the_blend_is_the_weighted_sum_of_the_base_and_the_transition_law(alpha, kind):
+    """u2 carries the base's live feed-forward (impact-less, or a collision not yet at p_c)."""
+    rng = np.random.default_rng(1)
+    law = TransitionBlendLaw(AVICLaw(K_FREE, K_MAX))
+    base, transition = copy.deepcopy(law.base), HybridForceImpedanceLaw(K_STAR)
+    for _ in range(50):                    # let AVIC learn a model so that u_ff is not zero
+        s = _state(rng, alpha, kind)
+        out = law.compute(s)
+        u1 = base.compute(s)
+        u2 = transition.compute(s)
+    expected = (1 - alpha) * u1.wrench + alpha * (u2.wrench + u1.feed_forward)
+    assert np.allclose(out.wrench, expected, atol=1e-9)
+    assert np.allclose(out.stiffness, (1 - alpha) * u1.stiffness + alpha * K_STAR)
+    if alpha > 0:
+        assert np.abs(u1.feed_forward).max() > 0       # the base's feed-forward is in u2
+    assert set(law.INPUTS) == {"mode", "force_max_stiffness", "transition_alpha", "transition_stiffness",
+                               "transition_kind"}
+    assert law.OUTPUTS == law.base.OUTPUTS
+
+
+def test_at_a_collision_u2_holds_the_feed_forward_it_had_when_alpha_reached_one():
+    rng = np.random.default_rng(2)
+    law = TransitionBlendLaw(AVICLaw(K_FREE, K_MAX))
+    base, transition = copy.deepcopy(law.base), HybridForceImpedanceLaw(K_STAR)
+    held = None
+    for k in range(60):
+        s = _state(rng, 1.0 if k >= 30 else 0.5, 0.0)
+        out = law.compute(s)
+        u1, u2 = base.compute(s), transition.compute(s)
+        if k == 30:
+            held = u1.feed_forward.copy()
+    assert not np.allclose(u1.feed_forward, held)                      # the live one has moved on
+    assert np.allclose(out.wrench, u2.wrench + held, atol=1e-9)
