@@ -24,14 +24,14 @@ from pydrake.systems.analysis import Simulator
 from drake_avic.law_factory import make_control_law
 from drake_avic.io.resources import builtin_diagrams
 from drake_avic.scenario import load_scenario
-from drake_avic.station import build_station
+from drake_avic.closed_loop import build_closed_loop
 
 
 def simulate(kind: str, duration: float | None, tick_times: list | None = None,
              states: list | None = None) -> tuple[float, float, object]:
     scenario = load_scenario(builtin_diagrams()["porridge"], [f"controller.kind={kind}"])
-    station = build_station(scenario)
-    law = station.controller.law
+    station = build_closed_loop(scenario)
+    law = station.controls.controller.law
     if tick_times is not None:
         compute = law.compute
 

@@ -26,7 +26,7 @@ from drake_avic.io.resources import builtin_diagrams
 from drake_avic.io.results import read_log
 from drake_avic.runner import RunOptions, run_trials
 from drake_avic.scenario import load_scenario
-from drake_avic.station import build_station
+from drake_avic.closed_loop import build_closed_loop
 
 
 def _us(fn, n: int) -> float:
@@ -49,22 +49,22 @@ def main(calls: int = 2000) -> None:
               f"real-time factor {t['real_time_factor']:.2f}")
     print(f"contact handling off (nominal plan): real-time factor {base['trials'][0]['real_time_factor']:.2f}")
 
-    station = build_station(scenario)
-    learner = station.contact_learner
+    station = build_closed_loop(scenario)
+    learner = station.controls.contact_learner
     learner.import_state(json.loads((out / "learned_state.json").read_text())["contact_handling"])
-    build = _us(lambda k: learner.start_trial(station.plan), 20)
-    schedule = learner.start_trial(station.plan)
-    station.plan_source.set_schedule(schedule)
-    t_end = float(schedule.time_map.t_of_tau(station.plan.duration_s))
+    build = _us(lambda k: learner.start_trial(station.controls.plan), 20)
+    schedule = learner.start_trial(station.controls.plan)
+    station.controls.plan_source.set_schedule(schedule)
+    t_end = float(schedule.time_map.t_of_tau(station.controls.plan.duration_s))
     ts = np.linspace(0.0, t_end, calls)
-    sample = _us(lambda k: (station.plan_source.sample(ts[k]), schedule.alpha(ts[k]), schedule.active(ts[k])), calls)
+    sample = _us(lambda k: (station.controls.plan_source.sample(ts[k]), schedule.alpha(ts[k]), schedule.active(ts[k])), calls)
     t_mid = 0.5 * (schedule.scheduled[0].t2 + schedule.scheduled[0].t3)
     rebuild = _us(lambda k: schedule.after_contact(t_mid), 50)
     log = read_log(out / "trial_2" / "log.npz")
     det = CollisionDetector()
     rows = list(zip(log["t"], log["tool_pose"][:, :3], log["tool_velocity"][:, :3], log["measured_force"]))
     detect = _us(lambda k: det.step(*rows[k % len(rows)]), min(calls, len(rows)))
-    anticipator = station.anticipator
+    anticipator = station.controls.anticipator
     anticipate = _us(lambda k: anticipator.anticipate(log["tool_pose"][k, :3], log["tool_velocity"][k, :3]),
                      min(calls, len(rows)))
     print(f"per tick: retimer sample + alpha + window {sample:.1f} µs, collision detector {detect:.1f} µs, "

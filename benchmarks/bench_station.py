@@ -46,7 +46,7 @@ from pydrake.systems.analysis import Simulator
 
 from drake_avic.io.resources import builtin_diagrams
 from drake_avic.scenario import load_scenario
-from drake_avic.station import build_station
+from drake_avic.closed_loop import build_closed_loop
 
 
 def drake_version() -> str:
@@ -75,15 +75,15 @@ def snapshot_times(plan, duration: float) -> list[float]:
 def run_once(scenario, duration: float | None):
     """Build and simulate; returns (station, build_s, init_s, sim_s, duration, {t: root context clone})."""
     t0 = time.perf_counter()
-    station = build_station(scenario, controller_kind="impedance")
+    station = build_closed_loop(scenario, controller_kind="impedance")
     t1 = time.perf_counter()
     sim = Simulator(station.diagram)
     station.set_initial_state(sim.get_mutable_context())
     sim.Initialize()
     t2 = time.perf_counter()
-    duration = station.plan.duration_s if duration is None else duration
+    duration = station.controls.plan.duration_s if duration is None else duration
     sim_s, snaps = 0.0, {}
-    for t in snapshot_times(station.plan, duration):
+    for t in snapshot_times(station.controls.plan, duration):
         a = time.perf_counter()
         sim.AdvanceTo(t)
         sim_s += time.perf_counter() - a
@@ -113,7 +113,7 @@ def main() -> None:
     print(f"{'build (s)':>10} {'init (s)':>9} {'sim time (s)':>13} {'wall (s)':>9} {'RTF':>7}")
     print(f"{build:10.2f} {init:9.2f} {duration:13.3f} {sim_s:9.2f} {duration / sim_s:7.3f}")
 
-    plant, iiwa, ctrl, sensor = station.plant, station.iiwa, station.controller, station.sensor
+    plant, iiwa, ctrl, sensor = station.station.plant, station.station.iiwa, station.controls.controller, station.station.sensor
     scratch = plant.CreateDefaultContext()              # owns the State the plant step writes
     scratch_state = scratch.get_mutable_state()
     print()

@@ -29,7 +29,7 @@ from drake_avic.io import metrics, plots, results
 from drake_avic.core.estimators.contact_learning import ImpactlessTransition
 from drake_avic.core.estimators.modes import ModeLibrary
 from drake_avic.scenario import Scenario
-from drake_avic.station import Station, build_station
+from drake_avic.closed_loop import ClosedLoop, build_closed_loop
 
 SETTLE_S = 0.5                 # simulated after the plan ends
 CHECK_END_S = 0.5              # with contact handling, how often the re-timed end is looked at
@@ -53,22 +53,10 @@ class RunOptions:
     learned_state: dict | None = None   # a learned_state.json's content to start from
 
 
-def _logs(station: Station, context) -> dict[str, np.ndarray]:
-    out: dict[str, np.ndarray] = {}
-    for name, logger in station.loggers.items():
-        log = logger.FindLog(context)
-        out.setdefault("t", log.sample_times().copy())
-        data = log.data().T.copy()
-        if name == "robot_state":
-            n = data.shape[1] // 2
-            out["joint_positions"], out["joint_velocities"] = data[:, :n], data[:, n:]
-        else:
-            out[name] = data
-    return out
-
-
-def _make_monitor(station: Station, progress: Callable[[float], None] | None):
-    plant, iiwa = station.plant, station.iiwa
+def _make_monitor(loop: ClosedLoop, progress: Callable[[float], None] | None):
+    plant, iiwa = loop.station.plant, loop.station.iiwa
+    plan_source = loop.controls.plan_source
+    desired_pose = plan_source.GetOutputPort("desired_pose")
     lower = plant.GetPositionLowerLimits() + JOINT_LIMIT_MARGIN_RAD
     upper = plant.GetPositionUpperLimits() - JOINT_LIMIT_MARGIN_RAD
 
@@ -84,8 +72,8 @@ def _make_monitor(station: Station, progress: Callable[[float], None] | None):
             j = bad[0]
             return EventStatus.Failed(plant, f"joint {j + 1} reached its limit ({q[j]:.3f} rad) "
                                              f"at t = {t:.3f} s")
-        p = station.tool_position(plant_ctx)
-        err = np.linalg.norm(station.plan_source.sample(t).position - p)
+        p = loop.station.tool_position(plant_ctx)
+        err = np.linalg.norm(desired_pose.Eval(plan_source.GetMyContextFromRoot(root_context))[:3] - p)
         if err > MAX_TRACKING_ERROR_M:
             return EventStatus.Failed(plant, f"diverged: tool {err:.3f} m from the plan at t = {t:.3f} s")
         if progress is not None:
@@ -112,28 +100,28 @@ def _progress_printer(label: str, end: Callable[[], float]) -> Callable[[float],
     return show
 
 
-def simulate_trial(station: Station, trial: int, label: str = "", progress: bool = False,
+def simulate_trial(loop: ClosedLoop, trial: int, label: str = "", progress: bool = False,
                    seed: int = 0) -> tuple[dict[str, np.ndarray], dict]:
     """One trial; returns (log, summary entry). A failure is recorded, not raised."""
     entry = results.empty_trial(trial)
-    station.controller.reset()
-    if station.mode_detector is not None:
-        station.mode_detector.reset()
-    station.sensor.reset(seed + trial - 1)
-    learner = station.contact_learner
+    loop.controls.controller.reset()
+    if loop.controls.mode_detector is not None:
+        loop.controls.mode_detector.reset()
+    loop.station.sensor.reset(seed + trial - 1)
+    learner = loop.controls.contact_learner
     if learner is not None:
-        station.plan_source.set_schedule(learner.start_trial(station.plan))
-        station.collision_detector.reset()
-        station.anticipator.reset()
-    end_s = _plan_end_s(station) + SETTLE_S
-    simulator = Simulator(station.diagram)
+        loop.controls.plan_source.set_schedule(learner.start_trial(loop.controls.plan))
+        loop.controls.collision_detector.reset()
+        loop.controls.anticipator.reset()
+    end_s = _plan_end_s(loop) + SETTLE_S
+    simulator = Simulator(loop.diagram)
     context = simulator.get_mutable_context()
-    station.set_initial_state(context)
+    loop.set_initial_state(context)
     printer = _progress_printer(label or f"trial {trial}", lambda: end_s) if progress else None
-    simulator.set_monitor(_make_monitor(station, printer))
-    if station.visualizer is not None:
-        station.visualizer.DeleteRecording()
-        station.visualizer.StartRecording()
+    simulator.set_monitor(_make_monitor(loop, printer))
+    if loop.station.visualizer is not None:
+        loop.station.visualizer.DeleteRecording()
+        loop.station.visualizer.StartRecording()
     wall = time.perf_counter()
     failure = None
     try:
@@ -142,30 +130,30 @@ def simulate_trial(station: Station, trial: int, label: str = "", progress: bool
         # ends SETTLE_S after the re-timed plan does, so advance in pieces and look again.
         while context.get_time() < end_s - 1e-9:
             simulator.AdvanceTo(min(end_s, context.get_time() + CHECK_END_S))
-            end_s = min(end_s, _plan_end_s(station) + SETTLE_S)
+            end_s = min(end_s, _plan_end_s(loop) + SETTLE_S)
     except Exception as exc:           # the monitor's failure, a solver's, or any system's
         failure = _failure_message(exc, context.get_time())
         if printer is not None:
             sys.stderr.write("\n")
     wall = time.perf_counter() - wall
-    if station.visualizer is not None:
-        station.visualizer.StopRecording()
-        station.visualizer.PublishRecording()
-    log = _logs(station, context)
+    if loop.station.visualizer is not None:
+        loop.station.visualizer.StopRecording()
+        loop.station.visualizer.PublishRecording()
+    log = loop.logs(context)
     sim_time = context.get_time()
-    plan_end_s = _plan_end_s(station)
+    plan_end_s = _plan_end_s(loop)
     if learner is not None:
-        entry.update(_learn_contacts(station))
+        entry.update(_learn_contacts(loop))
     entry.update(metrics.trial_metrics(log, plan_end_s))
     entry.update({"completed": failure is None, "duration_s": plan_end_s,
                   "wall_time_s": wall, "real_time_factor": sim_time / wall if wall > 0 else 0.0})
-    if station.mode_detector is not None:
+    if loop.controls.mode_detector is not None:
         entry["modes"] = [{"t": d.t, "position": d.position, "mode": d.mode, "new": d.new,
                            "confidence": d.confidence, "runner_up_confidence": d.runner_up_confidence,
                            "transition": d.transition, "trigger": d.trigger, "early": d.early,
                            "trigger_t": d.trigger_t, "trigger_position": d.trigger_position}
-                          for d in station.mode_detector.detector.decisions]
-        entry["mode_count"] = station.mode_detector.library.mode_count
+                          for d in loop.controls.mode_detector.detector.decisions]
+        entry["mode_count"] = loop.controls.mode_detector.library.mode_count
     if failure is not None:
         entry["failure"] = failure
     return log, entry
@@ -180,27 +168,27 @@ def _failure_message(exc: Exception, t: float) -> str:
     return f"{type(exc).__name__}: {message} (at t = {t:.3f} s)"
 
 
-def _plan_end_s(station: Station) -> float:
+def _plan_end_s(loop: ClosedLoop) -> float:
     """When the plan ends: its duration, or with contact handling the re-timed one (so far)."""
-    if station.contact_learner is None:
-        return station.plan.duration_s
-    return float(station.plan_source.schedule.time_map.t_of_tau(station.plan.duration_s))
+    if loop.controls.contact_learner is None:
+        return loop.controls.plan.duration_s
+    return float(loop.controls.plan_source.schedule.time_map.t_of_tau(loop.controls.plan.duration_s))
 
 
-def _learn_contacts(station: Station) -> dict:
+def _learn_contacts(loop: ClosedLoop) -> dict:
     """Between trials: beliefs and approach speeds learn from the contacts felt (contacts[])."""
-    schedule = station.plan_source.schedule          # as the collisions changed it
+    schedule = loop.controls.plan_source.schedule          # as the collisions changed it
     transitions = []
-    if station.mode_detector is not None:
-        decisions = station.mode_detector.detector.decisions
+    if loop.controls.mode_detector is not None:
+        decisions = loop.controls.mode_detector.detector.decisions
         free = decisions[0].mode if decisions and decisions[0].trigger == "start" else None
         # mode changes between contact modes; not the start, nor lift-off into free space
         transitions = [ImpactlessTransition(d.trigger_t, np.asarray(d.trigger_position or d.position))
                        for d in decisions if d.transition and d.trigger != "start" and d.mode != free]
-    contacts = station.contact_learner.learn(
-        station.collision_detector.detector.events, transitions,
-        lambda t: float(schedule.time_map.tau(t)), station.plan.segment_index)
-    return {"contacts": contacts, "time_in_transition_s": schedule.time_in_transition_s(_plan_end_s(station))}
+    contacts = loop.controls.contact_learner.learn(
+        loop.controls.collision_detector.detector.events, transitions,
+        lambda t: float(schedule.time_map.tau(t)), loop.controls.plan.segment_index)
+    return {"contacts": contacts, "time_in_transition_s": schedule.time_in_transition_s(_plan_end_s(loop))}
 
 
 def run_trials(scenario: Scenario, out_dir: Path, options: RunOptions | None = None,
@@ -218,14 +206,14 @@ def run_trials(scenario: Scenario, out_dir: Path, options: RunOptions | None = N
     meshcat = options.meshcat
     if options.record_html and meshcat is None:
         meshcat = Meshcat()
-    station = build_station(scenario, meshcat, controller_kind=kind, source=source)
+    loop = build_closed_loop(scenario, meshcat, controller_kind=kind, source=source)
     out_dir.mkdir(parents=True, exist_ok=True)      # after the build: bad input leaves no folder
     if options.learned_state is not None:
-        _import_learned_state(station, options.learned_state)
+        _import_learned_state(loop, options.learned_state)
     if resumed is not None:
         summary["trials"], state = resumed
         try:
-            _import_learned_state(station, state)
+            _import_learned_state(loop, state)
         except (AttributeError, KeyError, TypeError, ValueError, IndexError) as exc:
             raise ResumeError(f"--resume: {out_dir / results.LEARNED_STATE}: its learned state does not "
                               f"fit this controller ({type(exc).__name__}: {exc})") from None
@@ -233,7 +221,7 @@ def run_trials(scenario: Scenario, out_dir: Path, options: RunOptions | None = N
     first = len(summary["trials"]) + 1
     count = options.trials or scenario.trials
     for trial in range(first, first + count):
-        log, entry = simulate_trial(station, trial, f"{scenario.name} trial {trial}", progress,
+        log, entry = simulate_trial(loop, trial, f"{scenario.name} trial {trial}", progress,
                                     scenario.seed)
         trial_dir = out_dir / f"trial_{trial}"
         results.write_log(trial_dir / "log.npz", log)
@@ -246,11 +234,11 @@ def run_trials(scenario: Scenario, out_dir: Path, options: RunOptions | None = N
         results.write_json(out_dir / results.LEARNED_STATE, {
             "format": 1, "scenario": scenario.name, "controller": kind, "trials_completed": trial,
             "scenario_fields": _scenario_fields(scenario),
-            "controller_state": station.controller.law.export_learned_state(),
-            "mode_library": station.mode_detector.library.to_dict() if station.mode_detector else None,
-            "contact_handling": station.contact_learner.to_dict() if station.contact_learner else None})
+            "controller_state": loop.controls.controller.law.export_learned_state(),
+            "mode_library": loop.controls.mode_detector.library.to_dict() if loop.controls.mode_detector else None,
+            "contact_handling": loop.controls.contact_learner.to_dict() if loop.controls.contact_learner else None})
         results.write_json(out_dir / results.SUMMARY, summary)
-        if station.contact_learner is not None:
+        if loop.controls.contact_learner is not None:
             plots.plot_contact_learning(summary, out_dir / "contact_learning.png")
         if not entry["completed"]:
             break
@@ -320,12 +308,12 @@ def _changed_fields(old: dict, new: dict) -> list[str]:
     return sorted(k for k in a.keys() | b.keys() if k != "trials" and a.get(k, _MISSING) != b.get(k, _MISSING))
 
 
-def _import_learned_state(station: Station, state: dict) -> None:
+def _import_learned_state(loop: ClosedLoop, state: dict) -> None:
     """The controller's models and the mode library from a learned_state.json's content."""
-    station.controller.law.import_learned_state(state.get("controller_state", {}))
-    if station.mode_detector is not None and state.get("mode_library"):
+    loop.controls.controller.law.import_learned_state(state.get("controller_state", {}))
+    if loop.controls.mode_detector is not None and state.get("mode_library"):
         library = ModeLibrary.from_dict(state["mode_library"])
-        station.mode_detector.library = station.mode_detector.detector.library = library
-    if station.contact_learner is not None and state.get("contact_handling"):
-        station.contact_learner.import_state(state["contact_handling"])
-        station.anticipator.beliefs = station.contact_learner.beliefs
+        loop.controls.mode_detector.library = loop.controls.mode_detector.detector.library = library
+    if loop.controls.contact_learner is not None and state.get("contact_handling"):
+        loop.controls.contact_learner.import_state(state["contact_handling"])
+        loop.controls.anticipator.beliefs = loop.controls.contact_learner.beliefs

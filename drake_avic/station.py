@@ -1,5 +1,7 @@
-"""Scenario -> Drake Diagram: the iiwa14 with its tool, the table and its
-friction patches, obstacles, the wrench sensor, the plan and a controller.
+"""The world of a scenario (manipulation's HardwareStation): the iiwa14 with its tool, the
+table and its friction patches, obstacles, the wrench sensor and the force field, exporting the
+robot's interface as named ports (`WORLD_PORTS`). The controller stack (`controllers.py`)
+has the same port names; `closed_loop.build_closed_loop` joins the two.
 
 Contact (docs/architecture.md, "Contact"): the tool block is compliant
 hydroelastic; the table, its patches and obstacles are rigid hydroelastic.
@@ -10,7 +12,7 @@ never collide with each other or with the tool.
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from pydrake.geometry import (
@@ -23,28 +25,13 @@ from pydrake.multibody.plant import (
     AddMultibodyPlant, CoulombFriction, MultibodyPlant, MultibodyPlantConfig)
 from pydrake.multibody.tree import FixedOffsetFrame, ModelInstanceIndex
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
+from pydrake.systems.primitives import Multiplexer
 
 from drake_avic.kinematics import ToolIK, tool_pose
 from drake_avic.core.motion.plan import FACING_DOWN_RPY, TaskPlan
 from drake_avic.io.resources import models_dir
 from drake_avic.scenario import Scenario, ScenarioError, Tool
-from drake_avic.core.laws.avic import AVICLaw
-from drake_avic.systems.avic_controller import AVICController
-from drake_avic.core.events.mode_detection import DetectorParams
-from drake_avic.core.estimators.modes import ModeLibrary
 from drake_avic.systems.force_field import ForceField
-from drake_avic.systems.mode_detector import ModeDetector
-from drake_avic.core.events.collision_detection import CollisionParams
-from drake_avic.core.estimators.contact_beliefs import ContactBeliefs
-from drake_avic.core.estimators.contact_learning import ApproachSettings, ContactLearner
-from drake_avic.core.laws.transition import TransitionBlendLaw
-from drake_avic.systems.collision_detector import CollisionDetector
-from drake_avic.systems.contact_anticipator import ContactAnticipator
-from drake_avic.systems.trajectory_retimer import TrajectoryRetimer
-from drake_avic.systems.task_plan_source import TaskPlanSource
-from drake_avic.law_factory import make_control_law
-from drake_avic.systems.task_space_controller import TaskSpaceController
 from drake_avic.systems.wrench_sensor import WrenchSensor
 
 TOOL_FRAME = "tool_body"          # the tool frame T: the block's geometric centre
@@ -169,32 +156,24 @@ def _filter_robot_self_collisions(plant: MultibodyPlant, scene_graph: SceneGraph
     scene_graph.collision_filter_manager().Apply(CollisionFilterDeclaration().ExcludeWithin(robot))
 
 
+# The world's ports (manipulation's HardwareStation style); the controller stack has the same names.
+WORLD_PORTS = {
+    "iiwa.state_estimated": "out: [q; v] of the arm (14)",
+    "iiwa.torque": "in: joint torques commanded (7), gravity compensation included",
+    "tool.wrench_measured": "out: [force; torque] the environment exerts on the tool (6), the sensor's",
+}
+
+
 @dataclass
 class Station:
-    """A built station: the diagram and the pieces a caller needs."""
+    """The world of a scenario: its diagram (exporting WORLD_PORTS) and the pieces a caller needs."""
 
     diagram: Diagram
     plant: MultibodyPlant
     scene_graph: SceneGraph
-    controller_plant: MultibodyPlant
-    controller: TaskSpaceController
     sensor: WrenchSensor
-    plan_source: TaskPlanSource
-    plan: TaskPlan
     iiwa: ModelInstanceIndex
-    initial_positions: np.ndarray
-    loggers: dict[str, VectorLogSink] = field(default_factory=dict)
     visualizer: MeshcatVisualizer | None = None
-    mode_detector: ModeDetector | None = None
-    collision_detector: CollisionDetector | None = None      # with contact handling
-    anticipator: ContactAnticipator | None = None
-    contact_learner: ContactLearner | None = None
-
-    def set_initial_state(self, root_context) -> None:
-        """The arm at rest at its initial positions."""
-        plant_ctx = self.plant.GetMyMutableContextFromRoot(root_context)
-        self.plant.SetPositions(plant_ctx, self.iiwa, self.initial_positions)
-        self.plant.SetVelocities(plant_ctx, self.iiwa, np.zeros(7))
 
     def tool_position(self, plant_context) -> np.ndarray:
         """The tool frame's origin in the world, from the simulated plant."""
@@ -309,31 +288,11 @@ def check_plan_reachable(scenario: Scenario, source: str = "<scenario>",
         q = _solve_facing_down(ik, seg.to, f"plan.segments[{i}].to", source, q)
 
 
-# Signals logged by default: name -> (system attribute, output port name).
-LOGGED_SIGNALS = {
-    "desired_pose": ("plan_source", "desired_pose"),
-    "desired_velocity": ("plan_source", "desired_velocity"),
-    "desired_acceleration": ("plan_source", "desired_acceleration"),
-    "force_target": ("plan_source", "force_target"),
-    "force_axes": ("plan_source", "force_axes"),
-    "measured_force": ("sensor", "force"),
-    "measured_torque": ("sensor", "torque"),
-    "tool_pose": ("controller", "tool_pose"),
-    "tool_velocity": ("controller", "tool_velocity"),
-    "stiffness": ("controller", "stiffness"),
-    "force_error": ("controller", "force_error"),
-    "commanded_wrench": ("controller", "commanded_wrench"),
-    "joint_torques": ("controller", "joint_torques"),
-}
+def build_station(scenario: Scenario, meshcat: Meshcat | None = None) -> Station:
+    """The scenario's world as a Diagram: the plant with hydroelastic contact, its scene graph,
+    the wrench sensor and the force field, exporting the robot's interface (`WORLD_PORTS`).
 
-
-def build_station(scenario: Scenario, meshcat: Meshcat | None = None, *,
-                  controller_kind: str | None = None, log: bool = True,
-                  source: str = "<scenario>") -> Station:
-    """The scenario's station as a Diagram (issue 2; design.md "Layout").
-
-    `controller_kind` overrides `scenario.controller.kind`. With `log`, every
-    signal in LOGGED_SIGNALS and the plant state are logged at the control rate.
+    With `meshcat`, a MeshcatVisualizer draws the scene (as manipulation's MakeHardwareStation).
     """
     builder = DiagramBuilder()
     config = MultibodyPlantConfig(time_step=scenario.time_step, discrete_contact_approximation="sap",
@@ -344,123 +303,38 @@ def build_station(scenario: Scenario, meshcat: Meshcat | None = None, *,
     add_environment(plant, scenario)
     plant.Finalize()
     _filter_robot_self_collisions(plant, scene_graph, [iiwa, tool_instance])
+    tool_body = plant.GetBodyByName(TOOL_FRAME, tool_instance)
 
-    controller_plant = make_controller_plant(scenario.tool)
-    q0 = initial_positions(scenario, controller_plant, source)
-    plan = TaskPlan.from_scenario(scenario.plan)
-    c = scenario.controller
-    period = 1.0 / c.control_rate_hz
-
-    ch = scenario.contact_handling
-    if ch.enabled:
-        plan_source = builder.AddNamedSystem("plan", TrajectoryRetimer(
-            plan, collision_stiffness=ch.collision_stiffness, impactless_stiffness=c.stiffness_max,
-            period_s=period))
-    else:
-        plan_source = builder.AddNamedSystem("plan", TaskPlanSource(plan))
     sensor = builder.AddNamedSystem("wrench_sensor", WrenchSensor(
-        plant, plant.GetBodyByName(TOOL_FRAME, tool_instance), plant.GetFrameByName(SENSOR_FRAME),
+        plant, tool_body, plant.GetFrameByName(SENSOR_FRAME),
         period_s=scenario.time_step, force_noise_std=scenario.sensor.force_noise_std,
         torque_noise_std=scenario.sensor.torque_noise_std, cutoff_hz=scenario.sensor.cutoff_hz,
         seed=scenario.seed, spike_times_s=scenario.sensor.spike_times_s,
         spike_force_N=scenario.sensor.spike_force_N))
-    law = base_law = make_control_law(controller_kind or c.kind, c, source)
-    host = AVICController if isinstance(law, AVICLaw) else TaskSpaceController
-    if ch.enabled:
-        law, host = TransitionBlendLaw(base_law), TaskSpaceController
-    controller = builder.AddNamedSystem("controller", host(
-        controller_plant, law, period_s=period, nominal_posture=q0,
-        nullspace_stiffness=c.nullspace_stiffness, nullspace_damping=c.nullspace_damping))
-
     builder.Connect(plant.get_reaction_forces_output_port(), sensor.GetInputPort("reaction_forces"))
     builder.Connect(plant.get_body_poses_output_port(), sensor.GetInputPort("body_poses"))
     builder.Connect(plant.get_body_spatial_velocities_output_port(), sensor.GetInputPort("body_spatial_velocities"))
     builder.Connect(plant.get_body_spatial_accelerations_output_port(),
                     sensor.GetInputPort("body_spatial_accelerations"))
-    builder.Connect(plant.get_state_output_port(iiwa), controller.GetInputPort("robot_state"))
-    for name in ("desired_pose", "desired_velocity", "desired_acceleration", "force_target", "force_axes"):
-        builder.Connect(plan_source.GetOutputPort(name), controller.GetInputPort(name))
-    builder.Connect(sensor.GetOutputPort("force"), controller.GetInputPort("measured_force"))
-    builder.Connect(sensor.GetOutputPort("torque"), controller.GetInputPort("measured_torque"))
-    builder.Connect(controller.GetOutputPort("joint_torques"), plant.get_actuation_input_port(iiwa))
+    wrench = builder.AddNamedSystem("wrench_join", Multiplexer([3, 3]))
+    builder.Connect(sensor.GetOutputPort("force"), wrench.get_input_port(0))
+    builder.Connect(sensor.GetOutputPort("torque"), wrench.get_input_port(1))
     if scenario.force_field is not None:
-        field = builder.AddNamedSystem("force_field", ForceField(
-            plant, plant.GetBodyByName(TOOL_FRAME, tool_instance), scenario.force_field, plan.duration_s))
+        duration_s = TaskPlan.from_scenario(scenario.plan).duration_s
+        field = builder.AddNamedSystem("force_field", ForceField(plant, tool_body, scenario.force_field, duration_s))
         builder.Connect(plant.get_body_poses_output_port(), field.GetInputPort("body_poses"))
         builder.Connect(plant.get_body_spatial_velocities_output_port(),
                         field.GetInputPort("body_spatial_velocities"))
         builder.Connect(field.get_output_port(), plant.get_applied_spatial_force_input_port())
 
-    mode_detector = None
-    md = scenario.mode_detection
-    if md.enabled and isinstance(base_law, AVICLaw):
-        params = DetectorParams(**{k: getattr(md, k) for k in DetectorParams.__dataclass_fields__ if hasattr(md, k)})
-        library = ModeLibrary(threshold=md.threshold, confidence_threshold=md.confidence_threshold)
-        mode_detector = builder.AddNamedSystem("mode_detector", ModeDetector(library, params, period))
-        builder.Connect(sensor.GetOutputPort("force"), mode_detector.GetInputPort("measured_force"))
-        for name in ("tool_velocity", "tool_pose", "prediction_error"):
-            builder.Connect(controller.GetOutputPort(name), mode_detector.GetInputPort(name))
-        builder.Connect(mode_detector.GetOutputPort("mode"), controller.GetInputPort("mode"))
-        builder.Connect(mode_detector.GetOutputPort("in_detection"), controller.GetInputPort("force_max_stiffness"))
-
-    collision_detector = anticipator = learner = None
-    if ch.enabled:
-        collision_detector, anticipator, learner = _add_contact_handling(
-            builder, scenario, plan_source, controller, sensor, period)
-
-    systems = {"plan_source": plan_source, "sensor": sensor, "controller": controller,
-               "mode_detector": mode_detector}
-    loggers: dict[str, VectorLogSink] = {}
-    if log:
-        for name, (system, port) in LOGGED_SIGNALS.items():
-            loggers[name] = LogVectorOutput(systems[system].GetOutputPort(port), builder, period)
-        for name in law.OUTPUTS:                   # the law's own signals (λ, predictions, ...)
-            loggers[name] = LogVectorOutput(controller.GetOutputPort(name), builder, period)
-        if mode_detector is not None:
-            for name in ("mode", "confidence", "runner_up_confidence", "in_detection"):
-                loggers[name] = LogVectorOutput(mode_detector.GetOutputPort(name), builder, period)
-        if ch.enabled:
-            extra = {plan_source: ("plan_time", "transition_alpha", "transition_stiffness"),
-                     collision_detector: ("collision_count", "collision_state"),
-                     anticipator: ("next_contact_kind", "distance_to_region", "in_region")}
-            for system, names in extra.items():
-                for name in names:
-                    loggers[name] = LogVectorOutput(system.GetOutputPort(name), builder, period)
-        loggers["robot_state"] = LogVectorOutput(plant.get_state_output_port(iiwa), builder, period)
-
+    builder.ExportOutput(plant.get_state_output_port(iiwa), "iiwa.state_estimated")
+    builder.ExportInput(plant.get_actuation_input_port(iiwa), "iiwa.torque")
+    builder.ExportOutput(wrench.get_output_port(), "tool.wrench_measured")
     visualizer = None
     if meshcat is not None:
         visualizer = MeshcatVisualizer.AddToBuilder(
             builder, scene_graph, meshcat, MeshcatVisualizerParams(role=Role.kIllustration))
     diagram = builder.Build()
-    diagram.set_name(scenario.name)
-    return Station(diagram=diagram, plant=plant, scene_graph=scene_graph,
-                   controller_plant=controller_plant, controller=controller, sensor=sensor,
-                   plan_source=plan_source, plan=plan, iiwa=iiwa, initial_positions=q0,
-                   loggers=loggers, visualizer=visualizer, mode_detector=mode_detector,
-                   collision_detector=collision_detector, anticipator=anticipator, contact_learner=learner)
-
-
-def _add_contact_handling(builder: DiagramBuilder, scenario: Scenario, retimer: TrajectoryRetimer,
-                          controller: TaskSpaceController, sensor: WrenchSensor, period: float):
-    """The CollisionDetector and ContactAnticipator, wired to the retimer and the blended law."""
-    ch = scenario.contact_handling
-    beliefs = ContactBeliefs.from_expected(
-        scenario.expected_contacts, process_std=ch.process_std_m, R=np.full(3, ch.measurement_std_m**2),
-        region_n_std=ch.region_n_std, discovery_std=ch.discovery_std_m)
-    learner = ContactLearner(beliefs, ApproachSettings(
-        scenario.desired_impact_force_N, ch.velocity_learning_rate, ch.min_approach_speed_m_s,
-        ch.initial_approach_speed_m_s), ch.region_n_std, ch.blend_time_s)
-    detector = builder.AddNamedSystem("collision_detector", CollisionDetector(CollisionParams(
-        force_threshold_N=ch.collision_force_threshold_N, velocity_loss=ch.collision_velocity_loss), period))
-    anticipator = builder.AddNamedSystem("contact_anticipator", ContactAnticipator(
-        beliefs, period, ch.region_n_std))
-    for system in (detector, anticipator):
-        for name in ("tool_pose", "tool_velocity"):
-            builder.Connect(controller.GetOutputPort(name), system.GetInputPort(name))
-    builder.Connect(sensor.GetOutputPort("force"), detector.GetInputPort("measured_force"))
-    builder.Connect(detector.GetOutputPort("collision_count"), retimer.GetInputPort("collision_count"))
-    builder.Connect(detector.GetOutputPort("collision_count"), anticipator.GetInputPort("collision_count"))
-    for name in ("transition_alpha", "transition_stiffness", "transition_kind"):
-        builder.Connect(retimer.GetOutputPort(name), controller.GetInputPort(name))
-    return detector, anticipator, learner
+    diagram.set_name("station")
+    return Station(diagram=diagram, plant=plant, scene_graph=scene_graph, sensor=sensor, iiwa=iiwa,
+                   visualizer=visualizer)

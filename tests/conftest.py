@@ -11,18 +11,17 @@ def simulate(text: str, duration_s: float | None = None, overrides=()) -> dict[s
     """Build the scenario's station, simulate, return the logs (see drake_avic.io.metrics)."""
     from pydrake.systems.analysis import Simulator         # here: the learning tests load no Drake
 
-    from drake_avic.runner import _logs
+    from drake_avic.closed_loop import build_closed_loop
     from drake_avic.scenario import parse_scenario
-    from drake_avic.station import build_station
 
     scenario = parse_scenario(text, "<test>", overrides)
-    station = build_station(scenario)
-    simulator = Simulator(station.diagram)
+    loop = build_closed_loop(scenario)
+    simulator = Simulator(loop.diagram)
     context = simulator.get_mutable_context()
-    station.set_initial_state(context)
+    loop.set_initial_state(context)
     simulator.Initialize()
     simulator.AdvanceTo(duration_s or scenario.nominal_duration_s)
-    return _logs(station, context)
+    return loop.logs(context)
 
 
 def window(log: dict, start: float, end: float) -> np.ndarray:

@@ -100,14 +100,13 @@ def test_learned_models_carry_over_through_json():
         assert np.allclose(law.models_[mode].predict(S), other.models_[mode].predict(S))
 
 
-def test_the_station_hosts_avic_in_an_avic_controller_with_its_ports():
+def test_the_controller_stack_hosts_avic_in_an_avic_controller_with_its_ports():
     from drake_avic.io.resources import builtin_diagrams
     from drake_avic.scenario import load_scenario
-    from drake_avic.station import build_station
+    from drake_avic.closed_loop import build_closed_loop
     from drake_avic.systems import AVICController
 
-    station = build_station(load_scenario(builtin_diagrams()["porridge"]))
-    c = station.controller
+    c = build_closed_loop(load_scenario(builtin_diagrams()["porridge"])).controls.controller
     assert isinstance(c, AVICController)
     for name in ("joint_torques", "stiffness", "lambda", "predicted_wrench", "prediction_error"):
         assert c.HasOutputPort(name)

@@ -13,9 +13,8 @@ from drake_avic.core.laws.bac import BACLaw
 from drake_avic.core.laws.mrac import MRACLaw
 from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, TaskSpaceState
 from drake_avic.io.metrics import trial_metrics
-from drake_avic.runner import _logs
 from drake_avic.scenario import load_scenario
-from drake_avic.station import build_station
+from drake_avic.closed_loop import build_closed_loop
 
 ROOT = Path(__file__).resolve().parents[2]
 DT = 1e-3
@@ -190,23 +189,23 @@ SHORT = ["plan.segments[0].duration=6.0"]
 @pytest.fixture(scope="module")
 def porridge():
     scenario = load_scenario(ROOT / "diagrams" / "porridge.yaml", SHORT)
-    return build_station(scenario, controller_kind="impedance")
+    return build_closed_loop(scenario, controller_kind="impedance")
 
 
-def simulate_with(station, law: HybridForceImpedanceLaw, trials: int = 1) -> list[dict]:
-    """Swap the station's law, run `trials` trials (learned state carried by reset()), return metrics."""
-    station.controller.law = law
+def simulate_with(loop, law: HybridForceImpedanceLaw, trials: int = 1) -> list[dict]:
+    """Swap the controller's law, run `trials` trials (learned state carried by reset()), return metrics."""
+    loop.controls.controller.law = law
     results = []
     for _ in range(trials):
-        station.controller.reset()
-        simulator = Simulator(station.diagram)
+        loop.controls.controller.reset()
+        simulator = Simulator(loop.diagram)
         context = simulator.get_mutable_context()
-        station.set_initial_state(context)
+        loop.set_initial_state(context)
         simulator.Initialize()
-        simulator.AdvanceTo(station.plan.duration_s)
-        log = _logs(station, context)
+        simulator.AdvanceTo(loop.controls.plan.duration_s)
+        log = loop.logs(context)
         assert np.all(np.isfinite(log["tool_pose"])) and np.all(np.isfinite(log["joint_torques"]))
-        results.append(trial_metrics(log, station.plan.duration_s))
+        results.append(trial_metrics(log, loop.controls.plan.duration_s))
     return results
 
 

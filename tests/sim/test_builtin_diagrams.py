@@ -55,10 +55,10 @@ def test_installed_package_finds_models_and_diagrams_from_another_directory(tmp_
     target = tmp_path / "site"
     subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation",
                     "--target", str(target), str(source)], check=True, capture_output=True)
-    code = ("import drake_avic.io.resources as r, drake_avic.station as s, drake_avic.scenario as sc;"
+    code = ("import drake_avic.io.resources as r, drake_avic.closed_loop as s, drake_avic.scenario as sc;"
             "assert 'site' in r.models_dir().parts, r.models_dir();"
             "d = r.builtin_diagrams(); assert 'sliding_surfaces' in d, d;"
-            "st = s.build_station(sc.load_scenario(d['sliding_surfaces']));"
+            "st = s.build_closed_loop(sc.load_scenario(d['sliding_surfaces'])).station;"
             "print(r.models_dir(), len(d), st.plant.num_positions())")
     env = {"PYTHONPATH": str(target), "PATH": "/usr/bin:/bin"}
     out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True)

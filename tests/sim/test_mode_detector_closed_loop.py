@@ -3,7 +3,7 @@ import numpy as np
 
 from drake_avic.runner import simulate_trial
 from drake_avic.scenario import parse_scenario
-from drake_avic.station import build_station
+from drake_avic.closed_loop import build_closed_loop
 
 TWO_PATCHES_AND_BACK = """
 name: two_patches
@@ -22,8 +22,8 @@ mode_detection: {enabled: true}
 
 
 def test_two_patches_and_back_give_two_contact_modes_and_recognise_the_revisit():
-    station = build_station(parse_scenario(TWO_PATCHES_AND_BACK, "<test>"))
-    log, entry = simulate_trial(station, 1)
+    loop = build_closed_loop(parse_scenario(TWO_PATCHES_AND_BACK, "<test>"))
+    log, entry = simulate_trial(loop, 1)
     assert entry["completed"]
     decisions = [(round(m["position"][1], 3), m["mode"], m["new"]) for m in entry["modes"] if m["transition"]]
     assert entry["mode_count"] == 3, decisions                  # free space, low, high
@@ -43,8 +43,8 @@ def test_two_patches_and_back_give_two_contact_modes_and_recognise_the_revisit()
 def test_an_injected_sensor_spike_creates_no_mode():
     text = TWO_PATCHES_AND_BACK.replace("name: two_patches",
                                         "name: spiky\nsensor: {spike_times_s: [3.2], spike_force_N: [0, -6, 8]}")
-    station = build_station(parse_scenario(text, "<test>"))
-    _, entry = simulate_trial(station, 1)
+    loop = build_closed_loop(parse_scenario(text, "<test>"))
+    _, entry = simulate_trial(loop, 1)
     at_spike = [m for m in entry["modes"] if abs(m["trigger_t"] - 3.2) < 0.01]
     assert at_spike and at_spike[0]["trigger"] == "force jump"       # the spike opened a detection ...
     assert not at_spike[0]["transition"] and not at_spike[0]["new"]  # ... and was judged an anomaly

@@ -49,7 +49,7 @@ def no_build(monkeypatch):
     """A bad --resume folder is told before the (slow) station build."""
     def build(*args, **kwargs):
         raise AssertionError("the station was built")
-    monkeypatch.setattr(runner, "build_station", build)
+    monkeypatch.setattr(runner, "build_closed_loop", build)
 
 
 def _spoil_trial_2(monkeypatch, spoil):

@@ -5,7 +5,8 @@ import pytest
 from drake_avic.law_factory import fit_fixed_model, make_control_law
 from drake_avic.io.resources import builtin_diagrams
 from drake_avic.scenario import ScenarioError, load_scenario, parse_scenario
-from drake_avic.station import build_station, check_plan_reachable, initial_positions, make_controller_plant
+from drake_avic.closed_loop import build_closed_loop
+from drake_avic.station import check_plan_reachable, initial_positions, make_controller_plant
 
 SPRING = builtin_diagrams()["multi_spring"]
 COLLISION = builtin_diagrams()["multi_collision"]
@@ -56,10 +57,10 @@ def test_initial_positions_that_tilt_the_tool_are_rejected(start_q):
     assert err.field == "robot.initial_positions" and "17.2 deg" in err.message
 
 
-def test_build_station_checks_initial_positions_too():
+def test_build_closed_loop_checks_initial_positions_too():
     scenario = load_scenario(SPRING, ["robot.initial_positions=[0, 0, 0, 0, 0, 0, 0]"])
     with pytest.raises(ScenarioError, match="robot.initial_positions"):
-        build_station(scenario, log=False, source="scene.yaml")
+        build_closed_loop(scenario, log=False, source="scene.yaml")
 
 
 # -- reachability along segments and clearance of the scene --------------------------
@@ -125,7 +126,7 @@ def test_fixed_gmm_log_that_is_not_an_npz_is_a_scenario_error(tmp_path):
     log.write_text("not a log\n")
     scenario = load_scenario(SPRING, [f"controller.fixed_gmm_log={log}"])
     with pytest.raises(ScenarioError) as info:
-        build_station(scenario, controller_kind="fixed_gmm", log=False, source="scene.yaml")
+        build_closed_loop(scenario, controller_kind="fixed_gmm", log=False, source="scene.yaml")
     assert info.value.field == "controller.fixed_gmm_log" and "notes.txt" in info.value.message
     assert "not an .npz archive" in info.value.message
 

@@ -1,0 +1,157 @@
+"""The controller stack of a scenario as one Diagram, the other half of the station's seam.
+
+    iiwa.state_estimated (14) ─┐                                   ┌─> iiwa.torque (7)
+    tool.wrench_measured (6) ──┴─> plan / retimer, detectors, anticipator, controller ─┘
+
+Its inputs and `iiwa.torque` match the station's ports by name (`station.WORLD_PORTS`), so
+`closed_loop.build_closed_loop` connects the two halves by name only, and a real arm's driver
+can stand in for the simulated world. Every signal worth logging is exported as an output
+port of the same name (`ControllerStack.signals`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import Demultiplexer
+
+from drake_avic.core.estimators.contact_beliefs import ContactBeliefs
+from drake_avic.core.estimators.contact_learning import ApproachSettings, ContactLearner
+from drake_avic.core.estimators.modes import ModeLibrary
+from drake_avic.core.events.collision_detection import CollisionParams
+from drake_avic.core.events.mode_detection import DetectorParams
+from drake_avic.core.laws.avic import AVICLaw
+from drake_avic.core.laws.transition import TransitionBlendLaw
+from drake_avic.core.motion.plan import TaskPlan
+from drake_avic.law_factory import make_control_law
+from drake_avic.scenario import Scenario
+from drake_avic.systems.avic_controller import AVICController
+from drake_avic.systems.collision_detector import CollisionDetector
+from drake_avic.systems.contact_anticipator import ContactAnticipator
+from drake_avic.systems.mode_detector import ModeDetector
+from drake_avic.systems.task_plan_source import TaskPlanSource
+from drake_avic.systems.task_space_controller import TaskSpaceController
+from drake_avic.systems.trajectory_retimer import TrajectoryRetimer
+
+STATE_PORT = "iiwa.state_estimated"
+WRENCH_PORT = "tool.wrench_measured"
+TORQUE_PORT = "iiwa.torque"
+
+# Exported signals: output name -> (system role, its port). The law's own outputs follow.
+_PLAN_SIGNALS = ("desired_pose", "desired_velocity", "desired_acceleration", "force_target", "force_axes")
+_CONTROLLER_SIGNALS = ("tool_pose", "tool_velocity", "stiffness", "force_error", "commanded_wrench")
+_MODE_SIGNALS = ("mode", "confidence", "runner_up_confidence", "in_detection")
+_CONTACT_SIGNALS = {"plan": ("plan_time", "transition_alpha", "transition_stiffness"),
+                    "collision_detector": ("collision_count", "collision_state"),
+                    "anticipator": ("next_contact_kind", "distance_to_region", "in_region")}
+
+
+@dataclass
+class ControllerStack:
+    """The built controller diagram and its systems (read by the runner between trials)."""
+
+    diagram: Diagram
+    plan: TaskPlan
+    plan_source: TaskPlanSource
+    controller: TaskSpaceController
+    signals: tuple[str, ...]
+    mode_detector: ModeDetector | None = None
+    collision_detector: CollisionDetector | None = None
+    anticipator: ContactAnticipator | None = None
+    contact_learner: ContactLearner | None = None
+    systems: dict[str, LeafSystem] = field(default_factory=dict)
+
+
+def build_controller(scenario: Scenario, controller_plant: MultibodyPlant, nominal_posture: np.ndarray, *,
+                     controller_kind: str | None = None, source: str = "<scenario>") -> ControllerStack:
+    """The scenario's controller stack: plan (re-timed with contact handling), the task-space
+    controller hosting the law of `controller_kind` (default `controller.kind`), and, as the
+    scenario enables them, the ModeDetector and the contact-handling systems."""
+    builder = DiagramBuilder()
+    plan = TaskPlan.from_scenario(scenario.plan)
+    c, ch = scenario.controller, scenario.contact_handling
+    period = 1.0 / c.control_rate_hz
+
+    if ch.enabled:
+        plan_source = builder.AddNamedSystem("plan", TrajectoryRetimer(
+            plan, collision_stiffness=ch.collision_stiffness, impactless_stiffness=c.stiffness_max,
+            period_s=period))
+    else:
+        plan_source = builder.AddNamedSystem("plan", TaskPlanSource(plan))
+    law = base_law = make_control_law(controller_kind or c.kind, c, source)
+    host = AVICController if isinstance(law, AVICLaw) else TaskSpaceController
+    if ch.enabled:
+        law, host = TransitionBlendLaw(base_law), TaskSpaceController
+    controller = builder.AddNamedSystem("controller", host(
+        controller_plant, law, period_s=period, nominal_posture=nominal_posture,
+        nullspace_stiffness=c.nullspace_stiffness, nullspace_damping=c.nullspace_damping))
+
+    wrench = builder.AddNamedSystem("wrench_split", Demultiplexer([3, 3]))
+    builder.ExportInput(controller.GetInputPort("robot_state"), STATE_PORT)
+    builder.ExportInput(wrench.get_input_port(), WRENCH_PORT)
+    builder.Connect(wrench.get_output_port(0), controller.GetInputPort("measured_force"))
+    builder.Connect(wrench.get_output_port(1), controller.GetInputPort("measured_torque"))
+    for name in _PLAN_SIGNALS:
+        builder.Connect(plan_source.GetOutputPort(name), controller.GetInputPort(name))
+    builder.ExportOutput(controller.GetOutputPort("joint_torques"), TORQUE_PORT)
+
+    roles: dict[str, LeafSystem] = {"plan": plan_source, "controller": controller}
+    exported = [(name, "plan") for name in _PLAN_SIGNALS] + [(name, "controller") for name in _CONTROLLER_SIGNALS]
+    exported += [(name, "controller") for name in law.OUTPUTS]          # λ, predictions, ...
+
+    mode_detector = None
+    md = scenario.mode_detection
+    if md.enabled and isinstance(base_law, AVICLaw):
+        params = DetectorParams(**{k: getattr(md, k) for k in DetectorParams.__dataclass_fields__ if hasattr(md, k)})
+        library = ModeLibrary(threshold=md.threshold, confidence_threshold=md.confidence_threshold)
+        mode_detector = builder.AddNamedSystem("mode_detector", ModeDetector(library, params, period))
+        builder.Connect(wrench.get_output_port(0), mode_detector.GetInputPort("measured_force"))
+        for name in ("tool_velocity", "tool_pose", "prediction_error"):
+            builder.Connect(controller.GetOutputPort(name), mode_detector.GetInputPort(name))
+        builder.Connect(mode_detector.GetOutputPort("mode"), controller.GetInputPort("mode"))
+        builder.Connect(mode_detector.GetOutputPort("in_detection"), controller.GetInputPort("force_max_stiffness"))
+        roles["mode_detector"] = mode_detector
+        exported += [(name, "mode_detector") for name in _MODE_SIGNALS]
+
+    collision_detector = anticipator = learner = None
+    if ch.enabled:
+        collision_detector, anticipator, learner = _add_contact_handling(
+            builder, scenario, plan_source, controller, wrench, period)
+        roles.update(collision_detector=collision_detector, anticipator=anticipator)
+        exported += [(name, role) for role, names in _CONTACT_SIGNALS.items() for name in names]
+
+    for name, role in exported:
+        builder.ExportOutput(roles[role].GetOutputPort(name), name)
+    diagram = builder.Build()
+    diagram.set_name("controller_stack")
+    return ControllerStack(diagram=diagram, plan=plan, plan_source=plan_source, controller=controller,
+                           signals=tuple(name for name, _ in exported), mode_detector=mode_detector,
+                           collision_detector=collision_detector, anticipator=anticipator,
+                           contact_learner=learner, systems=roles)
+
+
+def _add_contact_handling(builder: DiagramBuilder, scenario: Scenario, retimer: TrajectoryRetimer,
+                          controller: TaskSpaceController, wrench: Demultiplexer, period: float):
+    """The CollisionDetector and ContactAnticipator, wired to the retimer and the blended law."""
+    ch = scenario.contact_handling
+    beliefs = ContactBeliefs.from_expected(
+        scenario.expected_contacts, process_std=ch.process_std_m, R=np.full(3, ch.measurement_std_m**2),
+        region_n_std=ch.region_n_std, discovery_std=ch.discovery_std_m)
+    learner = ContactLearner(beliefs, ApproachSettings(
+        scenario.desired_impact_force_N, ch.velocity_learning_rate, ch.min_approach_speed_m_s,
+        ch.initial_approach_speed_m_s), ch.region_n_std, ch.blend_time_s)
+    detector = builder.AddNamedSystem("collision_detector", CollisionDetector(CollisionParams(
+        force_threshold_N=ch.collision_force_threshold_N, velocity_loss=ch.collision_velocity_loss), period))
+    anticipator = builder.AddNamedSystem("contact_anticipator", ContactAnticipator(
+        beliefs, period, ch.region_n_std))
+    for system in (detector, anticipator):
+        for name in ("tool_pose", "tool_velocity"):
+            builder.Connect(controller.GetOutputPort(name), system.GetInputPort(name))
+    builder.Connect(wrench.get_output_port(0), detector.GetInputPort("measured_force"))
+    builder.Connect(detector.GetOutputPort("collision_count"), retimer.GetInputPort("collision_count"))
+    builder.Connect(detector.GetOutputPort("collision_count"), anticipator.GetInputPort("collision_count"))
+    for name in ("transition_alpha", "transition_stiffness", "transition_kind"):
+        builder.Connect(retimer.GetOutputPort(name), controller.GetInputPort(name))
+    return detector, anticipator, learner
