@@ -112,14 +112,13 @@ def _progress_printer(label: str, end: Callable[[], float]) -> Callable[[float],
     return show
 
 
-def simulate_trial(station: Station, trial: int, label: str = "", progress: bool = False,
-                   seed: int = 0) -> tuple[dict[str, np.ndarray], dict]:
+def simulate_trial(station: Station, trial: int, label: str = "",
+                   progress: bool = False) -> tuple[dict[str, np.ndarray], dict]:
     """One trial; returns (log, summary entry). A failure is recorded, not raised."""
     entry = results.empty_trial(trial)
     station.controller.reset()
     if station.mode_detector is not None:
         station.mode_detector.reset()
-    station.sensor.reset(seed + trial - 1)
     learner = station.contact_learner
     if learner is not None:
         station.plan_source.set_schedule(learner.start_trial(station.plan))
@@ -128,7 +127,7 @@ def simulate_trial(station: Station, trial: int, label: str = "", progress: bool
     end_s = _plan_end_s(station) + SETTLE_S
     simulator = Simulator(station.diagram)
     context = simulator.get_mutable_context()
-    station.set_initial_state(context)
+    station.set_initial_state(context, trial)          # the arm, and this trial's sensor noise
     printer = _progress_printer(label or f"trial {trial}", lambda: end_s) if progress else None
     simulator.set_monitor(_make_monitor(station, printer))
     if station.visualizer is not None:
@@ -233,8 +232,7 @@ def run_trials(scenario: Scenario, out_dir: Path, options: RunOptions | None = N
     first = len(summary["trials"]) + 1
     count = options.trials or scenario.trials
     for trial in range(first, first + count):
-        log, entry = simulate_trial(station, trial, f"{scenario.name} trial {trial}", progress,
-                                    scenario.seed)
+        log, entry = simulate_trial(station, trial, f"{scenario.name} trial {trial}", progress)
         trial_dir = out_dir / f"trial_{trial}"
         results.write_log(trial_dir / "log.npz", log)
         plots.plot_trial(log, trial_dir / "overview.png", f"{scenario.name}, {kind}, trial {trial}")

@@ -23,7 +23,7 @@ from pydrake.multibody.plant import (
     AddMultibodyPlant, CoulombFriction, MultibodyPlant, MultibodyPlantConfig)
 from pydrake.multibody.tree import FixedOffsetFrame, ModelInstanceIndex
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
+from pydrake.systems.primitives import LogVectorOutput, RandomSource, VectorLogSink
 
 from drake_avic.kinematics import ToolIK, tool_pose
 from drake_avic.core.motion.plan import FACING_DOWN_RPY, TaskPlan
@@ -45,7 +45,7 @@ from drake_avic.systems.trajectory_retimer import TrajectoryRetimer
 from drake_avic.systems.task_plan_source import TaskPlanSource
 from drake_avic.law_factory import make_control_law
 from drake_avic.systems.task_space_controller import TaskSpaceController
-from drake_avic.systems.wrench_sensor import WrenchSensor
+from drake_avic.systems.wrench_sensor import WrenchSensor, add_noise_source, seed_noise
 
 TOOL_FRAME = "tool_body"          # the tool frame T: the block's geometric centre
 SENSOR_FRAME = "ft_sensor"        # on the tool's top face, welded to the flange
@@ -183,6 +183,8 @@ class Station:
     plan: TaskPlan
     iiwa: ModelInstanceIndex
     initial_positions: np.ndarray
+    seed: int = 0                                             # trial k's sensor noise: seed + k - 1
+    sensor_noise: RandomSource | None = None                  # with a sensor noise std > 0
     loggers: dict[str, VectorLogSink] = field(default_factory=dict)
     visualizer: MeshcatVisualizer | None = None
     mode_detector: ModeDetector | None = None
@@ -190,11 +192,13 @@ class Station:
     anticipator: ContactAnticipator | None = None
     contact_learner: ContactLearner | None = None
 
-    def set_initial_state(self, root_context) -> None:
-        """The arm at rest at its initial positions."""
+    def set_initial_state(self, root_context, trial: int = 1) -> None:
+        """The arm at rest at its initial positions; the sensor noise stream of `trial` (seed + trial - 1)."""
         plant_ctx = self.plant.GetMyMutableContextFromRoot(root_context)
         self.plant.SetPositions(plant_ctx, self.iiwa, self.initial_positions)
         self.plant.SetVelocities(plant_ctx, self.iiwa, np.zeros(7))
+        if self.sensor_noise is not None:
+            seed_noise(self.sensor_noise, root_context, self.seed + trial - 1)
 
     def tool_position(self, plant_context) -> np.ndarray:
         """The tool frame's origin in the world, from the simulated plant."""
@@ -347,6 +351,7 @@ def build_station(scenario: Scenario, meshcat: Meshcat | None = None, *,
 
     controller_plant = make_controller_plant(scenario.tool)
     q0 = initial_positions(scenario, controller_plant, source)
+    plant.SetDefaultPositions(iiwa, q0)      # so a default or random Context (Monte Carlo) starts there too
     plan = TaskPlan.from_scenario(scenario.plan)
     c = scenario.controller
     period = 1.0 / c.control_rate_hz
@@ -362,8 +367,8 @@ def build_station(scenario: Scenario, meshcat: Meshcat | None = None, *,
         plant, plant.GetBodyByName(TOOL_FRAME, tool_instance), plant.GetFrameByName(SENSOR_FRAME),
         period_s=scenario.time_step, force_noise_std=scenario.sensor.force_noise_std,
         torque_noise_std=scenario.sensor.torque_noise_std, cutoff_hz=scenario.sensor.cutoff_hz,
-        seed=scenario.seed, spike_times_s=scenario.sensor.spike_times_s,
-        spike_force_N=scenario.sensor.spike_force_N))
+        spike_times_s=scenario.sensor.spike_times_s, spike_force_N=scenario.sensor.spike_force_N))
+    sensor_noise = add_noise_source(builder, sensor) if sensor.noisy else None
     law = base_law = make_control_law(controller_kind or c.kind, c, source)
     host = AVICController if isinstance(law, AVICLaw) else TaskSpaceController
     if ch.enabled:
@@ -437,6 +442,7 @@ def build_station(scenario: Scenario, meshcat: Meshcat | None = None, *,
     return Station(diagram=diagram, plant=plant, scene_graph=scene_graph,
                    controller_plant=controller_plant, controller=controller, sensor=sensor,
                    plan_source=plan_source, plan=plan, iiwa=iiwa, initial_positions=q0,
+                   seed=scenario.seed, sensor_noise=sensor_noise,
                    loggers=loggers, visualizer=visualizer, mode_detector=mode_detector,
                    collision_detector=collision_detector, anticipator=anticipator, contact_learner=learner)
 

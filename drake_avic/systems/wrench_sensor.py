@@ -4,15 +4,22 @@ It reads the plant's reaction force at the flange–tool weld and removes the
 tool's weight and inertial load (Newton–Euler on the tool block), leaving the
 wrench the environment exerts on the tool. Outputs, world frame:
 `force` (N) and `torque` (N·m, about the sensor origin on the tool's top face).
-Optional seeded Gaussian noise, injected spikes (for tests of the mode detector)
+Optional Gaussian noise, injected spikes (for tests of the mode detector)
 and a first-order low-pass filter, sampled at `period_s`; the outputs are the sensor's state (a zero-order hold).
+
+With a noise std > 0 the sensor has a `noise` input (6, unit-variance Gaussian)
+that it scales by the stds: `add_noise_source` connects a Drake `RandomSource`
+to it, so the stream is the Context's (seeded with `seed_noise`, or drawn by
+`SetRandomContext` in a Monte-Carlo run) and a cloned Context re-runs it.
 """
 from __future__ import annotations
 
 import numpy as np
+from pydrake.common import RandomDistribution, RandomGenerator
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import Frame, RigidBody
-from pydrake.systems.framework import EventStatus, LeafSystem
+from pydrake.systems.framework import Context, DiagramBuilder, EventStatus, LeafSystem
+from pydrake.systems.primitives import RandomSource
 
 from drake_avic.systems.state_outputs import declare_state_outputs
 
@@ -25,7 +32,7 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 class WrenchSensor(LeafSystem):
     def __init__(self, plant: MultibodyPlant, tool_body: RigidBody, sensor_frame: Frame,
                  period_s: float = 1e-3, force_noise_std: float = 0.0, torque_noise_std: float = 0.0,
-                 cutoff_hz: float = 0.0, seed: int = 0, spike_times_s=(), spike_force_N=(0.0, 0.0, 0.0),
+                 cutoff_hz: float = 0.0, spike_times_s=(), spike_force_N=(0.0, 0.0, 0.0),
                  spike_duration_s: float = 0.002) -> None:
         super().__init__()
         weld = next(plant.get_joint(j) for j in plant.GetJointIndices()
@@ -38,11 +45,10 @@ class WrenchSensor(LeafSystem):
         self._I_Bcm = tool_body.default_rotational_inertia().CopyToFullMatrix3()
         self._gravity = plant.gravity_field().gravity_vector()
         self._noise_std = np.array([force_noise_std] * 3 + [torque_noise_std] * 3)
-        self._seed = seed
         self._spikes = [(float(t), float(t) + spike_duration_s) for t in spike_times_s]
         self._spike = np.concatenate([np.asarray(spike_force_N, dtype=float), np.zeros(3)])
         self._alpha = 1.0 - np.exp(-2.0 * np.pi * cutoff_hz * period_s) if cutoff_hz > 0 else 1.0
-        self.reset()
+        self.period_s = period_s
 
         self._reaction_port = self.DeclareAbstractInputPort(
             "reaction_forces", plant.get_reaction_forces_output_port().Allocate())
@@ -52,12 +58,14 @@ class WrenchSensor(LeafSystem):
             "body_spatial_velocities", plant.get_body_spatial_velocities_output_port().Allocate())
         self._accelerations_port = self.DeclareAbstractInputPort(
             "body_spatial_accelerations", plant.get_body_spatial_accelerations_output_port().Allocate())
+        self._noise_port = self.DeclareVectorInputPort("noise", 6) if self.noisy else None
         self._state_index, _ = declare_state_outputs(self, {"force": 3, "torque": 3})
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self.CalcSample)
 
-    def reset(self, seed: int | None = None) -> None:
-        """Restart the noise stream (seeded: the same trial gives the same noise)."""
-        self._rng = np.random.default_rng(self._seed if seed is None else seed)
+    @property
+    def noisy(self) -> bool:
+        """Whether a noise std is > 0 (then the `noise` input must be connected)."""
+        return bool(self._noise_std.any())
 
     def contact_wrench(self, context) -> np.ndarray:
         """[force, torque about the sensor origin] the environment exerts on the tool, world frame."""
@@ -90,11 +98,29 @@ class WrenchSensor(LeafSystem):
             # Raised, not EventStatus.Failed(self, ...): that crashes pydrake 1.51 from a Python handler.
             raise RuntimeError(f"wrench sensor {self.get_name()!r}: non-finite measured wrench "
                                f"{np.round(raw, 3).tolist()} at t = {t:.3f} s")
-        if self._noise_std.any():
-            raw = raw + self._rng.normal(0.0, 1.0, 6) * self._noise_std
+        if self._noise_port is not None:
+            raw = raw + self._noise_port.Eval(context) * self._noise_std
         if any(a <= t < b for a, b in self._spikes):
             raw = raw + self._spike
         xd = discrete_state.get_mutable_vector(self._state_index)
         prev = context.get_discrete_state(self._state_index).value()
         xd.SetFromVector(prev + self._alpha * (raw - prev))
         return EventStatus.Succeeded()
+
+
+def add_noise_source(builder: DiagramBuilder, sensor: WrenchSensor) -> RandomSource:
+    """A unit Gaussian `RandomSource` (6 outputs, one sample per sensor period) on the sensor's `noise` input.
+
+    Its seed is Context state: set it with `seed_noise`; a diagram's `SetRandomContext`
+    (pydrake's `RandomSimulation` / `MonteCarloSimulation`) draws it from the generator.
+    """
+    source = builder.AddNamedSystem(sensor.get_name() + "_noise", RandomSource(
+        RandomDistribution.kGaussian, 6, sensor.period_s))
+    builder.Connect(source.get_output_port(), sensor.GetInputPort("noise"))
+    return source
+
+
+def seed_noise(source: RandomSource, root_context: Context, seed: int) -> None:
+    """The noise stream of `seed` in this Context (the same seed, the same stream)."""
+    # pydrake binds no set_fixed_seed: the source's seed is the first draw of a generator of `seed`.
+    source.SetRandomContext(source.GetMyMutableContextFromRoot(root_context), RandomGenerator(seed % 2**32))
