@@ -11,6 +11,7 @@ from drake_avic.cli import main
 from drake_avic.io.results import read_log
 from drake_avic.runner import RunOptions, run_trials
 from drake_avic.scenario import parse_scenario
+from drake_avic.station import Station
 from drake_avic.systems.wrench_sensor import WrenchSensor
 
 TINY = """
@@ -53,17 +54,17 @@ def no_build(monkeypatch):
 
 
 def _spoil_trial_2(monkeypatch, spoil):
-    """The sensor's contact wrench in trial 2 (noise seed 1), after t = 0.3 s, goes through spoil."""
-    reset, wrench = WrenchSensor.reset, WrenchSensor.contact_wrench
+    """The sensor's contact wrench in trial 2, after t = 0.3 s, goes through spoil."""
+    set_initial_state, wrench = Station.set_initial_state, WrenchSensor.contact_wrench
 
-    def seeded_reset(self, seed=None):
-        self.test_seed = seed
-        reset(self, seed)
+    def recorded(self, root_context, trial=1):
+        self.sensor.test_trial = trial
+        set_initial_state(self, root_context, trial)
 
     def spoiled(self, context):
         w = wrench(self, context)
-        return spoil(w) if self.test_seed == 1 and context.get_time() > 0.3 else w
-    monkeypatch.setattr(WrenchSensor, "reset", seeded_reset)
+        return spoil(w) if self.test_trial == 2 and context.get_time() > 0.3 else w
+    monkeypatch.setattr(Station, "set_initial_state", recorded)
     monkeypatch.setattr(WrenchSensor, "contact_wrench", spoiled)
 
 
