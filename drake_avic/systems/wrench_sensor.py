@@ -122,5 +122,6 @@ def add_noise_source(builder: DiagramBuilder, sensor: WrenchSensor) -> RandomSou
 
 def seed_noise(source: RandomSource, root_context: Context, seed: int) -> None:
     """The noise stream of `seed` in this Context (the same seed, the same stream)."""
-    # pydrake binds no set_fixed_seed: the source's seed is the first draw of a generator of `seed`.
+    # pydrake binds no set_fixed_seed: the source's seed is the first draw of a generator of `seed`
+    # (a uint32: scenario seed + trial - 1 may pass 2^32).
     source.SetRandomContext(source.GetMyMutableContextFromRoot(root_context), RandomGenerator(seed % 2**32))

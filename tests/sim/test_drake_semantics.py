@@ -191,7 +191,7 @@ def _max_difference(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> float
 
 
 @pytest.fixture(scope="module")
-def multi_collision_torques():
+def multi_collision_clone():
     """The full framework's multi_collision run to CLONE_END_S: (scenario, station, continued, re-run)."""
     scenario = _builtin("multi_collision")
     station = build_station(scenario)
@@ -202,8 +202,8 @@ def multi_collision_torques():
 
 @_xfail("the laws' integrators and λ (TaskSpaceController), ModeDetector, CollisionDetector, "
         "ContactAnticipator and TrajectoryRetimer")
-def test_a_cloned_context_of_the_full_framework_reruns_bit_for_bit(multi_collision_torques):
-    _, station, continued, rerun = multi_collision_torques
+def test_a_cloned_context_of_the_full_framework_reruns_bit_for_bit(multi_collision_clone):
+    _, station, continued, rerun = multi_collision_clone
     plant = station.plant
     x = plant.GetPositionsAndVelocities(plant.GetMyContextFromRoot(continued))
     x_again = plant.GetPositionsAndVelocities(plant.GetMyContextFromRoot(rerun))
@@ -246,10 +246,10 @@ def _world(scenario, torques: PiecewisePolynomial, with_sensor: bool):
 
 
 @pytest.mark.parametrize("with_sensor", [False, True], ids=["bare plant", "plant, noisy sensor, force field"])
-def test_a_cloned_context_of_the_world_reruns_bit_for_bit(multi_collision_torques, with_sensor):
+def test_a_cloned_context_of_the_world_reruns_bit_for_bit(multi_collision_clone, with_sensor):
     """The plant on the station's scene, replaying the station's joint torques (zero-order hold),
     re-runs from a clone with a difference of exactly 0; so does the sensor with its noise."""
-    scenario, station, continued, _ = multi_collision_torques
+    scenario, station, continued, _ = multi_collision_clone
     log = _logs(station, continued)
     torques = PiecewisePolynomial.ZeroOrderHold(log["t"], log["joint_torques"].T)
     diagram, plant, iiwa, loggers, noise = _world(scenario, torques, with_sensor)
