@@ -34,15 +34,12 @@ class ClosedLoop:
     diagram: Diagram
     station: Station
     controls: ControllerStack
-    initial_positions: np.ndarray
     loggers: dict[str, VectorLogSink] = field(default_factory=dict)
 
-    def set_initial_state(self, root_context: Context) -> None:
-        """The arm at rest at its initial positions (every other state starts at its default)."""
-        plant = self.station.plant
-        plant_ctx = plant.GetMyMutableContextFromRoot(root_context)
-        plant.SetPositions(plant_ctx, self.station.iiwa, self.initial_positions)
-        plant.SetVelocities(plant_ctx, self.station.iiwa, np.zeros(len(self.initial_positions)))
+    def set_initial_state(self, root_context: Context, trial: int = 1) -> None:
+        """The arm at rest at its initial positions and trial `trial`'s sensor noise stream
+        (every other state starts at its default)."""
+        self.station.set_initial_state(root_context, trial)
 
     def logs(self, root_context: Context) -> dict[str, np.ndarray]:
         """Every logged signal by name, one row per sample; `t` the sample times. The arm's
@@ -70,7 +67,7 @@ def build_closed_loop(scenario: Scenario, meshcat: Meshcat | None = None, *, con
     builder = DiagramBuilder()
     controller_plant = make_controller_plant(scenario.tool)
     q0 = initial_positions(scenario, controller_plant, source)
-    station = build_station(scenario, meshcat)
+    station = build_station(scenario, meshcat, q0, source)
     controls = build_controller(scenario, controller_plant, q0, controller_kind=controller_kind, source=source)
     world = builder.AddNamedSystem("station", station.diagram)
     stack = builder.AddNamedSystem("controls", controls.diagram)
@@ -89,5 +86,4 @@ def build_closed_loop(scenario: Scenario, meshcat: Meshcat | None = None, *, con
         loggers["measured_wrench"] = LogVectorOutput(world.GetOutputPort(WRENCH_PORT), builder, period)
     diagram = builder.Build()
     diagram.set_name(scenario.name)
-    return ClosedLoop(diagram=diagram, station=station, controls=controls, initial_positions=q0,
-                      loggers=loggers)
+    return ClosedLoop(diagram=diagram, station=station, controls=controls, loggers=loggers)

@@ -100,14 +100,13 @@ def _progress_printer(label: str, end: Callable[[], float]) -> Callable[[float],
     return show
 
 
-def simulate_trial(loop: ClosedLoop, trial: int, label: str = "", progress: bool = False,
-                   seed: int = 0) -> tuple[dict[str, np.ndarray], dict]:
+def simulate_trial(loop: ClosedLoop, trial: int, label: str = "",
+                   progress: bool = False) -> tuple[dict[str, np.ndarray], dict]:
     """One trial; returns (log, summary entry). A failure is recorded, not raised."""
     entry = results.empty_trial(trial)
     loop.controls.controller.reset()
     if loop.controls.mode_detector is not None:
         loop.controls.mode_detector.reset()
-    loop.station.sensor.reset(seed + trial - 1)
     learner = loop.controls.contact_learner
     if learner is not None:
         loop.controls.plan_source.set_schedule(learner.start_trial(loop.controls.plan))
@@ -116,7 +115,7 @@ def simulate_trial(loop: ClosedLoop, trial: int, label: str = "", progress: bool
     end_s = _plan_end_s(loop) + SETTLE_S
     simulator = Simulator(loop.diagram)
     context = simulator.get_mutable_context()
-    loop.set_initial_state(context)
+    loop.set_initial_state(context, trial)          # the arm, and this trial's sensor noise
     printer = _progress_printer(label or f"trial {trial}", lambda: end_s) if progress else None
     simulator.set_monitor(_make_monitor(loop, printer))
     if loop.station.visualizer is not None:
@@ -221,8 +220,7 @@ def run_trials(scenario: Scenario, out_dir: Path, options: RunOptions | None = N
     first = len(summary["trials"]) + 1
     count = options.trials or scenario.trials
     for trial in range(first, first + count):
-        log, entry = simulate_trial(loop, trial, f"{scenario.name} trial {trial}", progress,
-                                    scenario.seed)
+        log, entry = simulate_trial(loop, trial, f"{scenario.name} trial {trial}", progress)
         trial_dir = out_dir / f"trial_{trial}"
         results.write_log(trial_dir / "log.npz", log)
         plots.plot_trial(log, trial_dir / "overview.png", f"{scenario.name}, {kind}, trial {trial}")

@@ -25,14 +25,14 @@ from pydrake.multibody.plant import (
     AddMultibodyPlant, CoulombFriction, MultibodyPlant, MultibodyPlantConfig)
 from pydrake.multibody.tree import FixedOffsetFrame, ModelInstanceIndex
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import Multiplexer
+from pydrake.systems.primitives import Multiplexer, RandomSource
 
 from drake_avic.kinematics import ToolIK, tool_pose
 from drake_avic.core.motion.plan import FACING_DOWN_RPY, TaskPlan
 from drake_avic.io.resources import models_dir
 from drake_avic.scenario import Scenario, ScenarioError, Tool
 from drake_avic.systems.force_field import ForceField
-from drake_avic.systems.wrench_sensor import WrenchSensor
+from drake_avic.systems.wrench_sensor import WrenchSensor, add_noise_source, seed_noise
 
 TOOL_FRAME = "tool_body"          # the tool frame T: the block's geometric centre
 SENSOR_FRAME = "ft_sensor"        # on the tool's top face, welded to the flange
@@ -173,7 +173,18 @@ class Station:
     scene_graph: SceneGraph
     sensor: WrenchSensor
     iiwa: ModelInstanceIndex
+    initial_positions: np.ndarray
+    seed: int = 0                                             # trial k's sensor noise: seed + k - 1
+    sensor_noise: RandomSource | None = None                  # with a sensor noise std > 0
     visualizer: MeshcatVisualizer | None = None
+
+    def set_initial_state(self, root_context, trial: int = 1) -> None:
+        """The arm at rest at its initial positions; the sensor noise stream of `trial` (seed + trial - 1)."""
+        plant_ctx = self.plant.GetMyMutableContextFromRoot(root_context)
+        self.plant.SetPositions(plant_ctx, self.iiwa, self.initial_positions)
+        self.plant.SetVelocities(plant_ctx, self.iiwa, np.zeros(len(self.initial_positions)))
+        if self.sensor_noise is not None:
+            seed_noise(self.sensor_noise, root_context, self.seed + trial - 1)
 
     def tool_position(self, plant_context) -> np.ndarray:
         """The tool frame's origin in the world, from the simulated plant."""
@@ -288,11 +299,13 @@ def check_plan_reachable(scenario: Scenario, source: str = "<scenario>",
         q = _solve_facing_down(ik, seg.to, f"plan.segments[{i}].to", source, q)
 
 
-def build_station(scenario: Scenario, meshcat: Meshcat | None = None) -> Station:
+def build_station(scenario: Scenario, meshcat: Meshcat | None = None,
+                  q0: np.ndarray | None = None, source: str = "<scenario>") -> Station:
     """The scenario's world as a Diagram: the plant with hydroelastic contact, its scene graph,
     the wrench sensor and the force field, exporting the robot's interface (`WORLD_PORTS`).
 
     With `meshcat`, a MeshcatVisualizer draws the scene (as manipulation's MakeHardwareStation).
+    `q0` (default: `initial_positions(scenario, ...)`) are the arm's initial and default positions.
     """
     builder = DiagramBuilder()
     config = MultibodyPlantConfig(time_step=scenario.time_step, discrete_contact_approximation="sap",
@@ -304,13 +317,15 @@ def build_station(scenario: Scenario, meshcat: Meshcat | None = None) -> Station
     plant.Finalize()
     _filter_robot_self_collisions(plant, scene_graph, [iiwa, tool_instance])
     tool_body = plant.GetBodyByName(TOOL_FRAME, tool_instance)
+    q0 = initial_positions(scenario, make_controller_plant(scenario.tool), source) if q0 is None else q0
+    plant.SetDefaultPositions(iiwa, q0)      # so a default or random Context (Monte Carlo) starts there too
 
     sensor = builder.AddNamedSystem("wrench_sensor", WrenchSensor(
         plant, tool_body, plant.GetFrameByName(SENSOR_FRAME),
         period_s=scenario.time_step, force_noise_std=scenario.sensor.force_noise_std,
         torque_noise_std=scenario.sensor.torque_noise_std, cutoff_hz=scenario.sensor.cutoff_hz,
-        seed=scenario.seed, spike_times_s=scenario.sensor.spike_times_s,
-        spike_force_N=scenario.sensor.spike_force_N))
+        spike_times_s=scenario.sensor.spike_times_s, spike_force_N=scenario.sensor.spike_force_N))
+    sensor_noise = add_noise_source(builder, sensor) if sensor.noisy else None
     builder.Connect(plant.get_reaction_forces_output_port(), sensor.GetInputPort("reaction_forces"))
     builder.Connect(plant.get_body_poses_output_port(), sensor.GetInputPort("body_poses"))
     builder.Connect(plant.get_body_spatial_velocities_output_port(), sensor.GetInputPort("body_spatial_velocities"))
@@ -337,4 +352,4 @@ def build_station(scenario: Scenario, meshcat: Meshcat | None = None) -> Station
     diagram = builder.Build()
     diagram.set_name("station")
     return Station(diagram=diagram, plant=plant, scene_graph=scene_graph, sensor=sensor, iiwa=iiwa,
-                   visualizer=visualizer)
+                   initial_positions=q0, seed=scenario.seed, sensor_noise=sensor_noise, visualizer=visualizer)
