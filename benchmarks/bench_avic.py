@@ -23,7 +23,7 @@ from pydrake.systems.analysis import Simulator
 
 from drake_avic.law_factory import make_control_law
 from drake_avic.io.resources import builtin_diagrams
-from drake_avic.scenario import load_scenario
+from drake_avic.config import load_scenario
 from drake_avic.station import build_station
 
 

@@ -25,7 +25,7 @@ from drake_avic.core.events.collision_detection import CollisionDetector
 from drake_avic.io.resources import builtin_diagrams
 from drake_avic.io.results import read_log
 from drake_avic.runner import RunOptions, run_trials
-from drake_avic.scenario import load_scenario
+from drake_avic.config import load_scenario
 from drake_avic.station import build_station
 
 

@@ -45,7 +45,7 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 
 from drake_avic.io.resources import builtin_diagrams
-from drake_avic.scenario import load_scenario
+from drake_avic.config import load_scenario
 from drake_avic.station import build_station
 
 

@@ -13,7 +13,7 @@ from typing import Sequence
 
 from drake_avic.experiments.registry import EXPERIMENTS
 from drake_avic.io.resources import builtin_diagrams, resolve_scenario_path
-from drake_avic.scenario import CONTROLLER_KINDS, ScenarioError, load_scenario
+from drake_avic.config import CONTROLLER_KINDS, ScenarioError, load_scenario
 
 
 
@@ -65,7 +65,7 @@ def _list() -> int:
 def _run(args: argparse.Namespace) -> int:
     # Imported here so that `drake-avic list` and bad input answer fast.
     from drake_avic.runner import RunOptions, run_trials
-    from drake_avic.station import check_plan_reachable
+    from drake_avic.config import check_plan_reachable
 
     if args.trials is not None and args.trials < 1:
         return _fail(f"--trials: must be >= 1, got {args.trials}")

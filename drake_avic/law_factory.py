@@ -13,7 +13,7 @@ from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, LawOutput, Task
 
 if TYPE_CHECKING:
     from drake_avic.core.estimators.forward_model import FixedForwardModel
-    from drake_avic.scenario import Controller
+    from drake_avic.config import Controller
 
 
 def make_control_law(kind: str, params: Controller, source: str = "<scenario>") -> HybridForceImpedanceLaw:
@@ -64,7 +64,7 @@ def fit_fixed_model(log_path: str | Path, n_components: int = 5, source: str = "
 
     from drake_avic.core.estimators.forward_model import FixedForwardModel, state_features, training_rows
     from drake_avic.io.results import read_log
-    from drake_avic.scenario import ScenarioError
+    from drake_avic.config import ScenarioError
 
     try:
         if Path(log_path).is_file() and not zipfile.is_zipfile(log_path):

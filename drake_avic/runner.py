@@ -28,7 +28,7 @@ from pydrake.systems.framework import EventStatus
 from drake_avic.io import metrics, plots, results
 from drake_avic.core.estimators.contact_learning import ImpactlessTransition
 from drake_avic.core.estimators.modes import ModeLibrary
-from drake_avic.scenario import Scenario
+from drake_avic.config import Scenario
 from drake_avic.station import Station, build_station
 
 SETTLE_S = 0.5                 # simulated after the plan ends

@@ -12,7 +12,7 @@ def simulate(text: str, duration_s: float | None = None, overrides=()) -> dict[s
     from pydrake.systems.analysis import Simulator         # here: the learning tests load no Drake
 
     from drake_avic.runner import _logs
-    from drake_avic.scenario import parse_scenario
+    from drake_avic.config import parse_scenario
     from drake_avic.station import build_station
 
     scenario = parse_scenario(text, "<test>", overrides)

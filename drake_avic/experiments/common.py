@@ -29,7 +29,7 @@ def run_job(job: Job) -> dict:
     # (rebuilding diagrams in one long-lived process leaks in some Drake versions).
     from drake_avic.io.results import read_json
     from drake_avic.runner import RunOptions, run_trials
-    from drake_avic.scenario import load_scenario
+    from drake_avic.config import load_scenario
 
     scenario = load_scenario(builtin_diagrams()[job.diagram], job.overrides)
     state = None

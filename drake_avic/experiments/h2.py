@@ -24,7 +24,7 @@ from drake_avic.io import metrics, results  # noqa: E402
 from drake_avic.experiments.common import Job, markdown_table, run_jobs  # noqa: E402
 from drake_avic.io.plots import save_figure  # noqa: E402
 from drake_avic.io.resources import builtin_diagrams  # noqa: E402
-from drake_avic.scenario import load_scenario  # noqa: E402
+from drake_avic.config import load_scenario  # noqa: E402
 
 AVIC = ["controller.kind=avic", "mode_detection.enabled=true"]
 REVERSED = ["plan.start=[0.55, 0.38, 0.30]", "plan.segments[0].to=[0.55, 0.38, 0.215]",

@@ -57,7 +57,7 @@ from drake_avic.io import results  # noqa: E402
 from drake_avic.experiments.common import Job, markdown_table, run_job  # noqa: E402
 from drake_avic.io.plots import save_figure  # noqa: E402
 from drake_avic.io.resources import builtin_diagrams  # noqa: E402
-from drake_avic.scenario import load_scenario  # noqa: E402
+from drake_avic.config import load_scenario  # noqa: E402
 
 DIAGRAM = "wall_friction"
 TEST_FRICTION = 0.9

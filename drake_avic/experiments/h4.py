@@ -34,7 +34,7 @@ from drake_avic.experiments.common import Job, markdown_table, run_jobs  # noqa:
 from drake_avic.core.events.collision_detection import CollisionDetector  # noqa: E402
 from drake_avic.io.plots import save_figure  # noqa: E402
 from drake_avic.io.resources import builtin_diagrams  # noqa: E402
-from drake_avic.scenario import load_scenario  # noqa: E402
+from drake_avic.config import load_scenario  # noqa: E402
 
 AXES = "xyz"
 ACCEL_WINDOW_S = 0.3        # peak acceleration within this of a surface change

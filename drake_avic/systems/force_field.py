@@ -16,7 +16,7 @@ from pydrake.multibody.plant import ExternallyAppliedSpatialForce, MultibodyPlan
 from pydrake.multibody.tree import RigidBody
 from pydrake.systems.framework import LeafSystem
 
-from drake_avic.scenario import ForceField as ForceFieldSpec
+from drake_avic.config import ForceField as ForceFieldSpec
 
 
 def viscous_coefficient(spec: ForceFieldSpec, t: float, duration_s: float) -> float:

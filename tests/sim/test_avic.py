@@ -8,7 +8,7 @@ from conftest import simulate, window
 from drake_avic.law_factory import make_control_law
 from drake_avic.core.laws.avic import AVICLaw, logistic_lambda
 from drake_avic.core.laws.hybrid import TaskSpaceState
-from drake_avic.scenario import CONTROLLER_KINDS, Controller
+from drake_avic.config import CONTROLLER_KINDS, Controller
 
 K_FREE = np.array([300.0] * 3 + [30.0] * 3)
 K_MAX = np.array([2000.0] * 3 + [150.0] * 3)
@@ -102,7 +102,7 @@ def test_learned_models_carry_over_through_json():
 
 def test_the_station_hosts_avic_in_an_avic_controller_with_its_ports():
     from drake_avic.io.resources import builtin_diagrams
-    from drake_avic.scenario import load_scenario
+    from drake_avic.config import load_scenario
     from drake_avic.station import build_station
     from drake_avic.systems import AVICController
 

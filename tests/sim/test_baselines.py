@@ -14,7 +14,7 @@ from drake_avic.core.laws.mrac import MRACLaw
 from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, TaskSpaceState
 from drake_avic.io.metrics import trial_metrics
 from drake_avic.runner import _logs
-from drake_avic.scenario import load_scenario
+from drake_avic.config import load_scenario
 from drake_avic.station import build_station
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -9,8 +9,8 @@ import pytest
 
 from conftest import simulate
 from drake_avic.io.resources import builtin_diagrams, models_dir
-from drake_avic.scenario import load_scenario
-from drake_avic.station import build_station, check_plan_reachable
+from drake_avic.config import check_plan_reachable, load_scenario
+from drake_avic.station import build_station
 
 ROOT = Path(__file__).resolve().parents[2]
 BUILTIN = sorted(builtin_diagrams())
@@ -55,7 +55,7 @@ def test_installed_package_finds_models_and_diagrams_from_another_directory(tmp_
     target = tmp_path / "site"
     subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation",
                     "--target", str(target), str(source)], check=True, capture_output=True)
-    code = ("import drake_avic.io.resources as r, drake_avic.station as s, drake_avic.scenario as sc;"
+    code = ("import drake_avic.io.resources as r, drake_avic.station as s, drake_avic.config as sc;"
             "assert 'site' in r.models_dir().parts, r.models_dir();"
             "d = r.builtin_diagrams(); assert 'sliding_surfaces' in d, d;"
             "st = s.build_station(sc.load_scenario(d['sliding_surfaces']));"

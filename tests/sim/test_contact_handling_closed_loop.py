@@ -2,7 +2,7 @@
 import numpy as np
 
 from drake_avic.runner import RunOptions, run_trials
-from drake_avic.scenario import parse_scenario
+from drake_avic.config import parse_scenario
 
 ONE_WALL = """
 name: one_wall

@@ -2,7 +2,7 @@
 import numpy as np
 
 from drake_avic.runner import simulate_trial
-from drake_avic.scenario import parse_scenario
+from drake_avic.config import parse_scenario
 from drake_avic.station import build_station
 
 TWO_PATCHES_AND_BACK = """

@@ -10,7 +10,7 @@ from drake_avic import runner
 from drake_avic.cli import main
 from drake_avic.io.results import read_log
 from drake_avic.runner import RunOptions, run_trials
-from drake_avic.scenario import parse_scenario
+from drake_avic.config import parse_scenario
 from drake_avic.systems.wrench_sensor import WrenchSensor
 
 TINY = """

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from conftest import simulate, window
-from drake_avic.scenario import ScenarioError, combined_friction
+from drake_avic.config import ScenarioError, combined_friction
 
 FREE_SPACE = """
 name: free_space

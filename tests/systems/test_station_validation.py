@@ -4,8 +4,9 @@ import pytest
 
 from drake_avic.law_factory import fit_fixed_model, make_control_law
 from drake_avic.io.resources import builtin_diagrams
-from drake_avic.scenario import ScenarioError, load_scenario, parse_scenario
-from drake_avic.station import build_station, check_plan_reachable, initial_positions, make_controller_plant
+from drake_avic.arm import make_controller_plant
+from drake_avic.config import ScenarioError, check_plan_reachable, initial_positions, load_scenario, parse_scenario
+from drake_avic.station import build_station
 
 SPRING = builtin_diagrams()["multi_spring"]
 COLLISION = builtin_diagrams()["multi_collision"]

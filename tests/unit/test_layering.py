@@ -14,19 +14,19 @@ PACKAGE = Path(__file__).resolve().parents[2] / "drake_avic"
 FLOORS = {
     "drake_avic.core": 0,
     "drake_avic.io": 1,
-    "drake_avic.config": 2,
-    "drake_avic.scenario": 2,
-    "drake_avic.kinematics": 3,
-    "drake_avic.law_factory": 3,
-    "drake_avic.learned": 3,
-    "drake_avic.systems": 4,
-    "drake_avic.station": 5,
-    "drake_avic.controllers": 5,
-    "drake_avic.closed_loop": 6,
-    "drake_avic.runner": 7,
-    "drake_avic.experiments": 8,
-    "drake_avic.cli": 9,
-    "drake_avic": 9,            # the package's __init__
+    "drake_avic.arm": 2,
+    "drake_avic.kinematics": 2,
+    "drake_avic.config": 3,
+    "drake_avic.law_factory": 4,
+    "drake_avic.learned": 4,
+    "drake_avic.systems": 5,
+    "drake_avic.station": 6,
+    "drake_avic.controllers": 6,
+    "drake_avic.closed_loop": 7,
+    "drake_avic.runner": 8,
+    "drake_avic.experiments": 9,
+    "drake_avic.cli": 10,
+    "drake_avic": 10,           # the package's __init__
 }
 
 

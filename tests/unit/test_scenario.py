@@ -6,7 +6,7 @@ import pickle
 import pytest
 from pydrake.common.yaml import yaml_dump
 
-from drake_avic.scenario import (
+from drake_avic.config import (
     CONTROLLER_KINDS,
     Scenario,
     ScenarioError,

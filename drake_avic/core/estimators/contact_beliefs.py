@@ -46,7 +46,7 @@ __all__ = [
 
 #: Kinds of contact change (paper, Section `sec:probform-kf-pred`): collisions
 #: (impact transitions) and impact-less transitions. Same values as
-#: `drake_avic.scenario.CONTACT_KINDS` (not imported: that module needs Drake).
+#: `drake_avic.config.CONTACT_KINDS` (not imported: that module needs Drake).
 CONTACT_KINDS: tuple[str, ...] = ("collision", "impactless")
 
 ArrayLike = Union[Sequence[float], np.ndarray]

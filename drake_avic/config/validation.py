@@ -1,0 +1,309 @@
+"""Validation of a loaded scenario: the value rules of each field, then the checks across fields.
+
+Every failure raises ScenarioError naming the first bad field (one line). Reachability of the
+plan needs the arm's model and is checked in `drake_avic.config.reachability`.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+from typing import Any, Sequence
+
+from drake_avic.config.errors import ScenarioError, join_path as _join
+from drake_avic.config.schema import (
+    CONTACT_KINDS, CONTROLLER_KINDS, DAMPING_RULES, FEEDFORWARD_DIRECTIONS, FORCE_FIELD_KINDS, IMPEDANCE_GAINS,
+    Scenario, Segment)
+from drake_avic.core.events.collision_detection import CollisionParams
+
+__all__ = ["combined_friction", "validate"]
+
+_TOLERANCE = 1e-9
+
+
+def combined_friction(a: float, b: float) -> float:
+    """Drake's rule for combining two friction coefficients: 2ab/(a+b)."""
+    if a + b == 0:
+        return 0.0
+    return 2.0 * a * b / (a + b)
+
+
+def _fmt(x: float) -> str:
+    return f"{x:g}"
+
+
+class _Checker:
+    def __init__(self, source: str):
+        self.source = source
+
+    def fail(self, path: str, message: str) -> None:
+        raise ScenarioError(self.source, path, message)
+
+    def finite(self, obj: Any, path: str = "") -> None:
+        if dataclasses.is_dataclass(obj):
+            for f in dataclasses.fields(obj):
+                self.finite(getattr(obj, f.name), _join(path, f.name))
+        elif isinstance(obj, (list, tuple)):
+            for i, v in enumerate(obj):
+                self.finite(v, f"{path}[{i}]")
+        elif isinstance(obj, (int, float)) and not isinstance(obj, bool):
+            if not math.isfinite(obj):
+                self.fail(path, f"must be finite, got {_fmt(obj)}")
+
+    def length(self, path: str, values: Sequence[float], n: int) -> None:
+        if len(values) != n:
+            self.fail(path, f"expected {n} values, got {len(values)}")
+
+    def positive(self, path: str, value: float) -> None:
+        if not value > 0:
+            self.fail(path, f"must be > 0, got {_fmt(value)}")
+
+    def nonnegative(self, path: str, value: float) -> None:
+        if not value >= 0:
+            self.fail(path, f"must be >= 0, got {_fmt(value)}")
+
+    def positive_vec(self, path: str, values: Sequence[float], n: int) -> None:
+        self.length(path, values, n)
+        for i, v in enumerate(values):
+            self.positive(f"{path}[{i}]", v)
+
+    def friction(self, path: str, value: float) -> None:
+        if not 0.0 < value <= 2.0:
+            self.fail(path, f"friction must be in (0, 2], got {_fmt(value)}")
+
+    def choice(self, path: str, value: str, allowed: Sequence[str], what: str) -> None:
+        if value not in allowed:
+            self.fail(path, f"unknown {what} '{value}' (known: {', '.join(allowed)})")
+
+    def name(self, path: str, value: str) -> None:
+        if not value.strip():
+            self.fail(path, "must be a non-empty name")
+
+
+def _arc_problem(start: Sequence[float], seg: Segment, tol: float = 1e-3) -> str:
+    """Why a circle segment is inconsistent, or "" when it is fine."""
+    c = [float(v) for v in seg.circle_center]
+    a, b = [float(v) for v in start], [float(v) for v in seg.to]
+    ra, rb = math.hypot(a[0] - c[0], a[1] - c[1]), math.hypot(b[0] - c[0], b[1] - c[1])
+    if ra < tol:
+        return "the segment starts at the circle's centre"
+    if seg.circle_turns == 0 or not math.isfinite(seg.circle_turns):
+        return f"circle_turns must be nonzero, got {seg.circle_turns}"
+    if abs(a[2] - c[2]) > tol or abs(b[2] - c[2]) > tol:
+        return "the circle is horizontal: start, to and centre need the same z"
+    theta = math.atan2(a[1] - c[1], a[0] - c[0]) + 2 * math.pi * seg.circle_turns
+    end = (c[0] + ra * math.cos(theta), c[1] + ra * math.sin(theta))
+    if abs(rb - ra) > tol or math.hypot(end[0] - b[0], end[1] - b[1]) > tol:
+        return (f"`to` must be where {seg.circle_turns} turn(s) from the segment's start end: "
+                f"[{_fmt(end[0])}, {_fmt(end[1])}, {_fmt(c[2])}]")
+    return ""
+
+
+def validate(scenario: Scenario, source: str = "<scenario>") -> None:
+    """Semantic checks; raises ScenarioError naming the first bad field.
+    (Reachability of the plan is checked elsewhere.)"""
+    c = _Checker(source)
+    c.finite(scenario)
+
+    c.name("name", scenario.name)
+    if not 0 <= scenario.seed < 2**32:
+        c.fail("seed", f"must be in [0, 2^32), got {scenario.seed}")
+    if not 0.0 < scenario.time_step <= 0.01:
+        c.fail("time_step", f"must be in (0, 0.01] s, got {_fmt(scenario.time_step)}")
+    if scenario.trials < 1:
+        c.fail("trials", f"must be >= 1, got {scenario.trials}")
+
+    # robot
+    if scenario.robot.initial_positions is not None:
+        c.length("robot.initial_positions", scenario.robot.initial_positions, 7)
+
+    # tool
+    tool = scenario.tool
+    c.positive_vec("tool.size", tool.size, 3)
+    c.positive("tool.mass", tool.mass)
+    c.friction("tool.friction", tool.friction)
+    c.positive("tool.hydroelastic_modulus", tool.hydroelastic_modulus)
+    c.nonnegative("tool.hunt_crossley_dissipation", tool.hunt_crossley_dissipation)
+    c.nonnegative("tool.relaxation_time", tool.relaxation_time)
+    c.length("sensor.spike_force_N", scenario.sensor.spike_force_N, 3)
+
+    # sensor
+    c.nonnegative("sensor.force_noise_std", scenario.sensor.force_noise_std)
+    c.nonnegative("sensor.torque_noise_std", scenario.sensor.torque_noise_std)
+    c.nonnegative("sensor.cutoff_hz", scenario.sensor.cutoff_hz)
+
+    # table
+    table = scenario.table
+    c.length("table.center", table.center, 3)
+    c.positive_vec("table.size", table.size, 3)
+    c.friction("table.friction", table.friction)
+    x_lo, x_hi = table.center[0] - table.size[0] / 2, table.center[0] + table.size[0] / 2
+    y_lo, y_hi = table.center[1] - table.size[1] / 2, table.center[1] + table.size[1] / 2
+
+    # surfaces
+    seen: dict[str, str] = {}
+    rects: list[tuple[float, float, float, float]] = []
+    for i, s in enumerate(scenario.surfaces):
+        p = f"surfaces[{i}]"
+        c.name(f"{p}.name", s.name)
+        if s.name in seen:
+            c.fail(f"{p}.name", f"duplicate name '{s.name}' (also {seen[s.name]})")
+        seen[s.name] = p
+        c.length(f"{p}.center", s.center, 2)
+        c.positive_vec(f"{p}.size", s.size, 2)
+        c.friction(f"{p}.friction", s.friction)
+        rect = (
+            s.center[0] - s.size[0] / 2,
+            s.center[0] + s.size[0] / 2,
+            s.center[1] - s.size[1] / 2,
+            s.center[1] + s.size[1] / 2,
+        )
+        if (
+            rect[0] < x_lo - _TOLERANCE
+            or rect[1] > x_hi + _TOLERANCE
+            or rect[2] < y_lo - _TOLERANCE
+            or rect[3] > y_hi + _TOLERANCE
+        ):
+            centre_inside = x_lo <= s.center[0] <= x_hi and y_lo <= s.center[1] <= y_hi
+            c.fail(
+                f"{p}.size" if centre_inside else f"{p}.center",
+                f"leaves the table top (surface x in [{_fmt(rect[0])}, {_fmt(rect[1])}],"
+                f" y in [{_fmt(rect[2])}, {_fmt(rect[3])}]; table top x in"
+                f" [{_fmt(x_lo)}, {_fmt(x_hi)}], y in [{_fmt(y_lo)}, {_fmt(y_hi)}])",
+            )
+        for j, other in enumerate(rects):
+            overlap_x = min(rect[1], other[1]) - max(rect[0], other[0])
+            overlap_y = min(rect[3], other[3]) - max(rect[2], other[2])
+            if overlap_x > _TOLERANCE and overlap_y > _TOLERANCE:
+                c.fail(p, f"overlaps surfaces[{j}] ({scenario.surfaces[j].name})")
+        rects.append(rect)
+
+    # obstacles
+    for i, o in enumerate(scenario.obstacles):
+        p = f"obstacles[{i}]"
+        c.name(f"{p}.name", o.name)
+        if o.name in seen:
+            c.fail(f"{p}.name", f"duplicate name '{o.name}' (also {seen[o.name]})")
+        seen[o.name] = p
+        c.length(f"{p}.center", o.center, 3)
+        c.positive_vec(f"{p}.size", o.size, 3)
+        c.friction(f"{p}.friction", o.friction)
+
+    # force field
+    ff = scenario.force_field
+    if ff is not None:
+        c.choice("force_field.kind", ff.kind, FORCE_FIELD_KINDS, "force field kind")
+        c.nonnegative("force_field.damping_start_N_s_m", ff.damping_start_N_s_m)
+        c.nonnegative("force_field.damping_end_N_s_m", ff.damping_end_N_s_m)
+        c.nonnegative("force_field.damping_jump_N_s_m", ff.damping_jump_N_s_m)
+        if ff.kind == "springs" and not ff.springs:
+            c.fail("force_field.springs", "kind 'springs' needs at least one spring")
+        for i, sp in enumerate(ff.springs):
+            p = f"force_field.springs[{i}]"
+            c.length(f"{p}.anchor", sp.anchor, 3)
+            c.positive(f"{p}.stiffness_N_m", sp.stiffness_N_m)
+            c.nonnegative(f"{p}.rest_length_m", sp.rest_length_m)
+
+    # plan
+    c.length("plan.start", scenario.plan.start, 3)
+    if not scenario.plan.segments:
+        c.fail("plan.segments", "needs at least one segment")
+    previous = scenario.plan.start
+    for i, seg in enumerate(scenario.plan.segments):
+        p = f"plan.segments[{i}]"
+        c.length(f"{p}.to", seg.to, 3)
+        c.positive(f"{p}.duration", seg.duration)
+        c.length(f"{p}.force", seg.force, 3)
+        if seg.circle_center is not None:
+            c.length(f"{p}.circle_center", seg.circle_center, 3)
+            problem = _arc_problem(previous, seg)
+            if problem:
+                c.fail(f"{p}.circle_center", problem)
+        previous = seg.to
+
+    # expected contacts
+    for i, ec in enumerate(scenario.expected_contacts):
+        p = f"expected_contacts[{i}]"
+        c.name(f"{p}.name", ec.name)
+        c.choice(f"{p}.kind", ec.kind, CONTACT_KINDS, "contact kind")
+        c.length(f"{p}.position", ec.position, 3)
+        c.positive_vec(f"{p}.std", ec.std, 3)
+        if ec.segment is not None and not 0 <= ec.segment < len(scenario.plan.segments):
+            c.fail(f"{p}.segment", f"must index a plan segment (0..{len(scenario.plan.segments) - 1}), "
+                                   f"got {ec.segment}")
+
+    # controller
+    ctrl = scenario.controller
+    c.choice("controller.kind", ctrl.kind, CONTROLLER_KINDS, "controller kind")
+    c.choice("controller.impedance_gains", ctrl.impedance_gains, IMPEDANCE_GAINS, "impedance_gains")
+    c.choice("controller.damping_rule", ctrl.damping_rule, DAMPING_RULES, "damping rule")
+    c.choice("controller.feedforward_direction", ctrl.feedforward_direction, FEEDFORWARD_DIRECTIONS,
+             "feed-forward direction")
+    c.positive("controller.logistic_rate", ctrl.logistic_rate)
+    c.nonnegative("controller.error_midpoint_N", ctrl.error_midpoint_N)
+    if not 0.0 < ctrl.igmm.novelty_p < 1.0:
+        c.fail("controller.igmm.novelty_p", f"must be in (0, 1), got {ctrl.igmm.novelty_p}")
+    c.positive("controller.igmm.initial_std", ctrl.igmm.initial_std)
+    c.nonnegative("controller.igmm.v_min", ctrl.igmm.v_min)
+    c.nonnegative("controller.igmm.sp_min", ctrl.igmm.sp_min)
+    if ctrl.igmm.max_components < 1:
+        c.fail("controller.igmm.max_components", f"must be >= 1, got {ctrl.igmm.max_components}")
+    md = scenario.mode_detection
+    for name in ("threshold", "jump_threshold_N", "error_threshold_N", "drift_threshold", "settle_range",
+                 "settle_travel_m", "tool_length_m", "min_normal_force_N"):
+        c.positive(f"mode_detection.{name}", getattr(md, name))
+    c.nonnegative("mode_detection.early_travel_m", md.early_travel_m)
+    c.nonnegative("mode_detection.holdoff_s", md.holdoff_s)
+    if not 0.5 < md.confidence_threshold <= 1.0:
+        c.fail("mode_detection.confidence_threshold", f"must be in (0.5, 1], got {md.confidence_threshold}")
+    if md.batch_size < 20:
+        c.fail("mode_detection.batch_size", f"must be >= 20, got {md.batch_size}")
+    ch = scenario.contact_handling
+    if ch.desired_impact_force_N is not None:
+        c.positive("contact_handling.desired_impact_force_N", ch.desired_impact_force_N)
+    for name in ("region_n_std", "blend_time_s", "initial_approach_speed_m_s", "min_approach_speed_m_s",
+                 "velocity_learning_rate", "measurement_std_m", "discovery_std_m", "collision_force_threshold_N"):
+        c.positive(f"contact_handling.{name}", getattr(ch, name))
+    onset = CollisionParams.onset_force_N
+    if ch.collision_force_threshold_N <= onset:
+        c.fail("contact_handling.collision_force_threshold_N",
+               f"must be above the collision onset force {onset:g} N, got {ch.collision_force_threshold_N}")
+    c.nonnegative("contact_handling.process_std_m", ch.process_std_m)
+    c.positive_vec("contact_handling.collision_stiffness", ch.collision_stiffness, 6)
+    if not 0.0 < ch.collision_velocity_loss < 1.0:
+        c.fail("contact_handling.collision_velocity_loss", f"must be in (0, 1), got {ch.collision_velocity_loss}")
+    if ch.min_approach_speed_m_s > ch.initial_approach_speed_m_s:
+        c.fail("contact_handling.min_approach_speed_m_s",
+               f"{ch.min_approach_speed_m_s} is above initial_approach_speed_m_s {ch.initial_approach_speed_m_s}")
+    for name in ("mrac_omega", "aic_belief_rate", "aic_action_rate", "bac_kappa"):
+        c.positive(f"controller.{name}", getattr(ctrl, name))
+    c.nonnegative("controller.mrac_zeta", ctrl.mrac_zeta)
+    if ctrl.fixed_gmm_components < 1:
+        c.fail("controller.fixed_gmm_components", f"must be >= 1, got {ctrl.fixed_gmm_components}")
+    if ctrl.fixed_gmm_log and not Path(ctrl.fixed_gmm_log).is_file():   # whatever kind --controller picks
+        c.fail("controller.fixed_gmm_log", f"no such file: {ctrl.fixed_gmm_log}")
+    c.positive_vec("controller.stiffness_free", ctrl.stiffness_free, 6)
+    c.positive_vec("controller.stiffness_max", ctrl.stiffness_max, 6)
+    for i, (k_free, k_max) in enumerate(zip(ctrl.stiffness_free, ctrl.stiffness_max)):
+        if k_free > k_max:
+            c.fail(
+                f"controller.stiffness_free[{i}]",
+                f"exceeds stiffness_max[{i}] ({_fmt(k_free)} > {_fmt(k_max)})",
+            )
+    c.positive("controller.damping_ratio", ctrl.damping_ratio)
+    c.nonnegative("controller.force_p_gain", ctrl.force_p_gain)
+    c.nonnegative("controller.force_i_gain", ctrl.force_i_gain)
+    c.nonnegative("controller.force_integral_limit_N", ctrl.force_integral_limit_N)
+    c.nonnegative("controller.nullspace_stiffness", ctrl.nullspace_stiffness)
+    c.nonnegative("controller.nullspace_damping", ctrl.nullspace_damping)
+    c.positive("controller.control_rate_hz", ctrl.control_rate_hz)
+    period = 1.0 / ctrl.control_rate_hz
+    steps = round(period / scenario.time_step)
+    if steps < 1 or abs(period - steps * scenario.time_step) > _TOLERANCE:
+        c.fail(
+            "controller.control_rate_hz",
+            f"the control period 1/{_fmt(ctrl.control_rate_hz)} s must be an integer"
+            f" multiple of time_step ({_fmt(scenario.time_step)} s)",
+        )
+    c.positive("controller.desired_impact_force_N", ctrl.desired_impact_force_N)
+    c.nonnegative("controller.force_damping_N_s_m", ctrl.force_damping_N_s_m)
