@@ -9,6 +9,7 @@ from pydrake.multibody.inverse_kinematics import InverseKinematics
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.solvers import Solve
 
+from drake_avic.arm import TOOL_FRAME
 from drake_avic.core.motion.plan import FACING_DOWN_RPY
 
 #: A comfortable elbow-up posture with the flange pointing down; IK's first guess.
@@ -50,7 +51,7 @@ class ToolIK:
     Works on an arm-only plant (no scene graph), such as the controller's.
     """
 
-    def __init__(self, plant: MultibodyPlant, tool_frame_name: str = "tool_body",
+    def __init__(self, plant: MultibodyPlant, tool_frame_name: str = TOOL_FRAME,
                  position_tolerance_m: float = 1e-4, angle_tolerance_rad: float = 1e-3,
                  limit_margin_rad: float = 0.05) -> None:
         self._plant = plant
@@ -97,7 +98,7 @@ class ToolIK:
         return q_sol
 
 
-def tool_pose(plant: MultibodyPlant, q: np.ndarray, tool_frame_name: str = "tool_body") -> RigidTransform:
+def tool_pose(plant: MultibodyPlant, q: np.ndarray, tool_frame_name: str = TOOL_FRAME) -> RigidTransform:
     ctx = plant.CreateDefaultContext()
     plant.SetPositions(ctx, q)
     return plant.GetFrameByName(tool_frame_name).CalcPoseInWorld(ctx)

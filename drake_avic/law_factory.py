@@ -6,6 +6,7 @@ wrench-to-torque map, limits). `make_control_law` maps `controller.kind` to its 
 """
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -27,11 +28,9 @@ def make_control_law(kind: str, params: Controller, source: str = "<scenario>") 
     if kind in ("avic", "fixed_gmm"):
         from drake_avic.core.laws.avic import AVICLaw, FixedGMMLaw
 
-        g = params.igmm
         avic = dict(logistic_rate=params.logistic_rate, error_midpoint=params.error_midpoint_N,
                     damping=params.damping_rule, feedforward_direction=params.feedforward_direction,
-                    model_params=dict(novelty_p=g.novelty_p, initial_std=g.initial_std, v_min=g.v_min,
-                                      sp_min=g.sp_min, max_components=g.max_components), **force)
+                    model_params=dataclasses.asdict(params.igmm), **force)
         if kind == "avic":
             return AVICLaw(params.stiffness_free, params.stiffness_max, **avic)
         model = None

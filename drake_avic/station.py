@@ -26,13 +26,11 @@ from drake_avic.config import Scenario, initial_positions
 from drake_avic.core.motion.plan import TaskPlan
 from drake_avic.core.laws.avic import AVICLaw
 from drake_avic.systems.avic_controller import AVICController
-from drake_avic.core.events.mode_detection import DetectorParams
 from drake_avic.core.estimators.modes import ModeLibrary
 from drake_avic.systems.force_field import ForceField
 from drake_avic.systems.mode_detector import ModeDetector
-from drake_avic.core.events.collision_detection import CollisionParams
 from drake_avic.core.estimators.contact_beliefs import ContactBeliefs
-from drake_avic.core.estimators.contact_learning import ApproachSettings, ContactLearner
+from drake_avic.core.estimators.contact_learning import ContactLearner
 from drake_avic.core.laws.transition import TransitionBlendLaw
 from drake_avic.systems.collision_detector import CollisionDetector
 from drake_avic.systems.contact_anticipator import ContactAnticipator
@@ -226,9 +224,8 @@ def build_station(scenario: Scenario, meshcat: Meshcat | None = None, *,
     mode_detector = None
     md = scenario.mode_detection
     if md.enabled and isinstance(base_law, AVICLaw):
-        params = DetectorParams(**{k: getattr(md, k) for k in DetectorParams.__dataclass_fields__ if hasattr(md, k)})
         library = ModeLibrary(threshold=md.threshold, confidence_threshold=md.confidence_threshold)
-        mode_detector = builder.AddNamedSystem("mode_detector", ModeDetector(library, params, period))
+        mode_detector = builder.AddNamedSystem("mode_detector", ModeDetector(library, md, period))  # md IS-A DetectorParams
         builder.Connect(sensor.GetOutputPort("force"), mode_detector.GetInputPort("measured_force"))
         for name in ("tool_velocity", "tool_pose", "prediction_error"):
             builder.Connect(controller.GetOutputPort(name), mode_detector.GetInputPort(name))
@@ -280,11 +277,9 @@ def _add_contact_handling(builder: DiagramBuilder, scenario: Scenario, retimer: 
     beliefs = ContactBeliefs.from_expected(
         scenario.expected_contacts, process_std=ch.process_std_m, R=np.full(3, ch.measurement_std_m**2),
         region_n_std=ch.region_n_std, discovery_std=ch.discovery_std_m)
-    learner = ContactLearner(beliefs, ApproachSettings(
-        scenario.desired_impact_force_N, ch.velocity_learning_rate, ch.min_approach_speed_m_s,
-        ch.initial_approach_speed_m_s), ch.region_n_std, ch.blend_time_s)
-    detector = builder.AddNamedSystem("collision_detector", CollisionDetector(CollisionParams(
-        force_threshold_N=ch.collision_force_threshold_N, velocity_loss=ch.collision_velocity_loss), period))
+    learner = ContactLearner(beliefs, ch.approach_settings(scenario.desired_impact_force_N), ch.region_n_std,
+                             ch.blend_time_s)
+    detector = builder.AddNamedSystem("collision_detector", CollisionDetector(ch.collision_params(), period))
     anticipator = builder.AddNamedSystem("contact_anticipator", ContactAnticipator(
         beliefs, period, ch.region_n_std))
     for system in (detector, anticipator):

@@ -8,10 +8,21 @@ defined once, next to the code that uses it.
 """
 
 import dataclasses
+import typing
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
 from drake_avic.arm import Tool
+from drake_avic.core.estimators.contact_beliefs import (
+    DEFAULT_DISCOVERY_STD, DEFAULT_MEASUREMENT_STD, DEFAULT_PROCESS_STD)
+from drake_avic.core.estimators.contact_learning import ApproachSettings
+from drake_avic.core.estimators.igmm import IGMMParams
+from drake_avic.core.estimators.modes import LibraryParams
+from drake_avic.core.events.collision_detection import CollisionParams
+from drake_avic.core.events.mode_detection import DetectorParams
+from drake_avic.core.force_fields import ForceFieldSpec, Spring
+from drake_avic.core.laws.hybrid import STIFFNESS_FREE, STIFFNESS_MAX
+from drake_avic.core.motion.transition_schedule import BLEND_TIME_S, REGION_N_STD
 
 __all__ = [
     "CONTROLLER_KINDS",
@@ -23,7 +34,7 @@ __all__ = [
     "Surface",
     "Obstacle",
     "Spring",
-    "ForceField",
+    "ForceFieldSpec",
     "Segment",
     "Plan",
     "ExpectedContact",
@@ -36,10 +47,6 @@ __all__ = [
 
 # Known controller kinds; later issues extend this tuple.
 CONTROLLER_KINDS: tuple[str, ...] = ("impedance", "avic", "fixed_gmm", "mrac", "aic", "bac")
-FEEDFORWARD_DIRECTIONS: tuple[str, ...] = ("motion", "force")
-DAMPING_RULES: tuple[str, ...] = ("critical", "paper")
-CONTACT_KINDS: tuple[str, ...] = ("collision", "impactless")
-FORCE_FIELD_KINDS: tuple[str, ...] = ("viscous", "springs")
 IMPEDANCE_GAINS: tuple[str, ...] = ("max", "free")
 
 # yaml_load_typed default-constructs every dataclass, so "required" fields
@@ -103,24 +110,6 @@ class Obstacle:
 
 
 @dataclass
-class Spring:
-    anchor: list[float] = _required(factory=list)  # 3
-    stiffness_N_m: float = _required(0.0)
-    rest_length_m: float = 0.0
-
-
-@dataclass
-class ForceField:
-    kind: str = "viscous"  # "viscous" | "springs"
-    damping_start_N_s_m: float = 0.0
-    damping_end_N_s_m: float = 0.0
-    # A step of the viscosity: b jumps by damping_jump_N_s_m at damping_jump_at_s (< 0: never).
-    damping_jump_at_s: float = -1.0
-    damping_jump_N_s_m: float = 0.0
-    springs: list[Spring] = field(default_factory=list)
-
-
-@dataclass
 class Segment:
     to: list[float] = _required(factory=list)  # 3, tool frame T
     duration: float = _required(0.0)  # s
@@ -147,20 +136,10 @@ class ExpectedContact:
 
 
 @dataclass
-class IGMMParams:
-    """Hyper-parameters of the incremental GMM (features scaled by forward_model.FEATURE_SCALE)."""
-    novelty_p: float = 0.001  # chi-square tail probability of the novelty test
-    initial_std: float = 0.5  # of a new component, in scaled units
-    v_min: float = 5.0  # prune components older than v_min updates ...
-    sp_min: float = 2.5  # ... whose accumulated posterior is below sp_min
-    max_components: int = 12
-
-
-@dataclass
 class Controller:
     kind: str = "impedance"
-    stiffness_free: list[float] = _vec(300, 300, 300, 30, 30, 30)
-    stiffness_max: list[float] = _vec(2000, 2000, 2000, 150, 150, 150)
+    stiffness_free: list[float] = _vec(*STIFFNESS_FREE)
+    stiffness_max: list[float] = _vec(*STIFFNESS_MAX)
     impedance_gains: str = "max"  # "max" | "free": constant-stiffness law
     damping_ratio: float = 1.0
     force_p_gain: float = 0.5
@@ -170,7 +149,7 @@ class Controller:
     nullspace_stiffness: float = 20.0
     nullspace_damping: float = 4.0
     control_rate_hz: float = 1000.0
-    desired_impact_force_N: float = 8.0
+    desired_impact_force_N: float = ApproachSettings.desired_force_N  # F_d of eq:vel_update
     # avic / fixed_gmm (docs/controllers.md)
     logistic_rate: float = 4.0  # r of eq:logistic_func, 1/N
     error_midpoint_N: float = 1.0  # eps0 of eq:logistic_func
@@ -188,39 +167,43 @@ class Controller:
 
 
 @dataclass
-class ModeDetection:
-    """The ModeDetector (avic and fixed_gmm only); docs/architecture.md, "Modes"."""
+class ModeDetection(DetectorParams, LibraryParams):
+    """The ModeDetector (avic and fixed_gmm only); docs/architecture.md, "Modes".
+
+    The detector's parameters (`DetectorParams`) and its mode library's (`LibraryParams`).
+    """
     enabled: bool = False
-    threshold: float = 0.02  # BIRCH subcluster radius on the friction feature
-    confidence_threshold: float = 0.8  # share of a batch that makes it an existing mode
-    jump_threshold_N: float = 1.5  # trigger (a)
-    error_threshold_N: float = 1.5  # trigger (b)
-    drift_threshold: float = 0.015  # trigger (c)
-    batch_size: int = 60
-    settle_range: float = 0.005
-    settle_travel_m: float = 0.02
-    holdoff_s: float = 0.1
-    tool_length_m: float = 0.08  # along the motion: how long a crossing lasts
-    early_travel_m: float = 0.045  # > 0: early recognition of known modes after this travel
-    min_normal_force_N: float = 1.0  # below: free space
 
 
 @dataclass
 class ContactHandling:
     """Anticipation, transition-phase controllers and retiming (docs/architecture.md, "Contact handling")."""
     enabled: bool = False
-    region_n_std: float = 2.0  # the region C: the belief's ellipsoid at this many standard deviations
-    blend_time_s: float = 0.2  # T of eq:ctrl_interp and of the eq:vel_prof speed blends
+    region_n_std: float = REGION_N_STD  # the region C: the belief's ellipsoid at this many standard deviations
+    blend_time_s: float = BLEND_TIME_S  # T of eq:ctrl_interp and of the eq:vel_prof speed blends
     collision_stiffness: list[float] = _vec(1000, 1000, 1000, 100, 100, 100)  # Kp* for collisions
     desired_impact_force_N: Optional[float] = None  # F_d of eq:vel_update; None: controller's
-    initial_approach_speed_m_s: float = 0.05  # the safe first-trial approach speed
-    min_approach_speed_m_s: float = 0.005  # slower impacts stay below the detection threshold
-    velocity_learning_rate: float = 0.001  # beta of eq:vel_update, (m/s)/N
-    process_std_m: float = 0.0005  # Kalman process noise per trial
-    measurement_std_m: float = 0.001  # sensor model: tool position from the joint encoders
-    discovery_std_m: float = 0.01  # std of a belief discovered from an unexpected contact change
-    collision_force_threshold_N: float = 3.0
-    collision_velocity_loss: float = 0.7
+    initial_approach_speed_m_s: float = ApproachSettings.initial_velocity  # the safe first-trial approach speed
+    min_approach_speed_m_s: float = ApproachSettings.v_min  # slower impacts stay below the detection threshold
+    velocity_learning_rate: float = ApproachSettings.beta  # beta of eq:vel_update, (m/s)/N
+    process_std_m: float = DEFAULT_PROCESS_STD  # Kalman process noise per trial
+    measurement_std_m: float = DEFAULT_MEASUREMENT_STD  # sensor model: tool position from the joint encoders
+    discovery_std_m: float = DEFAULT_DISCOVERY_STD  # std of a belief discovered from an unexpected contact change
+    collision_force_threshold_N: float = CollisionParams.force_threshold_N
+    collision_velocity_loss: float = CollisionParams.velocity_loss
+
+    # The scenario's names for these parameters predate the modules' (and are a contract): the
+    # two mappings below are the only place they meet.
+    def approach_settings(self, desired_force_N: float) -> ApproachSettings:
+        """The approach-velocity models' parameters (`eq:vel_update`) with F_d = desired_force_N."""
+        return ApproachSettings(desired_force_N=desired_force_N, beta=self.velocity_learning_rate,
+                                v_min=self.min_approach_speed_m_s,
+                                initial_velocity=self.initial_approach_speed_m_s)
+
+    def collision_params(self) -> CollisionParams:
+        """The CollisionDetector's thresholds (the others at their defaults)."""
+        return CollisionParams(force_threshold_N=self.collision_force_threshold_N,
+                               velocity_loss=self.collision_velocity_loss)
 
 
 @dataclass
@@ -236,7 +219,7 @@ class Scenario:
     table: Table = field(default_factory=Table)
     surfaces: list[Surface] = field(default_factory=list)
     obstacles: list[Obstacle] = field(default_factory=list)
-    force_field: Optional[ForceField] = None
+    force_field: Optional[ForceFieldSpec] = None
     expected_contacts: list[ExpectedContact] = field(default_factory=list)
     controller: Controller = field(default_factory=Controller)
     mode_detection: ModeDetection = field(default_factory=ModeDetection)
@@ -252,3 +235,20 @@ class Scenario:
         """F_d of eq:vel_update: contact_handling's if given, else controller's (design.md's field)."""
         given = self.contact_handling.desired_impact_force_N
         return self.controller.desired_impact_force_N if given is None else given
+
+
+def _resolve_field_types(cls: type) -> None:
+    """Gives the fields of `cls` and of its sections their types in place of annotation strings.
+
+    yaml_load_typed reads `Field.type`; a section inherited from a module written with
+    `from __future__ import annotations` (DetectorParams, IGMMParams, ...) has strings there.
+    """
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        f.type = hints[f.name]
+        for tp in (f.type, *typing.get_args(f.type)):
+            if dataclasses.is_dataclass(tp):
+                _resolve_field_types(tp)
+
+
+_resolve_field_types(Scenario)

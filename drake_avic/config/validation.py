@@ -12,9 +12,11 @@ from typing import Any, Sequence
 
 from drake_avic.config.errors import ScenarioError, join_path as _join
 from drake_avic.config.schema import (
-    CONTACT_KINDS, CONTROLLER_KINDS, DAMPING_RULES, FEEDFORWARD_DIRECTIONS, FORCE_FIELD_KINDS, IMPEDANCE_GAINS,
-    Scenario, Segment)
+    CONTROLLER_KINDS, IMPEDANCE_GAINS, ContactHandling, Controller, ModeDetection, Scenario, Segment)
+from drake_avic.core.estimators.contact_beliefs import CONTACT_KINDS
 from drake_avic.core.events.collision_detection import CollisionParams
+from drake_avic.core.force_fields import FORCE_FIELD_KINDS
+from drake_avic.core.laws.avic import DAMPING_RULES, FEEDFORWARD_DIRECTIONS
 
 __all__ = ["combined_friction", "validate"]
 
@@ -100,11 +102,21 @@ def _arc_problem(start: Sequence[float], seg: Segment, tol: float = 1e-3) -> str
 
 
 def validate(scenario: Scenario, source: str = "<scenario>") -> None:
-    """Semantic checks; raises ScenarioError naming the first bad field.
-    (Reachability of the plan is checked elsewhere.)"""
+    """Semantic checks; raises ScenarioError naming the first bad field: every field's own value
+    rules first (`_check_fields`), then the rules across fields (`_check_across_fields`).
+    (Reachability of the plan is checked in `config.reachability`.)"""
     c = _Checker(source)
     c.finite(scenario)
+    _check_fields(c, scenario)
+    _check_across_fields(c, scenario)
 
+
+# --------------------------------------------------------------------------
+# Each field's own value rules, section by section
+# --------------------------------------------------------------------------
+
+
+def _check_fields(c: _Checker, scenario: Scenario) -> None:
     c.name("name", scenario.name)
     if not 0 <= scenario.seed < 2**32:
         c.fail("seed", f"must be in [0, 2^32), got {scenario.seed}")
@@ -113,11 +125,9 @@ def validate(scenario: Scenario, source: str = "<scenario>") -> None:
     if scenario.trials < 1:
         c.fail("trials", f"must be >= 1, got {scenario.trials}")
 
-    # robot
     if scenario.robot.initial_positions is not None:
         c.length("robot.initial_positions", scenario.robot.initial_positions, 7)
 
-    # tool
     tool = scenario.tool
     c.positive_vec("tool.size", tool.size, 3)
     c.positive("tool.mass", tool.mass)
@@ -125,33 +135,194 @@ def validate(scenario: Scenario, source: str = "<scenario>") -> None:
     c.positive("tool.hydroelastic_modulus", tool.hydroelastic_modulus)
     c.nonnegative("tool.hunt_crossley_dissipation", tool.hunt_crossley_dissipation)
     c.nonnegative("tool.relaxation_time", tool.relaxation_time)
-    c.length("sensor.spike_force_N", scenario.sensor.spike_force_N, 3)
 
-    # sensor
-    c.nonnegative("sensor.force_noise_std", scenario.sensor.force_noise_std)
-    c.nonnegative("sensor.torque_noise_std", scenario.sensor.torque_noise_std)
-    c.nonnegative("sensor.cutoff_hz", scenario.sensor.cutoff_hz)
+    sensor = scenario.sensor
+    c.length("sensor.spike_force_N", sensor.spike_force_N, 3)
+    c.nonnegative("sensor.force_noise_std", sensor.force_noise_std)
+    c.nonnegative("sensor.torque_noise_std", sensor.torque_noise_std)
+    c.nonnegative("sensor.cutoff_hz", sensor.cutoff_hz)
 
-    # table
     table = scenario.table
     c.length("table.center", table.center, 3)
     c.positive_vec("table.size", table.size, 3)
     c.friction("table.friction", table.friction)
-    x_lo, x_hi = table.center[0] - table.size[0] / 2, table.center[0] + table.size[0] / 2
-    y_lo, y_hi = table.center[1] - table.size[1] / 2, table.center[1] + table.size[1] / 2
 
-    # surfaces
-    seen: dict[str, str] = {}
-    rects: list[tuple[float, float, float, float]] = []
     for i, s in enumerate(scenario.surfaces):
         p = f"surfaces[{i}]"
         c.name(f"{p}.name", s.name)
-        if s.name in seen:
-            c.fail(f"{p}.name", f"duplicate name '{s.name}' (also {seen[s.name]})")
-        seen[s.name] = p
         c.length(f"{p}.center", s.center, 2)
         c.positive_vec(f"{p}.size", s.size, 2)
         c.friction(f"{p}.friction", s.friction)
+
+    for i, o in enumerate(scenario.obstacles):
+        p = f"obstacles[{i}]"
+        c.name(f"{p}.name", o.name)
+        c.length(f"{p}.center", o.center, 3)
+        c.positive_vec(f"{p}.size", o.size, 3)
+        c.friction(f"{p}.friction", o.friction)
+
+    ff = scenario.force_field
+    if ff is not None:
+        c.choice("force_field.kind", ff.kind, FORCE_FIELD_KINDS, "force field kind")
+        c.nonnegative("force_field.damping_start_N_s_m", ff.damping_start_N_s_m)
+        c.nonnegative("force_field.damping_end_N_s_m", ff.damping_end_N_s_m)
+        c.nonnegative("force_field.damping_jump_N_s_m", ff.damping_jump_N_s_m)
+        for i, sp in enumerate(ff.springs):
+            p = f"force_field.springs[{i}]"
+            c.length(f"{p}.anchor", sp.anchor, 3)
+            c.positive(f"{p}.stiffness_N_m", sp.stiffness_N_m)
+            c.nonnegative(f"{p}.rest_length_m", sp.rest_length_m)
+
+    c.length("plan.start", scenario.plan.start, 3)
+    if not scenario.plan.segments:
+        c.fail("plan.segments", "needs at least one segment")
+    for i, seg in enumerate(scenario.plan.segments):
+        p = f"plan.segments[{i}]"
+        c.length(f"{p}.to", seg.to, 3)
+        c.positive(f"{p}.duration", seg.duration)
+        c.length(f"{p}.force", seg.force, 3)
+        if seg.circle_center is not None:
+            c.length(f"{p}.circle_center", seg.circle_center, 3)
+
+    for i, ec in enumerate(scenario.expected_contacts):
+        p = f"expected_contacts[{i}]"
+        c.name(f"{p}.name", ec.name)
+        c.choice(f"{p}.kind", ec.kind, CONTACT_KINDS, "contact kind")
+        c.length(f"{p}.position", ec.position, 3)
+        c.positive_vec(f"{p}.std", ec.std, 3)
+
+    _check_controller(c, scenario.controller)
+    _check_mode_detection(c, scenario.mode_detection)
+    _check_contact_handling(c, scenario.contact_handling)
+
+
+def _check_controller(c: _Checker, ctrl: Controller) -> None:
+    c.choice("controller.kind", ctrl.kind, CONTROLLER_KINDS, "controller kind")
+    c.choice("controller.impedance_gains", ctrl.impedance_gains, IMPEDANCE_GAINS, "impedance_gains")
+    c.choice("controller.damping_rule", ctrl.damping_rule, DAMPING_RULES, "damping rule")
+    c.choice("controller.feedforward_direction", ctrl.feedforward_direction, FEEDFORWARD_DIRECTIONS,
+             "feed-forward direction")
+    c.positive("controller.logistic_rate", ctrl.logistic_rate)
+    c.nonnegative("controller.error_midpoint_N", ctrl.error_midpoint_N)
+    if not 0.0 < ctrl.igmm.novelty_p < 1.0:
+        c.fail("controller.igmm.novelty_p", f"must be in (0, 1), got {ctrl.igmm.novelty_p}")
+    c.positive("controller.igmm.initial_std", ctrl.igmm.initial_std)
+    c.nonnegative("controller.igmm.v_min", ctrl.igmm.v_min)
+    c.nonnegative("controller.igmm.sp_min", ctrl.igmm.sp_min)
+    if ctrl.igmm.max_components < 1:
+        c.fail("controller.igmm.max_components", f"must be >= 1, got {ctrl.igmm.max_components}")
+    for name in ("mrac_omega", "aic_belief_rate", "aic_action_rate", "bac_kappa"):
+        c.positive(f"controller.{name}", getattr(ctrl, name))
+    c.nonnegative("controller.mrac_zeta", ctrl.mrac_zeta)
+    if ctrl.fixed_gmm_components < 1:
+        c.fail("controller.fixed_gmm_components", f"must be >= 1, got {ctrl.fixed_gmm_components}")
+    if ctrl.fixed_gmm_log and not Path(ctrl.fixed_gmm_log).is_file():   # whatever kind --controller picks
+        c.fail("controller.fixed_gmm_log", f"no such file: {ctrl.fixed_gmm_log}")
+    c.positive_vec("controller.stiffness_free", ctrl.stiffness_free, 6)
+    c.positive_vec("controller.stiffness_max", ctrl.stiffness_max, 6)
+    c.positive("controller.damping_ratio", ctrl.damping_ratio)
+    c.nonnegative("controller.force_p_gain", ctrl.force_p_gain)
+    c.nonnegative("controller.force_i_gain", ctrl.force_i_gain)
+    c.nonnegative("controller.force_integral_limit_N", ctrl.force_integral_limit_N)
+    c.nonnegative("controller.nullspace_stiffness", ctrl.nullspace_stiffness)
+    c.nonnegative("controller.nullspace_damping", ctrl.nullspace_damping)
+    c.positive("controller.control_rate_hz", ctrl.control_rate_hz)
+    c.positive("controller.desired_impact_force_N", ctrl.desired_impact_force_N)
+    c.nonnegative("controller.force_damping_N_s_m", ctrl.force_damping_N_s_m)
+
+
+def _check_mode_detection(c: _Checker, md: ModeDetection) -> None:
+    for name in ("threshold", "jump_threshold_N", "error_threshold_N", "drift_threshold", "settle_range",
+                 "settle_travel_m", "tool_length_m", "min_normal_force_N", "smoothing_s", "max_travel_m"):
+        c.positive(f"mode_detection.{name}", getattr(md, name))
+    c.nonnegative("mode_detection.early_travel_m", md.early_travel_m)
+    c.nonnegative("mode_detection.holdoff_s", md.holdoff_s)
+    if not 0.5 < md.confidence_threshold <= 1.0:
+        c.fail("mode_detection.confidence_threshold", f"must be in (0.5, 1], got {md.confidence_threshold}")
+    if md.batch_size < 20:
+        c.fail("mode_detection.batch_size", f"must be >= 20, got {md.batch_size}")
+
+
+def _check_contact_handling(c: _Checker, ch: ContactHandling) -> None:
+    if ch.desired_impact_force_N is not None:
+        c.positive("contact_handling.desired_impact_force_N", ch.desired_impact_force_N)
+    for name in ("region_n_std", "blend_time_s", "initial_approach_speed_m_s", "min_approach_speed_m_s",
+                 "velocity_learning_rate", "measurement_std_m", "discovery_std_m", "collision_force_threshold_N"):
+        c.positive(f"contact_handling.{name}", getattr(ch, name))
+    c.nonnegative("contact_handling.process_std_m", ch.process_std_m)
+    c.positive_vec("contact_handling.collision_stiffness", ch.collision_stiffness, 6)
+    if not 0.0 < ch.collision_velocity_loss < 1.0:
+        c.fail("contact_handling.collision_velocity_loss", f"must be in (0, 1), got {ch.collision_velocity_loss}")
+
+
+# --------------------------------------------------------------------------
+# Rules across fields
+# --------------------------------------------------------------------------
+
+
+def _check_across_fields(c: _Checker, scenario: Scenario) -> None:
+    _check_table_top(c, scenario)
+
+    seen: dict[str, str] = {}       # surfaces and obstacles share one namespace
+    for kind, items in (("surfaces", scenario.surfaces), ("obstacles", scenario.obstacles)):
+        for i, item in enumerate(items):
+            p = f"{kind}[{i}]"
+            if item.name in seen:
+                c.fail(f"{p}.name", f"duplicate name '{item.name}' (also {seen[item.name]})")
+            seen[item.name] = p
+
+    ff = scenario.force_field
+    if ff is not None and ff.kind == "springs" and not ff.springs:
+        c.fail("force_field.springs", "kind 'springs' needs at least one spring")
+
+    previous = scenario.plan.start
+    for i, seg in enumerate(scenario.plan.segments):
+        if seg.circle_center is not None:
+            problem = _arc_problem(previous, seg)
+            if problem:
+                c.fail(f"plan.segments[{i}].circle_center", problem)
+        previous = seg.to
+
+    n_segments = len(scenario.plan.segments)
+    for i, ec in enumerate(scenario.expected_contacts):
+        if ec.segment is not None and not 0 <= ec.segment < n_segments:
+            c.fail(f"expected_contacts[{i}].segment",
+                   f"must index a plan segment (0..{n_segments - 1}), got {ec.segment}")
+
+    ctrl = scenario.controller
+    for i, (k_free, k_max) in enumerate(zip(ctrl.stiffness_free, ctrl.stiffness_max)):
+        if k_free > k_max:
+            c.fail(
+                f"controller.stiffness_free[{i}]",
+                f"exceeds stiffness_max[{i}] ({_fmt(k_free)} > {_fmt(k_max)})",
+            )
+    period = 1.0 / ctrl.control_rate_hz
+    steps = round(period / scenario.time_step)
+    if steps < 1 or abs(period - steps * scenario.time_step) > _TOLERANCE:
+        c.fail(
+            "controller.control_rate_hz",
+            f"the control period 1/{_fmt(ctrl.control_rate_hz)} s must be an integer"
+            f" multiple of time_step ({_fmt(scenario.time_step)} s)",
+        )
+
+    ch = scenario.contact_handling
+    onset = CollisionParams.onset_force_N
+    if ch.collision_force_threshold_N <= onset:
+        c.fail("contact_handling.collision_force_threshold_N",
+               f"must be above the collision onset force {onset:g} N, got {ch.collision_force_threshold_N}")
+    if ch.min_approach_speed_m_s > ch.initial_approach_speed_m_s:
+        c.fail("contact_handling.min_approach_speed_m_s",
+               f"{ch.min_approach_speed_m_s} is above initial_approach_speed_m_s {ch.initial_approach_speed_m_s}")
+
+
+def _check_table_top(c: _Checker, scenario: Scenario) -> None:
+    """Every surface patch inside the table top, none overlapping another."""
+    table = scenario.table
+    x_lo, x_hi = table.center[0] - table.size[0] / 2, table.center[0] + table.size[0] / 2
+    y_lo, y_hi = table.center[1] - table.size[1] / 2, table.center[1] + table.size[1] / 2
+    rects: list[tuple[float, float, float, float]] = []
+    for i, s in enumerate(scenario.surfaces):
+        p = f"surfaces[{i}]"
         rect = (
             s.center[0] - s.size[0] / 2,
             s.center[0] + s.size[0] / 2,
@@ -177,133 +348,3 @@ def validate(scenario: Scenario, source: str = "<scenario>") -> None:
             if overlap_x > _TOLERANCE and overlap_y > _TOLERANCE:
                 c.fail(p, f"overlaps surfaces[{j}] ({scenario.surfaces[j].name})")
         rects.append(rect)
-
-    # obstacles
-    for i, o in enumerate(scenario.obstacles):
-        p = f"obstacles[{i}]"
-        c.name(f"{p}.name", o.name)
-        if o.name in seen:
-            c.fail(f"{p}.name", f"duplicate name '{o.name}' (also {seen[o.name]})")
-        seen[o.name] = p
-        c.length(f"{p}.center", o.center, 3)
-        c.positive_vec(f"{p}.size", o.size, 3)
-        c.friction(f"{p}.friction", o.friction)
-
-    # force field
-    ff = scenario.force_field
-    if ff is not None:
-        c.choice("force_field.kind", ff.kind, FORCE_FIELD_KINDS, "force field kind")
-        c.nonnegative("force_field.damping_start_N_s_m", ff.damping_start_N_s_m)
-        c.nonnegative("force_field.damping_end_N_s_m", ff.damping_end_N_s_m)
-        c.nonnegative("force_field.damping_jump_N_s_m", ff.damping_jump_N_s_m)
-        if ff.kind == "springs" and not ff.springs:
-            c.fail("force_field.springs", "kind 'springs' needs at least one spring")
-        for i, sp in enumerate(ff.springs):
-            p = f"force_field.springs[{i}]"
-            c.length(f"{p}.anchor", sp.anchor, 3)
-            c.positive(f"{p}.stiffness_N_m", sp.stiffness_N_m)
-            c.nonnegative(f"{p}.rest_length_m", sp.rest_length_m)
-
-    # plan
-    c.length("plan.start", scenario.plan.start, 3)
-    if not scenario.plan.segments:
-        c.fail("plan.segments", "needs at least one segment")
-    previous = scenario.plan.start
-    for i, seg in enumerate(scenario.plan.segments):
-        p = f"plan.segments[{i}]"
-        c.length(f"{p}.to", seg.to, 3)
-        c.positive(f"{p}.duration", seg.duration)
-        c.length(f"{p}.force", seg.force, 3)
-        if seg.circle_center is not None:
-            c.length(f"{p}.circle_center", seg.circle_center, 3)
-            problem = _arc_problem(previous, seg)
-            if problem:
-                c.fail(f"{p}.circle_center", problem)
-        previous = seg.to
-
-    # expected contacts
-    for i, ec in enumerate(scenario.expected_contacts):
-        p = f"expected_contacts[{i}]"
-        c.name(f"{p}.name", ec.name)
-        c.choice(f"{p}.kind", ec.kind, CONTACT_KINDS, "contact kind")
-        c.length(f"{p}.position", ec.position, 3)
-        c.positive_vec(f"{p}.std", ec.std, 3)
-        if ec.segment is not None and not 0 <= ec.segment < len(scenario.plan.segments):
-            c.fail(f"{p}.segment", f"must index a plan segment (0..{len(scenario.plan.segments) - 1}), "
-                                   f"got {ec.segment}")
-
-    # controller
-    ctrl = scenario.controller
-    c.choice("controller.kind", ctrl.kind, CONTROLLER_KINDS, "controller kind")
-    c.choice("controller.impedance_gains", ctrl.impedance_gains, IMPEDANCE_GAINS, "impedance_gains")
-    c.choice("controller.damping_rule", ctrl.damping_rule, DAMPING_RULES, "damping rule")
-    c.choice("controller.feedforward_direction", ctrl.feedforward_direction, FEEDFORWARD_DIRECTIONS,
-             "feed-forward direction")
-    c.positive("controller.logistic_rate", ctrl.logistic_rate)
-    c.nonnegative("controller.error_midpoint_N", ctrl.error_midpoint_N)
-    if not 0.0 < ctrl.igmm.novelty_p < 1.0:
-        c.fail("controller.igmm.novelty_p", f"must be in (0, 1), got {ctrl.igmm.novelty_p}")
-    c.positive("controller.igmm.initial_std", ctrl.igmm.initial_std)
-    c.nonnegative("controller.igmm.v_min", ctrl.igmm.v_min)
-    c.nonnegative("controller.igmm.sp_min", ctrl.igmm.sp_min)
-    if ctrl.igmm.max_components < 1:
-        c.fail("controller.igmm.max_components", f"must be >= 1, got {ctrl.igmm.max_components}")
-    md = scenario.mode_detection
-    for name in ("threshold", "jump_threshold_N", "error_threshold_N", "drift_threshold", "settle_range",
-                 "settle_travel_m", "tool_length_m", "min_normal_force_N"):
-        c.positive(f"mode_detection.{name}", getattr(md, name))
-    c.nonnegative("mode_detection.early_travel_m", md.early_travel_m)
-    c.nonnegative("mode_detection.holdoff_s", md.holdoff_s)
-    if not 0.5 < md.confidence_threshold <= 1.0:
-        c.fail("mode_detection.confidence_threshold", f"must be in (0.5, 1], got {md.confidence_threshold}")
-    if md.batch_size < 20:
-        c.fail("mode_detection.batch_size", f"must be >= 20, got {md.batch_size}")
-    ch = scenario.contact_handling
-    if ch.desired_impact_force_N is not None:
-        c.positive("contact_handling.desired_impact_force_N", ch.desired_impact_force_N)
-    for name in ("region_n_std", "blend_time_s", "initial_approach_speed_m_s", "min_approach_speed_m_s",
-                 "velocity_learning_rate", "measurement_std_m", "discovery_std_m", "collision_force_threshold_N"):
-        c.positive(f"contact_handling.{name}", getattr(ch, name))
-    onset = CollisionParams.onset_force_N
-    if ch.collision_force_threshold_N <= onset:
-        c.fail("contact_handling.collision_force_threshold_N",
-               f"must be above the collision onset force {onset:g} N, got {ch.collision_force_threshold_N}")
-    c.nonnegative("contact_handling.process_std_m", ch.process_std_m)
-    c.positive_vec("contact_handling.collision_stiffness", ch.collision_stiffness, 6)
-    if not 0.0 < ch.collision_velocity_loss < 1.0:
-        c.fail("contact_handling.collision_velocity_loss", f"must be in (0, 1), got {ch.collision_velocity_loss}")
-    if ch.min_approach_speed_m_s > ch.initial_approach_speed_m_s:
-        c.fail("contact_handling.min_approach_speed_m_s",
-               f"{ch.min_approach_speed_m_s} is above initial_approach_speed_m_s {ch.initial_approach_speed_m_s}")
-    for name in ("mrac_omega", "aic_belief_rate", "aic_action_rate", "bac_kappa"):
-        c.positive(f"controller.{name}", getattr(ctrl, name))
-    c.nonnegative("controller.mrac_zeta", ctrl.mrac_zeta)
-    if ctrl.fixed_gmm_components < 1:
-        c.fail("controller.fixed_gmm_components", f"must be >= 1, got {ctrl.fixed_gmm_components}")
-    if ctrl.fixed_gmm_log and not Path(ctrl.fixed_gmm_log).is_file():   # whatever kind --controller picks
-        c.fail("controller.fixed_gmm_log", f"no such file: {ctrl.fixed_gmm_log}")
-    c.positive_vec("controller.stiffness_free", ctrl.stiffness_free, 6)
-    c.positive_vec("controller.stiffness_max", ctrl.stiffness_max, 6)
-    for i, (k_free, k_max) in enumerate(zip(ctrl.stiffness_free, ctrl.stiffness_max)):
-        if k_free > k_max:
-            c.fail(
-                f"controller.stiffness_free[{i}]",
-                f"exceeds stiffness_max[{i}] ({_fmt(k_free)} > {_fmt(k_max)})",
-            )
-    c.positive("controller.damping_ratio", ctrl.damping_ratio)
-    c.nonnegative("controller.force_p_gain", ctrl.force_p_gain)
-    c.nonnegative("controller.force_i_gain", ctrl.force_i_gain)
-    c.nonnegative("controller.force_integral_limit_N", ctrl.force_integral_limit_N)
-    c.nonnegative("controller.nullspace_stiffness", ctrl.nullspace_stiffness)
-    c.nonnegative("controller.nullspace_damping", ctrl.nullspace_damping)
-    c.positive("controller.control_rate_hz", ctrl.control_rate_hz)
-    period = 1.0 / ctrl.control_rate_hz
-    steps = round(period / scenario.time_step)
-    if steps < 1 or abs(period - steps * scenario.time_step) > _TOLERANCE:
-        c.fail(
-            "controller.control_rate_hz",
-            f"the control period 1/{_fmt(ctrl.control_rate_hz)} s must be an integer"
-            f" multiple of time_step ({_fmt(scenario.time_step)} s)",
-        )
-    c.positive("controller.desired_impact_force_N", ctrl.desired_impact_force_N)
-    c.nonnegative("controller.force_damping_N_s_m", ctrl.force_damping_N_s_m)

@@ -44,7 +44,7 @@ import multiprocessing
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import matplotlib
@@ -348,9 +348,7 @@ def avic_forward_predictions(log: dict[str, np.ndarray], learned_state: dict | N
     if "0" in models:
         model = IncrementalForwardModel.from_dict(models["0"])
     else:
-        g = scenario.controller.igmm
-        model = IncrementalForwardModel(novelty_p=g.novelty_p, initial_std=g.initial_std, v_min=g.v_min,
-                                        sp_min=g.sp_min, max_components=g.max_components)
+        model = IncrementalForwardModel(**asdict(scenario.controller.igmm))
     D_hat = np.full((len(S), 2), np.nan)
     rolled = np.full(len(S), np.nan)              # row k (every `horizon`-th): ‖F̂_{k+horizon}‖
     tick_ns = np.zeros(len(S), dtype=np.int64)

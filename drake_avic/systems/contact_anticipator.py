@@ -21,6 +21,7 @@ import numpy as np
 from pydrake.systems.framework import EventStatus, LeafSystem
 
 from drake_avic.core.estimators.contact_beliefs import CONTACT_KINDS, ContactBeliefs
+from drake_avic.core.motion.transition_schedule import REGION_N_STD
 from drake_avic.systems.state_outputs import declare_state_outputs
 
 _MIN_SPEED = 1e-3     # m/s: slower than this, the last direction of motion is kept
@@ -29,7 +30,7 @@ _NOTHING_AHEAD = np.concatenate([np.full(3, np.nan), [-1.0, -1.0, 0.0]])
 
 
 class ContactAnticipator(LeafSystem):
-    def __init__(self, beliefs: ContactBeliefs, period_s: float = 1e-3, region_n_std: float = 2.0) -> None:
+    def __init__(self, beliefs: ContactBeliefs, period_s: float = 1e-3, region_n_std: float = REGION_N_STD) -> None:
         super().__init__()
         self.beliefs = beliefs
         self.region_n_std = region_n_std

@@ -1,9 +1,5 @@
-"""ForceField: the H1 environments as a force on the tool (the paper's Box2D fields, on the arm).
+"""ForceField: the force of a scenario's `force_field` (`core.force_fields`) on the tool.
 
-`viscous`: F = −b(t)·v with b rising linearly from `damping_start_N_s_m` at t = 0
-to `damping_end_N_s_m` at the end of the plan ("porridge" of growing viscosity),
-plus an optional step of `damping_jump_N_s_m` at `damping_jump_at_s`.
-`springs`: F = Σ −k_i (‖p − a_i‖ − L_i) (p − a_i)/‖p − a_i‖, springs anchored at a_i.
 The force acts at the tool frame's origin; its output feeds the plant's
 applied-spatial-force input, so the wrench sensor feels it like a contact.
 """
@@ -16,27 +12,7 @@ from pydrake.multibody.plant import ExternallyAppliedSpatialForce, MultibodyPlan
 from pydrake.multibody.tree import RigidBody
 from pydrake.systems.framework import LeafSystem
 
-from drake_avic.config import ForceField as ForceFieldSpec
-
-
-def viscous_coefficient(spec: ForceFieldSpec, t: float, duration_s: float) -> float:
-    """b(t) of the viscous field, N·s/m."""
-    s = min(max(t / duration_s, 0.0), 1.0) if duration_s > 0 else 1.0
-    jump = spec.damping_jump_N_s_m if 0.0 <= spec.damping_jump_at_s <= t else 0.0
-    return spec.damping_start_N_s_m + s * (spec.damping_end_N_s_m - spec.damping_start_N_s_m) + jump
-
-
-def field_force(spec: ForceFieldSpec, t: float, duration_s: float, p: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """The field's force (N, world frame) on a tool at p moving with v."""
-    if spec.kind == "viscous":
-        return -viscous_coefficient(spec, t, duration_s) * v
-    force = np.zeros(3)
-    for spring in spec.springs:
-        d = p - np.asarray(spring.anchor)
-        length = np.linalg.norm(d)
-        if length > 1e-9:
-            force -= spring.stiffness_N_m * (length - spring.rest_length_m) * d / length
-    return force
+from drake_avic.core.force_fields import ForceFieldSpec, field_force
 
 
 class ForceField(LeafSystem):

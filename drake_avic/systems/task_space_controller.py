@@ -18,6 +18,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.framework import EventStatus, LeafSystem
 
+from drake_avic.arm import TOOL_FRAME
 from drake_avic.kinematics import matrix_to_rpy, rotation_error, rpy_to_matrix
 from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, TaskSpaceState
 from drake_avic.systems.state_outputs import declare_state_outputs
@@ -33,7 +34,7 @@ class TaskSpaceController(LeafSystem):
 
     def __init__(self, plant: MultibodyPlant, law: HybridForceImpedanceLaw, period_s: float = 1e-3,
                  nominal_posture: np.ndarray | None = None, nullspace_stiffness: float = 20.0,
-                 nullspace_damping: float = 4.0, tool_frame_name: str = "tool_body") -> None:
+                 nullspace_damping: float = 4.0, tool_frame_name: str = TOOL_FRAME) -> None:
         super().__init__()
         self._plant = plant
         self._context = plant.CreateDefaultContext()

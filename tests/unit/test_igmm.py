@@ -11,7 +11,7 @@ from sklearn.exceptions import NotFittedError
 from sklearn.mixture import GaussianMixture
 
 import drake_avic.core.estimators.igmm as igmm_module
-from drake_avic.core.estimators.igmm import IncrementalGMM
+from drake_avic.core.estimators.igmm import IGMMParams, IncrementalGMM
 
 UPDATES = ["exact", "engel_heinen"]
 
@@ -103,7 +103,7 @@ def test_novelty_far_point_creates_near_point_does_not():
     model = IncrementalGMM(n_inputs=2, initial_std=0.2, novelty_p=1e-4).fit(X)
     assert model.n_components_ == 1
     assert model.novelty_threshold_ == pytest.approx(chi2.ppf(1 - 1e-4, 3))
-    assert IncrementalGMM(2).fit(X).novelty_threshold_ == pytest.approx(chi2.ppf(0.99, 3))
+    assert IncrementalGMM(2).fit(X).novelty_threshold_ == pytest.approx(chi2.ppf(1 - IGMMParams.novelty_p, 3))
     near = model.means_[0] + 0.05
     model.partial_fit(near)
     assert model.n_components_ == 1 and model.v_[0] == 301

@@ -36,6 +36,8 @@ from typing import Any, Iterable, Iterator, Mapping, Optional, Sequence, Union
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
+from drake_avic.core.motion.transition_schedule import REGION_N_STD
+
 __all__ = [
     "CONTACT_KINDS",
     "Ellipsoid",
@@ -45,17 +47,16 @@ __all__ = [
 ]
 
 #: Kinds of contact change (paper, Section `sec:probform-kf-pred`): collisions
-#: (impact transitions) and impact-less transitions. Same values as
-#: `drake_avic.config.CONTACT_KINDS` (not imported: that module needs Drake).
+#: (impact transitions) and impact-less transitions (`expected_contacts[].kind`).
 CONTACT_KINDS: tuple[str, ...] = ("collision", "impactless")
 
 ArrayLike = Union[Sequence[float], np.ndarray]
 
-DEFAULT_PROCESS_STD = 1e-3  # m per trial
+DEFAULT_PROCESS_STD = 0.0005  # m per trial
 DEFAULT_MEASUREMENT_STD = 1e-3  # m, isotropic, when no R is given
 DEFAULT_WIDEN_FACTOR = 4.0  # P <- 4 P, i.e. std x 2
 DEFAULT_GATE_N_STD = 3.0
-DEFAULT_DISCOVERY_STD = 0.05  # m
+DEFAULT_DISCOVERY_STD = 0.01  # m
 
 
 def measurement_covariance_from_joint_noise(J: ArrayLike, sigma_q: Union[float, ArrayLike]) -> np.ndarray:
@@ -350,7 +351,7 @@ class ContactBeliefs:
         R: Any = None,
         widen_factor: float = DEFAULT_WIDEN_FACTOR,
         gate_n_std: float = DEFAULT_GATE_N_STD,
-        region_n_std: float = 2.0,
+        region_n_std: float = REGION_N_STD,
         discovery_std: float = DEFAULT_DISCOVERY_STD,
     ) -> None:
         if not gate_n_std > 0 or not region_n_std > 0 or not discovery_std > 0:

@@ -32,7 +32,8 @@ import numpy as np
 from drake_avic.core.estimators.approach_velocity import ApproachVelocityModel
 from drake_avic.core.events.collision_detection import CollisionEvent
 from drake_avic.core.estimators.contact_beliefs import ContactBeliefs
-from drake_avic.core.motion.transition_schedule import TransitionSchedule, transition_windows
+from drake_avic.core.motion.transition_schedule import (
+    BLEND_TIME_S, REGION_N_STD, TransitionSchedule, transition_windows)
 
 __all__ = ["ApproachSettings", "ContactLearner", "ImpactlessTransition"]
 
@@ -65,7 +66,7 @@ class ContactLearner:
     """Beliefs and approach speeds across trials (module docstring)."""
 
     def __init__(self, beliefs: ContactBeliefs, approach: ApproachSettings | None = None,
-                 region_n_std: float = 2.0, blend_s: float = 0.3) -> None:
+                 region_n_std: float = REGION_N_STD, blend_s: float = BLEND_TIME_S) -> None:
         self.beliefs = beliefs
         self.approach = approach or ApproachSettings()
         self.region_n_std = float(region_n_std)

@@ -8,10 +8,12 @@ the mixture, so that one isotropic initial covariance suits all of them.
 """
 from __future__ import annotations
 
+from dataclasses import asdict
+
 import numpy as np
 from sklearn.mixture import GaussianMixture
 
-from drake_avic.core.estimators.igmm import IncrementalGMM
+from drake_avic.core.estimators.igmm import IGMMParams, IncrementalGMM
 
 #: Typical magnitudes: m/s, rad/s, N, N·m (S), then N, N·m (D).
 FEATURE_SCALE = np.array([0.05, 0.05, 2.0, 0.2, 2.0, 0.2])
@@ -38,8 +40,8 @@ class IncrementalForwardModel:
     """f_fm learned online: `update(S_prev, D)` then `predict(S)` (IGMM + GMR)."""
 
     def __init__(self, **igmm_params) -> None:
-        params = {"novelty_p": 0.001, "initial_std": 0.5, "max_components": 12, **igmm_params}
-        self.gmm = IncrementalGMM(n_inputs=N_INPUTS, **params)
+        """`igmm_params`: IncrementalGMM's, over the defaults of `IGMMParams`."""
+        self.gmm = IncrementalGMM(n_inputs=N_INPUTS, **{**asdict(IGMMParams()), **igmm_params})
 
     def update(self, S_prev: np.ndarray, D: np.ndarray) -> None:
         x = np.empty(6)

@@ -72,6 +72,7 @@ feature scales are known (they usually are: N, N m, m/s, rad/s).
 from __future__ import annotations
 
 import numbers
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.stats import chi2
@@ -84,6 +85,21 @@ _FLOOR_HYSTERESIS = 2.0    # eigenvalues below the floor are reset to this x flo
 _REFRESH_EVERY = 2000      # updates between full cache rebuilds (round-off control)
 
 _STATE_KEYS = ("initial_std_", "means_", "covariances_", "sp_", "v_", "n_samples_seen_")
+
+
+@dataclass
+class IGMMParams:
+    """The hyper-parameters of IncrementalGMM and their defaults (`controller.igmm` of a scenario).
+
+    `initial_std` is the forward model's (its features are scaled by forward_model.FEATURE_SCALE);
+    IncrementalGMM's own default is None (a tenth of the first batch's magnitude).
+    """
+
+    novelty_p: float = 0.001        # chi-square tail probability of the novelty test
+    initial_std: float = 0.5        # of a new component, in scaled units
+    v_min: float = 5.0              # prune components older than v_min updates ...
+    sp_min: float = 2.5             # ... whose accumulated posterior is below sp_min
+    max_components: int = 12
 
 
 class IncrementalGMM(BaseEstimator):
@@ -116,8 +132,9 @@ class IncrementalGMM(BaseEstimator):
     n_features_in_, n_outputs_, novelty_threshold_.
     """
 
-    def __init__(self, n_inputs, novelty_p=0.01, initial_std=None, v_min=5.0, sp_min=2.5,
-                 max_components=20, covariance_floor=1e-6, covariance_update="exact"):
+    def __init__(self, n_inputs, novelty_p=IGMMParams.novelty_p, initial_std=None, v_min=IGMMParams.v_min,
+                 sp_min=IGMMParams.sp_min, max_components=IGMMParams.max_components, covariance_floor=1e-6,
+                 covariance_update="exact"):
         self.n_inputs = n_inputs
         self.novelty_p = novelty_p
         self.initial_std = initial_std

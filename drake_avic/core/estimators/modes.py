@@ -57,6 +57,14 @@ FREE_SPACE_FEATURE = -1.0
 _FORMAT = "drake_avic.ModeLibrary"
 
 
+@dataclass
+class LibraryParams:
+    """ModeLibrary's thresholds and their defaults (`mode_detection.threshold`, `.confidence_threshold`)."""
+
+    threshold: float = 0.02             # BIRCH subcluster radius on the friction feature
+    confidence_threshold: float = 0.8   # share of a batch that makes it an existing mode
+
+
 def friction_feature(tangential_force_N: np.ndarray | float, normal_force_N: np.ndarray | float,
                      min_normal_force_N: float = 1.0, *, axis: int | None = None) -> np.ndarray | float:
     """mu_hat = ||F_t|| / R (``eq:mu_f_R``), vectorised; free space -> FREE_SPACE_FEATURE.
@@ -115,8 +123,8 @@ class ModeLibrary(BaseEstimator):
     rebuild_cap : most representatives per centroid when the tree is rebuilt.
     """
 
-    def __init__(self, threshold=0.02, confidence_threshold=0.8, branching_factor=50,
-                 min_batch=20, tolerance_factor=1.5, rebuild_cap=50):
+    def __init__(self, threshold=LibraryParams.threshold, confidence_threshold=LibraryParams.confidence_threshold,
+                 branching_factor=50, min_batch=20, tolerance_factor=1.5, rebuild_cap=50):
         self.threshold = threshold
         self.confidence_threshold = confidence_threshold
         self.branching_factor = branching_factor

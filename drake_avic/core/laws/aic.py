@@ -69,7 +69,8 @@ from typing import Sequence
 import numpy as np
 
 from drake_avic.core.laws.mrac import TargetIntegrator
-from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, LawOutput, TaskSpaceState, critical_damping
+from drake_avic.core.laws.hybrid import (
+    STIFFNESS_FREE, HybridForceImpedanceLaw, LawOutput, TaskSpaceState, critical_damping)
 
 
 class AICLaw(HybridForceImpedanceLaw):
@@ -92,7 +93,7 @@ class AICLaw(HybridForceImpedanceLaw):
     damping_ratio, force_* : as `HybridForceImpedanceLaw` (rotation, force axes).
     """
 
-    def __init__(self, stiffness: Sequence[float] = (300, 300, 300, 30, 30, 30), sigma_y: float = 1.0,
+    def __init__(self, stiffness: Sequence[float] = STIFFNESS_FREE, sigma_y: float = 1.0,
                  sigma_dy: float = 0.1, sigma_mu: float = 1.0, sigma_dmu: float = 1.0,
                  belief_rate: float = 5.0, action_rate: float = 1000.0,
                  attractor_time_constant_s: float = 1.0, action_limit_N: float = 100.0,

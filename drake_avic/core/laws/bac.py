@@ -64,8 +64,8 @@ from typing import Sequence
 
 import numpy as np
 
-from drake_avic.core.laws.mrac import KMAX_N_M
-from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, LawOutput, TaskSpaceState, critical_damping
+from drake_avic.core.laws.hybrid import (
+    STIFFNESS_FREE, STIFFNESS_MAX, HybridForceImpedanceLaw, LawOutput, TaskSpaceState, critical_damping)
 
 
 def _vec6(value) -> np.ndarray:
@@ -92,13 +92,13 @@ class BACLaw(HybridForceImpedanceLaw):
     damping_ratio, force_* : as `HybridForceImpedanceLaw`.
     """
 
-    def __init__(self, stiffness: Sequence[float] = (300, 300, 300, 30, 30, 30), kappa: float = 10.0,
+    def __init__(self, stiffness: Sequence[float] = STIFFNESS_FREE, kappa: float = 10.0,
                  q_force: float | Sequence[float] = (20, 20, 20, 2, 2, 2),
                  q_stiffness: float | Sequence[float] = (3e5, 3e5, 3e5, 3e3, 3e3, 3e3),
                  q_damping: float | Sequence[float] = 0.0, forgetting_force: float = 0.005,
                  forgetting_stiffness: float = 1e-7, forgetting_damping: float = 1e-7,
                  forgetting_shape: float = 100.0,
-                 stiffness_max: float | Sequence[float] = (KMAX_N_M, KMAX_N_M, KMAX_N_M, 150, 150, 150),
+                 stiffness_max: float | Sequence[float] = STIFFNESS_MAX,
                  damping_max: float = 200.0, force_max: float = 50.0, damping_ratio: float = 1.0,
                  force_p_gain: float = 0.5, force_i_gain: float = 5.0, force_integral_limit_N: float = 20.0,
                  force_damping_N_s_m: float = 0.0) -> None:

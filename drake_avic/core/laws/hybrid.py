@@ -13,6 +13,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+#: Task-space stiffness [x, y, z (N/m), rx, ry, rz (N·m/rad)] in free space (`controller.stiffness_free`;
+#: where every adaptive law starts) ...
+STIFFNESS_FREE: tuple[float, ...] = (300.0, 300.0, 300.0, 30.0, 30.0, 30.0)
+#: ... and its bound Kmax (`controller.stiffness_max`; the comparison's Kmax = 2000 N/m).
+STIFFNESS_MAX: tuple[float, ...] = (2000.0, 2000.0, 2000.0, 150.0, 150.0, 150.0)
+
 
 @dataclass
 class TaskSpaceState:

@@ -67,10 +67,11 @@ from typing import Sequence
 
 import numpy as np
 
-from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, LawOutput, TaskSpaceState, critical_damping
+from drake_avic.core.laws.hybrid import (
+    STIFFNESS_FREE, STIFFNESS_MAX, HybridForceImpedanceLaw, LawOutput, TaskSpaceState, critical_damping)
 
 #: Kmax of the comparison (N/m): the bound of the adapted translational stiffness.
-KMAX_N_M = 2000.0
+KMAX_N_M = STIFFNESS_MAX[0]
 
 
 class TargetIntegrator:
@@ -136,7 +137,7 @@ class MRACLaw(HybridForceImpedanceLaw):
     damping_ratio, force_* : as `HybridForceImpedanceLaw`.
     """
 
-    def __init__(self, stiffness: Sequence[float] = (300, 300, 300, 30, 30, 30), omega: float | Sequence[float] = 1.5,
+    def __init__(self, stiffness: Sequence[float] = STIFFNESS_FREE, omega: float | Sequence[float] = 1.5,
                  zeta: float | Sequence[float] = 1.0, position_weight: float = 10.0,
                  velocity_weight: float = 1.0, kp_integral_gain: float = 1e6,
                  kp_proportional_gain: float = 1e5, kv_integral_gain: float = 1e5,

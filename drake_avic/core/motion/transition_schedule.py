@@ -42,6 +42,12 @@ import numpy as np
 from drake_avic.core.motion.profiles import smooth_step_scalar
 from drake_avic.core.motion.retiming import ScaleSegment, TimeMap
 
+#: T of eq:ctrl_interp and of the eq:vel_prof speed blends (s): `contact_handling.blend_time_s`.
+BLEND_TIME_S = 0.2
+#: The region C of a belief: its covariance ellipsoid at this many standard deviations
+#: (`contact_handling.region_n_std`).
+REGION_N_STD = 2.0
+
 __all__ = ["TransitionWindow", "ScheduledWindow", "TransitionSchedule", "transition_windows"]
 
 MIN_BLEND_S = 0.02        # a blend squeezed by a window that starts too early is never shorter
@@ -90,7 +96,7 @@ def _mahalanobis(P: np.ndarray, mean: np.ndarray, cov: np.ndarray, axes: np.ndar
 
 
 def transition_windows(plan, beliefs: Iterable, approach_speeds: Mapping[str, float],
-                       n_std: float = 2.0) -> list[TransitionWindow]:
+                       n_std: float = REGION_N_STD) -> list[TransitionWindow]:
     """The windows of every belief the plan enters (module docstring, step 1).
 
     `plan` is a `plan.TaskPlan`; `beliefs` yields objects with `name`, `kind`,
@@ -145,7 +151,7 @@ def _merge(windows: list[TransitionWindow]) -> list[TransitionWindow]:
 class TransitionSchedule:
     """The time map and alpha(t) for a list of windows (module docstring, step 2)."""
 
-    def __init__(self, windows: Iterable[TransitionWindow] = (), blend_s: float = 0.3) -> None:
+    def __init__(self, windows: Iterable[TransitionWindow] = (), blend_s: float = BLEND_TIME_S) -> None:
         if not blend_s > 0:
             raise ValueError(f"blend time must be > 0, got {blend_s}")
         self.windows = sorted(windows, key=lambda w: w.tau_in)
