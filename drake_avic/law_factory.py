@@ -10,7 +10,8 @@ import dataclasses
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, LawOutput, TaskSpaceState, critical_damping
+from drake_avic.core.laws.hybrid import (
+    ForceGains, HybridForceImpedanceLaw, LawOutput, TaskSpaceState, critical_damping)
 
 if TYPE_CHECKING:
     from drake_avic.core.estimators.forward_model import FixedForwardModel
@@ -19,9 +20,8 @@ if TYPE_CHECKING:
 
 def make_control_law(kind: str, params: Controller, source: str = "<scenario>") -> HybridForceImpedanceLaw:
     """The law of a `controller.kind`, configured from a `scenario.Controller` (of file `source`)."""
-    force = dict(damping_ratio=params.damping_ratio, force_p_gain=params.force_p_gain,
-                 force_i_gain=params.force_i_gain, force_integral_limit_N=params.force_integral_limit_N,
-                 force_damping_N_s_m=params.force_damping_N_s_m)
+    # The section's ForceGains part (Controller IS-A ForceGains), shared by every law.
+    force = {f.name: getattr(params, f.name) for f in dataclasses.fields(ForceGains)}
     if kind == "impedance":
         stiffness = params.stiffness_max if params.impedance_gains == "max" else params.stiffness_free
         return HybridForceImpedanceLaw(stiffness, **force)

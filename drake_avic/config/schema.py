@@ -21,7 +21,7 @@ from drake_avic.core.estimators.modes import LibraryParams
 from drake_avic.core.events.collision_detection import CollisionParams
 from drake_avic.core.events.mode_detection import DetectorParams
 from drake_avic.core.force_fields import ForceFieldSpec, Spring
-from drake_avic.core.laws.hybrid import STIFFNESS_FREE, STIFFNESS_MAX
+from drake_avic.core.laws.hybrid import STIFFNESS_FREE, STIFFNESS_MAX, ForceGains
 from drake_avic.core.motion.transition_schedule import BLEND_TIME_S, REGION_N_STD
 
 __all__ = [
@@ -136,16 +136,13 @@ class ExpectedContact:
 
 
 @dataclass
-class Controller:
+class Controller(ForceGains):
+    """The control law (`controller.kind`) and its parameters; the damping and force-control gains
+    every law shares come from `ForceGains`."""
     kind: str = "impedance"
     stiffness_free: list[float] = _vec(*STIFFNESS_FREE)
     stiffness_max: list[float] = _vec(*STIFFNESS_MAX)
     impedance_gains: str = "max"  # "max" | "free": constant-stiffness law
-    damping_ratio: float = 1.0
-    force_p_gain: float = 0.5
-    force_i_gain: float = 5.0  # 1/s
-    force_integral_limit_N: float = 20.0
-    force_damping_N_s_m: float = 0.0  # damping on force-controlled axes (0: the motion axes' Kd)
     nullspace_stiffness: float = 20.0
     nullspace_damping: float = 4.0
     control_rate_hz: float = 1000.0

@@ -70,7 +70,7 @@ import numpy as np
 
 from drake_avic.core.laws.mrac import TargetIntegrator
 from drake_avic.core.laws.hybrid import (
-    STIFFNESS_FREE, HybridForceImpedanceLaw, LawOutput, TaskSpaceState, critical_damping)
+    STIFFNESS_FREE, ForceGains, HybridForceImpedanceLaw, LawOutput, TaskSpaceState, critical_damping)
 
 
 class AICLaw(HybridForceImpedanceLaw):
@@ -97,8 +97,10 @@ class AICLaw(HybridForceImpedanceLaw):
                  sigma_dy: float = 0.1, sigma_mu: float = 1.0, sigma_dmu: float = 1.0,
                  belief_rate: float = 5.0, action_rate: float = 1000.0,
                  attractor_time_constant_s: float = 1.0, action_limit_N: float = 100.0,
-                 damping_ratio: float = 1.0, force_p_gain: float = 0.5, force_i_gain: float = 5.0,
-                 force_integral_limit_N: float = 20.0, force_damping_N_s_m: float = 0.0) -> None:
+                 damping_ratio: float = ForceGains.damping_ratio, force_p_gain: float = ForceGains.force_p_gain,
+                 force_i_gain: float = ForceGains.force_i_gain,
+                 force_integral_limit_N: float = ForceGains.force_integral_limit_N,
+                 force_damping_N_s_m: float = ForceGains.force_damping_N_s_m) -> None:
         for name, value in (("sigma_y", sigma_y), ("sigma_dy", sigma_dy), ("sigma_mu", sigma_mu),
                             ("sigma_dmu", sigma_dmu), ("attractor_time_constant_s", attractor_time_constant_s)):
             if value <= 0:

@@ -65,7 +65,7 @@ from typing import Sequence
 import numpy as np
 
 from drake_avic.core.laws.hybrid import (
-    STIFFNESS_FREE, STIFFNESS_MAX, HybridForceImpedanceLaw, LawOutput, TaskSpaceState, critical_damping)
+    STIFFNESS_FREE, STIFFNESS_MAX, ForceGains, HybridForceImpedanceLaw, LawOutput, TaskSpaceState, critical_damping)
 
 
 def _vec6(value) -> np.ndarray:
@@ -99,9 +99,11 @@ class BACLaw(HybridForceImpedanceLaw):
                  forgetting_stiffness: float = 1e-7, forgetting_damping: float = 1e-7,
                  forgetting_shape: float = 100.0,
                  stiffness_max: float | Sequence[float] = STIFFNESS_MAX,
-                 damping_max: float = 200.0, force_max: float = 50.0, damping_ratio: float = 1.0,
-                 force_p_gain: float = 0.5, force_i_gain: float = 5.0, force_integral_limit_N: float = 20.0,
-                 force_damping_N_s_m: float = 0.0) -> None:
+                 damping_max: float = 200.0, force_max: float = 50.0,
+                 damping_ratio: float = ForceGains.damping_ratio, force_p_gain: float = ForceGains.force_p_gain,
+                 force_i_gain: float = ForceGains.force_i_gain,
+                 force_integral_limit_N: float = ForceGains.force_integral_limit_N,
+                 force_damping_N_s_m: float = ForceGains.force_damping_N_s_m) -> None:
         if kappa <= 0:
             raise ValueError("BACLaw: kappa must be > 0")
         self.kappa = kappa

@@ -21,6 +21,18 @@ STIFFNESS_MAX: tuple[float, ...] = (2000.0, 2000.0, 2000.0, 150.0, 150.0, 150.0)
 
 
 @dataclass
+class ForceGains:
+    """The hybrid law's damping and force-control gains and their defaults, shared by every law
+    (`controller.damping_ratio`, `controller.force_*`)."""
+
+    damping_ratio: float = 1.0
+    force_p_gain: float = 0.5
+    force_i_gain: float = 5.0  # 1/s
+    force_integral_limit_N: float = 20.0
+    force_damping_N_s_m: float = 0.0  # damping on force-controlled axes (0: the motion axes' Kd)
+
+
+@dataclass
 class TaskSpaceState:
     """What a law sees at one control tick (world frame)."""
 
@@ -87,9 +99,11 @@ class HybridForceImpedanceLaw:
     INPUTS: dict[str, tuple[int, float]] = {}
     OUTPUTS: dict[str, int] = {}
 
-    def __init__(self, stiffness, damping_ratio: float = 1.0, force_p_gain: float = 0.5,
-                 force_i_gain: float = 5.0, force_integral_limit_N: float = 20.0,
-                 force_damping_N_s_m: float = 0.0) -> None:
+    def __init__(self, stiffness, damping_ratio: float = ForceGains.damping_ratio,
+                 force_p_gain: float = ForceGains.force_p_gain,
+                 force_i_gain: float = ForceGains.force_i_gain,
+                 force_integral_limit_N: float = ForceGains.force_integral_limit_N,
+                 force_damping_N_s_m: float = ForceGains.force_damping_N_s_m) -> None:
         self.stiffness_ = np.asarray(stiffness, dtype=float)
         self.damping_ratio = damping_ratio
         self.force_p_gain = force_p_gain

@@ -68,7 +68,7 @@ from typing import Sequence
 import numpy as np
 
 from drake_avic.core.laws.hybrid import (
-    STIFFNESS_FREE, STIFFNESS_MAX, HybridForceImpedanceLaw, LawOutput, TaskSpaceState, critical_damping)
+    STIFFNESS_FREE, STIFFNESS_MAX, ForceGains, HybridForceImpedanceLaw, LawOutput, TaskSpaceState, critical_damping)
 
 #: Kmax of the comparison (N/m): the bound of the adapted translational stiffness.
 KMAX_N_M = STIFFNESS_MAX[0]
@@ -144,9 +144,11 @@ class MRACLaw(HybridForceImpedanceLaw):
                  kv_proportional_gain: float = 1e4, ff_integral_gain: float = 200.0,
                  ff_proportional_gain: float = 40.0, kp_bounds: tuple[float, float] = (50.0, KMAX_N_M),
                  kv_bounds: tuple[float, float] = (0.0, 200.0), ff_limit_N: float = 50.0,
-                 model_feedforward: bool = True, damping_ratio: float = 1.0, force_p_gain: float = 0.5,
-                 force_i_gain: float = 5.0, force_integral_limit_N: float = 20.0,
-                 force_damping_N_s_m: float = 0.0) -> None:
+                 model_feedforward: bool = True,
+                 damping_ratio: float = ForceGains.damping_ratio, force_p_gain: float = ForceGains.force_p_gain,
+                 force_i_gain: float = ForceGains.force_i_gain,
+                 force_integral_limit_N: float = ForceGains.force_integral_limit_N,
+                 force_damping_N_s_m: float = ForceGains.force_damping_N_s_m) -> None:
         self.omega = np.broadcast_to(np.asarray(omega, dtype=float), (3,)).copy()
         self.zeta = np.broadcast_to(np.asarray(zeta, dtype=float), (3,)).copy()
         if np.any(self.omega <= 0) or np.any(self.zeta < 0):
