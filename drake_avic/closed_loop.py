@@ -17,9 +17,10 @@ from pydrake.geometry import Meshcat
 from pydrake.systems.framework import Context, Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
+from drake_avic.arm import make_controller_plant
+from drake_avic.config import Scenario, initial_positions
 from drake_avic.controllers import STATE_PORT, TORQUE_PORT, WRENCH_PORT, ControllerStack, build_controller
-from drake_avic.scenario import Scenario
-from drake_avic.station import Station, build_station, initial_positions, make_controller_plant
+from drake_avic.station import Station, build_station
 
 
 # Logged vectors stored as two halves: log name -> (first half, second half).

@@ -6,32 +6,31 @@ wrench-to-torque map, limits). `make_control_law` maps `controller.kind` to its 
 """
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, LawOutput, TaskSpaceState, critical_damping
+from drake_avic.core.laws.hybrid import (
+    ForceGains, HybridForceImpedanceLaw, LawOutput, TaskSpaceState, critical_damping)
 
 if TYPE_CHECKING:
     from drake_avic.core.estimators.forward_model import FixedForwardModel
-    from drake_avic.scenario import Controller
+    from drake_avic.config import Controller
 
 
 def make_control_law(kind: str, params: Controller, source: str = "<scenario>") -> HybridForceImpedanceLaw:
     """The law of a `controller.kind`, configured from a `scenario.Controller` (of file `source`)."""
-    force = dict(damping_ratio=params.damping_ratio, force_p_gain=params.force_p_gain,
-                 force_i_gain=params.force_i_gain, force_integral_limit_N=params.force_integral_limit_N,
-                 force_damping_N_s_m=params.force_damping_N_s_m)
+    # The section's ForceGains part (Controller IS-A ForceGains), shared by every law.
+    force = {f.name: getattr(params, f.name) for f in dataclasses.fields(ForceGains)}
     if kind == "impedance":
         stiffness = params.stiffness_max if params.impedance_gains == "max" else params.stiffness_free
         return HybridForceImpedanceLaw(stiffness, **force)
     if kind in ("avic", "fixed_gmm"):
         from drake_avic.core.laws.avic import AVICLaw, FixedGMMLaw
 
-        g = params.igmm
         avic = dict(logistic_rate=params.logistic_rate, error_midpoint=params.error_midpoint_N,
                     damping=params.damping_rule, feedforward_direction=params.feedforward_direction,
-                    model_params=dict(novelty_p=g.novelty_p, initial_std=g.initial_std, v_min=g.v_min,
-                                      sp_min=g.sp_min, max_components=g.max_components), **force)
+                    model_params=dataclasses.asdict(params.igmm), **force)
         if kind == "avic":
             return AVICLaw(params.stiffness_free, params.stiffness_max, **avic)
         model = None
@@ -64,7 +63,7 @@ def fit_fixed_model(log_path: str | Path, n_components: int = 5, source: str = "
 
     from drake_avic.core.estimators.forward_model import FixedForwardModel, state_features, training_rows
     from drake_avic.io.results import read_log
-    from drake_avic.scenario import ScenarioError
+    from drake_avic.config import ScenarioError
 
     try:
         if Path(log_path).is_file() and not zipfile.is_zipfile(log_path):

@@ -13,7 +13,7 @@ from drake_avic.core.laws.bac import BACLaw
 from drake_avic.core.laws.mrac import MRACLaw
 from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, TaskSpaceState
 from drake_avic.io.metrics import trial_metrics
-from drake_avic.scenario import load_scenario
+from drake_avic.config import load_scenario
 from drake_avic.closed_loop import build_closed_loop
 
 ROOT = Path(__file__).resolve().parents[2]

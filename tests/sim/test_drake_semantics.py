@@ -19,7 +19,7 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from drake_avic.closed_loop import ClosedLoop, build_closed_loop
 from drake_avic.io.resources import builtin_diagrams
-from drake_avic.scenario import ForceField as ForceFieldSpec, load_scenario, parse_scenario
+from drake_avic.config import ForceField as ForceFieldSpec, load_scenario, parse_scenario
 from drake_avic.station import build_station
 
 CLONE_AT_S, CLONE_END_S = 2.0, 4.0     # multi_collision: sliding on the table into the wall

@@ -5,8 +5,8 @@ import pytest
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import DiagramBuilder
 
-from drake_avic.scenario import Tool
-from drake_avic.station import SENSOR_FRAME, TOOL_FRAME, add_arm_and_tool
+from drake_avic.config import Tool
+from drake_avic.arm import SENSOR_FRAME, TOOL_FRAME, add_arm_and_tool
 from drake_avic.systems.wrench_sensor import WrenchSensor, add_noise_source, seed_noise
 
 Q = np.array([0.0, 0.6, 0.0, -1.5, 0.0, 1.0, 0.0])

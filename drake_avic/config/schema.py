@@ -1,0 +1,251 @@
+"""The scenario's schema: dataclasses loaded with ``pydrake.common.yaml.yaml_load_typed`` (like the
+manipulation package's ``Scenario``). Every length is in metres.
+
+The field names are a contract (fields may be added, never renamed or moved). A section whose
+parameters belong to a module (the tool, the mode detector, ...) is that module's own
+dataclass, or inherits from it adding only the scenario's fields, so each default is
+defined once, next to the code that uses it.
+"""
+
+import dataclasses
+import typing
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+from drake_avic.arm import Tool
+from drake_avic.core.estimators.contact_beliefs import (
+    DEFAULT_DISCOVERY_STD, DEFAULT_MEASUREMENT_STD, DEFAULT_PROCESS_STD)
+from drake_avic.core.estimators.contact_learning import ApproachSettings
+from drake_avic.core.estimators.igmm import IGMMParams
+from drake_avic.core.estimators.modes import LibraryParams
+from drake_avic.core.events.collision_detection import CollisionParams
+from drake_avic.core.events.mode_detection import DetectorParams
+from drake_avic.core.force_fields import ForceFieldSpec, Spring
+from drake_avic.core.laws.hybrid import STIFFNESS_FREE, STIFFNESS_MAX, ForceGains
+from drake_avic.core.motion.transition_schedule import BLEND_TIME_S, REGION_N_STD
+
+__all__ = [
+    "CONTROLLER_KINDS",
+    "IMPEDANCE_GAINS",
+    "Robot",
+    "Tool",
+    "Sensor",
+    "Table",
+    "Surface",
+    "Obstacle",
+    "Spring",
+    "ForceFieldSpec",
+    "Segment",
+    "Plan",
+    "ExpectedContact",
+    "IGMMParams",
+    "Controller",
+    "ModeDetection",
+    "ContactHandling",
+    "Scenario",
+]
+
+# Known controller kinds; later issues extend this tuple.
+CONTROLLER_KINDS: tuple[str, ...] = ("impedance", "avic", "fixed_gmm", "mrac", "aic", "bac")
+IMPEDANCE_GAINS: tuple[str, ...] = ("max", "free")
+
+# yaml_load_typed default-constructs every dataclass, so "required" fields
+# carry a placeholder default (one that fails validation) plus this marker;
+# the raw-schema check reports them as "missing required field".
+_REQUIRED = {"required": True}
+
+
+def _required(default: Any = dataclasses.MISSING, factory: Any = dataclasses.MISSING):
+    if factory is not dataclasses.MISSING:
+        return field(default_factory=factory, metadata=_REQUIRED)
+    return field(default=default, metadata=_REQUIRED)
+
+
+def _vec(*values: float):
+    return field(default_factory=lambda: list(values))
+
+
+# --------------------------------------------------------------------------
+# Schema
+# --------------------------------------------------------------------------
+
+
+@dataclass
+class Robot:
+    # Seven joint angles (rad); None = inverse kinematics for plan.start.
+    initial_positions: Optional[list[float]] = None
+
+
+@dataclass
+class Sensor:
+    # Injected spikes (tests of the mode detector): spike_force_N added for 2 ms at each time.
+    spike_times_s: list[float] = field(default_factory=list)
+    spike_force_N: list[float] = _vec(0.0, 0.0, 0.0)
+    force_noise_std: float = 0.0  # N
+    torque_noise_std: float = 0.0  # N·m
+    cutoff_hz: float = 0.0  # 0 = no low-pass filter
+
+
+@dataclass
+class Table:
+    center: list[float] = _vec(0.6, 0.0, 0.1)  # centre of the box, m
+    size: list[float] = _vec(0.8, 1.2, 0.2)  # m
+    friction: float = 0.3
+
+
+@dataclass
+class Surface:
+    name: str = _required("")
+    center: list[float] = _required(factory=list)  # x, y on the table top
+    size: list[float] = _required(factory=list)  # sx, sy
+    friction: float = _required(0.0)
+
+
+@dataclass
+class Obstacle:
+    name: str = _required("")
+    center: list[float] = _required(factory=list)  # 3
+    size: list[float] = _required(factory=list)  # 3
+    friction: float = 0.3
+
+
+@dataclass
+class Segment:
+    to: list[float] = _required(factory=list)  # 3, tool frame T
+    duration: float = _required(0.0)  # s
+    force: list[float] = _vec(0.0, 0.0, 0.0)  # N; nonzero axes force-controlled
+    # A horizontal circular arc around circle_center instead of a straight line:
+    # circle_turns turns (counter-clockwise when positive) ending at `to`.
+    circle_center: Optional[list[float]] = None  # 3
+    circle_turns: float = 1.0
+
+
+@dataclass
+class Plan:
+    start: list[float] = _required(factory=list)  # 3, tool frame T
+    segments: list[Segment] = _required(factory=list)
+
+
+@dataclass
+class ExpectedContact:
+    name: str = _required("")
+    kind: str = _required("")  # "collision" | "impactless"
+    position: list[float] = _required(factory=list)  # 3, tool frame T
+    std: list[float] = _required(factory=list)  # 3
+    segment: Optional[int] = None  # plan segment the contact is met in (None: the closest one)
+
+
+@dataclass
+class Controller(ForceGains):
+    """The control law (`controller.kind`) and its parameters; the damping and force-control gains
+    every law shares come from `ForceGains`."""
+    kind: str = "impedance"
+    stiffness_free: list[float] = _vec(*STIFFNESS_FREE)
+    stiffness_max: list[float] = _vec(*STIFFNESS_MAX)
+    impedance_gains: str = "max"  # "max" | "free": constant-stiffness law
+    nullspace_stiffness: float = 20.0
+    nullspace_damping: float = 4.0
+    control_rate_hz: float = 1000.0
+    desired_impact_force_N: float = ApproachSettings.desired_force_N  # F_d of eq:vel_update
+    # avic / fixed_gmm (docs/controllers.md)
+    logistic_rate: float = 4.0  # r of eq:logistic_func, 1/N
+    error_midpoint_N: float = 1.0  # eps0 of eq:logistic_func
+    damping_rule: str = "critical"  # "critical" | "paper" (Kd = sqrt(Kp/4))
+    feedforward_direction: str = "motion"  # "motion" | "force"
+    igmm: IGMMParams = field(default_factory=IGMMParams)
+    fixed_gmm_log: str = ""  # fixed_gmm: a training run's log.npz to fit on
+    fixed_gmm_components: int = 5
+    # baselines (docs/controllers.md; each starts from stiffness_free)
+    mrac_omega: float = 1.5  # rad/s, reference-model natural frequency
+    mrac_zeta: float = 1.0
+    aic_belief_rate: float = 5.0
+    aic_action_rate: float = 1000.0
+    bac_kappa: float = 10.0  # 1/s, eps = de + kappa e
+
+
+@dataclass
+class ModeDetection(DetectorParams, LibraryParams):
+    """The ModeDetector (avic and fixed_gmm only); docs/architecture.md, "Modes".
+
+    The detector's parameters (`DetectorParams`) and its mode library's (`LibraryParams`).
+    """
+    enabled: bool = False
+
+
+@dataclass
+class ContactHandling:
+    """Anticipation, transition-phase controllers and retiming (docs/architecture.md, "Contact handling")."""
+    enabled: bool = False
+    region_n_std: float = REGION_N_STD  # the region C: the belief's ellipsoid at this many standard deviations
+    blend_time_s: float = BLEND_TIME_S  # T of eq:ctrl_interp and of the eq:vel_prof speed blends
+    collision_stiffness: list[float] = _vec(1000, 1000, 1000, 100, 100, 100)  # Kp* for collisions
+    desired_impact_force_N: Optional[float] = None  # F_d of eq:vel_update; None: controller's
+    initial_approach_speed_m_s: float = ApproachSettings.initial_velocity  # the safe first-trial approach speed
+    min_approach_speed_m_s: float = ApproachSettings.v_min  # slower impacts stay below the detection threshold
+    velocity_learning_rate: float = ApproachSettings.beta  # beta of eq:vel_update, (m/s)/N
+    process_std_m: float = DEFAULT_PROCESS_STD  # Kalman process noise per trial
+    measurement_std_m: float = DEFAULT_MEASUREMENT_STD  # sensor model: tool position from the joint encoders
+    discovery_std_m: float = DEFAULT_DISCOVERY_STD  # std of a belief discovered from an unexpected contact change
+    collision_force_threshold_N: float = CollisionParams.force_threshold_N
+    collision_velocity_loss: float = CollisionParams.velocity_loss
+
+    # The scenario's names for these parameters predate the modules' (and are a contract): the
+    # two mappings below are the only place they meet.
+    def approach_settings(self, desired_force_N: float) -> ApproachSettings:
+        """The approach-velocity models' parameters (`eq:vel_update`) with F_d = desired_force_N."""
+        return ApproachSettings(desired_force_N=desired_force_N, beta=self.velocity_learning_rate,
+                                v_min=self.min_approach_speed_m_s,
+                                initial_velocity=self.initial_approach_speed_m_s)
+
+    def collision_params(self) -> CollisionParams:
+        """The CollisionDetector's thresholds (the others at their defaults)."""
+        return CollisionParams(force_threshold_N=self.collision_force_threshold_N,
+                               velocity_loss=self.collision_velocity_loss)
+
+
+@dataclass
+class Scenario:
+    name: str = _required("")
+    plan: Plan = _required(factory=Plan)
+    seed: int = 0
+    time_step: float = 0.001  # s
+    trials: int = 1
+    robot: Robot = field(default_factory=Robot)
+    tool: Tool = field(default_factory=Tool)
+    sensor: Sensor = field(default_factory=Sensor)
+    table: Table = field(default_factory=Table)
+    surfaces: list[Surface] = field(default_factory=list)
+    obstacles: list[Obstacle] = field(default_factory=list)
+    force_field: Optional[ForceFieldSpec] = None
+    expected_contacts: list[ExpectedContact] = field(default_factory=list)
+    controller: Controller = field(default_factory=Controller)
+    mode_detection: ModeDetection = field(default_factory=ModeDetection)
+    contact_handling: ContactHandling = field(default_factory=ContactHandling)
+
+    @property
+    def nominal_duration_s(self) -> float:
+        """Sum of the plan's segment durations."""
+        return float(sum(s.duration for s in self.plan.segments))
+
+    @property
+    def desired_impact_force_N(self) -> float:
+        """F_d of eq:vel_update: contact_handling's if given, else controller's (design.md's field)."""
+        given = self.contact_handling.desired_impact_force_N
+        return self.controller.desired_impact_force_N if given is None else given
+
+
+def _resolve_field_types(cls: type) -> None:
+    """Gives the fields of `cls` and of its sections their types in place of annotation strings.
+
+    yaml_load_typed reads `Field.type`; a section inherited from a module written with
+    `from __future__ import annotations` (DetectorParams, IGMMParams, ...) has strings there.
+    """
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        f.type = hints[f.name]
+        for tp in (f.type, *typing.get_args(f.type)):
+            if dataclasses.is_dataclass(tp):
+                _resolve_field_types(tp)
+
+
+_resolve_field_types(Scenario)
