@@ -1,9 +1,9 @@
 """Benchmark contact handling (H4): what it adds per control tick, per trial and per contact.
 
 1. Per tick, medians of `--calls` calls on the multi_collision plan with trial 2's schedule
-   (learned from a simulated trial 1): the TrajectoryRetimer's sample (time map, chain rule,
-   alpha, Kp*), the CollisionDetector's step on a replayed log, and the ContactAnticipator's
-   `anticipate`.
+   (learned from a simulated trial 1): the TrajectoryRetimer's sample cache entry (time map,
+   chain rule, alpha, Kp*), the CollisionDetector's step on a replayed log (its memory copied in
+   and out, as in the Context), and the ContactAnticipator's `anticipate`.
 2. Per trial: building the schedule (`ContactLearner.start_trial`: windows + time map) and
    `after_contact` (the rebuild when a collision is felt).
 3. The real-time factor of trials 1 and 2 of multi_collision with the whole framework
@@ -54,10 +54,16 @@ def main(calls: int = 2000) -> None:
     learner.import_state(json.loads((out / "learned_state.json").read_text())["contact_handling"])
     build = _us(lambda k: learner.start_trial(station.plan), 20)
     schedule = learner.start_trial(station.plan)
-    station.plan_source.set_schedule(schedule)
+    retimer = station.plan_source
+    retimer_ctx = retimer.CreateDefaultContext()
+    retimer.set_schedule(retimer_ctx, schedule)
     t_end = float(schedule.time_map.t_of_tau(station.plan.duration_s))
     ts = np.linspace(0.0, t_end, calls)
-    sample = _us(lambda k: (station.plan_source.sample(ts[k]), schedule.alpha(ts[k]), schedule.active(ts[k])), calls)
+
+    def sample(k: int) -> None:             # one retimed sample: the plan, alpha and the window
+        retimer_ctx.SetTime(ts[k])
+        retimer.GetOutputPort("transition_alpha").Eval(retimer_ctx)
+    sample = _us(sample, calls)
     t_mid = 0.5 * (schedule.scheduled[0].t2 + schedule.scheduled[0].t3)
     rebuild = _us(lambda k: schedule.after_contact(t_mid), 50)
     log = read_log(out / "trial_2" / "log.npz")
@@ -65,7 +71,9 @@ def main(calls: int = 2000) -> None:
     rows = list(zip(log["t"], log["tool_pose"][:, :3], log["tool_velocity"][:, :3], log["measured_force"]))
     detect = _us(lambda k: det.step(*rows[k % len(rows)]), min(calls, len(rows)))
     anticipator = station.anticipator
-    anticipate = _us(lambda k: anticipator.anticipate(log["tool_pose"][k, :3], log["tool_velocity"][k, :3]),
+    beliefs, memory = learner.belief_array(), anticipator.memory_layout.zeros()
+    anticipate = _us(lambda k: anticipator.anticipate(beliefs, memory, log["tool_pose"][k, :3],
+                                                      log["tool_velocity"][k, :3], 0.0, log["t"][k]),
                      min(calls, len(rows)))
     print(f"per tick: retimer sample + alpha + window {sample:.1f} µs, collision detector {detect:.1f} µs, "
           f"anticipator {anticipate:.1f} µs (medians of {calls})")

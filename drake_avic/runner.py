@@ -85,7 +85,9 @@ def _make_monitor(station: Station, progress: Callable[[float], None] | None):
             return EventStatus.Failed(plant, f"joint {j + 1} reached its limit ({q[j]:.3f} rad) "
                                              f"at t = {t:.3f} s")
         p = station.tool_position(plant_ctx)
-        err = np.linalg.norm(station.plan_source.sample(t).position - p)
+        desired = station.plan_source.GetOutputPort("desired_pose").Eval(
+            station.plan_source.GetMyContextFromRoot(root_context))[:3]
+        err = np.linalg.norm(desired - p)
         if err > MAX_TRACKING_ERROR_M:
             return EventStatus.Failed(plant, f"diverged: tool {err:.3f} m from the plan at t = {t:.3f} s")
         if progress is not None:
@@ -120,15 +122,16 @@ def simulate_trial(station: Station, trial: int, label: str = "", progress: bool
     if station.mode_detector is not None:
         station.mode_detector.reset()
     station.sensor.reset(seed + trial - 1)
-    learner = station.contact_learner
-    if learner is not None:
-        station.plan_source.set_schedule(learner.start_trial(station.plan))
-        station.collision_detector.reset()
-        station.anticipator.reset()
-    end_s = _plan_end_s(station) + SETTLE_S
     simulator = Simulator(station.diagram)
     context = simulator.get_mutable_context()
     station.set_initial_state(context)
+    learner = station.contact_learner
+    if learner is not None:          # the trial's schedule (a parameter) and beliefs (learned state)
+        station.plan_source.set_schedule(station.plan_source.GetMyMutableContextFromRoot(context),
+                                         learner.start_trial(station.plan))
+        station.anticipator.set_beliefs(station.anticipator.GetMyMutableContextFromRoot(context),
+                                        learner.belief_array())
+    end_s = _plan_end_s(station, context) + SETTLE_S
     printer = _progress_printer(label or f"trial {trial}", lambda: end_s) if progress else None
     simulator.set_monitor(_make_monitor(station, printer))
     if station.visualizer is not None:
@@ -142,7 +145,7 @@ def simulate_trial(station: Station, trial: int, label: str = "", progress: bool
         # ends SETTLE_S after the re-timed plan does, so advance in pieces and look again.
         while context.get_time() < end_s - 1e-9:
             simulator.AdvanceTo(min(end_s, context.get_time() + CHECK_END_S))
-            end_s = min(end_s, _plan_end_s(station) + SETTLE_S)
+            end_s = min(end_s, _plan_end_s(station, context) + SETTLE_S)
     except Exception as exc:           # the monitor's failure, a solver's, or any system's
         failure = _failure_message(exc, context.get_time())
         if printer is not None:
@@ -153,9 +156,9 @@ def simulate_trial(station: Station, trial: int, label: str = "", progress: bool
         station.visualizer.PublishRecording()
     log = _logs(station, context)
     sim_time = context.get_time()
-    plan_end_s = _plan_end_s(station)
+    plan_end_s = _plan_end_s(station, context)
     if learner is not None:
-        entry.update(_learn_contacts(station))
+        entry.update(_learn_contacts(station, context))
     entry.update(metrics.trial_metrics(log, plan_end_s))
     entry.update({"completed": failure is None, "duration_s": plan_end_s,
                   "wall_time_s": wall, "real_time_factor": sim_time / wall if wall > 0 else 0.0})
@@ -180,16 +183,23 @@ def _failure_message(exc: Exception, t: float) -> str:
     return f"{type(exc).__name__}: {message} (at t = {t:.3f} s)"
 
 
-def _plan_end_s(station: Station) -> float:
-    """When the plan ends: its duration, or with contact handling the re-timed one (so far)."""
+def _plan_end_s(station: Station, context) -> float:
+    """When the plan ends: its duration, or with contact handling the re-timed one (so far, in
+    the trial of the root `context`)."""
     if station.contact_learner is None:
         return station.plan.duration_s
-    return float(station.plan_source.schedule.time_map.t_of_tau(station.plan.duration_s))
+    return float(_schedule(station, context).time_map.t_of_tau(station.plan.duration_s))
 
 
-def _learn_contacts(station: Station) -> dict:
-    """Between trials: beliefs and approach speeds learn from the contacts felt (contacts[])."""
-    schedule = station.plan_source.schedule          # as the collisions changed it
+def _schedule(station: Station, context):
+    """The retimer's effective schedule in the root `context` (as the collisions felt changed it)."""
+    return station.plan_source.schedule(station.plan_source.GetMyContextFromRoot(context))
+
+
+def _learn_contacts(station: Station, context) -> dict:
+    """Between trials: beliefs and approach speeds learn from the contacts felt (contacts[]), read
+    from the finished trial's root `context`."""
+    schedule = _schedule(station, context)
     transitions = []
     if station.mode_detector is not None:
         decisions = station.mode_detector.detector.decisions
@@ -197,10 +207,13 @@ def _learn_contacts(station: Station) -> dict:
         # mode changes between contact modes; not the start, nor lift-off into free space
         transitions = [ImpactlessTransition(d.trigger_t, np.asarray(d.trigger_position or d.position))
                        for d in decisions if d.transition and d.trigger != "start" and d.mode != free]
+    detector, anticipator = station.collision_detector, station.anticipator
     contacts = station.contact_learner.learn(
-        station.collision_detector.detector.events, transitions,
-        lambda t: float(schedule.time_map.tau(t)), station.plan.segment_index)
-    return {"contacts": contacts, "time_in_transition_s": schedule.time_in_transition_s(_plan_end_s(station))}
+        detector.events(detector.GetMyContextFromRoot(context)), transitions,
+        lambda t: float(schedule.time_map.tau(t)), station.plan.segment_index,
+        anticipator.beliefs(anticipator.GetMyContextFromRoot(context)))
+    return {"contacts": contacts,
+            "time_in_transition_s": schedule.time_in_transition_s(_plan_end_s(station, context))}
 
 
 def run_trials(scenario: Scenario, out_dir: Path, options: RunOptions | None = None,
@@ -328,4 +341,3 @@ def _import_learned_state(station: Station, state: dict) -> None:
         station.mode_detector.library = station.mode_detector.detector.library = library
     if station.contact_learner is not None and state.get("contact_handling"):
         station.contact_learner.import_state(state["contact_handling"])
-        station.anticipator.beliefs = station.contact_learner.beliefs

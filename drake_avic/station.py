@@ -354,8 +354,7 @@ def build_station(scenario: Scenario, meshcat: Meshcat | None = None, *,
     ch = scenario.contact_handling
     if ch.enabled:
         plan_source = builder.AddNamedSystem("plan", TrajectoryRetimer(
-            plan, collision_stiffness=ch.collision_stiffness, impactless_stiffness=c.stiffness_max,
-            period_s=period))
+            plan, collision_stiffness=ch.collision_stiffness, impactless_stiffness=c.stiffness_max))
     else:
         plan_source = builder.AddNamedSystem("plan", TaskPlanSource(plan))
     sensor = builder.AddNamedSystem("wrench_sensor", WrenchSensor(
@@ -443,7 +442,9 @@ def build_station(scenario: Scenario, meshcat: Meshcat | None = None, *,
 
 def _add_contact_handling(builder: DiagramBuilder, scenario: Scenario, retimer: TrajectoryRetimer,
                           controller: TaskSpaceController, sensor: WrenchSensor, period: float):
-    """The CollisionDetector and ContactAnticipator, wired to the retimer and the blended law."""
+    """The CollisionDetector and ContactAnticipator, wired to the retimer and the blended law: the
+    detector's count -> the anticipator, which records the collisions felt -> the retimer, which
+    ends the window in force at each."""
     ch = scenario.contact_handling
     beliefs = ContactBeliefs.from_expected(
         scenario.expected_contacts, process_std=ch.process_std_m, R=np.full(3, ch.measurement_std_m**2),
@@ -459,8 +460,8 @@ def _add_contact_handling(builder: DiagramBuilder, scenario: Scenario, retimer: 
         for name in ("tool_pose", "tool_velocity"):
             builder.Connect(controller.GetOutputPort(name), system.GetInputPort(name))
     builder.Connect(sensor.GetOutputPort("force"), detector.GetInputPort("measured_force"))
-    builder.Connect(detector.GetOutputPort("collision_count"), retimer.GetInputPort("collision_count"))
     builder.Connect(detector.GetOutputPort("collision_count"), anticipator.GetInputPort("collision_count"))
+    builder.Connect(anticipator.GetOutputPort("collision_times"), retimer.GetInputPort("collision_times"))
     for name in ("transition_alpha", "transition_stiffness", "transition_kind"):
         builder.Connect(retimer.GetOutputPort(name), controller.GetInputPort(name))
     return detector, anticipator, learner

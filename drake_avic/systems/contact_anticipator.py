@@ -1,75 +1,115 @@
-"""ContactAnticipator: where the next contact change is expected along the motion.
+"""ContactAnticipator: where the next contact change is expected along the motion (sec:probform-kf-pred).
 
-A thin Drake wrapper around `learning.contact_beliefs.ContactBeliefs` (one Kalman
-belief per contact location; the region of anticipated transition is the
-belief's covariance ellipsoid at `region_n_std` standard deviations). Inputs
-`tool_pose` (6), `tool_velocity` (6) and `collision_count` (1, optional: the
-CollisionDetector's; when it grows, the contact anticipated at that moment is
-felt and no longer anticipated in this trial). Outputs, sampled at `period_s` (its
-discrete state): `next_contact_position` (3, the belief's mean; NaN when none),
-`next_contact_kind` (0 collision, 1 impact-less, −1 none), `distance_to_region`
-(m along the motion to the region boundary p_c; 0 inside; −1 when none) and
-`in_region` (0/1). The beliefs are the system's attribute and are updated
-between trials (measurement updates, discovery, widening) by
-`learning.contact_learning.ContactLearner`.
+A thin Drake wrapper around the contact beliefs of `core.estimators.contact_beliefs`
+(one Kalman belief per contact location; the region of anticipated transition is
+the belief's covariance ellipsoid at `region_n_std` standard deviations).
+Inputs `tool_pose` (6), `tool_velocity` (6) and `collision_count` (1, the
+CollisionDetector's; optional).
+
+Discrete state (all of it in the Context):
+
+* `beliefs`: the learned beliefs, the fixed-size array of `belief_layout(max_contacts)`
+  (names: `expected_names`, then "discovered_<k>" by index). Constant within a
+  trial; set between trials (`set_beliefs`) from what `ContactLearner` learned.
+* `memory`: `direction` (3, the last direction of motion), `felt` (max_contacts
+  flags: the contacts felt in this trial, no longer anticipated), `count` (the
+  collision count seen), `collision_times` (MAX_EVENTS, when the count grew; NaN
+  after the last).
+* the outputs, a zero-order hold: `next_contact_position` (3, the belief's mean;
+  NaN when none), `next_contact_kind` (0 collision, 1 impact-less, −1 none),
+  `distance_to_region` (m along the motion to the region boundary p_c; 0
+  inside; −1 when none), `in_region` (0/1) and `collision_times`
+  (MAX_EVENTS: the collisions felt in this trial; the TrajectoryRetimer ends the
+  window in force at each).
 """
 from __future__ import annotations
 
 import math
+from typing import Sequence
 
 import numpy as np
-from pydrake.systems.framework import EventStatus, LeafSystem
+from pydrake.systems.framework import Context, EventStatus, LeafSystem
 
-from drake_avic.core.estimators.contact_beliefs import CONTACT_KINDS, ContactBeliefs
+from drake_avic.core.events.collision_detection import MAX_EVENTS
+from drake_avic.core.estimators.contact_beliefs import (
+    CONTACT_KINDS, MAX_CONTACTS, ContactBeliefs, belief_layout, first_ahead)
+from drake_avic.core.layout import Layout
 from drake_avic.systems.state_outputs import declare_state_outputs
 
 _MIN_SPEED = 1e-3     # m/s: slower than this, the last direction of motion is kept
-_OUTPUTS = {"next_contact_position": 3, "next_contact_kind": 1, "distance_to_region": 1, "in_region": 1}
+_OUTPUTS = {"next_contact_position": 3, "next_contact_kind": 1, "distance_to_region": 1, "in_region": 1,
+            "collision_times": MAX_EVENTS}
 _NOTHING_AHEAD = np.concatenate([np.full(3, np.nan), [-1.0, -1.0, 0.0]])
+_COLLISION = CONTACT_KINDS.index("collision")
 
 
 class ContactAnticipator(LeafSystem):
-    def __init__(self, beliefs: ContactBeliefs, period_s: float = 1e-3, region_n_std: float = 2.0) -> None:
+    def __init__(self, beliefs: ContactBeliefs, period_s: float = 1e-3, region_n_std: float = 2.0,
+                 expected_names: Sequence[str] | None = None, max_contacts: int = MAX_CONTACTS) -> None:
+        """`beliefs` are the default (first trial's) beliefs; `expected_names` (default: their
+        names) name the first entries of the belief array."""
         super().__init__()
-        self.beliefs = beliefs
-        self.region_n_std = region_n_std
-        self._direction = np.zeros(3)
-        self._felt: set[str] = set()
-        self._count = 0.0
+        self.region_n_std = float(region_n_std)
+        self.expected_names = tuple(beliefs.names if expected_names is None else expected_names)
+        self.max_contacts = int(max_contacts)
+        self.belief_layout = belief_layout(self.max_contacts)
+        self.memory_layout = Layout(direction=3, felt=self.max_contacts, count=1, collision_times=MAX_EVENTS)
+        memory = self.memory_layout.zeros()
+        self.memory_layout.set(memory, "collision_times", np.full(MAX_EVENTS, np.nan))
         self._pose_port = self.DeclareVectorInputPort("tool_pose", 6)
         self._velocity_port = self.DeclareVectorInputPort("tool_velocity", 6)
         self._count_port = self.DeclareVectorInputPort("collision_count", 1)
-        self._state, _ = declare_state_outputs(self, _OUTPUTS, _NOTHING_AHEAD)
+        self._beliefs = self.DeclareDiscreteState(beliefs.to_array(self.expected_names, self.max_contacts))
+        self._memory = self.DeclareDiscreteState(memory)
+        self._outputs, _ = declare_state_outputs(self, _OUTPUTS, np.concatenate([_NOTHING_AHEAD,
+                                                                                 np.full(MAX_EVENTS, np.nan)]))
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self.CalcAnticipation)
 
-    def reset(self) -> None:
-        """A new trial: forget the direction of motion and what was felt (the beliefs are kept)."""
-        self._direction = np.zeros(3)
-        self._felt = set()
-        self._count = 0.0
+    def beliefs(self, context: Context) -> np.ndarray:
+        """The belief array of this system's context (a copy)."""
+        return context.get_discrete_state(self._beliefs).value().copy()
 
-    def anticipate(self, p: np.ndarray, v: np.ndarray, collision_count: float = 0.0) -> np.ndarray:
-        """The output vector for a tool at p moving with v."""
+    def set_beliefs(self, context: Context, x: np.ndarray) -> None:
+        """The beliefs of a new trial (between trials)."""
+        context.SetDiscreteState(self._beliefs, np.asarray(x, dtype=float))
+
+    def anticipate(self, beliefs: np.ndarray, memory: np.ndarray, p: np.ndarray, v: np.ndarray,
+                   collision_count: float, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """(outputs, next memory) for a tool at p moving with v at time t (pure)."""
+        M = self.memory_layout
+        memory = np.array(memory, dtype=float)
+        direction, felt = M.get(memory, "direction"), M.get(memory, "felt")
         speed = math.sqrt(v @ v)
         if speed > _MIN_SPEED:
-            self._direction = v / speed
-        if collision_count > self._count:           # felt: the contact we were in (or nearest) is done
-            self._count = collision_count
-            hits = self.beliefs.ahead(p, self._direction, self.region_n_std, exclude=self._felt,
-                                      kinds="collision") if self._direction.any() else []
-            if hits:
-                self._felt.add(hits[0][1].name)
-        hits = self.beliefs.ahead(p, self._direction, self.region_n_std,
-                                  exclude=self._felt) if self._direction.any() else []
-        if not hits:
-            return _NOTHING_AHEAD.copy()
-        distance, belief = hits[0]
-        return np.concatenate([belief.mean, [float(CONTACT_KINDS.index(belief.kind)), distance,
-                                             1.0 if distance == 0.0 else 0.0]])
+            direction[:] = v / speed
+        if collision_count > M.get(memory, "count")[0]:   # felt: the contact we were in (or nearest) is done
+            M.set(memory, "count", collision_count)
+            times = M.get(memory, "collision_times")
+            k = int(np.count_nonzero(~np.isnan(times)))
+            if k >= len(times):
+                raise RuntimeError(f"contact anticipation: more than {len(times)} collisions in one trial "
+                                   f"(at t = {t:.3f} s)")
+            times[k] = t
+            hit = first_ahead(beliefs, p, direction, self.region_n_std, felt > 0, _COLLISION) \
+                if direction.any() else None
+            if hit is not None:
+                felt[hit[0]] = 1.0
+        hit = first_ahead(beliefs, p, direction, self.region_n_std, felt > 0) if direction.any() else None
+        times = M.get(memory, "collision_times")
+        if hit is None:
+            return np.concatenate([_NOTHING_AHEAD, times]), memory
+        i, distance = hit
+        B = self.belief_layout
+        return np.concatenate([B.get(beliefs, "mean")[i], [B.get(beliefs, "kind")[i], distance,
+                                                           1.0 if distance == 0.0 else 0.0], times]), memory
 
     def CalcAnticipation(self, context, discrete_state) -> EventStatus:
         p = self._pose_port.Eval(context)[:3]
         v = self._velocity_port.Eval(context)[:3]
         count = self._count_port.Eval(context)[0] if self._count_port.HasValue(context) else 0.0
-        discrete_state.get_mutable_vector(self._state).SetFromVector(self.anticipate(p, v, count))
+        out, memory = self.anticipate(context.get_discrete_state(self._beliefs).value(),
+                                      context.get_discrete_state(self._memory).value(), p, v, count,
+                                      context.get_time())
+        discrete_state.get_mutable_vector(self._memory).SetFromVector(memory)
+        discrete_state.get_mutable_vector(self._outputs).SetFromVector(out)
         return EventStatus.Succeeded()

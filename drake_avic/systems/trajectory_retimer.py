@@ -9,84 +9,96 @@ force: `collision_stiffness` or `impactless_stiffness`) and `transition_kind`
 (1: 0 collision, 1 impact-less, −1 none). Force targets follow
 plan time. With an empty schedule it reproduces the plan.
 
-The input `collision_count` (from the CollisionDetector; optional) ends the
-window in force when it grows (`TransitionSchedule.after_contact`): the speed
-blends back to the plan's at once, α stays on the transition-phase controller
-until the window's planned end (`tau_release`) and then blends back. The schedule is the system's
-attribute, set between trials with `set_schedule`; its changes during a trial
-are kept in `schedule` (read by the runner).
+The trial's schedule is a Context parameter (abstract, an immutable
+`TransitionSchedule`), set between trials with `set_schedule(context, ...)`.
+The input `collision_times` (from the ContactAnticipator, which records when
+the CollisionDetector's count grows; NaN padded; optional) ends the window in
+force at each (`TransitionSchedule.after_contact`): the speed blends back to
+the plan's at once, α stays on the transition-phase controller until the
+window's planned end (`tau_release`) and then blends back. The effective
+schedule, a pure function of (parameter, collision times), is a cache entry
+(`schedule(context)`); the outputs share one retimed sample per time (another).
 """
 from __future__ import annotations
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, EventStatus
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import AbstractParameterIndex, BasicVector, Context, LeafSystem, ValueProducer
 
 from drake_avic.core.estimators.contact_beliefs import CONTACT_KINDS
+from drake_avic.core.events.collision_detection import MAX_EVENTS
+from drake_avic.core.layout import Layout
+from drake_avic.core.motion.plan import PlanSample, TaskPlan
 from drake_avic.core.motion.retiming import retime_sample
 from drake_avic.core.motion.transition_schedule import TransitionSchedule
-from drake_avic.core.motion.plan import PlanSample, TaskPlan
-from drake_avic.systems.task_plan_source import TaskPlanSource
+from drake_avic.systems.task_plan_source import SAMPLE, declare_plan_outputs, declare_sample_cache, write_sample
+
+#: The retimed sample: the plan sample, then the transition's signals.
+_EXTRA = Layout(plan_time=1, transition_alpha=1, transition_stiffness=6, transition_kind=1)
 
 
-class TrajectoryRetimer(TaskPlanSource):
+class TrajectoryRetimer(LeafSystem):
     def __init__(self, plan: TaskPlan, schedule: TransitionSchedule | None = None, *,
-                 collision_stiffness=np.zeros(6), impactless_stiffness=np.zeros(6),
-                 period_s: float = 1e-3) -> None:
+                 collision_stiffness=np.zeros(6), impactless_stiffness=np.zeros(6)) -> None:
+        """`schedule` is the parameter's default (none: the plan as it is)."""
+        super().__init__()
+        self.plan = plan
         self._stiffness = {"collision": np.asarray(collision_stiffness, dtype=float),
                            "impactless": np.asarray(impactless_stiffness, dtype=float)}
-        self._tau = 0.0
-        self._alpha = 0.0
-        self._kstar = np.zeros(6)
-        self._kind = -1.0
-        super().__init__(plan)
-        self.set_schedule(schedule or TransitionSchedule())
-        self._count_port = self.DeclareVectorInputPort("collision_count", 1)
-        self._seen = self.DeclareDiscreteState(1)      # collisions already acted upon
-        self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self.CalcCollisionResponse)
+        self._schedule_param = self.DeclareAbstractParameter(AbstractValue.Make(schedule or TransitionSchedule()))
+        self._times_port = self.DeclareVectorInputPort("collision_times", MAX_EVENTS)
+        self._schedule_cache = self.DeclareCacheEntry("effective schedule", ValueProducer(
+            allocate=lambda: AbstractValue.Make((None, (), None)), calc=self.CalcSchedule),
+            {self.abstract_parameter_ticket(AbstractParameterIndex(self._schedule_param)), self._times_port.ticket()})
+        self._sample_cache = declare_sample_cache(self, SAMPLE.size + _EXTRA.size, self.CalcSample,
+                                                  {self.time_ticket(), self._schedule_cache.ticket()})
+        declare_plan_outputs(self, self._sample_cache)
         self.DeclareVectorOutputPort("desired_jerk", 6, self.CalcJerk, prerequisites_of_calc={
-            self.time_ticket(), self.discrete_state_ticket(self._seen)})
-        for name, size, value in (("plan_time", 1, lambda: np.array([self._tau])),
-                                  ("transition_alpha", 1, lambda: np.array([self._alpha])),
-                                  ("transition_stiffness", 6, lambda: self._kstar),
-                                  ("transition_kind", 1, lambda: np.array([self._kind]))):
-            self.DeclareVectorOutputPort(name, size, self._extra(value), prerequisites_of_calc={
-                self.time_ticket(), self.discrete_state_ticket(self._seen)})
+            self.time_ticket(), self._schedule_cache.ticket()})
+        for name in _EXTRA.names:
+            self.DeclareVectorOutputPort(name, _EXTRA.shapes[name][0], self._extra(name),
+                                         prerequisites_of_calc={self._sample_cache.ticket()})
 
-    def set_schedule(self, schedule: TransitionSchedule) -> None:
-        """Use another schedule (between trials)."""
-        self.schedule = schedule
-        self._cache_time = None
+    def set_schedule(self, context: Context, schedule: TransitionSchedule) -> None:
+        """The schedule of the trial of this (new) context."""
+        context.get_mutable_abstract_parameter(self._schedule_param).set_value(schedule)
 
-    def sample(self, t: float) -> PlanSample:
-        if t != self._cache_time:
-            r = retime_sample(self.plan.sample, self.schedule.time_map, t, jerk_step=None)
-            self._tau = float(r.tau)
-            self._alpha = self.schedule.alpha(t)
-            active = self.schedule.active(t)
-            self._kstar = self._stiffness[active.window.kind] if active else np.zeros(6)
-            self._kind = float(CONTACT_KINDS.index(active.window.kind)) if active else -1.0
-            self._cache = PlanSample(position=r.position, velocity=r.velocity, acceleration=r.acceleration,
-                                     force=r.source.force, force_axes=r.source.force_axes)
-            self._cache_time = t
-        return self._cache
+    def schedule(self, context: Context) -> TransitionSchedule:
+        """The effective schedule: the parameter's, each window ended where a collision was felt."""
+        return self._schedule_cache.Eval(context)[2]
+
+    def CalcSchedule(self, context, value) -> None:
+        base = context.get_abstract_parameter(self._schedule_param).get_value()
+        times = self._times_port.Eval(context) if self._times_port.HasValue(context) else np.full(MAX_EVENTS, np.nan)
+        felt = tuple(float(t) for t in times if not np.isnan(t))
+        held_base, held_felt, _ = value.get_value()
+        if held_base is base and held_felt == felt:
+            return                          # the same inputs: the value held is this one
+        schedule = base
+        for t in felt:
+            schedule = schedule.after_contact(t)
+        value.set_value((base, felt, schedule))
+
+    def CalcSample(self, context, out: BasicVector) -> None:
+        schedule, t = self.schedule(context), context.get_time()
+        r = retime_sample(self.plan.sample, schedule.time_map, t, jerk_step=None)
+        active = schedule.active(t)
+        s = np.empty(SAMPLE.size + _EXTRA.size)
+        write_sample(s, PlanSample(position=r.position, velocity=r.velocity, acceleration=r.acceleration,
+                                   force=r.source.force, force_axes=r.source.force_axes))
+        s[SAMPLE.size:] = np.concatenate([
+            [float(r.tau), schedule.alpha(t)], self._stiffness[active.window.kind] if active else np.zeros(6),
+            [float(CONTACT_KINDS.index(active.window.kind)) if active else -1.0]])
+        out.SetFromVector(s)
 
     def CalcJerk(self, context, output: BasicVector) -> None:
         """The jerk (on demand: it costs two more plan samples, and the controller does not use it)."""
-        r = retime_sample(self.plan.sample, self.schedule.time_map, context.get_time())
+        r = retime_sample(self.plan.sample, self.schedule(context).time_map, context.get_time())
         output.SetFromVector(np.concatenate([r.jerk, np.zeros(3)]))
 
-    def _extra(self, value):
-        def calc(context, output: BasicVector) -> None:
-            self.sample(context.get_time())
-            output.SetFromVector(value())
-        return calc
+    def _extra(self, name: str):
+        sl = slice(SAMPLE.size + _EXTRA.slices[name].start, SAMPLE.size + _EXTRA.slices[name].stop)
 
-    def CalcCollisionResponse(self, context, discrete_state) -> EventStatus:
-        if not self._count_port.HasValue(context):
-            return EventStatus.DidNothing()
-        count = self._count_port.Eval(context)[0]
-        seen = context.get_discrete_state(self._seen).value()[0]
-        if count > seen:
-            self.set_schedule(self.schedule.after_contact(context.get_time()))
-            discrete_state.get_mutable_vector(self._seen).SetFromVector([count])
-        return EventStatus.Succeeded()
+        def calc(context, output: BasicVector) -> None:
+            output.SetFromVector(self._sample_cache.Eval(context).value()[sl])
+        return calc

@@ -47,9 +47,13 @@ def test_inside_a_region_and_with_nothing_ahead():
 
 def test_a_felt_collision_is_no_longer_anticipated_in_the_trial():
     anticipator = ContactAnticipator(ContactBeliefs.from_expected(BELIEFS), region_n_std=2.0)
+    ctx = anticipator.CreateDefaultContext()
+    beliefs, fresh = (ctx.get_discrete_state(i).value().copy() for i in (0, 1))
     p, v = np.array([0.5, 0.19, 0.22]), np.array([0.0, 0.1, 0.0])
-    assert anticipator.anticipate(p, v, 0.0)[4] == 0.0                # inside the wall's region
-    out = anticipator.anticipate(p, v, 1.0)                            # the detector felt it
+    out, memory = anticipator.anticipate(beliefs, fresh, p, v, 0.0, 1.0)
+    assert out[4] == 0.0                                               # inside the wall's region
+    out, memory = anticipator.anticipate(beliefs, memory, p, v, 1.0, 1.001)   # the detector felt it
     assert out[3] == -1.0 and np.isnan(out[:3]).all()                  # nothing else ahead along +y
-    anticipator.reset()                                                # a new trial: anticipated again
-    assert anticipator.anticipate(p, v, 0.0)[4] == 0.0
+    assert out[6] == 1.001 and np.isnan(out[7:]).all()                 # collision_times: when it was felt
+    out, _ = anticipator.anticipate(beliefs, fresh, p, v, 0.0, 0.0)    # a new trial: anticipated again
+    assert out[4] == 0.0

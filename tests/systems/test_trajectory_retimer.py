@@ -54,25 +54,42 @@ def test_slowdown_reaches_p_c_at_the_approach_speed_with_continuous_motion():
     assert np.allclose(retimer.GetOutputPort("transition_stiffness").Eval(ctx), 500.0)
 
 
-def test_a_collision_count_ends_the_window_and_the_speed_returns():
+def test_a_felt_collision_ends_the_window_and_the_speed_returns():
     from pydrake.systems.analysis import Simulator
+
+    from drake_avic.core.events.collision_detection import MAX_EVENTS
 
     schedule = TransitionSchedule([TransitionWindow("wall", "collision", 2.0, 5.5, 0.25)], 0.5)
     retimer = TrajectoryRetimer(PLAN, schedule)
     sim = Simulator(retimer)
     ctx = sim.get_mutable_context()
-    count = retimer.GetInputPort("collision_count")
-    count.FixValue(ctx, [0.0])
+    times = retimer.GetInputPort("collision_times")
+    felt = np.full(MAX_EVENTS, np.nan)
+    times.FixValue(ctx, felt)
     t_contact = float(schedule.time_map.t_of_tau(2.0)) + 0.2       # inside the window, after p_c
     sim.AdvanceTo(t_contact)
-    assert retimer.schedule is schedule                            # nothing felt yet
-    count.FixValue(ctx, [1.0])                                     # the CollisionDetector confirms one
+    assert retimer.schedule(ctx).windows == schedule.windows       # nothing felt yet
+    felt[0] = t_contact
+    times.FixValue(ctx, felt)                                      # the ContactAnticipator records one
     sim.AdvanceTo(t_contact + 1.0)
-    (sw,) = retimer.schedule.scheduled
-    assert sw.t3 == pytest.approx(t_contact, abs=1.5e-3)           # the window ends at the contact
-    assert float(retimer.schedule.time_map.dtau_dt(t_contact + 0.5)) == pytest.approx(1.0)
+    (sw,) = retimer.schedule(ctx).scheduled
+    assert sw.t3 == pytest.approx(t_contact, abs=1e-12)            # the window ends at the contact
+    assert float(retimer.schedule(ctx).time_map.dtau_dt(t_contact + 0.5)) == pytest.approx(1.0)
     # alpha stays on the transition-phase controller until the window's planned end (tau 5.5)
     assert retimer.GetOutputPort("transition_alpha").Eval(ctx)[0] == 1.0
-    assert sw.a3 == pytest.approx(float(retimer.schedule.time_map.t_of_tau(5.5)), abs=1e-9)
+    assert sw.a3 == pytest.approx(float(retimer.schedule(ctx).time_map.t_of_tau(5.5)), abs=1e-9)
     sim.AdvanceTo(sw.a4 + 0.01)
     assert retimer.GetOutputPort("transition_alpha").Eval(ctx)[0] == 0.0
+
+
+def test_the_schedule_is_a_parameter_of_the_trial_context():
+    slow = TransitionSchedule([TransitionWindow("wall", "collision", 2.0, 5.5, 0.25)], 0.5)
+    retimer = TrajectoryRetimer(PLAN)
+    nominal, trial = retimer.CreateDefaultContext(), retimer.CreateDefaultContext()
+    retimer.set_schedule(trial, slow)
+    t = float(slow.time_map.t_of_tau(3.0))
+    for ctx in (nominal, trial):
+        ctx.SetTime(t)
+    assert retimer.GetOutputPort("plan_time").Eval(nominal)[0] == pytest.approx(t)      # untouched
+    assert retimer.GetOutputPort("plan_time").Eval(trial)[0] == pytest.approx(3.0, abs=1e-9)
+    assert retimer.GetOutputPort("transition_alpha").Eval(trial)[0] == 1.0

@@ -68,3 +68,27 @@ def test_no_detection_at_rest_and_bad_parameters_are_named():
         CollisionParams(velocity_loss=1.5)
     with pytest.raises(ValueError, match="onset_force_N"):
         CollisionParams(onset_force_N=5.0, force_threshold_N=3.0)
+
+
+def test_update_is_a_pure_function_of_a_fixed_size_memory():
+    t, p, v, F = _impact(speed=0.05)
+    detector = CollisionDetector()
+    memory = detector.initial_memory()
+    for row in zip(t, p, v, F):
+        before = memory.copy()
+        after = detector.update(memory, *row)
+        assert np.array_equal(memory, before, equal_nan=True) and after.shape == memory.shape
+        assert np.array_equal(detector.update(memory, *row), after, equal_nan=True)   # same in, same out
+        memory = after
+    (e,) = detector.events_of(memory)
+    (streamed,) = _run(CollisionDetector(), t, p, v, F)
+    assert e.to_dict() == streamed.to_dict()
+
+
+def test_more_collisions_than_the_event_buffer_holds_is_an_error():
+    t, p, v, F = _impact(speed=0.05, duration=0.4)
+    detector = CollisionDetector(CollisionParams(refractory_s=0.01), max_events=1)
+    late = t + t[-1] + DT                     # a second impact, after a fresh approach
+    with pytest.raises(RuntimeError, match="more than 1 collisions in one trial"):
+        _run(detector, np.concatenate([t, late]), np.concatenate([p, p]), np.concatenate([v, v]),
+             np.concatenate([F, F]))

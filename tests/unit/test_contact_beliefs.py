@@ -324,3 +324,28 @@ def test_json_round_trip():
     np.testing.assert_allclose(again["wall"].mean, beliefs["wall"].mean)
     single = ContactBelief.from_dict(json.loads(json.dumps(beliefs["table"].to_dict())))
     np.testing.assert_allclose(single.covariance, beliefs["table"].covariance)
+
+
+def test_the_belief_array_round_trips_and_names_discoveries_by_index():
+    from drake_avic.core.estimators.contact_beliefs import belief_layout, first_ahead
+
+    beliefs = ContactBeliefs.from_expected(
+        [{"name": "wall", "kind": "collision", "position": [0.5, 0.2, 0.22], "std": 0.01, "segment": 1},
+         {"name": "patch", "kind": "impactless", "position": [0.5, -0.1, 0.22], "std": 0.02}])
+    beliefs.start_trial()
+    beliefs.record_contact([0.5, 0.203, 0.22], "collision")
+    beliefs.record_contact([0.9, 0.0, 0.22], "collision")              # unexplained: discovered_1
+    beliefs.end_of_trial()
+    x = beliefs.to_array(["wall", "patch"], capacity=4)
+    assert x.shape == (belief_layout(4).size,)
+    again = ContactBeliefs.from_array(x, ["wall", "patch"], **beliefs.params())
+    assert again.names == ["wall", "patch", "discovered_1"]
+    for a, b in zip(beliefs, again):
+        assert (a.kind, a.segment, a.n_updates_, a.n_widened_) == (b.kind, b.segment, b.n_updates_, b.n_widened_)
+        assert np.array_equal(a.mean, b.mean) and np.array_equal(a.covariance, b.covariance)
+    assert np.array_equal(again.to_array(["wall", "patch"], 4), x)
+    p, d = np.array([0.5, 0.0, 0.22]), np.array([0.0, 1.0, 0.0])
+    (s, nearest), *_ = beliefs.ahead(p, d)
+    assert first_ahead(x, p, d, beliefs.region_n_std, np.zeros(4, bool)) == (0, s) and nearest.name == "wall"
+    with pytest.raises(ValueError, match="exceed the capacity 2"):
+        beliefs.to_array(["wall", "patch"], capacity=2)

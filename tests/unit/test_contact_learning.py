@@ -35,7 +35,7 @@ def test_a_trial_updates_each_contact_once_reports_a_bounce_and_an_impactless_ch
     events = [_event(1.8, TABLE, 26.0, 0.03), _event(2.3, TABLE + [0, 0, 0.0005], 4.0, 0.006),
               _event(5.5, WALL, 10.0, 0.02)]
     changes = [ImpactlessTransition(1.85, TABLE), ImpactlessTransition(4.0, [0.5, -0.04, 0.22])]
-    records = learner.learn(events, changes, lambda t: tau[t], PLAN.segment_index)
+    records = learner.learn(events, changes, lambda t: tau[t], PLAN.segment_index, learner.belief_array())
     names = [(r["name"], r["kind"], r["recontact"], r["discovered"]) for r in records]
     assert names == [("table", "collision", False, False), ("table", "collision", True, False),
                      ("wall", "collision", False, False), ("discovered_1", "impactless", False, True)]
@@ -51,7 +51,7 @@ def test_a_trial_updates_each_contact_once_reports_a_bounce_and_an_impactless_ch
 def test_an_unfelt_contact_is_widened_and_the_state_round_trips():
     learner = _learner()
     learner.start_trial(PLAN)
-    learner.learn([_event(1.8, TABLE, 26.0, 0.03)], [], lambda t: t, PLAN.segment_index)
+    learner.learn([_event(1.8, TABLE, 26.0, 0.03)], [], lambda t: t, PLAN.segment_index, learner.belief_array())
     assert learner.widened_ == ["wall"]
     state = json.loads(json.dumps(learner.to_dict()))
     again = _learner()
@@ -63,3 +63,17 @@ def test_an_unfelt_contact_is_widened_and_the_state_round_trips():
     (w_table, w_wall) = schedule.windows
     assert w_table.name == "table" and w_table.tau_in > 1.5           # only just before the table now
     assert w_wall.tau_in <= 2.0 + 1e-9                                # the wide wall region: all of segment 1
+
+
+def test_learning_starts_from_the_belief_array_the_trial_ran_with():
+    """The beliefs come from the finished trial's Context (an array), not the learner's own."""
+    learner = _learner()
+    learner.start_trial(PLAN)
+    ran_with = learner.belief_array()
+    learner.beliefs["table"].widen(100.0)                             # not what the trial ran with
+    learner.learn([_event(1.8, TABLE, 26.0, 0.03)], [], lambda t: t, PLAN.segment_index, ran_with)
+    reference = _learner()
+    reference.start_trial(PLAN)
+    reference.learn([_event(1.8, TABLE, 26.0, 0.03)], [], lambda t: t, PLAN.segment_index,
+                    reference.belief_array())
+    assert np.array_equal(learner.belief_array(), reference.belief_array())

@@ -36,12 +36,19 @@ from typing import Any, Iterable, Iterator, Mapping, Optional, Sequence, Union
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
+from drake_avic.core.layout import Layout
+
 __all__ = [
     "CONTACT_KINDS",
     "Ellipsoid",
     "ContactBelief",
     "ContactBeliefs",
     "measurement_covariance_from_joint_noise",
+    "entry_distance",
+    "belief_layout",
+    "belief_name",
+    "first_ahead",
+    "MAX_CONTACTS",
 ]
 
 #: Kinds of contact change (paper, Section `sec:probform-kf-pred`): collisions
@@ -56,6 +63,8 @@ DEFAULT_MEASUREMENT_STD = 1e-3  # m, isotropic, when no R is given
 DEFAULT_WIDEN_FACTOR = 4.0  # P <- 4 P, i.e. std x 2
 DEFAULT_GATE_N_STD = 3.0
 DEFAULT_DISCOVERY_STD = 0.05  # m
+#: Contacts (expected and discovered) the fixed-size belief array holds.
+MAX_CONTACTS = 8
 
 
 def measurement_covariance_from_joint_noise(J: ArrayLike, sigma_q: Union[float, ArrayLike]) -> np.ndarray:
@@ -101,6 +110,30 @@ def _get(obj: Any, key: str, default: Any = None) -> Any:
     if isinstance(obj, Mapping):
         return obj.get(key, default)
     return getattr(obj, key, default)
+
+
+def entry_distance(mean: np.ndarray, P: np.ndarray, p: ArrayLike, direction: ArrayLike,
+                   n_std: float = 1.0) -> Optional[float]:
+    """Smallest s >= 0 (m) with p + s d/|d| in the n_std region of N(mean, P), or None if the ray
+    misses it. 0 when p is already inside. Solves (e + s d)^T P^-1 (e + s d) = n_std^2."""
+    d = _vec3(direction, "direction")
+    nd = float(np.linalg.norm(d))
+    if nd == 0.0:
+        raise ValueError("direction must be non-zero")
+    d = d / nd
+    e = _vec3(p, "p") - mean
+    Me = np.linalg.solve(P, e)
+    Md = np.linalg.solve(P, d)
+    g = float(e @ Me) - n_std**2
+    if g <= 0.0:
+        return 0.0
+    a = float(d @ Md)
+    b = float(d @ Me)
+    disc = b * b - a * g
+    if a <= 0.0 or disc < 0.0:
+        return None
+    s = (-b - math.sqrt(disc)) / a  # the entry root (the smaller one)
+    return s if s >= 0.0 else None  # both roots < 0: the region is behind
 
 
 @dataclass(frozen=True)
@@ -261,29 +294,8 @@ class ContactBelief:
         return norm * (1.0 - n_std / m)
 
     def entry_distance(self, p: ArrayLike, direction: ArrayLike, n_std: float = 1.0) -> Optional[float]:
-        """Smallest s >= 0 (m) with p + s d/|d| in the n_std region, or None if the ray misses it.
-
-        0 when p is already inside. Solves (e + s d)^T P^-1 (e + s d) = n_std^2.
-        """
-        d = _vec3(direction, "direction")
-        nd = float(np.linalg.norm(d))
-        if nd == 0.0:
-            raise ValueError("direction must be non-zero")
-        d = d / nd
-        e = _vec3(p, "p") - self.mean
-        P = self.covariance
-        Me = np.linalg.solve(P, e)
-        Md = np.linalg.solve(P, d)
-        g = float(e @ Me) - n_std**2
-        if g <= 0.0:
-            return 0.0
-        a = float(d @ Md)
-        b = float(d @ Me)
-        disc = b * b - a * g
-        if a <= 0.0 or disc < 0.0:
-            return None
-        s = (-b - math.sqrt(disc)) / a  # the entry root (the smaller one)
-        return s if s >= 0.0 else None  # both roots < 0: the region is behind
+        """Smallest s >= 0 (m) with p + s d/|d| in the n_std region, or None (`entry_distance`)."""
+        return entry_distance(self.mean, self.covariance, p, direction, n_std)
 
     # ---------------------------------------------------------- serialisation
     def to_dict(self) -> dict[str, Any]:
@@ -536,6 +548,12 @@ class ContactBeliefs:
         return widened
 
     # ---------------------------------------------------------- serialisation
+    def params(self) -> dict[str, Any]:
+        """The constructor's parameters (to build the same set from an array)."""
+        return {"process_std": self.process_std, "R": self.R, "widen_factor": self.widen_factor,
+                "gate_n_std": self.gate_n_std, "region_n_std": self.region_n_std,
+                "discovery_std": self.discovery_std}
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-able state."""
         return {
@@ -559,5 +577,80 @@ class ContactBeliefs:
         beliefs.n_trials_ = int(data.get("n_trials", 0))
         return beliefs
 
+    def to_array(self, expected_names: Sequence[str], capacity: int = MAX_CONTACTS) -> np.ndarray:
+        """The beliefs as the fixed-size vector of `belief_layout(capacity)`. The names are not in
+        it: the first ones are `expected_names`, the rest `belief_name(i, expected_names)`."""
+        if len(self.beliefs_) > capacity:
+            raise ValueError(f"contact beliefs: {len(self.beliefs_)} contacts exceed the capacity {capacity} "
+                             "(expected + discovered); raise max_contacts")
+        L = belief_layout(capacity)
+        x = L.zeros()
+        L.set(x, "segment", np.full(capacity, -1.0))
+        for i, b in enumerate(self.beliefs_.values()):
+            if b.name != belief_name(i, expected_names):
+                raise ValueError(f"contact belief {i} is named {b.name!r}, expected "
+                                 f"{belief_name(i, expected_names)!r}")
+            for name, value in (("active", 1.0), ("kind", CONTACT_KINDS.index(b.kind)),
+                                ("segment", -1 if b.segment is None else b.segment), ("position", b.position),
+                                ("std", b.std0), ("mean", b.filter_.x.reshape(3)), ("covariance", b.filter_.P),
+                                ("n_updates", b.n_updates_), ("n_widened", b.n_widened_)):
+                L.get(x, name)[i] = value
+        L.set(x, "n_trials", self.n_trials_)
+        return x
+
+    @classmethod
+    def from_array(cls, x: np.ndarray, expected_names: Sequence[str], **params: Any) -> "ContactBeliefs":
+        """Inverse of `to_array` (`params` as for the constructor)."""
+        x = np.asarray(x, dtype=float)
+        per_contact = belief_layout(2).size - belief_layout(1).size
+        L = belief_layout((len(x) - 1) // per_contact)
+        if L.size != len(x):
+            raise ValueError(f"a belief array has 1 + {per_contact} values per contact, got {len(x)}")
+        beliefs = cls(**params)
+        g = {name: L.get(x, name) for name in L.names}
+        for i in np.flatnonzero(g["active"] > 0):
+            b = beliefs.add(beliefs._new(belief_name(i, expected_names), CONTACT_KINDS[int(g["kind"][i])],
+                                         g["position"][i], g["std"][i],
+                                         None if g["segment"][i] < 0 else int(g["segment"][i])))
+            b.filter_.x = g["mean"][i].reshape(3, 1).copy()
+            b.filter_.P = g["covariance"][i].copy()
+            b.n_updates_, b.n_widened_ = int(g["n_updates"][i]), int(g["n_widened"][i])
+        beliefs.n_trials_ = int(g["n_trials"][0])
+        return beliefs
+
     def __repr__(self) -> str:
         return f"ContactBeliefs({list(self.beliefs_.values())!r})"
+
+
+def belief_layout(capacity: int = MAX_CONTACTS) -> Layout:
+    """The named parts of a fixed-size belief array of `capacity` contacts: per contact `active`
+    (0/1), `kind` (index in CONTACT_KINDS), `segment` (-1: unknown), the prior `position` and
+    `std`, the Kalman `mean` and `covariance`, `n_updates`, `n_widened`; and `n_trials`."""
+    n = int(capacity)
+    return Layout(active=n, kind=n, segment=n, position=(n, 3), std=(n, 3), mean=(n, 3),
+                  covariance=(n, 3, 3), n_updates=n, n_widened=n, n_trials=1)
+
+
+def belief_name(index: int, expected_names: Sequence[str]) -> str:
+    """The name of belief `index`: an expected contact's, else "discovered_<k>" (k from 1), as
+    `ContactBeliefs.discover` names them."""
+    n = len(expected_names)
+    return str(expected_names[index]) if index < n else f"discovered_{index - n + 1}"
+
+
+def first_ahead(x: np.ndarray, p: ArrayLike, direction: ArrayLike, n_std: float,
+                skip: np.ndarray, kind: Optional[int] = None) -> Optional[tuple[int, float]]:
+    """(index, entry distance s in m) of the belief of array x whose n_std region the ray p + s d,
+    s >= 0, enters first (the lowest index among equals, as `ContactBeliefs.ahead` orders them),
+    or None. Beliefs with `skip[i]` and, given `kind`, of another kind are left out."""
+    L = belief_layout(len(skip))
+    active, kinds = L.get(x, "active"), L.get(x, "kind")
+    means, covs = L.get(x, "mean"), L.get(x, "covariance")
+    best = None
+    for i in range(len(skip)):
+        if not active[i] or skip[i] or (kind is not None and int(kinds[i]) != kind):
+            continue
+        s = entry_distance(means[i], covs[i], p, direction, n_std)
+        if s is not None and (best is None or s < best[1]):
+            best = (i, s)
+    return best

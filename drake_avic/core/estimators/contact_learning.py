@@ -31,7 +31,7 @@ import numpy as np
 
 from drake_avic.core.estimators.approach_velocity import ApproachVelocityModel
 from drake_avic.core.events.collision_detection import CollisionEvent
-from drake_avic.core.estimators.contact_beliefs import ContactBeliefs
+from drake_avic.core.estimators.contact_beliefs import MAX_CONTACTS, ContactBeliefs
 from drake_avic.core.motion.transition_schedule import TransitionSchedule, transition_windows
 
 __all__ = ["ApproachSettings", "ContactLearner", "ImpactlessTransition"]
@@ -65,8 +65,10 @@ class ContactLearner:
     """Beliefs and approach speeds across trials (module docstring)."""
 
     def __init__(self, beliefs: ContactBeliefs, approach: ApproachSettings | None = None,
-                 region_n_std: float = 2.0, blend_s: float = 0.3) -> None:
+                 region_n_std: float = 2.0, blend_s: float = 0.3, max_contacts: int = MAX_CONTACTS) -> None:
         self.beliefs = beliefs
+        self.expected_names = tuple(beliefs.names)       # the first entries of the belief array
+        self.max_contacts = int(max_contacts)
         self.approach = approach or ApproachSettings()
         self.region_n_std = float(region_n_std)
         self.blend_s = float(blend_s)
@@ -94,9 +96,16 @@ class ContactLearner:
         speeds = {b.name: self.commanded_speed(b.name, v_nominal) for b in self.beliefs if b.kind == "collision"}
         return TransitionSchedule(transition_windows(plan, self.beliefs, speeds, self.region_n_std), self.blend_s)
 
+    def belief_array(self) -> np.ndarray:
+        """The beliefs as the ContactAnticipator's fixed-size learned state (`belief_layout`)."""
+        return self.beliefs.to_array(self.expected_names, self.max_contacts)
+
     def learn(self, collisions: Sequence[CollisionEvent], transitions: Iterable[ImpactlessTransition],
-              plan_time: Callable[[float], float], segment_of: Callable[[float], int]) -> list[dict]:
-        """Update the beliefs and approach models from a trial (module docstring)."""
+              plan_time: Callable[[float], float], segment_of: Callable[[float], int],
+              beliefs: np.ndarray) -> list[dict]:
+        """Update the beliefs and approach models from a trial (module docstring): `beliefs` is the
+        belief array the trial ran with (read from its Context), learned from into `beliefs`."""
+        self.beliefs = ContactBeliefs.from_array(beliefs, self.expected_names, **self.beliefs.params())
         records, felt = [], []
         for e in collisions:
             again = next((b for b in felt if b.mahalanobis(e.position, b.R) <= self.beliefs.gate_n_std), None)

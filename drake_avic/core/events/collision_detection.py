@@ -32,12 +32,13 @@ After an event the detector is quiet for `refractory_s`.
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
-__all__ = ["CollisionEvent", "CollisionParams", "CollisionDetector"]
+from drake_avic.core.layout import Layout
+
+__all__ = ["CollisionEvent", "CollisionParams", "CollisionDetector", "MAX_EVENTS"]
 
 
 @dataclass(frozen=True)
@@ -84,10 +85,30 @@ class CollisionEvent:
                 "impact_force_N": self.impact_force_N, "detected_t": self.detected_t}
 
 
-class CollisionDetector:
-    """Streaming collision detection and impact measurement (module docstring)."""
+#: Collisions one trial can hold (the events are fixed-size memory); more is an error.
+MAX_EVENTS = 16
+_EVENT = Layout(t=1, position=3, normal=3, direction=3, approach_speed_m_s=1, pre_impact_force=3,
+                impact_force_N=1, detected_t=1)
+IDLE, CONFIRMING, MEASURING = 0, 1, 2
 
-    def __init__(self, params: CollisionParams | None = None, dt: float = 1e-3) -> None:
+
+class CollisionDetector:
+    """Streaming collision detection and impact measurement (module docstring).
+
+    Its memory is one fixed-size float vector (`layout`): the reference window
+    (`history_v`, `history_F`, `n_history` of them filled, oldest first), the
+    candidate (`phase` IDLE / CONFIRMING / MEASURING, `onset_t`, `onset_p`, `d`,
+    `speed0`, `F0`, `detected_t`, the first `forces` since the onset and
+    `n_forces` counted), `quiet_until`, and the measured `events` (`max_events`
+    rows of `event_layout`, `n_events` filled). `update(memory, t, p, v, F)` is a
+    pure function returning the next memory; `events_of(memory)` decodes the
+    events. The streaming face (`step`, `events`, `state`) keeps `memory_`.
+    """
+
+    event_layout = _EVENT
+
+    def __init__(self, params: CollisionParams | None = None, dt: float = 1e-3,
+                 max_events: int = MAX_EVENTS) -> None:
         self.params = params or CollisionParams()
         if not dt > 0:
             raise ValueError(f"dt must be > 0, got {dt}")
@@ -96,66 +117,131 @@ class CollisionDetector:
         self._gap = max(1, round(p.reference_gap_s / dt))
         self._confirm_n = max(1, round(p.confirm_window_s / dt))
         self._impact_n = max(1, round(p.impact_window_s / dt))
-        self._history: deque = deque(maxlen=self._w + self._gap)
+        self.max_events = int(max_events)
+        n = self._w + self._gap
+        self.layout = Layout(history_v=(n, 3), history_F=(n, 3), n_history=1, phase=1, onset_t=1,
+                             onset_p=3, d=3, speed0=1, F0=3, detected_t=1, forces=(self._impact_n, 3),
+                             n_forces=1, quiet_until=1, events=(self.max_events, _EVENT.size), n_events=1)
         self.reset()
+
+    def initial_memory(self) -> np.ndarray:
+        """The memory of a new trial: no history, idle, no events."""
+        x = self.layout.zeros()
+        self.layout.set(x, "quiet_until", -math.inf)
+        return x
 
     def reset(self) -> None:
         """Forget the history and the events (a new trial)."""
-        self._history.clear()
-        self._candidate: dict | None = None
-        self._quiet_until = -math.inf
-        self.events: list[CollisionEvent] = []
+        self.memory_ = self.initial_memory()
+
+    def phase(self, memory: np.ndarray) -> int:
+        """IDLE (0), CONFIRMING (1: onset seen) or MEASURING (2: confirmed, measuring the impact)."""
+        return int(memory[self.layout.slices["phase"]][0])
+
+    def n_events(self, memory: np.ndarray) -> int:
+        return int(memory[self.layout.slices["n_events"]][0])
+
+    def events_of(self, memory: np.ndarray) -> list[CollisionEvent]:
+        """The events measured so far in the trial whose memory this is."""
+        rows = self.layout.get(np.asarray(memory, float), "events")[: self.n_events(memory)]
+        out = []
+        for row in rows:
+            g = {name: _EVENT.get(row, name) for name in _EVENT.names}
+            out.append(CollisionEvent(
+                t=float(g["t"][0]), position=g["position"].copy(), normal=g["normal"].copy(),
+                direction=g["direction"].copy(), approach_speed_m_s=float(g["approach_speed_m_s"][0]),
+                pre_impact_force=g["pre_impact_force"].copy(), impact_force_N=float(g["impact_force_N"][0]),
+                detected_t=float(g["detected_t"][0])))
+        return out
 
     @property
     def state(self) -> int:
-        """0 idle, 1 onset seen (confirming), 2 confirmed (measuring the impact)."""
-        c = self._candidate
-        return 0 if c is None else 2 if c["detected_t"] is not None else 1
+        """The phase of `memory_`."""
+        return self.phase(self.memory_)
+
+    @property
+    def events(self) -> list[CollisionEvent]:
+        """The events of `memory_`."""
+        return self.events_of(self.memory_)
 
     def step(self, t: float, p: np.ndarray, v: np.ndarray, F: np.ndarray) -> CollisionEvent | None:
-        """Feed one tick; returns the event whose measurement completed at this tick, if any."""
+        """Feed one tick to `memory_`; returns the event whose measurement completed at this tick, if any."""
+        before = self.n_events(self.memory_)
+        self.memory_ = self.update(self.memory_, t, p, v, F)
+        return self.events[-1] if self.n_events(self.memory_) > before else None
+
+    def update(self, memory: np.ndarray, t: float, p: np.ndarray, v: np.ndarray, F: np.ndarray) -> np.ndarray:
+        """The memory after one tick at time t (tool position p, velocity v, external force F)."""
         p, v, F = (np.asarray(x, dtype=float)[:3] for x in (p, v, F))
-        c = self._candidate
-        if c is not None:
-            c["forces"].append(F)
-            return self._confirm(t, v, F) if c["detected_t"] is None else self._measure(t)
-        self._history.append((v, F))
-        if t < self._quiet_until or len(self._history) < self._history.maxlen:
-            return None
-        ref = list(self._history)[: self._w]
-        v_ref = np.mean([x[0] for x in ref], axis=0)
+        x = np.array(memory, dtype=float)
+        L, prm = self.layout, self.params
+        phase = self.phase(x)
+        if phase != IDLE:
+            n = int(L.get(x, "n_forces")[0])
+            if n < self._impact_n:
+                L.get(x, "forces")[n] = F
+            L.set(x, "n_forces", n + 1)
+            if phase == CONFIRMING:
+                self._confirm(x, t, v, F)
+            else:
+                self._measure(x, t)
+            return x
+        hv, hF = L.get(x, "history_v"), L.get(x, "history_F")
+        n, full = int(L.get(x, "n_history")[0]), len(hv)
+        if n < full:
+            hv[n], hF[n] = v, F
+            L.set(x, "n_history", n + 1)
+        else:                                   # drop the oldest
+            hv[:-1], hF[:-1] = hv[1:].copy(), hF[1:].copy()
+            hv[-1], hF[-1] = v, F
+        if t < L.get(x, "quiet_until")[0] or n + 1 < full:
+            return x
+        v_ref = np.mean(hv[: self._w], axis=0)
         speed0 = float(np.linalg.norm(v_ref))
-        if speed0 < self.params.min_speed_m_s:
-            return None
+        if speed0 < prm.min_speed_m_s:
+            return x
         d = v_ref / speed0
-        F0 = np.mean([x[1] for x in ref], axis=0)
-        if -(F - F0) @ d > self.params.onset_force_N:
-            self._candidate = {"t": t, "p": p, "d": d, "speed0": speed0, "F0": F0,
-                               "detected_t": None, "forces": [F]}
-        return None
+        F0 = np.mean(hF[: self._w], axis=0)
+        if -(F - F0) @ d > prm.onset_force_N:
+            for name, value in (("phase", CONFIRMING), ("onset_t", t), ("onset_p", p), ("d", d),
+                                ("speed0", speed0), ("F0", F0), ("detected_t", math.nan), ("n_forces", 1)):
+                L.set(x, name, value)
+            L.get(x, "forces")[0] = F
+        return x
 
-    def _confirm(self, t: float, v: np.ndarray, F: np.ndarray) -> None:
-        c, prm = self._candidate, self.params
-        against = -(F - c["F0"]) @ c["d"]
-        if against > prm.force_threshold_N and v @ c["d"] < (1 - prm.velocity_loss) * c["speed0"]:
-            c["detected_t"] = t
-        elif against < prm.onset_force_N or len(c["forces"]) > self._confirm_n:
-            self._candidate = None          # no collision: back to watching
-            self._history.clear()
-        return None
+    def _confirm(self, x: np.ndarray, t: float, v: np.ndarray, F: np.ndarray) -> None:
+        L, prm = self.layout, self.params
+        d, F0, speed0 = L.get(x, "d"), L.get(x, "F0"), L.get(x, "speed0")[0]
+        against = -(F - F0) @ d
+        if against > prm.force_threshold_N and v @ d < (1 - prm.velocity_loss) * speed0:
+            L.set(x, "phase", MEASURING)
+            L.set(x, "detected_t", t)
+        elif against < prm.onset_force_N or L.get(x, "n_forces")[0] > self._confirm_n:
+            self._back_to_watching(x)       # no collision
 
-    def _measure(self, t: float) -> CollisionEvent | None:
-        c = self._candidate
-        if len(c["forces"]) < self._impact_n:
-            return None
-        change = np.asarray(c["forces"][: self._impact_n]) - c["F0"]
+    def _measure(self, x: np.ndarray, t: float) -> None:
+        L = self.layout
+        if L.get(x, "n_forces")[0] < self._impact_n:
+            return
+        k = self.n_events(x)
+        if k >= self.max_events:
+            raise RuntimeError(f"collision detection: more than {self.max_events} collisions in one trial "
+                               f"(at t = {t:.3f} s); raise max_events")
+        F0 = L.get(x, "F0").copy()
+        change = L.get(x, "forces") - F0
         biggest = change[np.argmax(np.linalg.norm(change, axis=1))]
         normal = biggest / max(np.linalg.norm(biggest), 1e-12)
-        event = CollisionEvent(t=c["t"], position=c["p"].copy(), normal=normal, direction=c["d"],
-                               approach_speed_m_s=c["speed0"], pre_impact_force=c["F0"],
-                               impact_force_N=float(np.max(change @ normal)), detected_t=c["detected_t"])
-        self.events.append(event)
-        self._candidate = None
-        self._quiet_until = t + self.params.refractory_s
-        self._history.clear()
-        return event
+        row = L.get(x, "events")[k]
+        for name, value in (("t", L.get(x, "onset_t")), ("position", L.get(x, "onset_p")), ("normal", normal),
+                            ("direction", L.get(x, "d")), ("approach_speed_m_s", L.get(x, "speed0")),
+                            ("pre_impact_force", F0), ("impact_force_N", float(np.max(change @ normal))),
+                            ("detected_t", L.get(x, "detected_t"))):
+            _EVENT.set(row, name, value)
+        L.set(x, "n_events", k + 1)
+        L.set(x, "quiet_until", t + self.params.refractory_s)
+        self._back_to_watching(x)
+
+    def _back_to_watching(self, x: np.ndarray) -> None:
+        """Idle with an empty reference window (the candidate's parts are left as they were: unread)."""
+        self.layout.set(x, "phase", IDLE)
+        self.layout.set(x, "n_history", 0)
