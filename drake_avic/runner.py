@@ -126,11 +126,11 @@ def simulate_trial(station: Station, trial: int, label: str = "", progress: bool
     context = simulator.get_mutable_context()
     station.set_initial_state(context)
     learner = station.contact_learner
-    if learner is not None:          # the trial's schedule (a parameter) and beliefs (learned state)
+    if learner is not None:          # the trial's schedule (a parameter) and learned state
         station.plan_source.set_schedule(station.plan_source.GetMyMutableContextFromRoot(context),
                                          learner.start_trial(station.plan))
-        station.anticipator.set_beliefs(station.anticipator.GetMyMutableContextFromRoot(context),
-                                        learner.belief_array())
+        station.anticipator.set_learned_state(station.anticipator.GetMyMutableContextFromRoot(context),
+                                              learner.belief_array(), learner.approach_array())
     end_s = _plan_end_s(station, context) + SETTLE_S
     printer = _progress_printer(label or f"trial {trial}", lambda: end_s) if progress else None
     simulator.set_monitor(_make_monitor(station, printer))
@@ -211,7 +211,7 @@ def _learn_contacts(station: Station, context) -> dict:
     contacts = station.contact_learner.learn(
         detector.events(detector.GetMyContextFromRoot(context)), transitions,
         lambda t: float(schedule.time_map.tau(t)), station.plan.segment_index,
-        anticipator.beliefs(anticipator.GetMyContextFromRoot(context)))
+        *anticipator.learned_state(anticipator.GetMyContextFromRoot(context)))
     return {"contacts": contacts,
             "time_in_transition_s": schedule.time_in_transition_s(_plan_end_s(station, context))}
 

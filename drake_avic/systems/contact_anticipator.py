@@ -10,7 +10,9 @@ Discrete state (all of it in the Context):
 
 * `beliefs`: the learned beliefs, the fixed-size array of `belief_layout(max_contacts)`
   (names: `expected_names`, then "discovered_<k>" by index). Constant within a
-  trial; set between trials (`set_beliefs`) from what `ContactLearner` learned.
+  trial; set between trials (`set_learned_state`) from what `ContactLearner` learned.
+* `approach`: the approach-velocity models per contact (`approach_state_layout`),
+  learned state carried through the trial for the ContactLearner (not read in it).
 * `memory`: `direction` (3, the last direction of motion), `felt` (max_contacts
   flags: the contacts felt in this trial, no longer anticipated), `count` (the
   collision count seen), `collision_times` (MAX_EVENTS, when the count grew; NaN
@@ -33,6 +35,7 @@ from pydrake.systems.framework import Context, EventStatus, LeafSystem
 from drake_avic.core.events.collision_detection import MAX_EVENTS
 from drake_avic.core.estimators.contact_beliefs import (
     CONTACT_KINDS, MAX_CONTACTS, ContactBeliefs, belief_layout, first_ahead)
+from drake_avic.core.estimators.contact_learning import approach_state_layout
 from drake_avic.core.layout import Layout
 from drake_avic.systems.state_outputs import declare_state_outputs
 
@@ -60,18 +63,24 @@ class ContactAnticipator(LeafSystem):
         self._velocity_port = self.DeclareVectorInputPort("tool_velocity", 6)
         self._count_port = self.DeclareVectorInputPort("collision_count", 1)
         self._beliefs = self.DeclareDiscreteState(beliefs.to_array(self.expected_names, self.max_contacts))
+        self._approach = self.DeclareDiscreteState(approach_state_layout(self.max_contacts).zeros())
         self._memory = self.DeclareDiscreteState(memory)
         self._outputs, _ = declare_state_outputs(self, _OUTPUTS, np.concatenate([_NOTHING_AHEAD,
                                                                                  np.full(MAX_EVENTS, np.nan)]))
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self.CalcAnticipation)
 
-    def beliefs(self, context: Context) -> np.ndarray:
-        """The belief array of this system's context (a copy)."""
-        return context.get_discrete_state(self._beliefs).value().copy()
+    def learned_state(self, context: Context) -> tuple[np.ndarray, np.ndarray]:
+        """(belief array, approach array) of this system's context (copies)."""
+        return tuple(context.get_discrete_state(i).value().copy() for i in (self._beliefs, self._approach))
 
-    def set_beliefs(self, context: Context, x: np.ndarray) -> None:
-        """The beliefs of a new trial (between trials)."""
-        context.SetDiscreteState(self._beliefs, np.asarray(x, dtype=float))
+    def memory(self, context: Context) -> np.ndarray:
+        """The per-tick memory of this system's context (a copy)."""
+        return context.get_discrete_state(self._memory).value().copy()
+
+    def set_learned_state(self, context: Context, beliefs: np.ndarray, approach: np.ndarray) -> None:
+        """The learned state a new trial starts from (between trials)."""
+        context.SetDiscreteState(self._beliefs, np.asarray(beliefs, dtype=float))
+        context.SetDiscreteState(self._approach, np.asarray(approach, dtype=float))
 
     def anticipate(self, beliefs: np.ndarray, memory: np.ndarray, p: np.ndarray, v: np.ndarray,
                    collision_count: float, t: float) -> tuple[np.ndarray, np.ndarray]:

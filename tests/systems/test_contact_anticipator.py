@@ -48,7 +48,7 @@ def test_inside_a_region_and_with_nothing_ahead():
 def test_a_felt_collision_is_no_longer_anticipated_in_the_trial():
     anticipator = ContactAnticipator(ContactBeliefs.from_expected(BELIEFS), region_n_std=2.0)
     ctx = anticipator.CreateDefaultContext()
-    beliefs, fresh = (ctx.get_discrete_state(i).value().copy() for i in (0, 1))
+    (beliefs, _), fresh = anticipator.learned_state(ctx), anticipator.memory(ctx)
     p, v = np.array([0.5, 0.19, 0.22]), np.array([0.0, 0.1, 0.0])
     out, memory = anticipator.anticipate(beliefs, fresh, p, v, 0.0, 1.0)
     assert out[4] == 0.0                                               # inside the wall's region

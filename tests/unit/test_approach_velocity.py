@@ -124,3 +124,17 @@ def test_json_round_trip():
     again = ApproachVelocityModel.from_dict(json.loads(json.dumps(m.to_dict())))
     assert again.to_dict() == m.to_dict()
     assert again.update(0.1, 7.0) == pytest.approx(m.update(0.1, 7.0))
+
+
+def test_the_fixed_size_array_round_trips_through_a_regression():
+    from drake_avic.core.estimators.approach_velocity import approach_layout
+
+    model = ApproachVelocityModel(8.0, 0.005, 0.005, 0.2, 0.05)
+    arrays = [model.to_array()]
+    for v, F in ((0.05, 20.0), (0.03, 12.0), (0.02, 9.0)):
+        model.update(v, F)
+        arrays.append(model.to_array())
+    assert model.step_ == "regression" and arrays[-1].shape == (approach_layout().size,)
+    again = ApproachVelocityModel.from_array(arrays[-1], 8.0, 0.005, 0.005, 0.05)
+    assert again.to_dict() == model.to_dict()
+    assert ApproachVelocityModel.from_array(arrays[0], 8.0, 0.005, 0.005, 0.05).coef_ is None

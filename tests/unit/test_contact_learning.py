@@ -35,7 +35,8 @@ def test_a_trial_updates_each_contact_once_reports_a_bounce_and_an_impactless_ch
     events = [_event(1.8, TABLE, 26.0, 0.03), _event(2.3, TABLE + [0, 0, 0.0005], 4.0, 0.006),
               _event(5.5, WALL, 10.0, 0.02)]
     changes = [ImpactlessTransition(1.85, TABLE), ImpactlessTransition(4.0, [0.5, -0.04, 0.22])]
-    records = learner.learn(events, changes, lambda t: tau[t], PLAN.segment_index, learner.belief_array())
+    records = learner.learn(events, changes, lambda t: tau[t], PLAN.segment_index, learner.belief_array(),
+                            learner.approach_array())
     names = [(r["name"], r["kind"], r["recontact"], r["discovered"]) for r in records]
     assert names == [("table", "collision", False, False), ("table", "collision", True, False),
                      ("wall", "collision", False, False), ("discovered_1", "impactless", False, True)]
@@ -51,7 +52,8 @@ def test_a_trial_updates_each_contact_once_reports_a_bounce_and_an_impactless_ch
 def test_an_unfelt_contact_is_widened_and_the_state_round_trips():
     learner = _learner()
     learner.start_trial(PLAN)
-    learner.learn([_event(1.8, TABLE, 26.0, 0.03)], [], lambda t: t, PLAN.segment_index, learner.belief_array())
+    learner.learn([_event(1.8, TABLE, 26.0, 0.03)], [], lambda t: t, PLAN.segment_index, learner.belief_array(),
+                            learner.approach_array())
     assert learner.widened_ == ["wall"]
     state = json.loads(json.dumps(learner.to_dict()))
     again = _learner()
@@ -69,11 +71,29 @@ def test_learning_starts_from_the_belief_array_the_trial_ran_with():
     """The beliefs come from the finished trial's Context (an array), not the learner's own."""
     learner = _learner()
     learner.start_trial(PLAN)
-    ran_with = learner.belief_array()
+    ran_with = learner.belief_array(), learner.approach_array()
     learner.beliefs["table"].widen(100.0)                             # not what the trial ran with
-    learner.learn([_event(1.8, TABLE, 26.0, 0.03)], [], lambda t: t, PLAN.segment_index, ran_with)
+    learner.approach_models_["table"].update(0.1, 50.0)
+    learner.learn([_event(1.8, TABLE, 26.0, 0.03)], [], lambda t: t, PLAN.segment_index, *ran_with)
     reference = _learner()
     reference.start_trial(PLAN)
     reference.learn([_event(1.8, TABLE, 26.0, 0.03)], [], lambda t: t, PLAN.segment_index,
-                    reference.belief_array())
+                    reference.belief_array(), reference.approach_array())
     assert np.array_equal(learner.belief_array(), reference.belief_array())
+    assert np.array_equal(learner.approach_array(), reference.approach_array(), equal_nan=True)
+
+
+def test_a_format_1_learned_state_loads_and_an_unknown_format_is_named():
+    learner = _learner()
+    learner.start_trial(PLAN)
+    learner.learn([_event(1.8, TABLE, 26.0, 0.03)], [], lambda t: t, PLAN.segment_index,
+                  learner.belief_array(), learner.approach_array())
+    old = {"beliefs": learner.beliefs.to_dict(),               # what learned_state.json held before
+           "approach_models": {k: m.to_dict() for k, m in learner.approach_models_.items()},
+           "command_ratio": dict(learner.command_ratio_)}
+    again = _learner()
+    again.import_state(json.loads(json.dumps(old)))
+    assert np.array_equal(again.belief_array(), learner.belief_array())
+    assert np.array_equal(again.approach_array(), learner.approach_array(), equal_nan=True)
+    with pytest.raises(ValueError, match="learned state format 7 is not known"):
+        _learner().import_state({**learner.to_dict(), "format": 7})

@@ -29,7 +29,20 @@ from typing import Any, Mapping, Optional
 
 import numpy as np
 
-__all__ = ["ApproachVelocityModel"]
+from drake_avic.core.layout import Layout
+
+__all__ = ["ApproachVelocityModel", "approach_layout", "MAX_RECORDS"]
+
+#: Trials an approach model remembers (its fixed-size array); more is an error.
+MAX_RECORDS = 32
+_STEPS = ("initial", "beta", "regression")
+
+
+def approach_layout(max_records: int = MAX_RECORDS) -> Layout:
+    """The named parts of an approach model's array: `v_nominal` (its clamp), `velocity` (the
+    next approach speed), `coef`, `intercept` (NaN before a regression), `step` (index in
+    initial / beta / regression), `n_records` and the (v, F) `records`."""
+    return Layout(v_nominal=1, velocity=1, coef=1, intercept=1, step=1, n_records=1, records=(max_records, 2))
 
 
 class ApproachVelocityModel:
@@ -133,6 +146,38 @@ class ApproachVelocityModel:
             "intercept": self.intercept_,
             "step": self.step_,
         }
+
+    def to_array(self, max_records: int = MAX_RECORDS) -> np.ndarray:
+        """The learned state as the fixed-size array of `approach_layout(max_records)`."""
+        if len(self.history_) > max_records or self.window is not None:
+            raise ValueError(f"an approach model's array holds up to {max_records} records and no window; "
+                             f"this one has {len(self.history_)} records, window {self.window}")
+        L = approach_layout(max_records)
+        x = L.zeros()
+        nan = math.nan
+        for name, value in (("v_nominal", self.v_nominal), ("velocity", self.velocity_),
+                            ("coef", nan if self.coef_ is None else self.coef_),
+                            ("intercept", nan if self.intercept_ is None else self.intercept_),
+                            ("step", _STEPS.index(self.step_)), ("n_records", len(self.history_))):
+            L.set(x, name, value)
+        if self.history_:
+            L.get(x, "records")[: len(self.history_)] = self.history_
+        return x
+
+    @classmethod
+    def from_array(cls, x: np.ndarray, desired_force_N: float, beta: float, v_min: float,
+                   initial_velocity: float) -> "ApproachVelocityModel":
+        """Inverse of `to_array` (the parameters not in the array given)."""
+        x = np.asarray(x, dtype=float)
+        L = approach_layout((len(x) - 6) // 2)
+        g = {name: L.get(x, name) for name in L.names}
+        m = cls(desired_force_N, beta, v_min, float(g["v_nominal"][0]), initial_velocity)
+        m.velocity_ = float(g["velocity"][0])
+        m.coef_ = None if math.isnan(g["coef"][0]) else float(g["coef"][0])
+        m.intercept_ = None if math.isnan(g["intercept"][0]) else float(g["intercept"][0])
+        m.step_ = _STEPS[int(g["step"][0])]
+        m.history_ = [(float(v), float(F)) for v, F in g["records"][: int(g["n_records"][0])]]
+        return m
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "ApproachVelocityModel":

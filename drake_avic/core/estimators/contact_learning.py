@@ -7,7 +7,9 @@ collision (`approach_velocity.ApproachVelocityModel`, `eq:vel_update`). Per tria
 * `start_trial(plan)` -> the `TransitionSchedule` for the trial: every
   belief takes one step of process noise, and its region (at
   `region_n_std`) and learned approach speed give the windows;
-* `learn(collisions, transitions, plan_time)` after the trial: each felt
+* `learn(collisions, transitions, plan_time, segment_of, beliefs, approach)` after the
+  trial, from the learned state the trial ran with (the arrays `belief_array()` and
+  `approach_array()`, fixed-size, read back from its Context): each felt
   collision updates the belief that explains it (or is discovered as a new
   one) with the tool position at its onset, and its approach model with the
   (measured approach speed, impact force) pair. The model works in measured
@@ -29,18 +31,30 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from drake_avic.core.estimators.approach_velocity import ApproachVelocityModel
+from drake_avic.core.estimators.approach_velocity import MAX_RECORDS, ApproachVelocityModel, approach_layout
 from drake_avic.core.events.collision_detection import CollisionEvent
-from drake_avic.core.estimators.contact_beliefs import MAX_CONTACTS, ContactBeliefs
+from drake_avic.core.estimators.contact_beliefs import MAX_CONTACTS, ContactBeliefs, belief_layout
+from drake_avic.core.layout import Layout
 from drake_avic.core.motion.transition_schedule import TransitionSchedule, transition_windows
 
-__all__ = ["ApproachSettings", "ContactLearner", "ImpactlessTransition"]
+__all__ = ["ApproachSettings", "ContactLearner", "ImpactlessTransition", "approach_state_layout",
+           "LEARNED_FORMAT"]
 
 #: The commanded/measured speed ratio is learned only from windows planned around a belief this
 #: tight (m): with trial 1's 0.2 m regions the slow-down is scaled at the wrong place on the plan.
 RATIO_TRUSTED_STD_M = 0.01
 #: A mode change this close to a collision's onset is that collision's, not an impact-less one.
 COLLISION_MODE_CHANGE_S = 0.6
+#: Version of `ContactLearner.to_dict` (1: the objects' own dicts, before the fixed-size arrays).
+LEARNED_FORMAT = 2
+
+
+def approach_state_layout(max_contacts: int = MAX_CONTACTS, max_records: int = MAX_RECORDS) -> Layout:
+    """The approach-velocity models of every contact, by belief index: `modelled` (0/1), the
+    `command_ratio` (commanded / measured speed; NaN: not learned) and the `models`
+    (`approach_layout` rows)."""
+    n = int(max_contacts)
+    return Layout(modelled=n, command_ratio=n, models=(n, approach_layout(max_records).size))
 
 
 @dataclass(frozen=True)
@@ -75,6 +89,31 @@ class ContactLearner:
         self.approach_models_: dict[str, ApproachVelocityModel] = {}
         self.command_ratio_: dict[str, float] = {}      # commanded / measured approach speed
 
+    def approach_array(self) -> np.ndarray:
+        """The approach models and speed ratios as fixed-size learned state (`approach_state_layout`)."""
+        L = approach_state_layout(self.max_contacts)
+        x = L.zeros()
+        L.set(x, "command_ratio", np.full(self.max_contacts, np.nan))
+        index = {name: i for i, name in enumerate(self.beliefs.names)}
+        for name, model in self.approach_models_.items():
+            L.get(x, "modelled")[index[name]] = 1.0
+            L.get(x, "models")[index[name]] = model.to_array()
+        for name, ratio in self.command_ratio_.items():
+            L.get(x, "command_ratio")[index[name]] = ratio
+        return x
+
+    def load_arrays(self, beliefs: np.ndarray, approach: np.ndarray) -> None:
+        """The learned state from its arrays (`belief_array`, `approach_array`)."""
+        self.beliefs = ContactBeliefs.from_array(beliefs, self.expected_names, **self.beliefs.params())
+        L, a = approach_state_layout(self.max_contacts), self.approach
+        names = self.beliefs.names
+        self.approach_models_ = {
+            names[i]: ApproachVelocityModel.from_array(
+                row, a.desired_force_N, a.beta, a.v_min, min(a.initial_velocity, float(row[0])))
+            for i, row in enumerate(L.get(approach, "models")) if L.get(approach, "modelled")[i]}
+        self.command_ratio_ = {names[i]: float(r) for i, r in enumerate(L.get(approach, "command_ratio"))
+                               if not np.isnan(r)}
+
     def approach_model(self, name: str, v_nominal: float) -> ApproachVelocityModel:
         """The approach-velocity model of a collision (created at the safe initial speed)."""
         if name not in self.approach_models_:
@@ -102,10 +141,10 @@ class ContactLearner:
 
     def learn(self, collisions: Sequence[CollisionEvent], transitions: Iterable[ImpactlessTransition],
               plan_time: Callable[[float], float], segment_of: Callable[[float], int],
-              beliefs: np.ndarray) -> list[dict]:
-        """Update the beliefs and approach models from a trial (module docstring): `beliefs` is the
-        belief array the trial ran with (read from its Context), learned from into `beliefs`."""
-        self.beliefs = ContactBeliefs.from_array(beliefs, self.expected_names, **self.beliefs.params())
+              beliefs: np.ndarray, approach: np.ndarray) -> list[dict]:
+        """Update the beliefs and approach models from a trial (module docstring), starting from the
+        learned state the trial ran with (`beliefs`, `approach`: arrays read from its Context)."""
+        self.load_arrays(beliefs, approach)
         records, felt = [], []
         for e in collisions:
             again = next((b for b in felt if b.mahalanobis(e.position, b.R) <= self.beliefs.gate_n_std), None)
@@ -149,16 +188,29 @@ class ContactLearner:
                 "prior_mean": prior_mean, "prior_std": prior_std}
 
     def to_dict(self) -> dict[str, Any]:
-        return {"beliefs": self.beliefs.to_dict(),
-                "approach_models": {k: m.to_dict() for k, m in self.approach_models_.items()},
-                "command_ratio": dict(self.command_ratio_)}
+        """The named dump of the learned arrays (format LEARNED_FORMAT)."""
+        return {"format": LEARNED_FORMAT, "expected_names": list(self.expected_names),
+                "beliefs": belief_layout(self.max_contacts).to_dict(self.belief_array()),
+                "approach": approach_state_layout(self.max_contacts).to_dict(self.approach_array())}
 
     def import_state(self, state: Mapping[str, Any]) -> None:
-        """Restore what `to_dict` wrote (the learned beliefs and approach models)."""
-        self.beliefs = ContactBeliefs.from_dict(state["beliefs"])
-        self.approach_models_ = {k: ApproachVelocityModel.from_dict(d)
-                                 for k, d in state.get("approach_models", {}).items()}
-        self.command_ratio_ = {k: float(v) for k, v in state.get("command_ratio", {}).items()}
+        """Restore what `to_dict` wrote, or the format-1 dump of the objects (no "format" key)."""
+        version = state.get("format", 1)
+        if version == 1:
+            self.beliefs = ContactBeliefs.from_dict(state["beliefs"])
+            self.approach_models_ = {k: ApproachVelocityModel.from_dict(d)
+                                     for k, d in state.get("approach_models", {}).items()}
+            self.command_ratio_ = {k: float(v) for k, v in state.get("command_ratio", {}).items()}
+            self.load_arrays(self.belief_array(), self.approach_array())    # it must fit the arrays
+        elif version == LEARNED_FORMAT:
+            if list(state["expected_names"]) != list(self.expected_names):
+                raise ValueError(f"contact handling: the learned state's expected contacts "
+                                 f"{state['expected_names']} are not the scenario's {list(self.expected_names)}")
+            self.load_arrays(belief_layout(self.max_contacts).from_dict(state["beliefs"]),
+                             approach_state_layout(self.max_contacts).from_dict(state["approach"]))
+        else:
+            raise ValueError(f"contact handling: learned state format {version!r} is not known "
+                             f"(this version reads 1 and {LEARNED_FORMAT})")
 
 
 def plan_speed_max(plan, step_s: float = 0.01) -> float:
