@@ -24,6 +24,7 @@ non-overshooting convergence. The default 0.005 (m/s)/N suits slopes up to
 """
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any, Mapping, Optional
 
@@ -38,6 +39,7 @@ MAX_RECORDS = 32
 _STEPS = ("initial", "beta", "regression")
 
 
+@functools.lru_cache(maxsize=None)
 def approach_layout(max_records: int = MAX_RECORDS) -> Layout:
     """The named parts of an approach model's array: `v_nominal` (its clamp), `velocity` (the
     next approach speed), `coef`, `intercept` (NaN before a regression), `step` (index in

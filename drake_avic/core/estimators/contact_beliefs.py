@@ -29,6 +29,7 @@ Regions are n-sigma ellipsoids {x : (x - c)^T P^-1 (x - c) <= n^2}.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any, Iterable, Iterator, Mapping, Optional, Sequence, Union
@@ -622,6 +623,7 @@ class ContactBeliefs:
         return f"ContactBeliefs({list(self.beliefs_.values())!r})"
 
 
+@functools.lru_cache(maxsize=None)      # a Layout is built once per size (it costs ~20 µs)
 def belief_layout(capacity: int = MAX_CONTACTS) -> Layout:
     """The named parts of a fixed-size belief array of `capacity` contacts: per contact `active`
     (0/1), `kind` (index in CONTACT_KINDS), `segment` (-1: unknown), the prior `position` and

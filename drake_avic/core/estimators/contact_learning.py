@@ -26,6 +26,7 @@ collision (`approach_velocity.ApproachVelocityModel`, `eq:vel_update`). Per tria
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
@@ -49,6 +50,7 @@ COLLISION_MODE_CHANGE_S = 0.6
 LEARNED_FORMAT = 2
 
 
+@functools.lru_cache(maxsize=None)
 def approach_state_layout(max_contacts: int = MAX_CONTACTS, max_records: int = MAX_RECORDS) -> Layout:
     """The approach-velocity models of every contact, by belief index: `modelled` (0/1), the
     `command_ratio` (commanded / measured speed; NaN: not learned) and the `models`
