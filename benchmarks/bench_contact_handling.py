@@ -71,7 +71,7 @@ def main(calls: int = 2000) -> None:
     rows = list(zip(log["t"], log["tool_pose"][:, :3], log["tool_velocity"][:, :3], log["measured_force"]))
     detect = _us(lambda k: det.step(*rows[k % len(rows)]), min(calls, len(rows)))
     anticipator = station.anticipator
-    beliefs, memory = learner.belief_array(), anticipator.memory_layout.zeros()
+    beliefs, memory = learner.belief_array(), anticipator.memory(anticipator.CreateDefaultContext())
     anticipate = _us(lambda k: anticipator.anticipate(beliefs, memory, log["tool_pose"][k, :3],
                                                       log["tool_velocity"][k, :3], 0.0, log["t"][k]),
                      min(calls, len(rows)))
