@@ -31,10 +31,6 @@ class CollisionDetector(LeafSystem):
         self._outputs, _ = declare_state_outputs(self, {"collision_count": 1, "collision_state": 1})
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self.CalcDetection)
 
-    def memory(self, context: Context):
-        """The detector's memory in this system's context (a copy)."""
-        return context.get_discrete_state(self._memory).value().copy()
-
     def events(self, context: Context) -> list[CollisionEvent]:
         """The collisions measured so far in the trial of this system's context."""
         return self.detector.events_of(context.get_discrete_state(self._memory).value())
