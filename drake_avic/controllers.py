@@ -74,8 +74,7 @@ def build_controller(scenario: Scenario, controller_plant: MultibodyPlant, nomin
 
     if ch.enabled:
         plan_source = builder.AddNamedSystem("plan", TrajectoryRetimer(
-            plan, collision_stiffness=ch.collision_stiffness, impactless_stiffness=c.stiffness_max,
-            period_s=period))
+            plan, collision_stiffness=ch.collision_stiffness, impactless_stiffness=c.stiffness_max))
     else:
         plan_source = builder.AddNamedSystem("plan", TaskPlanSource(plan))
     law = base_law = make_control_law(controller_kind or c.kind, c, source)
@@ -131,7 +130,9 @@ def build_controller(scenario: Scenario, controller_plant: MultibodyPlant, nomin
 
 def _add_contact_handling(builder: DiagramBuilder, scenario: Scenario, retimer: TrajectoryRetimer,
                           controller: TaskSpaceController, wrench: Demultiplexer, period: float):
-    """The CollisionDetector and ContactAnticipator, wired to the retimer and the blended law."""
+    """The CollisionDetector and ContactAnticipator, wired to the retimer and the blended law: the
+    detector's count -> the anticipator, which records the collisions felt -> the retimer, which
+    ends the window in force at each."""
     ch = scenario.contact_handling
     beliefs = ContactBeliefs.from_expected(
         scenario.expected_contacts, process_std=ch.process_std_m, R=np.full(3, ch.measurement_std_m**2),
@@ -145,8 +146,8 @@ def _add_contact_handling(builder: DiagramBuilder, scenario: Scenario, retimer: 
         for name in ("tool_pose", "tool_velocity"):
             builder.Connect(controller.GetOutputPort(name), system.GetInputPort(name))
     builder.Connect(wrench.get_output_port(0), detector.GetInputPort("measured_force"))
-    builder.Connect(detector.GetOutputPort("collision_count"), retimer.GetInputPort("collision_count"))
     builder.Connect(detector.GetOutputPort("collision_count"), anticipator.GetInputPort("collision_count"))
+    builder.Connect(anticipator.GetOutputPort("collision_times"), retimer.GetInputPort("collision_times"))
     for name in ("transition_alpha", "transition_stiffness", "transition_kind"):
         builder.Connect(retimer.GetOutputPort(name), controller.GetInputPort(name))
     return detector, anticipator, learner

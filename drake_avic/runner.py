@@ -107,15 +107,16 @@ def simulate_trial(loop: ClosedLoop, trial: int, label: str = "",
     loop.controls.controller.reset()
     if loop.controls.mode_detector is not None:
         loop.controls.mode_detector.reset()
-    learner = loop.controls.contact_learner
-    if learner is not None:
-        loop.controls.plan_source.set_schedule(learner.start_trial(loop.controls.plan))
-        loop.controls.collision_detector.reset()
-        loop.controls.anticipator.reset()
-    end_s = _plan_end_s(loop) + SETTLE_S
     simulator = Simulator(loop.diagram)
     context = simulator.get_mutable_context()
     loop.set_initial_state(context, trial)          # the arm, and this trial's sensor noise
+    learner = loop.controls.contact_learner
+    if learner is not None:          # the trial's schedule (a parameter) and learned state
+        loop.controls.plan_source.set_schedule(loop.controls.plan_source.GetMyMutableContextFromRoot(context),
+                                               learner.start_trial(loop.controls.plan))
+        loop.controls.anticipator.set_learned_state(loop.controls.anticipator.GetMyMutableContextFromRoot(context),
+                                                    learner.belief_array(), learner.approach_array())
+    end_s = _plan_end_s(loop, context) + SETTLE_S
     printer = _progress_printer(label or f"trial {trial}", lambda: end_s) if progress else None
     simulator.set_monitor(_make_monitor(loop, printer))
     if loop.station.visualizer is not None:
@@ -129,7 +130,7 @@ def simulate_trial(loop: ClosedLoop, trial: int, label: str = "",
         # ends SETTLE_S after the re-timed plan does, so advance in pieces and look again.
         while context.get_time() < end_s - 1e-9:
             simulator.AdvanceTo(min(end_s, context.get_time() + CHECK_END_S))
-            end_s = min(end_s, _plan_end_s(loop) + SETTLE_S)
+            end_s = min(end_s, _plan_end_s(loop, context) + SETTLE_S)
     except Exception as exc:           # the monitor's failure, a solver's, or any system's
         failure = _failure_message(exc, context.get_time())
         if printer is not None:
@@ -140,9 +141,9 @@ def simulate_trial(loop: ClosedLoop, trial: int, label: str = "",
         loop.station.visualizer.PublishRecording()
     log = loop.logs(context)
     sim_time = context.get_time()
-    plan_end_s = _plan_end_s(loop)
+    plan_end_s = _plan_end_s(loop, context)
     if learner is not None:
-        entry.update(_learn_contacts(loop))
+        entry.update(_learn_contacts(loop, context))
     entry.update(metrics.trial_metrics(log, plan_end_s))
     entry.update({"completed": failure is None, "duration_s": plan_end_s,
                   "wall_time_s": wall, "real_time_factor": sim_time / wall if wall > 0 else 0.0})
@@ -167,16 +168,23 @@ def _failure_message(exc: Exception, t: float) -> str:
     return f"{type(exc).__name__}: {message} (at t = {t:.3f} s)"
 
 
-def _plan_end_s(loop: ClosedLoop) -> float:
-    """When the plan ends: its duration, or with contact handling the re-timed one (so far)."""
+def _plan_end_s(loop: ClosedLoop, context) -> float:
+    """When the plan ends: its duration, or with contact handling the re-timed one (so far, in
+    the trial of the root `context`)."""
     if loop.controls.contact_learner is None:
         return loop.controls.plan.duration_s
-    return float(loop.controls.plan_source.schedule.time_map.t_of_tau(loop.controls.plan.duration_s))
+    return float(_schedule(loop, context).time_map.t_of_tau(loop.controls.plan.duration_s))
 
 
-def _learn_contacts(loop: ClosedLoop) -> dict:
-    """Between trials: beliefs and approach speeds learn from the contacts felt (contacts[])."""
-    schedule = loop.controls.plan_source.schedule          # as the collisions changed it
+def _schedule(loop: ClosedLoop, context):
+    """The retimer's effective schedule in the root `context` (as the collisions felt changed it)."""
+    return loop.controls.plan_source.schedule(loop.controls.plan_source.GetMyContextFromRoot(context))
+
+
+def _learn_contacts(loop: ClosedLoop, context) -> dict:
+    """Between trials: beliefs and approach speeds learn from the contacts felt (contacts[]), read
+    from the finished trial's root `context`."""
+    schedule = _schedule(loop, context)
     transitions = []
     if loop.controls.mode_detector is not None:
         decisions = loop.controls.mode_detector.detector.decisions
@@ -184,10 +192,13 @@ def _learn_contacts(loop: ClosedLoop) -> dict:
         # mode changes between contact modes; not the start, nor lift-off into free space
         transitions = [ImpactlessTransition(d.trigger_t, np.asarray(d.trigger_position or d.position))
                        for d in decisions if d.transition and d.trigger != "start" and d.mode != free]
+    detector, anticipator = loop.controls.collision_detector, loop.controls.anticipator
     contacts = loop.controls.contact_learner.learn(
-        loop.controls.collision_detector.detector.events, transitions,
-        lambda t: float(schedule.time_map.tau(t)), loop.controls.plan.segment_index)
-    return {"contacts": contacts, "time_in_transition_s": schedule.time_in_transition_s(_plan_end_s(loop))}
+        detector.events(detector.GetMyContextFromRoot(context)), transitions,
+        lambda t: float(schedule.time_map.tau(t)), loop.controls.plan.segment_index,
+        *anticipator.learned_state(anticipator.GetMyContextFromRoot(context)))
+    return {"contacts": contacts,
+            "time_in_transition_s": schedule.time_in_transition_s(_plan_end_s(loop, context))}
 
 
 def run_trials(scenario: Scenario, out_dir: Path, options: RunOptions | None = None,
@@ -314,4 +325,3 @@ def _import_learned_state(loop: ClosedLoop, state: dict) -> None:
         loop.controls.mode_detector.library = loop.controls.mode_detector.detector.library = library
     if loop.controls.contact_learner is not None and state.get("contact_handling"):
         loop.controls.contact_learner.import_state(state["contact_handling"])
-        loop.controls.anticipator.beliefs = loop.controls.contact_learner.beliefs

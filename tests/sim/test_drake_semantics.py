@@ -19,7 +19,8 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from drake_avic.closed_loop import ClosedLoop, build_closed_loop
 from drake_avic.io.resources import builtin_diagrams
-from drake_avic.config import ForceField as ForceFieldSpec, load_scenario, parse_scenario
+from drake_avic.config import load_scenario, parse_scenario
+from drake_avic.core.force_fields import ForceFieldSpec
 from drake_avic.station import build_station
 
 CLONE_AT_S, CLONE_END_S = 2.0, 4.0     # multi_collision: sliding on the table into the wall
@@ -110,7 +111,7 @@ def _builtin(name: str, overrides=()):
 # ------------------------------------------------------------------ (a) pure outputs
 PURE_DIAGRAMS = {"multi_collision": (), "porridge": ("sensor.force_noise_std=0.5",)}
 PURE_CASES = [
-    ("multi_collision", "plan", _xfail("TrajectoryRetimer (writes _tau/_alpha/_kstar/_kind in its output calcs)")),
+    ("multi_collision", "plan", None),
     ("multi_collision", "wrench_sensor", None),
     ("multi_collision", "controller", None),
     ("multi_collision", "mode_detector", None),
@@ -119,7 +120,7 @@ PURE_CASES = [
     ("multi_collision", "Drake's systems", None),
     ("porridge", "force_field", None),
     ("porridge", "wrench_sensor", None),
-    ("porridge", "plan", _xfail("TaskPlanSource (a memo cache _cache/_cache_time written in its output calcs)")),
+    ("porridge", "plan", None),
     ("porridge", "controller", None),
     ("porridge", "Drake's systems", None),
 ]
