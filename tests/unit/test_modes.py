@@ -162,11 +162,32 @@ def test_json_round_trip_preserves_modes_and_decisions():
     assert copy.mode_count == lib.mode_count == 5
     assert copy.modes == lib.modes
     assert copy.get_params() == lib.get_params()
+    assert np.array_equal(copy.state_, lib.state_)
     fresh = [batch(rng, s) for s in [S3, S2, TABLE, 0.8, FREE, S1, 0.8, S2, S3]]
     cur_a = cur_b = current
-    for x in fresh:
+    for x in fresh:                # BIRCH is rebuilt from the state for every batch: exactly the same
         a, b = lib.decide(x, cur_a), copy.decide(x, cur_b)
-        assert (a.mode, a.new, a.transition, a.ambiguous) == (b.mode, b.new, b.transition, b.ambiguous)
-        assert a.confidence == pytest.approx(b.confidence, abs=0.02)
+        assert a == b
         cur_a, cur_b = a.mode, b.mode
     assert copy.mode_count == lib.mode_count == 6
+    assert np.array_equal(copy.state_, lib.state_)
+
+
+def test_the_state_is_one_fixed_size_array_with_named_parts():
+    rng = np.random.default_rng(9)
+    lib = ModeLibrary(max_modes=3, max_subclusters=4)
+    assert lib.state_size == 1 + 3 * 5 + 2 * 3 * 4
+    visit(lib, rng, [S1, S3, S1], {}, None)
+    assert lib.mode_count == 2 and lib.centroids_.shape == (3, 4)
+    on_a_view = ModeLibrary(max_modes=3, max_subclusters=4).set_state(lib.state_.copy(), copy=False)
+    x = batch(rng, S3)
+    assert on_a_view.decide(x, 0) == lib.decide(x, 0) and np.array_equal(on_a_view.state_, lib.state_)
+    lib.decide(batch(rng, TABLE), 1)
+    with pytest.raises(ValueError, match="max_modes=3"):
+        lib.decide(batch(rng, 0.9), 2)
+    with pytest.raises(ValueError, match="do not fit max_modes=2"):
+        ModeLibrary(max_modes=2).state_from_dict(lib.to_dict())
+    with pytest.raises(ValueError, match="has 8 values"):
+        ModeLibrary(max_modes=1, max_subclusters=1).set_state(np.zeros(3))
+    with pytest.raises(ValueError, match="version 7"):
+        ModeLibrary.from_dict({**lib.to_dict(), "version": 7})

@@ -36,16 +36,18 @@ Design (choices not fixed by the paper):
   library unchanged) and the caller should collect another batch.
 * BIRCH lets a heavy subcluster absorb far samples (its radius test is on the
   union): after many visits of S2 (mu ~ 0.514) a first batch of S3 (0.574)
-  would be swallowed by S2's subcluster. Before fitting a new mode the tree is
+  would be swallowed by S2's subcluster. Before every fit the tree is
   therefore rebuilt from representatives -- each centroid repeated
   min(weight, ``rebuild_cap``) times, interleaved across centroids -- so the
-  existing subclusters are light. ``from_dict`` uses the same rebuild
-  (approximation: exact centroid lists, capped weights; decisions right after a
-  round trip are identical, later updates move centroids slightly differently).
+  existing subclusters are light. The tree is never kept: the library's
+  learned state is its centroids, weights and per-mode statistics, one
+  fixed-size array (``state_layout``), so it can live in a Drake Context and a
+  ``to_dict`` round trip is exact.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from sklearn.base import BaseEstimator
@@ -102,8 +104,34 @@ class ModeInfo:
     std: float
 
 
+@lru_cache(maxsize=None)
+def state_layout(max_modes: int, max_subclusters: int) -> dict[str, tuple[slice, tuple[int, ...]]]:
+    """The named parts of a library's state array: name -> (slice of the flat array, shape).
+
+    ``mode_count`` (1); per mode (rows, in order of creation): ``centroid_count``,
+    ``sample_count``, ``visits``, ``mean``, ``m2`` (Chan's sum of squares); per mode
+    and subcluster: ``centroids`` and ``weights`` (the first ``centroid_count`` of a row).
+    """
+    M, S = int(max_modes), int(max_subclusters)
+    shapes = {"mode_count": (1,), "centroid_count": (M,), "sample_count": (M,), "visits": (M,),
+              "mean": (M,), "m2": (M,), "centroids": (M, S), "weights": (M, S)}
+    out, start = {}, 0
+    for name, shape in shapes.items():
+        size = int(np.prod(shape))
+        out[name] = (slice(start, start + size), shape)
+        start += size
+    return out
+
+
+_PER_MODE = ("sample_count", "visits", "mean", "m2")
+
+
 class ModeLibrary(BaseEstimator):
     """Library of contact modes over ONE incremental BIRCH tree (Algorithm 1, lines 4-7).
+
+    The learned state is one flat array, ``state_`` (named parts: ``state_layout``),
+    of a fixed size set by ``max_modes`` and ``max_subclusters``; BIRCH is rebuilt
+    from it for every batch it learns from and never kept.
 
     Parameters
     ----------
@@ -113,31 +141,72 @@ class ModeLibrary(BaseEstimator):
     min_batch : smallest batch accepted, and fewest novel samples founding a mode.
     tolerance_factor : a sample is assigned within tolerance_factor * threshold of a centroid.
     rebuild_cap : most representatives per centroid when the tree is rebuilt.
+    max_modes : most modes the library holds (a ValueError names it when a new one does not fit).
+    max_subclusters : most centroids per mode (likewise).
     """
 
     def __init__(self, threshold=0.02, confidence_threshold=0.8, branching_factor=50,
-                 min_batch=20, tolerance_factor=1.5, rebuild_cap=50):
+                 min_batch=20, tolerance_factor=1.5, rebuild_cap=50, max_modes=16, max_subclusters=32):
         self.threshold = threshold
         self.confidence_threshold = confidence_threshold
         self.branching_factor = branching_factor
         self.min_batch = min_batch
         self.tolerance_factor = tolerance_factor
         self.rebuild_cap = rebuild_cap
+        self.max_modes = max_modes
+        self.max_subclusters = max_subclusters
 
-    # ------------------------------------------------------------------ public
+    # ------------------------------------------------------------------ state
+    @property
+    def state_size(self) -> int:
+        return sum(sl.stop - sl.start for sl, _ in state_layout(self.max_modes, self.max_subclusters).values())
+
+    def empty_state(self) -> np.ndarray:
+        """The state array of a library that knows no mode."""
+        return np.zeros(self.state_size)
+
+    def set_state(self, state: np.ndarray, copy: bool = True) -> "ModeLibrary":
+        """Adopt a state array (``copy=False``: work in it, e.g. a Context's state); returns self."""
+        self._check_params()
+        state = np.asarray(state, dtype=float)
+        if state.shape != (self.state_size,):
+            raise ValueError(f"a mode library state of max_modes={self.max_modes}, max_subclusters="
+                             f"{self.max_subclusters} has {self.state_size} values, got shape {state.shape}")
+        self.state_ = state.copy() if copy else state
+        return self
+
+    def _part(self, name: str) -> np.ndarray:
+        sl, shape = state_layout(self.max_modes, self.max_subclusters)[name]
+        return self._state()[sl].reshape(shape)
+
+    @property
+    def centroids_(self) -> np.ndarray:
+        """(max_modes, max_subclusters) view: each mode's subcluster centroids."""
+        return self._part("centroids")
+
+    @property
+    def weights_(self) -> np.ndarray:
+        """(max_modes, max_subclusters) view: approximate samples per centroid."""
+        return self._part("weights")
+
     @property
     def mode_count(self) -> int:
-        return len(getattr(self, "modes_", ()))
+        return int(self._state()[0]) if hasattr(self, "state_") else 0
 
     @property
     def modes(self) -> list[ModeInfo]:
-        return [ModeInfo(m, tuple(r["centroids"]), tuple(r["weights"]), r["count"], r["visits"],
-                         r["mean"], float(np.sqrt(r["m2"] / r["count"])) if r["count"] else 0.0)
-                for m, r in enumerate(getattr(self, "modes_", ()))]
+        out = []
+        for m in range(self.mode_count):
+            k = int(self._part("centroid_count")[m])
+            count, visits, mean, m2 = (float(self._part(name)[m]) for name in _PER_MODE)
+            out.append(ModeInfo(m, tuple(float(c) for c in self.centroids_[m, :k]),
+                                tuple(float(w) for w in self.weights_[m, :k]), int(count), int(visits),
+                                mean, float(np.sqrt(m2 / count)) if count else 0.0))
+        return out
 
+    # ------------------------------------------------------------------ public
     def peek(self, batch) -> dict:
         """The shares (existing mode -> share of the batch) ``decide`` would see; no update."""
-        self._ensure_state()
         return self._judge(self._validate(batch), None)[0].shares
 
     def decide(self, batch, current_mode=None) -> ModeDecision:
@@ -146,63 +215,89 @@ class ModeLibrary(BaseEstimator):
         Existing mode when its share >= confidence_threshold (its inliers are
         fed to BIRCH); otherwise a new mode from the novel samples (at least
         ``min_batch`` of them; else ``ambiguous``, nothing updated).
-        Raises ValueError for a batch smaller than ``min_batch`` or not finite.
+        Raises ValueError for a batch smaller than ``min_batch`` or not finite,
+        and when a new mode or centroid does not fit ``max_modes`` / ``max_subclusters``.
         """
-        self._ensure_state()
         x = self._validate(batch)
         decision, labels = self._judge(x, current_mode)
         if decision.ambiguous:
             return decision
         if decision.new:
+            if decision.mode >= self.max_modes:
+                raise ValueError(f"mode library full: a new mode would be mode {decision.mode + 1} "
+                                 f"of max_modes={self.max_modes}")
             fed = x[labels == -1]
-            self.modes_.append(dict(centroids=[], weights=[], count=0, visits=0, mean=0.0, m2=0.0))
-            self._rebuild()
+            self.state_[0] += 1                # the new row is all zeros
         else:
             fed = x[labels == decision.mode]
         self._fit(fed, decision.mode)
-        self._add_stats(self.modes_[decision.mode], fed)
+        self._add_stats(decision.mode, fed)
         return decision
 
     def to_dict(self) -> dict:
-        """JSON-able state (lists, ints, floats): parameters and per-mode records."""
-        modes = [dict(centroids=[float(c) for c in r["centroids"]],
-                      weights=[float(w) for w in r["weights"]], sample_count=int(r["count"]),
-                      visits=int(r["visits"]), mean=float(r["mean"]), m2=float(r["m2"]))
-                 for r in getattr(self, "modes_", ())]
-        return dict(format=_FORMAT, version=1, params=self.get_params(), modes=modes)
+        """JSON-able named dump of the state (the first ``mode_count`` rows) and the parameters."""
+        n = self.mode_count
+        named = {name: self._part(name)[:n].tolist() for name in state_layout(1, 1) if name != "mode_count"}
+        return dict(format=_FORMAT, version=2, params=self.get_params(), mode_count=n, **named)
+
+    def state_from_dict(self, data: dict) -> np.ndarray:
+        """The state array, in this library's layout, of a ``to_dict`` dump (version 2, or 1 of
+        earlier releases: the same numbers as a list of per-mode records)."""
+        if data.get("format") != _FORMAT or data.get("version") not in (1, 2):
+            raise ValueError(f"mode_library: format {data.get('format')!r} version {data.get('version')!r} "
+                             f"is not a {_FORMAT} of version 1 or 2")
+        if data["version"] == 1:
+            modes = data["modes"]
+            rows = {"centroids": [r["centroids"] for r in modes], "weights": [r["weights"] for r in modes],
+                    **{name: [r[name] for r in modes] for name in ("sample_count", "visits", "mean", "m2")},
+                    "centroid_count": [len(r["centroids"]) for r in modes]}
+            n = len(modes)
+        else:
+            n = int(data["mode_count"])
+            rows = {name: data[name] for name in state_layout(1, 1) if name != "mode_count"}
+        if n > self.max_modes:
+            raise ValueError(f"mode_library: {n} modes do not fit max_modes={self.max_modes}")
+        lib = type(self)(**self.get_params()).set_state(self.empty_state())
+        lib.state_[0] = n
+        for m in range(n):
+            k = int(rows["centroid_count"][m])
+            if k > self.max_subclusters:
+                raise ValueError(f"mode_library: mode {m} has {k} centroids, more than "
+                                 f"max_subclusters={self.max_subclusters}")
+            lib.centroids_[m, :k] = rows["centroids"][m][:k]
+            lib.weights_[m, :k] = rows["weights"][m][:k]
+            for name in ("centroid_count",) + _PER_MODE:
+                lib._part(name)[m] = rows[name][m]
+        return lib.state_
 
     @classmethod
     def from_dict(cls, data: dict) -> "ModeLibrary":
-        """Inverse of ``to_dict``; BIRCH is rebuilt from capped representatives."""
-        if data.get("format") != _FORMAT or data.get("version") != 1:
-            raise ValueError("not a ModeLibrary v1 dict")
-        lib = cls(**data["params"])
-        lib._ensure_state()
-        lib.modes_ = [dict(centroids=[float(c) for c in r["centroids"]],
-                           weights=[float(w) for w in r["weights"]], count=int(r["sample_count"]),
-                           visits=int(r["visits"]), mean=float(r["mean"]), m2=float(r["m2"]))
-                      for r in data["modes"]]
-        lib._rebuild()
-        return lib
+        """Inverse of ``to_dict`` (reads version 1 too), with the dump's parameters."""
+        lib = cls(**data.get("params", {}))
+        return lib.set_state(lib.state_from_dict(data), copy=False)
 
     # ---------------------------------------------------------------- internal
-    def _ensure_state(self):
-        if hasattr(self, "modes_"):
-            return
+    def _state(self) -> np.ndarray:
+        if not hasattr(self, "state_"):
+            self.set_state(self.empty_state(), copy=False)
+        return self.state_
+
+    def _check_params(self):
         if not self.threshold > 0:
             raise ValueError("threshold must be > 0")
         if not 0 < self.confidence_threshold <= 1:
             raise ValueError("confidence_threshold must be in (0, 1]")
-        if int(self.min_batch) < 1 or int(self.rebuild_cap) < 1 or not self.tolerance_factor > 0:
-            raise ValueError("min_batch, rebuild_cap and tolerance_factor must be positive")
-        self.modes_ = []
-        self.birch_ = self._new_birch()
+        if (int(self.min_batch) < 1 or int(self.rebuild_cap) < 1 or not self.tolerance_factor > 0
+                or int(self.max_modes) < 1 or int(self.max_subclusters) < 1):
+            raise ValueError("min_batch, rebuild_cap, tolerance_factor, max_modes and max_subclusters "
+                             "must be positive")
 
     def _new_birch(self) -> Birch:
         return Birch(threshold=self.threshold, branching_factor=self.branching_factor,
                      n_clusters=None)
 
     def _validate(self, batch) -> np.ndarray:
+        self._state()
         x = np.asarray(batch, dtype=float)
         if x.ndim == 2 and x.shape[1] == 1:
             x = x[:, 0]
@@ -215,11 +310,11 @@ class ModeLibrary(BaseEstimator):
         return x
 
     def _table(self):
-        """All centroids, their modes and weights, as flat arrays."""
-        c = [v for r in self.modes_ for v in r["centroids"]]
-        o = [m for m, r in enumerate(self.modes_) for _ in r["centroids"]]
-        w = [v for r in self.modes_ for v in r["weights"]]
-        return np.array(c, float), np.array(o, int), np.array(w, float)
+        """All centroids, their modes and weights, as flat arrays (mode by mode)."""
+        n = self.mode_count
+        held = np.arange(self.max_subclusters)[None, :] < self._part("centroid_count")[:n, None]
+        owner = np.broadcast_to(np.arange(n)[:, None], held.shape)
+        return self.centroids_[:n][held], owner[held], self.weights_[:n][held]
 
     def _labels(self, x: np.ndarray) -> np.ndarray:
         """Mode of the nearest centroid within tolerance, -1 when novel."""
@@ -251,24 +346,25 @@ class ModeLibrary(BaseEstimator):
                                 novel_share=n_novel / n, ambiguous=ambiguous)
         return decision, labels
 
-    def _rebuild(self):
-        """Fresh tree from each centroid repeated min(weight, rebuild_cap) times, interleaved."""
-        self.birch_ = self._new_birch()
+    def _rebuilt_birch(self) -> Birch:
+        """A fresh tree from each centroid repeated min(weight, rebuild_cap) times, interleaved."""
+        birch = self._new_birch()
         cent, _, w = self._table()
-        if cent.size == 0:
-            return
-        reps = np.clip(np.rint(w), 1, int(self.rebuild_cap)).astype(int)
-        rounds = [cent[reps > k] for k in range(reps.max())]
-        self.birch_.partial_fit(np.concatenate(rounds)[:, None])
+        if cent.size:
+            reps = np.clip(np.rint(w), 1, int(self.rebuild_cap)).astype(int)
+            rounds = [cent[reps > k] for k in range(reps.max())]
+            birch.partial_fit(np.concatenate(rounds)[:, None])
+        return birch
 
     def _fit(self, fed: np.ndarray, mode: int):
-        """partial_fit the fed samples, then re-map BIRCH subclusters to modes."""
+        """partial_fit the fed samples on the rebuilt tree, then re-map BIRCH subclusters to modes."""
         prev_c, prev_o, prev_w = self._table()
+        birch = self._rebuilt_birch()
         if fed.size:
-            self.birch_.partial_fit(fed[:, None])
-        if not hasattr(self.birch_, "subcluster_centers_"):
+            birch.partial_fit(fed[:, None])
+        if not hasattr(birch, "subcluster_centers_"):
             return
-        centers = self.birch_.subcluster_centers_[:, 0]
+        centers = birch.subcluster_centers_[:, 0]
         owner = np.full(centers.size, mode)
         if prev_c.size:
             d = np.abs(centers[:, None] - prev_c[None, :])
@@ -277,28 +373,39 @@ class ModeLibrary(BaseEstimator):
             owner[near] = prev_o[j[near]]
         nearest_fed = (np.abs(fed[:, None] - centers[None, :]).argmin(axis=1)
                        if fed.size else np.zeros(0, int))
-        for m, rec in enumerate(self.modes_):
+        counts = self._part("centroid_count")
+        for m in range(self.mode_count):
             mine = np.flatnonzero(owner == m)
             if mine.size == 0:                 # keep the previous centroids (or found them)
-                if not rec["centroids"] and m == mode and fed.size:
-                    rec["centroids"], rec["weights"] = [float(fed.mean())], [float(fed.size)]
+                if counts[m] == 0 and m == mode and fed.size:
+                    self._set_centroids(m, [float(fed.mean())], [float(fed.size)])
                 continue
             weights = np.array([np.count_nonzero(nearest_fed == k) for k in mine], float)
             for c, w in zip(prev_c[prev_o == m], prev_w[prev_o == m]):
                 weights[np.abs(centers[mine] - c).argmin()] += w
-            rec["centroids"] = [float(c) for c in centers[mine]]
-            rec["weights"] = [float(w) for w in weights]
+            self._set_centroids(m, centers[mine], weights)
 
-    @staticmethod
-    def _add_stats(rec: dict, fed: np.ndarray):
+    def _set_centroids(self, m: int, centroids, weights):
+        k = len(centroids)
+        if k > self.max_subclusters:
+            raise ValueError(f"mode library: mode {m} would hold {k} centroids, more than "
+                             f"max_subclusters={self.max_subclusters}")
+        self.centroids_[m, :] = 0.0
+        self.weights_[m, :] = 0.0
+        self.centroids_[m, :k] = centroids
+        self.weights_[m, :k] = weights
+        self._part("centroid_count")[m] = k
+
+    def _add_stats(self, m: int, fed: np.ndarray):
         """Visit count and Chan's parallel update of count / mean / M2."""
-        rec["visits"] += 1
+        count, visits, mean, m2 = (self._part(name)[m:m + 1] for name in _PER_MODE)
+        visits += 1
         if fed.size == 0:
             return
-        n_a, n_b = rec["count"], fed.size
+        n_a, n_b = float(count[0]), fed.size
         mean_b, m2_b = float(fed.mean()), float(((fed - fed.mean()) ** 2).sum())
-        delta = mean_b - rec["mean"]
+        delta = mean_b - float(mean[0])
         n = n_a + n_b
-        rec["mean"] += delta * n_b / n
-        rec["m2"] += m2_b + delta * delta * n_a * n_b / n
-        rec["count"] = n
+        mean += delta * n_b / n
+        m2 += m2_b + delta * delta * n_a * n_b / n
+        count[0] = n
