@@ -36,6 +36,7 @@ class ClosedLoop:
     controls: ControllerStack
     initial_positions: np.ndarray
     loggers: dict[str, VectorLogSink] = field(default_factory=dict)
+    learned: dict[str, np.ndarray] = field(default_factory=dict)   # carried from trial to trial (runner)
 
     def set_initial_state(self, root_context: Context) -> None:
         """The arm at rest at its initial positions (every other state starts at its default)."""

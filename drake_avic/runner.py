@@ -27,7 +27,6 @@ from pydrake.systems.framework import EventStatus
 
 from drake_avic.io import metrics, plots, results
 from drake_avic.core.estimators.contact_learning import ImpactlessTransition
-from drake_avic.core.estimators.modes import ModeLibrary
 from drake_avic.scenario import Scenario
 from drake_avic.closed_loop import ClosedLoop, build_closed_loop
 
@@ -105,8 +104,6 @@ def simulate_trial(loop: ClosedLoop, trial: int, label: str = "", progress: bool
     """One trial; returns (log, summary entry). A failure is recorded, not raised."""
     entry = results.empty_trial(trial)
     loop.controls.controller.reset()
-    if loop.controls.mode_detector is not None:
-        loop.controls.mode_detector.reset()
     loop.station.sensor.reset(seed + trial - 1)
     learner = loop.controls.contact_learner
     if learner is not None:
@@ -117,6 +114,10 @@ def simulate_trial(loop: ClosedLoop, trial: int, label: str = "", progress: bool
     simulator = Simulator(loop.diagram)
     context = simulator.get_mutable_context()
     loop.set_initial_state(context)
+    md = loop.controls.mode_detector
+    md_context = md.GetMyMutableContextFromRoot(context) if md is not None else None
+    if md is not None and "mode_library" in loop.learned:
+        md.set_library_state(md_context, loop.learned["mode_library"])
     printer = _progress_printer(label or f"trial {trial}", lambda: end_s) if progress else None
     simulator.set_monitor(_make_monitor(loop, printer))
     if loop.station.visualizer is not None:
@@ -142,18 +143,16 @@ def simulate_trial(loop: ClosedLoop, trial: int, label: str = "", progress: bool
     log = loop.logs(context)
     sim_time = context.get_time()
     plan_end_s = _plan_end_s(loop)
+    decisions = md.decisions(md_context) if md is not None else []
     if learner is not None:
-        entry.update(_learn_contacts(loop))
+        entry.update(_learn_contacts(loop, decisions))
     entry.update(metrics.trial_metrics(log, plan_end_s))
     entry.update({"completed": failure is None, "duration_s": plan_end_s,
                   "wall_time_s": wall, "real_time_factor": sim_time / wall if wall > 0 else 0.0})
-    if loop.controls.mode_detector is not None:
-        entry["modes"] = [{"t": d.t, "position": d.position, "mode": d.mode, "new": d.new,
-                           "confidence": d.confidence, "runner_up_confidence": d.runner_up_confidence,
-                           "transition": d.transition, "trigger": d.trigger, "early": d.early,
-                           "trigger_t": d.trigger_t, "trigger_position": d.trigger_position}
-                          for d in loop.controls.mode_detector.detector.decisions]
-        entry["mode_count"] = loop.controls.mode_detector.library.mode_count
+    if md is not None:
+        entry["modes"] = decisions
+        entry["mode_count"] = md.mode_count(md_context)
+        loop.learned["mode_library"] = md.library_state(md_context)
     if failure is not None:
         entry["failure"] = failure
     return log, entry
@@ -175,16 +174,14 @@ def _plan_end_s(loop: ClosedLoop) -> float:
     return float(loop.controls.plan_source.schedule.time_map.t_of_tau(loop.controls.plan.duration_s))
 
 
-def _learn_contacts(loop: ClosedLoop) -> dict:
-    """Between trials: beliefs and approach speeds learn from the contacts felt (contacts[])."""
+def _learn_contacts(loop: ClosedLoop, decisions: list[dict]) -> dict:
+    """Between trials: beliefs and approach speeds learn from the contacts felt (contacts[])
+    and the mode decisions (summary `modes`)."""
     schedule = loop.controls.plan_source.schedule          # as the collisions changed it
-    transitions = []
-    if loop.controls.mode_detector is not None:
-        decisions = loop.controls.mode_detector.detector.decisions
-        free = decisions[0].mode if decisions and decisions[0].trigger == "start" else None
-        # mode changes between contact modes; not the start, nor lift-off into free space
-        transitions = [ImpactlessTransition(d.trigger_t, np.asarray(d.trigger_position or d.position))
-                       for d in decisions if d.transition and d.trigger != "start" and d.mode != free]
+    free = decisions[0]["mode"] if decisions and decisions[0]["trigger"] == "start" else None
+    # mode changes between contact modes; not the start, nor lift-off into free space
+    transitions = [ImpactlessTransition(d["trigger_t"], np.asarray(d["trigger_position"] or d["position"]))
+                   for d in decisions if d["transition"] and d["trigger"] != "start" and d["mode"] != free]
     contacts = loop.controls.contact_learner.learn(
         loop.controls.collision_detector.detector.events, transitions,
         lambda t: float(schedule.time_map.tau(t)), loop.controls.plan.segment_index)
@@ -235,7 +232,8 @@ def run_trials(scenario: Scenario, out_dir: Path, options: RunOptions | None = N
             "format": 1, "scenario": scenario.name, "controller": kind, "trials_completed": trial,
             "scenario_fields": _scenario_fields(scenario),
             "controller_state": loop.controls.controller.law.export_learned_state(),
-            "mode_library": loop.controls.mode_detector.library.to_dict() if loop.controls.mode_detector else None,
+            "mode_library": (loop.controls.mode_detector.library_from_state(loop.learned["mode_library"]).to_dict()
+                             if loop.controls.mode_detector else None),
             "contact_handling": loop.controls.contact_learner.to_dict() if loop.controls.contact_learner else None})
         results.write_json(out_dir / results.SUMMARY, summary)
         if loop.controls.contact_learner is not None:
@@ -312,8 +310,7 @@ def _import_learned_state(loop: ClosedLoop, state: dict) -> None:
     """The controller's models and the mode library from a learned_state.json's content."""
     loop.controls.controller.law.import_learned_state(state.get("controller_state", {}))
     if loop.controls.mode_detector is not None and state.get("mode_library"):
-        library = ModeLibrary.from_dict(state["mode_library"])
-        loop.controls.mode_detector.library = loop.controls.mode_detector.detector.library = library
+        loop.learned["mode_library"] = loop.controls.mode_detector.library_state_from_dict(state["mode_library"])
     if loop.controls.contact_learner is not None and state.get("contact_handling"):
         loop.controls.contact_learner.import_state(state["contact_handling"])
         loop.controls.anticipator.beliefs = loop.controls.contact_learner.beliefs

@@ -1,23 +1,31 @@
 """ModeDetector: learn and recognise contact modes online (Algorithm 1; docs/architecture.md).
 
-A thin Drake wrapper around `learning.mode_detection.TransitionDetector` and its
-`learning.modes.ModeLibrary` (BIRCH on the friction feature ‖F_t‖/R). Sampled at
+A thin Drake wrapper around `core.events.mode_detection.TransitionDetector` and its
+`core.estimators.modes.ModeLibrary` (BIRCH on the friction feature ‖F_t‖/R). Sampled at
 the control rate; the outputs are its discrete state (zero-order hold).
 
 Inputs: `measured_force` (3, the external force on the tool), `tool_velocity` (6),
 `tool_pose` (6), `prediction_error` (1, the AVIC forward model's). The normal
 force R is the measured force along `contact_normal` (the table's +z), the
 tangential force the rest. Outputs: `mode`, `confidence`,
-`runner_up_confidence`, `in_detection` (1 each). The library and the decisions are
-the system's attributes (`library`, `detector.decisions`), kept across trials.
+`runner_up_confidence`, `in_detection` (1 each; mode −1 before the first decision, all 0
+before the first tick).
+
+Everything it remembers is discrete state, in four groups: the outputs, the
+detector's memory (`TransitionDetector.MEMORY`), the trial's decisions
+(`decision_buffer`, `DetectorParams.max_decisions` rows) and the mode library
+(`ModeLibrary.state_`, named by `state_layout`). A new Context is a new trial
+with the library the system was built with; carry a library from trial to
+trial with `library_state` / `set_library_state`.
 """
 from __future__ import annotations
 
 import numpy as np
-from pydrake.systems.framework import EventStatus, LeafSystem
+from pydrake.systems.framework import Context, EventStatus, LeafSystem
 
-from drake_avic.core.events.mode_detection import DetectorParams, TransitionDetector
 from drake_avic.core.estimators.modes import ModeLibrary
+from drake_avic.core.events.mode_detection import (DetectorParams, TransitionDetector, decision_buffer,
+                                                   decisions_from_buffer, record_decision)
 from drake_avic.systems.state_outputs import declare_state_outputs
 
 _OUTPUTS = ("mode", "confidence", "runner_up_confidence", "in_detection")
@@ -26,27 +34,57 @@ _OUTPUTS = ("mode", "confidence", "runner_up_confidence", "in_detection")
 class ModeDetector(LeafSystem):
     def __init__(self, library: ModeLibrary, params: DetectorParams | None = None, period_s: float = 1e-3,
                  contact_normal=(0.0, 0.0, 1.0)) -> None:
+        """`library`: the library's parameters, and its learned state (if any) as the default."""
         super().__init__()
         self.library = library
-        self.detector = TransitionDetector(library, params, period_s)
+        self._detector = TransitionDetector(library, params, period_s)
         self._normal = np.asarray(contact_normal, dtype=float) / np.linalg.norm(contact_normal)
         self._force_port = self.DeclareVectorInputPort("measured_force", 3)
         self._velocity_port = self.DeclareVectorInputPort("tool_velocity", 6)
         self._position_port = self.DeclareVectorInputPort("tool_pose", 6)
         self._error_port = self.DeclareVectorInputPort("prediction_error", 1)
-        self._state, _ = declare_state_outputs(self, {name: 1 for name in _OUTPUTS})
+        self._outputs, _ = declare_state_outputs(self, {name: 1 for name in _OUTPUTS})
+        self._memory = self.DeclareDiscreteState(self._detector.initial_memory())
+        self._decisions = self.DeclareDiscreteState(decision_buffer(self._detector.params.max_decisions))
+        self._library = self.DeclareDiscreteState(
+            library.state_ if hasattr(library, "state_") else library.empty_state())
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self.CalcDetection)
 
-    def reset(self) -> None:
-        """A new trial: the library (what was learned) is kept."""
-        self.detector.reset()
-
-    def CalcDetection(self, context, discrete_state) -> EventStatus:
+    def CalcDetection(self, context: Context, discrete_state) -> EventStatus:
+        """One tick of the detector on the state groups, in place (they start as the current state)."""
+        memory = discrete_state.get_mutable_vector(self._memory).get_mutable_value()
+        library = discrete_state.get_mutable_vector(self._library).get_mutable_value()
         error = self._error_port.Eval(context)[0] if self._error_port.HasValue(context) else 0.0
-        d = self.detector
-        d.step(context.get_time(), self._position_port.Eval(context)[:3], self._velocity_port.Eval(context)[:3],
-               self._force_port.Eval(context), self._normal, float(error))
-        mode = -1.0 if d.mode is None else float(d.mode)
-        discrete_state.get_mutable_vector(self._state).SetFromVector(
-            [mode, d.confidence, d.runner_up, 1.0 if d.in_detection else 0.0])
+        decision = self._detector.step(
+            memory, library, context.get_time(), self._position_port.Eval(context)[:3],
+            self._velocity_port.Eval(context)[:3], self._force_port.Eval(context), self._normal, float(error))
+        if decision is not None:
+            record_decision(discrete_state.get_mutable_vector(self._decisions).get_mutable_value(), decision)
+        part = self._detector.MEMORY
+        discrete_state.get_mutable_vector(self._outputs).SetFromVector(
+            [memory[part[name]][0] for name in ("mode", "confidence", "runner_up", "in_detection")])
         return EventStatus.Succeeded()
+
+    # ------------------------------------------------------------------ accessors (this system's context)
+    def decisions(self, context: Context) -> list[dict]:
+        """The trial's decisions so far, as summary.json `modes` lists them."""
+        return decisions_from_buffer(context.get_discrete_state(self._decisions).value())
+
+    def mode_count(self, context: Context) -> int:
+        return self.library_from_state(self.library_state(context)).mode_count
+
+    def library_state(self, context: Context) -> np.ndarray:
+        """A copy of the mode library's state array (what a next trial starts from)."""
+        return context.get_discrete_state(self._library).value().copy()
+
+    def set_library_state(self, context: Context, state: np.ndarray) -> None:
+        self.library_from_state(state)             # checks the size
+        context.SetDiscreteState(self._library, np.asarray(state, dtype=float))
+
+    def library_from_state(self, state: np.ndarray) -> ModeLibrary:
+        """A ModeLibrary with this system's parameters over a copy of `state`."""
+        return ModeLibrary(**self.library.get_params()).set_state(state)
+
+    def library_state_from_dict(self, data: dict) -> np.ndarray:
+        """The state array of a learned_state.json `mode_library` (ModeLibrary.to_dict, version 1 or 2)."""
+        return self.library.state_from_dict(data)

@@ -1,7 +1,9 @@
 """ModeDetector wired to AVIC on the real station (issue: ModeDetector, closed-loop tests)."""
+import json
+
 import numpy as np
 
-from drake_avic.runner import simulate_trial
+from drake_avic.runner import _import_learned_state, simulate_trial
 from drake_avic.scenario import parse_scenario
 from drake_avic.closed_loop import build_closed_loop
 
@@ -38,6 +40,19 @@ def test_two_patches_and_back_give_two_contact_modes_and_recognise_the_revisit()
     k = log["stiffness"][1:, 0]
     detecting = log["in_detection"][:-1, 0] > 0.5
     assert np.all(k[detecting] == 2000.0) and k[~detecting].min() < 400.0
+
+    # learned_state.json's content, into a new closed loop: its first trial knows the three modes
+    detector = loop.controls.mode_detector
+    state = json.loads(json.dumps({"controller_state": loop.controls.controller.law.export_learned_state(),
+                                   "mode_library": detector.library_from_state(loop.learned["mode_library"]).to_dict()}))
+    assert state["mode_library"]["version"] == 2 and state["mode_library"]["mode_count"] == 3
+    again = build_closed_loop(parse_scenario(TWO_PATCHES_AND_BACK, "<test>"))
+    _import_learned_state(again, state)
+    assert np.array_equal(again.learned["mode_library"], loop.learned["mode_library"])
+    _, second = simulate_trial(again, 2)
+    assert second["completed"] and second["mode_count"] == 3
+    assert [m["mode"] for m in second["modes"] if m["transition"]][:3] == [0, low, high]
+    assert not any(m["new"] for m in second["modes"])
 
 
 def test_an_injected_sensor_spike_creates_no_mode():

@@ -1,14 +1,19 @@
 """TransitionDetector on synthetic sliding (no Drake): triggers, settling, early recognition."""
 import numpy as np
 
-from drake_avic.core.events.mode_detection import DetectorParams, TransitionDetector
+import pytest
+
+from drake_avic.core.events.mode_detection import (Decision, DetectorParams, TransitionDetector, decision_buffer,
+                                                   decisions_from_buffer, record_decision)
 from drake_avic.core.estimators.modes import ModeLibrary
 
 UP = np.array([0.0, 0.0, 1.0])
 
 
-def _slide(detector, surfaces, speed=0.12, R=10.0, dt=1e-3, noise=0.002, seed=0, spike_at=None):
-    """Slide along y over consecutive surfaces [(length_m, mu)], the tool 8 cm long."""
+def _slide(detector, surfaces, speed=0.12, R=10.0, dt=1e-3, noise=0.002, seed=0, spike_at=None, state=None):
+    """Slide along y over consecutive surfaces [(length_m, mu)], the tool 8 cm long; returns the
+    decisions [(y, Decision)]. `state`: (memory, library state), updated in place (default: fresh)."""
+    memory, library = state if state is not None else (detector.initial_memory(), detector.library.empty_state())
     rng = np.random.default_rng(seed)
     edges = np.cumsum([0.0] + [length for length, _ in surfaces])
     mus = [mu for _, mu in surfaces]
@@ -22,7 +27,7 @@ def _slide(detector, surfaces, speed=0.12, R=10.0, dt=1e-3, noise=0.002, seed=0,
         f = np.array([0.0, -mu * R, R])
         if spike_at is not None and abs(t - spike_at) < 0.003:
             f = f + np.array([0.0, -8.0, 6.0])
-        d = detector.step(t, np.array([0.5, y, 0.22]), np.array([0.0, speed, 0.0]), f, UP, 0.0)
+        d = detector.step(memory, library, t, np.array([0.5, y, 0.22]), np.array([0.0, speed, 0.0]), f, UP, 0.0)
         if d is not None:
             out.append((y, d))
         y += speed * dt
@@ -52,8 +57,9 @@ def test_high_to_low_friction_is_detected_by_drift():
 
 def test_an_isolated_spike_is_no_transition():
     det = TransitionDetector(ModeLibrary(threshold=0.02))
-    decisions = _slide(det, [(0.4, 0.4)], spike_at=2.0)
-    assert det.library.mode_count == 1
+    state = (det.initial_memory(), det.library.empty_state())
+    decisions = _slide(det, [(0.4, 0.4)], spike_at=2.0, state=state)
+    assert det.bound_library(state[1]).mode_count == 1
     assert [d.transition for _, d in decisions][1:] == [False] * (len(decisions) - 1)
     assert len(decisions) >= 2 and decisions[1][1].trigger == "force jump"
 
@@ -64,3 +70,42 @@ def test_without_early_recognition_revisits_wait_for_the_settled_batch():
     assert [d.mode for _, d in decisions] == [0, 1, 0]
     y, revisit = decisions[2]
     assert not revisit.early and revisit.confidence >= 0.8 and y > 0.64 + 0.04 - 0.005
+
+
+def test_the_memory_is_the_whole_state_a_copy_re_runs_identically():
+    det = TransitionDetector(ModeLibrary(threshold=0.02), DetectorParams(early_travel_m=0.02))
+    state = (det.initial_memory(), det.library.empty_state())
+    first = _slide(det, [(0.34, 0.24), (0.3, 0.57)], state=state)
+    again = (state[0].copy(), state[1].copy())
+    rest = _slide(det, [(0.3, 0.24), (0.3, 0.57)], seed=1, state=state)
+    assert len(first) == 2 and [d.mode for _, d in rest][-2:] == [0, 1]     # recognised: the library came along
+    assert _slide(det, [(0.3, 0.24), (0.3, 0.57)], seed=1, state=again) == rest
+    assert np.array_equal(again[0], state[0], equal_nan=True) and np.array_equal(again[1], state[1])
+
+
+def test_a_long_stationary_detection_keeps_the_latest_samples():
+    """The batch is a ring buffer: a detection longer than batch_capacity_s decides on its latest samples."""
+    det = TransitionDetector(ModeLibrary(threshold=0.02), DetectorParams(batch_capacity_s=0.1, settle_range=1e-9))
+    assert det.capacity == 100
+    memory, library = det.initial_memory(), det.library.empty_state()
+    rng, still = np.random.default_rng(2), np.zeros(3)
+    for k in range(500):      # standing still on noisy friction: never settled at this settle_range
+        f = np.array([0.0, -(0.3 + 0.002 * rng.normal()) * 10.0, 10.0])
+        assert det.step(memory, library, k * 1e-3, still, still, f, UP, 0.0) is None
+    s, mu = det._samples(memory)
+    assert s.size == 100 and memory[det.MEMORY["sample_count"]][0] == 500
+    assert np.allclose(mu, mu[-1], atol=0.01) and mu[-1] == det.feature(f, UP)
+
+
+def test_the_decision_buffer_gives_back_the_decisions_and_refuses_an_overflow():
+    det = TransitionDetector(ModeLibrary(threshold=0.02))
+    decisions = [d for _, d in _slide(det, [(0.34, 0.57), (0.3, 0.24)])]
+    buffer = decision_buffer(len(decisions))
+    for d in decisions:
+        record_decision(buffer, d)
+    back = decisions_from_buffer(buffer)
+    assert [Decision(**b) for b in back] == decisions
+    assert back[0]["trigger"] == "start" and back[0]["trigger_position"] == []
+    assert back[1]["trigger"] == "drift" and len(back[1]["trigger_position"]) == 3
+    with pytest.raises(RuntimeError, match="max_decisions=2"):
+        record_decision(buffer, decisions[0])

@@ -24,6 +24,13 @@ the start of a crossing than at its end (S1→S2: about 0.043 per cm, then 0.028
 a line fitted on the first 2 cm overshot and called S2 "S3"; after 4.5 cm (the
 default) every recognition on `sliding_surfaces` named the right surface. A decision is an existing mode, a new mode, or no transition (the
 current mode: the trigger was an anomaly, the mode and its model are kept).
+
+State, all fixed-size arrays so that a Drake Context can hold them (see
+`TransitionDetector`): the detector's memory (averages, the frozen μ̂, travel,
+the state machine, timers and the batch, a ring buffer of the latest
+`batch_capacity_s` of samples: 3000 at 1 kHz, the longest detection on
+`sliding_surfaces` holding 1083), a trial's decisions (`decision_buffer`,
+`max_decisions` rows) and the library's state (`ModeLibrary.state_`).
 """
 from __future__ import annotations
 
@@ -33,6 +40,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from drake_avic.core.estimators.modes import FREE_SPACE_FEATURE, ModeDecision, ModeLibrary, friction_feature
+
+TRIGGERS = ("start", "force jump", "prediction error", "drift")
+"""Trigger names; a decision's `trigger` is stored as its index here."""
 
 _NO_PREDICTION = 1e5       # a prediction error this large means the model had no prediction yet
 
@@ -51,7 +61,7 @@ class Decision:
     trigger: str
     early: bool
     trigger_t: float = 0.0             # when the detection opened (in_detection raised)
-    trigger_position: list[float] = field(default_factory=list)
+    trigger_position: list[float] = field(default_factory=list)   # [] for the start decision
 
 
 @dataclass
@@ -68,34 +78,107 @@ class DetectorParams:
     early_travel_m: float = 0.045      # > 0: try early recognition after this much travel (0: off)
     max_travel_m: float = 0.2          # decide with what there is after this much travel
     min_normal_force_N: float = 1.0
+    batch_capacity_s: float = 3.0      # the batch keeps this long's latest samples (a ring buffer)
+    max_decisions: int = 64            # decisions a trial's buffer holds
+
+
+def _layout(parts: tuple[tuple[str, int], ...]) -> tuple[dict[str, slice], int]:
+    slices, start = {}, 0
+    for name, size in parts:
+        slices[name] = slice(start, start + size)
+        start += size
+    return slices, start
+
+
+_SCALARS = ("mode", "mode_feature", "confidence", "runner_up", "in_detection", "trigger", "trigger_t",
+            "last_decision_t", "force_avg", "feature_avg", "travel", "quiet_until", "sample_count")
+_DECISION_PARTS = (("t", 1), ("position", 3), ("mode", 1), ("new", 1), ("transition", 1), ("confidence", 1),
+                   ("runner_up_confidence", 1), ("trigger", 1), ("early", 1), ("trigger_t", 1),
+                   ("trigger_position", 3))
+DECISION_FIELDS, DECISION_SIZE = _layout(_DECISION_PARTS)
+"""One row of the decision buffer: field -> slice (a trigger as its TRIGGERS index; a
+missing trigger position as NaN)."""
+
+
+def decision_buffer(capacity: int) -> np.ndarray:
+    """An empty decision buffer: [count, capacity rows of DECISION_SIZE values]."""
+    return np.zeros(1 + int(capacity) * DECISION_SIZE)
+
+
+def record_decision(buffer: np.ndarray, decision: Decision) -> None:
+    """Append `decision` to `buffer` in place; RuntimeError when it is full."""
+    count, capacity = int(buffer[0]), (buffer.size - 1) // DECISION_SIZE
+    if count >= capacity:
+        raise RuntimeError(f"mode detection: more than max_decisions={capacity} decisions in one trial "
+                           f"(the last at t = {decision.t:.3f} s); raise mode_detection.max_decisions")
+    row = buffer[1 + count * DECISION_SIZE:1 + (count + 1) * DECISION_SIZE]
+    for name, sl in DECISION_FIELDS.items():
+        value = getattr(decision, name)
+        if name == "trigger":
+            value = TRIGGERS.index(value)
+        elif name == "trigger_position" and not value:
+            value = [math.nan] * 3
+        row[sl] = value
+    buffer[0] = count + 1
+
+
+def decisions_from_buffer(buffer: np.ndarray) -> list[dict]:
+    """The buffer's decisions as summary.json `modes` holds them (Decision's fields, in its order)."""
+    out = []
+    for k in range(int(buffer[0])):
+        row = buffer[1 + k * DECISION_SIZE:1 + (k + 1) * DECISION_SIZE]
+        value = {name: row[sl] for name, sl in DECISION_FIELDS.items()}
+        tp = value["trigger_position"]
+        out.append({"t": float(value["t"][0]), "position": [float(x) for x in value["position"]],
+                    "mode": int(value["mode"][0]), "new": bool(value["new"][0]),
+                    "confidence": float(value["confidence"][0]),
+                    "runner_up_confidence": float(value["runner_up_confidence"][0]),
+                    "transition": bool(value["transition"][0]),
+                    "trigger": TRIGGERS[int(value["trigger"][0])], "early": bool(value["early"][0]),
+                    "trigger_t": float(value["trigger_t"][0]),
+                    "trigger_position": [] if np.isnan(tp).any() else [float(x) for x in tp]})
+    return out
 
 
 class TransitionDetector:
-    """Feeds a ModeLibrary with settled batches; see the module docstring."""
+    """Feeds a mode library with settled batches; see the module docstring.
+
+    The detector holds only its parameters: everything it remembers from one
+    tick to the next is the `memory` array passed to `step` (named parts:
+    `MEMORY`; `initial_memory()` is a new trial's), the library's learned state
+    is the `library_state` array (`ModeLibrary.state_`), and both are updated in
+    place. The batch is a ring buffer of the latest ``batch_capacity_s / dt``
+    (travel, μ̂) samples.
+    """
 
     def __init__(self, library: ModeLibrary, params: DetectorParams | None = None, dt: float = 1e-3) -> None:
-        self.library = library
+        self.library = library             # its parameters; the learned state comes with each step
         self.params = params or DetectorParams()
         self.dt = dt
-        self.decisions: list[Decision] = []
-        self.reset()
+        self.capacity = int(math.ceil(self.params.batch_capacity_s / dt - 1e-9))
+        if self.capacity < self.params.batch_size:
+            raise ValueError(f"mode detection: batch_capacity_s={self.params.batch_capacity_s} holds "
+                             f"{self.capacity} samples, fewer than batch_size={self.params.batch_size}")
+        self.MEMORY, self.memory_size = _layout(tuple((n, 1) for n in _SCALARS)
+                                                + (("trigger_position", 3), ("samples", 2 * self.capacity)))
+        self._i = {name: self.MEMORY[name].start for name in _SCALARS}
+        self._library_params = library.get_params()
 
-    def reset(self, mode: int | None = None) -> None:
-        """A new trial: no current mode until the first decision (the library is kept)."""
-        self.mode = mode
-        self.mode_feature: float | None = None
-        self.confidence = 0.0
-        self.runner_up = 0.0
-        self.in_detection = True           # nothing is known at the start: classify first
-        self._trigger = "start"
-        self._trigger_at: tuple[float, list[float]] = (0.0, [])
-        self._last_decision_t = -math.inf
-        self._force_avg: float | None = None
-        self._feature_avg: float | None = None
-        self._travel = 0.0
-        self._quiet_until = 0.0            # after an early decision: the crossing is still under way
-        self._samples: list[tuple[float, float]] = []
-        self.decisions = []
+    def initial_memory(self, mode: int | None = None) -> np.ndarray:
+        """A new trial: no current mode until the first decision, detecting from the start."""
+        m, i = np.zeros(self.memory_size), self._i
+        m[i["mode"]] = -1 if mode is None else mode
+        for name in ("mode_feature", "force_avg", "feature_avg"):
+            m[i[name]] = math.nan              # none yet
+        m[i["in_detection"]] = 1.0             # nothing is known at the start: classify first
+        m[i["trigger"]] = TRIGGERS.index("start")
+        m[i["last_decision_t"]] = -math.inf
+        m[self.MEMORY["trigger_position"]] = math.nan
+        return m
+
+    def bound_library(self, library_state: np.ndarray) -> ModeLibrary:
+        """A ModeLibrary working in `library_state` (no copy)."""
+        return ModeLibrary(**self._library_params).set_state(library_state, copy=False)
 
     # ------------------------------------------------------------------------------------------
     def feature(self, force: np.ndarray, normal: np.ndarray) -> float:
@@ -104,102 +187,121 @@ class TransitionDetector:
         tangential = force - R * normal
         return float(friction_feature(math.sqrt(tangential @ tangential), R, self.params.min_normal_force_N))
 
-    def step(self, t: float, position: np.ndarray, velocity: np.ndarray, force: np.ndarray,
-             normal: np.ndarray, prediction_error: float) -> Decision | None:
-        p = self.params
+    def step(self, memory: np.ndarray, library_state: np.ndarray, t: float, position: np.ndarray,
+             velocity: np.ndarray, force: np.ndarray, normal: np.ndarray,
+             prediction_error: float) -> Decision | None:
+        """One control tick; updates `memory` (and `library_state` on a decision) in place."""
+        p, i, m = self.params, self._i, memory
         mu = self.feature(force, normal)
         f = math.sqrt(force @ force)
         a = min(1.0, self.dt / p.smoothing_s)
-        jump = self._force_avg is not None and abs(f - self._force_avg) > p.jump_threshold_N
-        self._force_avg = f if self._force_avg is None else self._force_avg + a * (f - self._force_avg)
+        force_avg = m[i["force_avg"]]
+        jump = not math.isnan(force_avg) and abs(f - force_avg) > p.jump_threshold_N
+        m[i["force_avg"]] = f if math.isnan(force_avg) else force_avg + a * (f - force_avg)
+        feature_avg = m[i["feature_avg"]]
         free = mu == FREE_SPACE_FEATURE
-        if free or self._feature_avg is None or self._feature_avg == FREE_SPACE_FEATURE:
-            self._feature_avg = mu
+        if free or math.isnan(feature_avg) or feature_avg == FREE_SPACE_FEATURE:
+            m[i["feature_avg"]] = mu
         else:
-            self._feature_avg += a * (mu - self._feature_avg)
-        self._travel += math.sqrt(velocity @ velocity) * self.dt
+            m[i["feature_avg"]] = feature_avg + a * (mu - feature_avg)
+        m[i["travel"]] += math.sqrt(velocity @ velocity) * self.dt
 
-        if not self.in_detection:
+        if not m[i["in_detection"]]:
             trigger = ""
             if jump:
                 trigger = "force jump"
             elif (p.error_threshold_N < prediction_error < _NO_PREDICTION
-                  and t - self._last_decision_t > p.holdoff_s):
+                  and t - m[i["last_decision_t"]] > p.holdoff_s):
                 trigger = "prediction error"
-            elif self.mode_feature is not None and self._travel >= self._quiet_until and self._drifted():
+            elif (not math.isnan(m[i["mode_feature"]]) and m[i["travel"]] >= m[i["quiet_until"]]
+                  and self._drifted(m)):
                 trigger = "drift"
             if not trigger:
                 return None
-            self.in_detection, self._trigger = True, trigger
-            self._trigger_at = (t, [float(x) for x in position])
-            self._samples, self._travel, self._quiet_until = [], 0.0, 0.0
-        self._samples.append((self._travel, mu))
-        return self._maybe_decide(t, position)
+            m[i["in_detection"]], m[i["trigger"]] = 1.0, TRIGGERS.index(trigger)
+            m[i["trigger_t"]] = t
+            m[self.MEMORY["trigger_position"]] = position[:3]
+            m[i["sample_count"]] = m[i["travel"]] = m[i["quiet_until"]] = 0.0
+        n = int(m[i["sample_count"]])
+        row = self.MEMORY["samples"].start + 2 * (n % self.capacity)
+        m[row], m[row + 1] = m[i["travel"]], mu
+        m[i["sample_count"]] = n + 1
+        return self._maybe_decide(m, library_state, t, position)
 
-    def _drifted(self) -> bool:
-        now, ref = self._feature_avg, self.mode_feature
+    def _drifted(self, m: np.ndarray) -> bool:
+        now, ref = m[self._i["feature_avg"]], m[self._i["mode_feature"]]
         if (now == FREE_SPACE_FEATURE) != (ref == FREE_SPACE_FEATURE):
             return True
         return abs(now - ref) > self.params.drift_threshold
 
-    def _maybe_decide(self, t: float, position: np.ndarray) -> Decision | None:
+    def _samples(self, m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(travel, μ̂) of the batch's samples held, oldest first."""
+        n = int(m[self._i["sample_count"]])
+        ring = m[self.MEMORY["samples"]].reshape(self.capacity, 2)
+        held = ring[:n] if n <= self.capacity else np.roll(ring, -(n % self.capacity), axis=0)
+        return held[:, 0], held[:, 1]
+
+    def _maybe_decide(self, m: np.ndarray, library_state: np.ndarray, t: float,
+                      position: np.ndarray) -> Decision | None:
         p = self.params
-        if len(self._samples) < p.batch_size:
+        if m[self._i["sample_count"]] < p.batch_size:
             return None
-        travel_now = self._samples[-1][0]
-        n = p.batch_size                   # the batch spans settle_travel_m when the tool moves
-        while n < len(self._samples) and travel_now - self._samples[-n][0] < p.settle_travel_m:
-            n += 1
-        window = self._samples[-n:]
-        moving = travel_now - window[0][0] > 0.5 * p.settle_travel_m
-        if moving and travel_now - window[0][0] < p.settle_travel_m:
+        s_all, mu_all = self._samples(m)
+        travel_now = s_all[-1]
+        # the batch spans settle_travel_m when the tool moves: the fewest latest samples (at
+        # least batch_size) that do, else all
+        far = np.flatnonzero(travel_now - s_all[::-1][p.batch_size - 1:] >= p.settle_travel_m)
+        n = p.batch_size + int(far[0]) if far.size else s_all.size
+        s, recent = s_all[-n:], mu_all[-n:]
+        moving = travel_now - s[0] > 0.5 * p.settle_travel_m
+        if moving and travel_now - s[0] < p.settle_travel_m:
             return None                    # not yet a full window of travel
-        recent = np.array([m for _, m in window])
         if moving and not np.any(recent == FREE_SPACE_FEATURE):
             # settled: the trend over the window changes the feature by less than settle_range
-            s = np.array([x for x, _ in window])
             settled = abs(np.polyfit(s, recent, 1)[0]) * (s[-1] - s[0]) < p.settle_range
         else:
             settled = np.ptp(recent) < p.settle_range
-        if settled or self._travel > p.max_travel_m:
-            return self._decide(t, position, recent, early=False)
-        early = self._early_batch()
+        library = self.bound_library(library_state)
+        if settled or m[self._i["travel"]] > p.max_travel_m:
+            return self._decide(m, library, t, position, recent, early=False)
+        early = self._early_batch(m, s_all, mu_all)
         if early is not None:
-            shares = self.library.peek(early)
+            shares = library.peek(early)
             best = max(shares, key=shares.get) if shares else None
-            if best is not None and best != self.mode and shares[best] >= self.library.confidence_threshold:
-                return self._decide(t, position, early, early=True)
+            if best is not None and best != m[self._i["mode"]] and shares[best] >= library.confidence_threshold:
+                return self._decide(m, library, t, position, early, early=True)
         return None
 
-    def _early_batch(self) -> np.ndarray | None:
+    def _early_batch(self, m: np.ndarray, s: np.ndarray, mu: np.ndarray) -> np.ndarray | None:
         """The settled feature predicted from a crossing still under way, as a batch."""
-        p = self.params
-        if (p.early_travel_m <= 0 or self.mode_feature is None or self.mode_feature == FREE_SPACE_FEATURE
-                or self._travel < p.early_travel_m):
+        p, ref = self.params, m[self._i["mode_feature"]]
+        if (p.early_travel_m <= 0 or math.isnan(ref) or ref == FREE_SPACE_FEATURE
+                or m[self._i["travel"]] < p.early_travel_m):
             return None
-        s, mu = np.array(self._samples).T
         if np.any(mu == FREE_SPACE_FEATURE):
             return None
         slope, intercept = np.polyfit(s, mu, 1)
         residual = mu - (slope * s + intercept)
         # The crossing began where the line leaves the old value and ends one tool length later.
-        return self.mode_feature + slope * p.tool_length_m + residual[-p.batch_size:]
+        return ref + slope * p.tool_length_m + residual[-p.batch_size:]
 
-    def _decide(self, t: float, position: np.ndarray, batch: np.ndarray, early: bool) -> Decision | None:
-        current = self.mode if self.mode is not None else -1
-        d: ModeDecision = self.library.decide(batch, current)
-        if d.ambiguous and not early and self._travel <= self.params.max_travel_m:
+    def _decide(self, m: np.ndarray, library: ModeLibrary, t: float, position: np.ndarray,
+                batch: np.ndarray, early: bool) -> Decision | None:
+        i = self._i
+        d: ModeDecision = library.decide(batch, int(m[i["mode"]]))
+        if d.ambiguous and not early and m[i["travel"]] <= self.params.max_travel_m:
             return None                    # a mix of known modes: collect more
-        decision = Decision(t=t, position=[float(x) for x in position], mode=d.mode, new=d.new,
+        tp = m[self.MEMORY["trigger_position"]]
+        decision = Decision(t=t, position=[float(x) for x in position[:3]], mode=d.mode, new=d.new,
                             transition=d.transition, confidence=d.confidence,
-                            runner_up_confidence=d.runner_up_confidence, trigger=self._trigger, early=early,
-                            trigger_t=self._trigger_at[0], trigger_position=self._trigger_at[1])
-        self.decisions.append(decision)
-        self._last_decision_t = t
-        self.mode, self.confidence, self.runner_up = d.mode, d.confidence, d.runner_up_confidence
-        self.mode_feature = float(self.library.modes[d.mode].mean)      # frozen for trigger (c)
+                            runner_up_confidence=d.runner_up_confidence, trigger=TRIGGERS[int(m[i["trigger"]])],
+                            early=early, trigger_t=float(m[i["trigger_t"]]),
+                            trigger_position=[] if np.isnan(tp).any() else [float(x) for x in tp])
+        m[i["last_decision_t"]] = t
+        m[i["mode"]], m[i["confidence"]], m[i["runner_up"]] = d.mode, d.confidence, d.runner_up_confidence
+        m[i["mode_feature"]] = library.modes[d.mode].mean          # frozen for trigger (c)
         if early:      # the rest of the crossing is known: no drift trigger until it is over
-            self._quiet_until = self._travel + self.params.tool_length_m
-        self.in_detection = False
-        self._samples = []
+            m[i["quiet_until"]] = m[i["travel"]] + self.params.tool_length_m
+        m[i["in_detection"]] = 0.0
+        m[i["sample_count"]] = 0.0
         return decision
