@@ -36,6 +36,7 @@ class ClosedLoop:
     station: Station
     controls: ControllerStack
     loggers: dict[str, VectorLogSink] = field(default_factory=dict)
+    learned: dict[str, np.ndarray] = field(default_factory=dict)   # carried from trial to trial (runner)
 
     def set_initial_state(self, root_context: Context, trial: int = 1) -> None:
         """The arm at rest at its initial positions and trial `trial`'s sensor noise stream
