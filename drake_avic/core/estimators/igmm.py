@@ -68,9 +68,19 @@ passed to `fit`/`partial_fit`, 1) per feature i -- a tenth of the feature's
 magnitude, at least 0.1. With one-row `partial_fit` calls that is the first
 row. It is stored as `initial_std_`. Pass `initial_std` explicitly whenever the
 feature scales are known (they usually are: N, N m, m/s, rad/s).
+
+State. Everything the model learns and caches is one flat float vector of
+`state_size(n_features, n_inputs, max_components)` doubles (layout
+`state_layout`): a header (counts, the novelty threshold, initial_std_ and its
+derived constants) and `max_components` slots per component array, the active
+components first. `IncrementalGMM.from_state(params, buffer, n_features)` binds
+a model to an external buffer (a Drake discrete state group): `partial_fit`
+then updates it in place and the trailing-underscore attributes are views of
+its active rows. A model that is not bound owns its buffer.
 """
 from __future__ import annotations
 
+import functools
 import numbers
 
 import numpy as np
@@ -78,12 +88,39 @@ from scipy.stats import chi2
 from sklearn.base import BaseEstimator
 from sklearn.exceptions import NotFittedError
 
+from drake_avic.core.layout import Layout
+
 _LOG_2PI = float(np.log(2.0 * np.pi))
 _GAMMA_MIN = 1e-8          # smallest acceptable Sherman-Morrison denominator 1 + a d2
 _FLOOR_HYSTERESIS = 2.0    # eigenvalues below the floor are reset to this x floor
 _REFRESH_EVERY = 2000      # updates between full cache rebuilds (round-off control)
 
-_STATE_KEYS = ("initial_std_", "means_", "covariances_", "sp_", "v_", "n_samples_seen_")
+#: Per-component arrays of the state, in the order `_remove` compacts them.
+_COMPONENT_PARTS = ("sp", "v", "weights", "log_weights", "logdet", "logdet_ss", "lam_lb",
+                    "means", "covariances", "precisions", "prec_ss", "reg")
+
+
+@functools.lru_cache(maxsize=None)
+def state_layout(n_features: int, n_inputs: int, max_components: int) -> Layout:
+    """The named parts of an IGMM's state vector (see the module docstring)."""
+    d, ns, k = int(n_features), int(n_inputs), int(max_components)
+    return Layout({
+        "initialized": 1, "n_components": 1, "n_samples_seen": 1, "updates_since_refresh": 1,
+        "novelty_threshold": 1, "init_logdet": 1, "init_logdet_ss": 1,
+        "initial_std": d, "inv_std": d, "std_outer": (d, d),
+        "sp": k, "v": k, "weights": k, "log_weights": k, "logdet": k, "logdet_ss": k, "lam_lb": k,
+        "means": (k, d), "covariances": (k, d, d), "precisions": (k, d, d), "prec_ss": (k, ns, ns),
+        "reg": (k, d - ns, ns)})
+
+
+def state_size(n_features: int, n_inputs: int, max_components: int) -> int:
+    """Doubles in the state of an IGMM over `n_features` columns with a cap of `max_components`."""
+    return state_layout(n_features, n_inputs, max_components).size
+
+
+@functools.lru_cache(maxsize=None)
+def _novelty_threshold(novelty_p: float, n_features: int) -> float:
+    return float(chi2.ppf(1.0 - novelty_p, n_features))
 
 
 class IncrementalGMM(BaseEstimator):
@@ -113,7 +150,7 @@ class IncrementalGMM(BaseEstimator):
     ----------
     weights_ (K,), means_ (K, D), covariances_ (K, D, D), precisions_ (K, D, D),
     n_components_, sp_ (K,), v_ (K,), n_samples_seen_, initial_std_ (D,),
-    n_features_in_, n_outputs_, novelty_threshold_.
+    n_features_in_, n_outputs_, novelty_threshold_, state_ (the whole state vector).
     """
 
     def __init__(self, n_inputs, novelty_p=0.01, initial_std=None, v_min=5.0, sp_min=2.5,
@@ -126,6 +163,59 @@ class IncrementalGMM(BaseEstimator):
         self.max_components = max_components
         self.covariance_floor = covariance_floor
         self.covariance_update = covariance_update
+
+    # ------------------------------------------------------------------ state
+    @classmethod
+    def from_state(cls, params: dict, buffer: np.ndarray, n_features: int) -> "IncrementalGMM":
+        """A model with `params` whose state is `buffer` (updated in place; zeros: not fitted)."""
+        model = cls(**params)
+        model._bind(buffer, int(n_features))
+        return model
+
+    def _bind(self, buffer: np.ndarray, n_features: int) -> None:
+        layout = state_layout(n_features, self.n_inputs, self.max_components)
+        if buffer.shape != (layout.size,) or buffer.dtype != np.float64:
+            raise ValueError(f"IncrementalGMM state: expected {layout.size} doubles, got {buffer.shape}")
+        self._buf, self._d = buffer, n_features
+        self._hdr = buffer[:7]              # initialized .. init_logdet_ss, in the layout's order
+        for name in ("initial_std", "inv_std", "std_outer") + _COMPONENT_PARTS:
+            setattr(self, "_all_" + name, layout.view(buffer, name))
+        if self._hdr[0]:
+            self.n_features_in_ = n_features
+            self.n_outputs_ = n_features - int(self.n_inputs)
+
+    def _fitted(self) -> bool:
+        return "_buf" in vars(self) and bool(self._hdr[0])
+
+    def _part(self, name: str, active: bool = True) -> np.ndarray:
+        """A state part: its active rows (`active`) or the whole part; unfitted: AttributeError."""
+        if not self._fitted():
+            raise AttributeError(name)
+        part = getattr(self, "_all_" + name)
+        return part[: int(self._hdr[1])] if active else part
+
+    def _count(self, i: int, name: str) -> float:
+        if not self._fitted():
+            raise AttributeError(name)
+        return float(self._hdr[i])
+
+    state_ = property(lambda self: self._buf if self._fitted() else self._part("state_"))
+    n_components_ = property(lambda self: int(self._count(1, "n_components_")))
+    n_samples_seen_ = property(lambda self: int(self._count(2, "n_samples_seen_")))
+    novelty_threshold_ = property(lambda self: self._count(4, "novelty_threshold_"))
+    initial_std_ = property(lambda self: self._part("initial_std", active=False))
+    weights_ = property(lambda self: self._part("weights"))
+    means_ = property(lambda self: self._part("means"))
+    covariances_ = property(lambda self: self._part("covariances"))
+    precisions_ = property(lambda self: self._part("precisions"))
+    sp_ = property(lambda self: self._part("sp"))
+    v_ = property(lambda self: self._part("v"))
+    _log_weights = property(lambda self: self._part("log_weights"))
+    _logdet = property(lambda self: self._part("logdet"))
+    _logdet_ss = property(lambda self: self._part("logdet_ss"))
+    _lam_lb = property(lambda self: self._part("lam_lb"))
+    _prec_ss = property(lambda self: self._part("prec_ss"))
+    _reg = property(lambda self: self._part("reg"))
 
     # ------------------------------------------------------------------ setup
     def _check_params(self, n_features: int) -> None:
@@ -150,40 +240,30 @@ class IncrementalGMM(BaseEstimator):
         return std
 
     def _initialize(self, n_features: int, initial_std: np.ndarray) -> None:
+        """Start an empty mixture over `n_features` columns (in the bound buffer, or a new one)."""
         self._check_params(n_features)
-        d, ns = n_features, int(self.n_inputs)
-        self.n_features_in_ = d
-        self.n_outputs_ = d - ns
-        self.initial_std_ = np.asarray(initial_std, dtype=float)
-        self.novelty_threshold_ = float(chi2.ppf(1.0 - self.novelty_p, d))
-        self.n_samples_seen_ = 0
-        self.n_components_ = 0
-        self.means_ = np.zeros((0, d))
-        self.covariances_ = np.zeros((0, d, d))
-        self.precisions_ = np.zeros((0, d, d))
-        self.sp_ = np.zeros(0)
-        self.v_ = np.zeros(0)
-        self.weights_ = np.zeros(0)
-        self._log_weights = np.zeros(0)
-        self._logdet = np.zeros(0)
-        self._prec_ss = np.zeros((0, ns, ns))
-        self._logdet_ss = np.zeros(0)
-        self._reg = np.zeros((0, d - ns, ns))
-        self._lam_lb = np.zeros(0)
-        self._std_outer = np.outer(self.initial_std_, self.initial_std_)
-        self._inv_std = 1.0 / self.initial_std_
-        self._updates_since_refresh = 0
-        self._init_cov = np.diag(self.initial_std_ ** 2)
-        self._init_logdet = float(2.0 * np.log(self.initial_std_).sum())
-        self._init_logdet_ss = float(2.0 * np.log(self.initial_std_[:ns]).sum())
+        ns = int(self.n_inputs)
+        if "_buf" not in vars(self) or self._d != n_features:
+            self._bind(np.zeros(state_size(n_features, ns, self.max_components)), n_features)
+        self._buf[:] = 0.0
+        std = np.asarray(initial_std, dtype=float)
+        self._all_initial_std[:] = std
+        self._all_inv_std[:] = 1.0 / std
+        self._all_std_outer[:] = np.outer(std, std)
+        self._hdr[:] = (1.0, 0.0, 0.0, 0.0, _novelty_threshold(self.novelty_p, n_features),
+                        float(2.0 * np.log(std).sum()), float(2.0 * np.log(std[:ns]).sum()))
+        self.n_features_in_ = n_features
+        self.n_outputs_ = n_features - ns
 
     def _reset(self) -> None:
-        for name in list(vars(self)):
-            if (name.endswith("_") and not name.startswith("__")) or name in _PRIVATE_STATE:
-                delattr(self, name)
+        """Forget what was learned (a bound buffer stays bound, zeroed)."""
+        if "_buf" in vars(self):
+            self._buf[:] = 0.0
+        for name in ("n_features_in_", "n_outputs_"):
+            vars(self).pop(name, None)
 
     def _check_fitted(self) -> None:
-        if getattr(self, "n_components_", 0) == 0:
+        if not self._fitted() or self._hdr[1] == 0:
             raise NotFittedError("IncrementalGMM has no component yet: call fit or partial_fit first")
 
     @staticmethod
@@ -208,26 +288,27 @@ class IncrementalGMM(BaseEstimator):
 
     def partial_fit(self, X: np.ndarray, y: None = None) -> "IncrementalGMM":
         """Process the rows of X (shape (n, D) or (D,)) in order; returns self."""
-        X, _ = self._as_rows(X, getattr(self, "n_features_in_", None), "X")
-        if not hasattr(self, "n_features_in_"):
+        width = self._d if "_buf" in vars(self) else None
+        X, _ = self._as_rows(X, width, "X")
+        if not self._fitted():
             self._initialize(X.shape[1], self._resolve_initial_std(X))
         for x in X:
             self._learn_one(x)
         return self
 
     def _learn_one(self, x: np.ndarray) -> None:
-        self.n_samples_seen_ += 1
-        if self.n_components_ == 0:
+        self._hdr[2] += 1.0
+        if self._hdr[1] == 0:
             self._create(x)
             return
         diff = x - self.means_                                    # (K, D)
         u = (self.precisions_ @ diff[:, :, None])[:, :, 0]         # C^-1 e
         d2 = (diff * u).sum(axis=1)
-        if d2.min() > self.novelty_threshold_:
+        if d2.min() > self._hdr[4]:
             self._create(x)
         else:
             self._update(diff, u, d2)
-        if self.n_components_ > 1:
+        if self._hdr[1] > 1:
             prune = (self.v_ > self.v_min) & (self.sp_ < self.sp_min)
             if prune.any() and not prune.all():
                 self._remove(np.flatnonzero(prune))
@@ -237,12 +318,12 @@ class IncrementalGMM(BaseEstimator):
         logp = self._log_weights - 0.5 * (self._logdet + d2)
         post = np.exp(logp - logp.max())
         post /= post.sum()
-        self.v_ += 1.0
+        self.v_[:] += 1.0
         sp = self.sp_ + post
-        self.sp_ = sp
+        self.sp_[:] = sp
         w = post / sp                                              # <= 1/2
         om = 1.0 - w
-        self.means_ += w[:, None] * diff
+        self.means_[:] += w[:, None] * diff
         if self.covariance_update == "exact":
             a = w                                                  # c = w (1 - w); a = c / (1 - w)
         else:                                                      # printed Engel & Heinen form
@@ -258,25 +339,25 @@ class IncrementalGMM(BaseEstimator):
         prec_ss = (self._prec_ss - (a / gamma_s)[:, None, None] * (us[:, :, None] * us[:, None, :])) / om3
         lom = np.log(om)
         # gamma, gamma_s >= 1 for "exact"; a non-positive one (printed form) is repaired below
-        logdet = self._logdet + self.n_features_in_ * lom + np.log(np.maximum(gamma, _GAMMA_MIN))
+        logdet = self._logdet + self._d * lom + np.log(np.maximum(gamma, _GAMMA_MIN))
         logdet_ss = self._logdet_ss + ns * lom + np.log(np.maximum(gamma_s, _GAMMA_MIN))
-        self.covariances_ = cov
-        self.precisions_ = prec
-        self._logdet = logdet
-        self._prec_ss = prec_ss
-        self._logdet_ss = logdet_ss
-        self._reg = cov[:, ns:, :ns] @ prec_ss
+        self.covariances_[:] = cov
+        self.precisions_[:] = prec
+        self._logdet[:] = logdet
+        self._prec_ss[:] = prec_ss
+        self._logdet_ss[:] = logdet_ss
+        self._reg[:] = cov[:, ns:, :ns] @ prec_ss
         lb = om * self._lam_lb
         if self.covariance_update != "exact":
-            en = diff * self._inv_std
+            en = diff * self._all_inv_std
             lb += np.minimum(a * om, 0.0) * (en * en).sum(axis=1)
-        self._lam_lb = lb
-        self.weights_ = sp / sp.sum()
-        self._log_weights = np.log(self.weights_)
-        self._updates_since_refresh += 1
-        if self._updates_since_refresh >= _REFRESH_EVERY:
+        self._lam_lb[:] = lb
+        self.weights_[:] = sp / sp.sum()
+        self._log_weights[:] = np.log(self.weights_)
+        self._hdr[3] += 1.0
+        if self._hdr[3] >= _REFRESH_EVERY:
             self._recompute(np.arange(self.n_components_))
-            self._updates_since_refresh = 0
+            self._hdr[3] = 0.0
             return
         if self.covariance_update == "exact":          # gamma, gamma_s >= 1: only the floor can bite
             bad = (lb < self.covariance_floor) | ~np.isfinite(logdet + logdet_ss)
@@ -287,55 +368,61 @@ class IncrementalGMM(BaseEstimator):
             self._recompute(np.flatnonzero(bad))
 
     def _create(self, x: np.ndarray) -> None:
-        if self.n_components_ >= int(self.max_components):
+        if self._hdr[1] >= int(self.max_components):
             self._remove(np.array([int(np.argmin(self.sp_))]))
-        d, ns = self.n_features_in_, self.n_inputs
-        self.means_ = np.concatenate([self.means_, x[None, :]])
-        self.covariances_ = np.concatenate([self.covariances_, self._init_cov[None]])
-        self.precisions_ = np.concatenate([self.precisions_, np.diag(self._inv_std ** 2)[None]])
-        self._logdet = np.append(self._logdet, self._init_logdet)
-        self._prec_ss = np.concatenate([self._prec_ss, np.diag(self._inv_std[:ns] ** 2)[None]])
-        self._logdet_ss = np.append(self._logdet_ss, self._init_logdet_ss)
-        self._reg = np.concatenate([self._reg, np.zeros((1, d - ns, ns))])
-        self._lam_lb = np.append(self._lam_lb, 1.0)
-        self.sp_ = np.append(self.sp_, 1.0)
-        self.v_ = np.append(self.v_, 1.0)
-        self.n_components_ = len(self.sp_)
-        self.weights_ = self.sp_ / self.sp_.sum()
-        self._log_weights = np.log(self.weights_)
+        k, ns = int(self._hdr[1]), self.n_inputs
+        inv_std = self._all_inv_std
+        self._all_means[k] = x
+        self._all_covariances[k] = np.diag(self._all_initial_std ** 2)
+        self._all_precisions[k] = np.diag(inv_std ** 2)
+        self._all_logdet[k] = self._hdr[5]
+        self._all_prec_ss[k] = np.diag(inv_std[:ns] ** 2)
+        self._all_logdet_ss[k] = self._hdr[6]
+        self._all_reg[k] = 0.0
+        self._all_lam_lb[k] = 1.0
+        self._all_sp[k] = 1.0
+        self._all_v[k] = 1.0
+        self._hdr[1] = k + 1
+        self.weights_[:] = self.sp_ / self.sp_.sum()
+        self._log_weights[:] = np.log(self.weights_)
 
     def _remove(self, idx: np.ndarray) -> None:
-        keep = np.ones(self.n_components_, dtype=bool)
+        """Drop components `idx`; the others move up in order, the freed slots are zeroed."""
+        k = int(self._hdr[1])
+        keep = np.ones(k, dtype=bool)
         keep[idx] = False
-        for name in ("means_", "covariances_", "precisions_", "sp_", "v_",
-                     "_logdet", "_prec_ss", "_logdet_ss", "_reg", "_lam_lb"):
-            setattr(self, name, getattr(self, name)[keep])
-        self.n_components_ = int(keep.sum())
-        self.weights_ = self.sp_ / self.sp_.sum()
-        self._log_weights = np.log(self.weights_)
+        n = int(keep.sum())
+        for name in _COMPONENT_PARTS:
+            a = getattr(self, "_all_" + name)
+            a[:n] = a[:k][keep]
+            a[n:k] = 0.0
+        self._hdr[1] = n
+        self.weights_[:] = self.sp_ / self.sp_.sum()
+        self._log_weights[:] = np.log(self.weights_)
 
     def _recompute(self, idx: np.ndarray) -> None:
         """Rebuild the caches of components `idx` from their covariances, flooring eigenvalues."""
         if len(idx) == 0:
             return
         ns, floor = self.n_inputs, float(self.covariance_floor)
+        std_outer = self._all_std_outer
         cov = self.covariances_[idx]
         cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))                     # exact no-op if symmetric
         if not np.isfinite(cov).all():                                 # cannot happen; never propagate NaN
             cov = np.where(np.isfinite(cov), cov, 0.0)
-        cn = cov / self._std_outer                                     # normalised coordinates
+        cn = cov / std_outer                                           # normalised coordinates
         lam, vec = np.linalg.eigh(cn)
         clipped = (lam < floor).any(axis=1)
         lam = np.where(lam < floor, _FLOOR_HYSTERESIS * floor, lam)
         if clipped.any():                  # rebuild C only where an eigenvalue was floored
             vc = vec[clipped]
             rebuilt = (vc * lam[clipped, None, :]) @ np.swapaxes(vc, 1, 2)
-            cov[clipped] = 0.5 * (rebuilt + np.swapaxes(rebuilt, 1, 2)) * self._std_outer
+            cov[clipped] = 0.5 * (rebuilt + np.swapaxes(rebuilt, 1, 2)) * std_outer
         pn = (vec / lam[:, None, :]) @ np.swapaxes(vec, 1, 2)
         pn = 0.5 * (pn + np.swapaxes(pn, 1, 2))
         self.covariances_[idx] = cov
-        self.precisions_[idx] = pn / self._std_outer
-        self._logdet[idx] = np.log(lam).sum(axis=1) + 2.0 * np.log(self.initial_std_).sum()
+        self.precisions_[idx] = pn / std_outer
+        self._logdet[idx] = np.log(lam).sum(axis=1) + 2.0 * np.log(self._all_initial_std).sum()
         css = cov[:, :ns, :ns]
         chol = np.linalg.cholesky(css)
         eye = np.broadcast_to(np.eye(ns), css.shape)
@@ -352,12 +439,13 @@ class IncrementalGMM(BaseEstimator):
         self._check_fitted()
         S, single = self._as_rows(S, self.n_inputs, "S")
         ns = self.n_inputs
-        diff = S[:, None, :] - self.means_[None, :, :ns]                       # (n, K, ns)
+        means = self.means_
+        diff = S[:, None, :] - means[None, :, :ns]                             # (n, K, ns)
         u = (self._prec_ss[None] @ diff[..., None])[..., 0]
         d2 = (diff * u).sum(axis=2)                                              # (n, K)
         logh = self._log_weights - 0.5 * (self._logdet_ss + d2)
         h = self._normalise_log_weights(logh, d2)
-        cond = self.means_[None, :, ns:] + (self._reg[None] @ diff[..., None])[..., 0]  # (n, K, n_out)
+        cond = means[None, :, ns:] + (self._reg[None] @ diff[..., None])[..., 0]  # (n, K, n_out)
         out = (h[:, :, None] * cond).sum(axis=1)
         return out[0] if single else out
 
@@ -401,7 +489,7 @@ class IncrementalGMM(BaseEstimator):
                 v = v.item()
             params[k] = v
         d = {"class": type(self).__name__, "params": params, "state": None}
-        if hasattr(self, "n_features_in_"):
+        if self._fitted():
             d["state"] = {
                 "n_features_in_": int(self.n_features_in_),
                 "initial_std_": self.initial_std_.tolist(),
@@ -414,35 +502,30 @@ class IncrementalGMM(BaseEstimator):
         return d
 
     @classmethod
-    def from_dict(cls, d: dict) -> "IncrementalGMM":
-        """Rebuild a model from `to_dict` output (caches recomputed from the covariances)."""
+    def from_dict(cls, d: dict, buffer: np.ndarray | None = None) -> "IncrementalGMM":
+        """Rebuild a model from `to_dict` output (caches recomputed from the covariances), in
+        `buffer` if given (its size: `state_size`)."""
         model = cls(**d["params"])
         state = d.get("state")
         if state is None:
+            if buffer is not None:
+                raise ValueError("IncrementalGMM.from_dict: an unfitted model has no state to place")
             return model
         n = int(state["n_features_in_"])
+        if buffer is not None:
+            model._bind(buffer, n)
         model._initialize(n, np.asarray(state["initial_std_"], dtype=float))
         k = len(state["sp_"])
-        model.means_ = np.asarray(state["means_"], dtype=float).reshape(k, n)
-        model.covariances_ = np.asarray(state["covariances_"], dtype=float).reshape(k, n, n)
-        model.sp_ = np.asarray(state["sp_"], dtype=float).reshape(k)
-        model.v_ = np.asarray(state["v_"], dtype=float).reshape(k)
-        model.n_samples_seen_ = int(state["n_samples_seen_"])
-        model.n_components_ = k
-        ns = model.n_inputs
-        model.precisions_ = np.zeros((k, n, n))
-        model._logdet = np.zeros(k)
-        model._prec_ss = np.zeros((k, ns, ns))
-        model._logdet_ss = np.zeros(k)
-        model._reg = np.zeros((k, n - ns, ns))
-        model._lam_lb = np.zeros(k)
-        model.weights_ = model.sp_ / model.sp_.sum() if k else np.zeros(0)
-        model._log_weights = np.log(model.weights_)
+        if k > int(model.max_components):
+            raise ValueError(f"IncrementalGMM.from_dict: {k} components exceed max_components "
+                             f"= {model.max_components}")
+        model._hdr[1], model._hdr[2] = k, int(state["n_samples_seen_"])
+        model.means_[:] = np.asarray(state["means_"], dtype=float).reshape(k, n)
+        model.covariances_[:] = np.asarray(state["covariances_"], dtype=float).reshape(k, n, n)
+        model.sp_[:] = np.asarray(state["sp_"], dtype=float).reshape(k)
+        model.v_[:] = np.asarray(state["v_"], dtype=float).reshape(k)
+        if k:
+            model.weights_[:] = model.sp_ / model.sp_.sum()
+            model._log_weights[:] = np.log(model.weights_)
         model._recompute(np.arange(k))
         return model
-
-
-_PRIVATE_STATE = frozenset({
-    "_log_weights", "_logdet", "_prec_ss", "_logdet_ss", "_reg", "_lam_lb", "_std_outer", "_inv_std",
-    "_updates_since_refresh", "_init_cov", "_init_logdet", "_init_logdet_ss",
-})
