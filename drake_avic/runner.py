@@ -35,6 +35,10 @@ SETTLE_S = 0.5                 # simulated after the plan ends
 CHECK_END_S = 0.5              # with contact handling, how often the re-timed end is looked at
 MAX_TRACKING_ERROR_M = 0.25    # beyond this a trial has diverged
 JOINT_LIMIT_MARGIN_RAD = 1e-3  # SAP holds a joint at its limit: reaching it fails the trial
+#: learned_state.json's format: 2 dumps the controller's learned discrete state by name; 1 (read
+#: too) held AVIC's forward models as {"models": {mode: IncrementalForwardModel.to_dict()}}.
+LEARNED_STATE_FORMAT = 2
+_READABLE_FORMATS = (1, 2)
 _MISSING = object()
 
 
@@ -116,7 +120,6 @@ def simulate_trial(station: Station, trial: int, label: str = "", progress: bool
                    seed: int = 0) -> tuple[dict[str, np.ndarray], dict]:
     """One trial; returns (log, summary entry). A failure is recorded, not raised."""
     entry = results.empty_trial(trial)
-    station.controller.reset()
     if station.mode_detector is not None:
         station.mode_detector.reset()
     station.sensor.reset(seed + trial - 1)
@@ -152,6 +155,8 @@ def simulate_trial(station: Station, trial: int, label: str = "", progress: bool
         station.visualizer.StopRecording()
         station.visualizer.PublishRecording()
     log = _logs(station, context)
+    station.controller_learned = station.controller.learned(
+        station.controller.GetMyContextFromRoot(context))   # the next trial starts from it
     sim_time = context.get_time()
     plan_end_s = _plan_end_s(station)
     if learner is not None:
@@ -244,9 +249,9 @@ def run_trials(scenario: Scenario, out_dir: Path, options: RunOptions | None = N
             results.write_text(out_dir / "replay.html", html)   # the latest trial's
         summary["trials"].append(entry)
         results.write_json(out_dir / results.LEARNED_STATE, {
-            "format": 1, "scenario": scenario.name, "controller": kind, "trials_completed": trial,
+            "format": LEARNED_STATE_FORMAT, "scenario": scenario.name, "controller": kind, "trials_completed": trial,
             "scenario_fields": _scenario_fields(scenario),
-            "controller_state": station.controller.law.export_learned_state(),
+            "controller_state": station.controller.law.export_learned_state(station.controller_learned),
             "mode_library": station.mode_detector.library.to_dict() if station.mode_detector else None,
             "contact_handling": station.contact_learner.to_dict() if station.contact_learner else None})
         results.write_json(out_dir / results.SUMMARY, summary)
@@ -268,6 +273,9 @@ def _read_resume(out_dir: Path, scenario: Scenario, kind: str) -> tuple[list[dic
     trials = previous.get("trials")
     if not isinstance(trials, list) or not all(isinstance(t, dict) for t in trials):
         raise ResumeError(f"--resume: {summary_path}: 'trials' is not a list of trials")
+    if state.get("format") not in _READABLE_FORMATS:
+        raise ResumeError(f"--resume: {state_path}: format {state.get('format')!r} is not one this version "
+                          f"reads ({', '.join(map(str, _READABLE_FORMATS))})")
     optional = (dict, type(None))
     for key, kinds in (("controller_state", dict), ("mode_library", optional), ("contact_handling", optional)):
         if not isinstance(state.get(key, {}), kinds):
@@ -322,7 +330,7 @@ def _changed_fields(old: dict, new: dict) -> list[str]:
 
 def _import_learned_state(station: Station, state: dict) -> None:
     """The controller's models and the mode library from a learned_state.json's content."""
-    station.controller.law.import_learned_state(state.get("controller_state", {}))
+    station.controller_learned = station.controller.import_learned_state(state.get("controller_state", {}))
     if station.mode_detector is not None and state.get("mode_library"):
         library = ModeLibrary.from_dict(state["mode_library"])
         station.mode_detector.library = station.mode_detector.detector.library = library

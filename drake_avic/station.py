@@ -189,9 +189,13 @@ class Station:
     collision_detector: CollisionDetector | None = None      # with contact handling
     anticipator: ContactAnticipator | None = None
     contact_learner: ContactLearner | None = None
+    controller_learned: np.ndarray | None = None   # the controller's learned state from the last trial
 
     def set_initial_state(self, root_context) -> None:
-        """The arm at rest at its initial positions."""
+        """The arm at rest at its initial positions; the controller's learned state carried over."""
+        if self.controller_learned is not None:
+            self.controller.set_learned(self.controller.GetMyMutableContextFromRoot(root_context),
+                                        self.controller_learned)
         plant_ctx = self.plant.GetMyMutableContextFromRoot(root_context)
         self.plant.SetPositions(plant_ctx, self.iiwa, self.initial_positions)
         self.plant.SetVelocities(plant_ctx, self.iiwa, np.zeros(7))
@@ -365,9 +369,9 @@ def build_station(scenario: Scenario, meshcat: Meshcat | None = None, *,
         seed=scenario.seed, spike_times_s=scenario.sensor.spike_times_s,
         spike_force_N=scenario.sensor.spike_force_N))
     law = base_law = make_control_law(controller_kind or c.kind, c, source)
-    host = AVICController if isinstance(law, AVICLaw) else TaskSpaceController
+    host = AVICController if isinstance(base_law, AVICLaw) else TaskSpaceController
     if ch.enabled:
-        law, host = TransitionBlendLaw(base_law), TaskSpaceController
+        law = TransitionBlendLaw(base_law)
     controller = builder.AddNamedSystem("controller", host(
         controller_plant, law, period_s=period, nominal_posture=q0,
         nullspace_stiffness=c.nullspace_stiffness, nullspace_damping=c.nullspace_damping))

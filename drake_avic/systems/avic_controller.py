@@ -1,11 +1,12 @@
 """AVICController: the task-space controller hosting the AVIC law (`eq:final_control_eq`).
 
-The machinery is `TaskSpaceController`'s; the law is `laws.avic.AVICLaw`. On top
-of the common ports it has the inputs `mode` (the active contact mode; unconnected:
-mode 0) and `force_max_stiffness` (> 0.5 holds Kmax), and the outputs `lambda`,
-`predicted_wrench` (6) and `prediction_error`. The learned forward models are the
-law's attributes: `reset()` between trials keeps them; `export_learned_state()` /
-`import_learned_state()` carry them through `learned_state.json`.
+The machinery is `TaskSpaceController`'s; the law is `laws.avic.AVICLaw` (or the
+`fixed_gmm` baseline's `FixedGMMLaw`), possibly blended with the transition-phase
+controller (`laws.transition.TransitionBlendLaw`, `eq:ctrl_interp`) when contact
+handling is on. On top of the common ports it has the inputs `mode` (the active
+contact mode; unconnected: mode 0) and `force_max_stiffness` (> 0.5 holds Kmax),
+and the outputs `lambda`, `predicted_wrench` (6) and `prediction_error`. The
+forward models are its `learned` discrete state (one IGMM state per mode).
 """
 from __future__ import annotations
 
@@ -13,19 +14,20 @@ import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 
 from drake_avic.core.laws.avic import AVICLaw
+from drake_avic.core.laws.transition import TransitionBlendLaw
 from drake_avic.systems.task_space_controller import TaskSpaceController
 
 
 class AVICController(TaskSpaceController):
-    def __init__(self, plant: MultibodyPlant, law: AVICLaw, period_s: float = 1e-3,
+    def __init__(self, plant: MultibodyPlant, law: AVICLaw | TransitionBlendLaw, period_s: float = 1e-3,
                  nominal_posture: np.ndarray | None = None, nullspace_stiffness: float = 20.0,
                  nullspace_damping: float = 4.0) -> None:
-        if not isinstance(law, AVICLaw):
-            raise TypeError(f"AVICController hosts an AVICLaw, got {type(law).__name__}")
+        base = law.base if isinstance(law, TransitionBlendLaw) else law
+        if not isinstance(base, AVICLaw):
+            raise TypeError(f"AVICController hosts an AVICLaw (possibly blended), got {type(base).__name__}")
         super().__init__(plant, law, period_s, nominal_posture, nullspace_stiffness, nullspace_damping)
+        self.avic_law = base
 
-    def export_learned_state(self) -> dict:
-        return self.law.export_learned_state()
-
-    def import_learned_state(self, state: dict) -> None:
-        self.law.import_learned_state(state)
+    def forward_models(self, context) -> dict:
+        """The forward models by mode, as learned in `context` (copies: reading does not change it)."""
+        return self.avic_law.models(self.learned(context))

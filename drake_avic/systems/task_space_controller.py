@@ -10,6 +10,13 @@ compensation in operational-space form; Λ = (J M⁻¹ Jᵀ)⁻¹. A null-space
 posture term keeps the elbow near its initial posture, and τ is saturated at
 the joints' effort limits. The result (and what it was computed from) is
 published through state output ports: a zero-order hold, as on a real arm.
+
+Discrete state, three groups: the published outputs; the law's per-trial
+`memory` (layout `law.MEMORY`, initially `law.initial_memory()`); its `learned`
+state (layout `law.LEARNED`), carried from trial to trial by the runner
+(`learned` / `set_learned`). The control runs once at initialization (so the
+plant's first step sees real torques) and then periodically from one period
+on: exactly one tick at t = 0.
 """
 from __future__ import annotations
 
@@ -18,8 +25,9 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.framework import EventStatus, LeafSystem
 
-from drake_avic.kinematics import matrix_to_rpy, rotation_error, rpy_to_matrix
 from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, TaskSpaceState
+from drake_avic.core.laws.transition import TransitionBlendLaw
+from drake_avic.kinematics import matrix_to_rpy, rotation_error, rpy_to_matrix
 from drake_avic.systems.state_outputs import declare_state_outputs
 
 # The outputs every law has, in the discrete state: name -> size. The law's own
@@ -31,7 +39,8 @@ _STATE_LAYOUT = {"joint_torques": 7, "stiffness": 6, "force_error": 3, "commande
 class TaskSpaceController(LeafSystem):
     """Hosts a task-space control law on the iiwa (ports in docs/architecture.md)."""
 
-    def __init__(self, plant: MultibodyPlant, law: HybridForceImpedanceLaw, period_s: float = 1e-3,
+    def __init__(self, plant: MultibodyPlant, law: HybridForceImpedanceLaw | TransitionBlendLaw,
+                 period_s: float = 1e-3,
                  nominal_posture: np.ndarray | None = None, nullspace_stiffness: float = 20.0,
                  nullspace_damping: float = 4.0, tool_frame_name: str = "tool_body") -> None:
         super().__init__()
@@ -44,7 +53,6 @@ class TaskSpaceController(LeafSystem):
         n = plant.num_positions()
         self._q_nominal = np.zeros(n) if nominal_posture is None else np.asarray(nominal_posture, float)
         self._k_null, self._d_null = nullspace_stiffness, nullspace_damping
-        self._rpy_cache: tuple = (None, None)
         self._effort = np.array([plant.get_joint_actuator(i).effort_limit()
                                  for i in plant.GetJointActuatorIndices()])
 
@@ -60,18 +68,36 @@ class TaskSpaceController(LeafSystem):
                             for name, (size, default) in law.INPUTS.items()}
 
         self._state_index, self._slices = declare_state_outputs(self, {**_STATE_LAYOUT, **law.OUTPUTS})
-        self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self.CalcControl)
+        self._memory_index = self.DeclareDiscreteState(law.initial_memory())
+        self._learned_index = self.DeclareDiscreteState(law.initial_learned())
+        # The initialization event is the tick at t = 0; the periodic ones follow from one period on.
         self.DeclareInitializationDiscreteUpdateEvent(self.CalcControl)
+        self.DeclarePeriodicDiscreteUpdateEvent(period_s, period_s, self.CalcControl)
 
-    def _desired_rotation(self, rpy: np.ndarray) -> np.ndarray:
-        key = tuple(rpy)                  # the plan holds one orientation: convert it once
-        if key != self._rpy_cache[0]:
-            self._rpy_cache = (key, rpy_to_matrix(rpy))
-        return self._rpy_cache[1]
+    # --- the state the runner carries between trials ----------------------------------------
+    def memory(self, context) -> np.ndarray:
+        """The law's per-trial memory in `context` (a copy; layout `law.MEMORY`)."""
+        return context.get_discrete_state(self._memory_index).value().copy()
 
-    def reset(self) -> None:
-        """Start a new trial: the law forgets its per-trial state (not what it learned)."""
-        self.law.reset()
+    def learned(self, context) -> np.ndarray:
+        """The law's learned state in `context` (a copy; layout `law.LEARNED`)."""
+        return context.get_discrete_state(self._learned_index).value().copy()
+
+    def set_learned(self, context, learned: np.ndarray) -> None:
+        """Start `context` from a learned state (from `learned` of an earlier trial's context)."""
+        context.get_mutable_discrete_state(self._learned_index).SetFromVector(learned)
+
+    def learned_state(self, context) -> dict[str, np.ndarray]:
+        """The learned state in `context`, by part name."""
+        return self.law.LEARNED.as_dict(context.get_discrete_state(self._learned_index).value())
+
+    def export_learned_state(self, context) -> dict:
+        """JSON-able learned state of `context` (`learned_state.json`'s `controller_state`)."""
+        return self.law.export_learned_state(context.get_discrete_state(self._learned_index).value())
+
+    def import_learned_state(self, state: dict) -> np.ndarray:
+        """The learned vector of what `export_learned_state` wrote (for `set_learned`)."""
+        return self.law.import_learned_state(state)
 
     def CalcControl(self, context, discrete_state) -> EventStatus:
         plant, ctx, T, W = self._plant, self._context, self._frame, self._world
@@ -95,7 +121,7 @@ class TaskSpaceController(LeafSystem):
         pose_d = self._desired_pose_port.Eval(context)
         R = X_WT.rotation().matrix()
         pose_error = np.concatenate([pose_d[:3] - X_WT.translation(),
-                                     rotation_error(self._desired_rotation(pose_d[3:]), R)])
+                                     rotation_error(rpy_to_matrix(pose_d[3:]), R)])
         state = TaskSpaceState(
             t=context.get_time(), dt=self._period, pose_error=pose_error,
             velocity_error=self._desired_velocity_port.Eval(context) - V, tool_velocity=V,
@@ -106,7 +132,9 @@ class TaskSpaceController(LeafSystem):
             desired_velocity=self._desired_velocity_port.Eval(context),
             inputs={name: port.Eval(context) if port.HasValue(context) else default
                     for name, (port, default) in self._law_inputs.items()})
-        out = self.law.compute(state)
+        memory = discrete_state.get_mutable_value(self._memory_index)     # pre-filled: the current state
+        learned = discrete_state.get_mutable_value(self._learned_index)
+        out, _, _ = self.law.compute(state, memory, learned)
         wrench = Lambda @ (self._desired_acceleration_port.Eval(context) - Jdot_v) + out.wrench
 
         J_bar = M_inv @ J.T @ Lambda                                   # dynamically consistent inverse

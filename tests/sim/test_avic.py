@@ -36,10 +36,11 @@ def _state(rng, t):
 def test_stiffness_and_lambda_stay_within_their_bounds():
     rng = np.random.default_rng(3)
     law = AVICLaw(K_FREE, K_MAX)
-    previous = law._lambda
+    memory, learned = law.initial_memory(), law.initial_learned()
+    previous = law.MEMORY.view(memory, "lambda")[0]
     for k in range(3000):
         s = _state(rng, k * 1e-3)
-        out = law.compute(s)
+        out, memory, learned = law.compute(s, memory, learned)
         lam = out.extras["lambda"][0]
         assert 0.0 <= lam <= 1.0
         if s.inputs["force_max_stiffness"][0] < 0.5:      # eq:kp_update uses the previous tick's λ
@@ -47,16 +48,26 @@ def test_stiffness_and_lambda_stay_within_their_bounds():
         previous = lam
         assert np.all(out.stiffness >= K_FREE - 1e-9) and np.all(out.stiffness <= K_MAX + 1e-9)
         assert np.isfinite(out.wrench).all()
-    assert len(law.models_) == 3
+    assert sorted(law.models(learned)) == [0, 1, 2]
 
 
 def test_forced_high_stiffness_holds_kmax():
     rng = np.random.default_rng(0)
     law = AVICLaw(K_FREE, K_MAX)
+    memory, learned = law.initial_memory(), law.initial_learned()
     for k in range(200):
         s = _state(rng, k * 1e-3)
         s.inputs["force_max_stiffness"] = np.array([1.0])
-        assert np.array_equal(law.compute(s).stiffness, K_MAX)
+        out, memory, learned = law.compute(s, memory, learned)
+        assert np.array_equal(out.stiffness, K_MAX)
+
+
+def test_a_mode_beyond_max_modes_is_a_clear_error():
+    law = AVICLaw(K_FREE, K_MAX, max_modes=2)
+    s = _state(np.random.default_rng(0), 0.0)
+    s.inputs["mode"] = np.array([2.0])
+    with pytest.raises(ValueError, match="mode 2 is beyond max_modes = 2"):
+        law.compute(s, law.initial_memory(), law.initial_learned())
 
 
 PORRIDGE_JUMP = """
@@ -90,14 +101,18 @@ def test_learned_models_carry_over_through_json():
     import json
     rng = np.random.default_rng(1)
     law = AVICLaw(K_FREE, K_MAX)
+    memory, learned = law.initial_memory(), law.initial_learned()
     for k in range(500):
-        law.compute(_state(rng, k * 1e-3))
-    state = json.loads(json.dumps(law.export_learned_state()))
-    other = AVICLaw(K_FREE, K_MAX)
-    other.import_learned_state(state)
+        _, memory, learned = law.compute(_state(rng, k * 1e-3), memory, learned)
+    back = law.import_learned_state(json.loads(json.dumps(law.export_learned_state(learned))))
+    assert np.array_equal(back, learned)                 # the named dump is the state, exactly
+    # today's format, {"models": {mode: IncrementalForwardModel.to_dict()}}, loads too
+    old = {"models": {str(m): model.to_dict() for m, model in law.models(learned).items()}}
+    other = law.import_learned_state(json.loads(json.dumps(old)))
     S = np.array([0.1, 0.0, 3.0, 0.2])
-    for mode in law.models_:
-        assert np.allclose(law.models_[mode].predict(S), other.models_[mode].predict(S))
+    assert sorted(law.models(other)) == sorted(law.models(learned)) == [0, 1, 2]
+    for mode, model in law.models(learned).items():
+        assert np.allclose(model.predict(S), law.models(other)[mode].predict(S))
 
 
 def test_the_station_hosts_avic_in_an_avic_controller_with_its_ports():
@@ -125,7 +140,8 @@ def test_every_law_adds_the_force_damping_on_force_axes_only(kind):
     s.tool_velocity = s.desired_velocity - s.velocity_error          # MRAC damps its own error
 
     def wrench(damping):
-        return make_control_law(kind, Controller(force_damping_N_s_m=damping)).compute(s).wrench
+        law = make_control_law(kind, Controller(force_damping_N_s_m=damping))
+        return law.compute(s, law.initial_memory(), law.initial_learned())[0].wrench
 
     extra = wrench(500.0) - wrench(0.0)
     assert extra == pytest.approx([0.0, 0.0, 500.0 * -0.03, 0.0, 0.0, 0.0], abs=1e-9)

@@ -11,7 +11,7 @@ from pydrake.systems.analysis import Simulator
 from drake_avic.core.laws.aic import AICLaw
 from drake_avic.core.laws.bac import BACLaw
 from drake_avic.core.laws.mrac import MRACLaw
-from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, TaskSpaceState
+from drake_avic.core.laws.hybrid import TaskSpaceState
 from drake_avic.io.metrics import trial_metrics
 from drake_avic.runner import _logs
 from drake_avic.scenario import load_scenario
@@ -31,16 +31,37 @@ def state(t: float, pose_error=(0, 0, 0, 0, 0, 0), velocity_error=(0, 0, 0, 0, 0
         force_axes=np.asarray(force_axes, float), desired_velocity=np.asarray(desired_velocity, float))
 
 
+class Run:
+    """A law and its memory and learned state, advanced one tick per call; `new_trial()` resets
+    the memory and keeps what was learned (what the runner does with a new Context)."""
+
+    def __init__(self, law):
+        self.law, self.memory, self.learned = law, law.initial_memory(), law.initial_learned()
+
+    def __call__(self, s: TaskSpaceState):
+        out, self.memory, self.learned = self.law.compute(s, self.memory, self.learned)
+        return out
+
+    def new_trial(self) -> None:
+        self.memory = self.law.initial_memory()
+
+    def mem(self, name: str) -> np.ndarray:
+        return self.law.MEMORY.view(self.memory, name)
+
+    def lrn(self, name: str) -> np.ndarray:
+        return self.law.LEARNED.view(self.learned, name)
+
+
 # --- MRAC -----------------------------------------------------------------------------------
 @pytest.mark.parametrize("omega", [1.0, 1.5, 5.0])
 def test_mrac_reference_model_step_response_has_its_natural_frequency(omega):
     law = MRACLaw(omega=omega, zeta=1.0)
-    law.v_m = np.zeros(3)
+    memory = law.initial_memory()                          # v_m = 0, x_m = 0
     t = np.arange(1, int(6.0 / omega / DT) + 1) * DT
     xs = []
     for _ in t:
-        law.step_reference_model(np.ones(3), DT)
-        xs.append(law.x_m[0])
+        law.step_reference_model(memory, np.ones(3), DT)
+        xs.append(law.MEMORY.view(memory, "x_m")[0])
     xs = np.array(xs)
     exact = 1.0 - (1.0 + omega * t) * np.exp(-omega * t)      # critically damped step response
     assert np.max(np.abs(xs - exact)) < 5e-3
@@ -52,34 +73,34 @@ def test_mrac_reference_model_step_response_has_its_natural_frequency(omega):
 def test_mrac_lower_natural_frequency_lags_more_on_a_ramp():
     lags = []
     for omega in (1.0, 1.5):
-        law = MRACLaw(omega=omega)
+        run = Run(MRACLaw(omega=omega))
         v = np.array([0.05, 0, 0, 0, 0, 0])
         for k in range(5000):
-            law.compute(state(k * DT, desired_velocity=v, tool_velocity=v))
-        lags.append(law._target.x_d[0] - law.x_m[0])
+            run(state(k * DT, desired_velocity=v, tool_velocity=v))
+        lags.append(run.mem("x_d")[0] - run.mem("x_m")[0])
     assert lags[0] > lags[1] > 0
     assert lags[1] == pytest.approx(2 * 0.05 / 1.5, rel=0.05)    # 2ζv/ω for a ramp
 
 
 def test_mrac_gains_adapt_in_the_direction_of_a_persistent_error():
-    law = MRACLaw(stiffness=[300] * 3 + [30] * 3)
+    run = Run(MRACLaw(stiffness=[300] * 3 + [30] * 3))
     # the tool 1 cm short of a target at rest on x: e = x_m − x = +1 cm
-    outs = [law.compute(state(k * DT, pose_error=[0.01, 0, 0, 0, 0, 0])) for k in range(1000)]
-    assert law.kp[0] > 300.0 and law.kp[1] == pytest.approx(300.0)
-    assert law.f[0] > 0 and law.f[1] == 0
+    outs = [run(state(k * DT, pose_error=[0.01, 0, 0, 0, 0, 0])) for k in range(1000)]
+    assert run.mem("kp")[0] > 300.0 and run.mem("kp")[1] == pytest.approx(300.0)
+    assert run.mem("f")[0] > 0 and run.mem("f")[1] == 0
     assert outs[-1].wrench[0] > outs[1].wrench[0] > 0
-    assert outs[-1].stiffness[0] == pytest.approx(law.kp[0])
-    law.reset()
-    assert law.kp[0] == pytest.approx(300.0) and law.f[0] == 0.0
+    assert outs[-1].stiffness[0] == pytest.approx(run.mem("kp")[0])
+    run.new_trial()
+    assert run.mem("kp")[0] == pytest.approx(300.0) and run.mem("f")[0] == 0.0
 
 
 # --- AIC ------------------------------------------------------------------------------------
 def test_aic_action_integrates_toward_cancelling_a_constant_error():
-    law = AICLaw()
+    run = Run(AICLaw())
     u = []
     for k in range(2000):
-        out = law.compute(state(k * DT, pose_error=[0.01, -0.02, 0, 0, 0, 0]))
-        u.append(law.u.copy())
+        out = run(state(k * DT, pose_error=[0.01, -0.02, 0, 0, 0, 0]))
+        u.append(run.mem("u").copy())
     u = np.array(u)
     assert u[-1, 0] > u[500, 0] > 0                       # pushes +x toward the target
     assert u[-1, 1] < u[500, 1] < 0                       # and −y
@@ -91,23 +112,24 @@ def test_aic_action_integrates_toward_cancelling_a_constant_error():
 
 def test_aic_belief_descends_the_free_energy_toward_the_target():
     law = AICLaw()
+    memory = law.initial_memory()
     y, dy, target = np.array([-0.01, 0, 0]), np.zeros(3), np.zeros(3)
-    law.step(y, dy, target, 0.0)
-    f0 = law.free_energy(y, dy, target)
+    law.step(memory, y, dy, target, 0.0)
+    f0 = law.free_energy(memory, y, dy, target)
     for _ in range(200):
-        law.step(y, dy, target, DT)
-    assert law.free_energy(y, dy, target) < f0
-    assert y[0] < law.mu[0] < 0                           # belief between sensation and target
+        law.step(memory, y, dy, target, DT)
+    assert law.free_energy(memory, y, dy, target) < f0
+    assert y[0] < law.MEMORY.view(memory, "mu")[0] < 0                           # belief between sensation and target
 
 
 def test_aic_is_stable_on_a_point_mass():
     """Closed loop with a 5 kg inertia-compensated point mass: converges to a fixed target."""
-    law = AICLaw()
+    run = Run(AICLaw())
     x, v = np.zeros(3), np.zeros(3)
     target = np.array([0.05, 0, 0])
     for k in range(20000):
         # the law's frame starts at the target's position: Δx = target − x
-        out = law.compute(state(k * DT, pose_error=np.r_[target - x, 0, 0, 0],
+        out = run(state(k * DT, pose_error=np.r_[target - x, 0, 0, 0],
                                 velocity_error=np.r_[-v, 0, 0, 0], tool_velocity=np.r_[v, 0, 0, 0]))
         v = v + DT * out.wrench[:3] / 5.0
         x = x + DT * v
@@ -115,71 +137,68 @@ def test_aic_is_stable_on_a_point_mass():
 
 
 # --- BAC ------------------------------------------------------------------------------------
-def run_bac_trial(law: BACLaw, e, n: int = 100, de=(0, 0, 0, 0, 0, 0)):
-    law.reset()
+def run_bac_trial(run: Run, e, n: int = 100, de=(0, 0, 0, 0, 0, 0)) -> None:
+    """One trial of n ticks from a new memory; the learned F, K, D carry over."""
+    run.new_trial()
     e, de = np.asarray(e, float), np.asarray(de, float)
     for k in range(n):
-        law.compute(state(k * DT, pose_error=-e, velocity_error=-de))
+        run(state(k * DT, pose_error=-e, velocity_error=-de))
 
 
 def test_bac_feed_forward_and_stiffness_grow_along_the_error():
-    law = BACLaw(stiffness=[300] * 3 + [30] * 3)
-    run_bac_trial(law, [0.01, 0, 0, 0, 0, 0])
-    law.reset()                                            # applies the update
-    eps = law.kappa * 0.01
-    assert law.F.shape == (100, 6)
-    assert np.allclose(law.F[:, 0], law.q_force[0] * eps)   # F moves along ε
-    assert np.all(law.F[:, 1:] == 0)
-    assert np.allclose(law.K[:, 0], law.q_stiffness[0] * eps * 0.01)
-    s = state(0.05)
-    assert law.stiffness(s)[0] > 300 and law.stiffness(s)[1] == 300
-    assert law.feed_forward(s)[0] < 0                      # −F pushes back against e = x − x_d > 0
+    run = Run(BACLaw(stiffness=[300] * 3 + [30] * 3, max_ticks=300))
+    run_bac_trial(run, [0.01, 0, 0, 0, 0, 0])
+    eps = run.law.kappa * 0.01
+    F, K = run.lrn("F"), run.lrn("K")
+    assert run.lrn("ticks_learned")[0] == 100 and np.all(F[100:] == 0)
+    assert np.allclose(F[:100, 0], run.law.q_force[0] * eps)   # F moves along ε
+    assert np.all(F[:, 1:] == 0)
+    assert np.allclose(K[:100, 0], run.law.q_stiffness[0] * eps * 0.01)
+    run.new_trial()                                         # the next trial uses them
+    out = run(state(0.0))
+    assert out.stiffness[0] > 300 and out.stiffness[1] == 300
+    assert out.wrench[0] < 0                               # −F pushes back against e = x − x_d > 0
 
-    small, large = BACLaw(), BACLaw()
+    small, large = Run(BACLaw(max_ticks=300)), Run(BACLaw(max_ticks=300))
     run_bac_trial(small, [0.01, 0, 0, 0, 0, 0])
     run_bac_trial(large, [0.02, 0, 0, 0, 0, 0])
-    small.reset(), large.reset()
-    assert large.K[0, 0] > small.K[0, 0] > 0               # grows with |ε e|
+    assert large.lrn("K")[0, 0] > small.lrn("K")[0, 0] > 0   # grows with |ε e|
 
 
 def test_bac_learned_state_round_trips_through_json():
-    law = BACLaw()
-    run_bac_trial(law, [0.01, -0.005, 0.002, 0.001, 0, 0], de=[0.01, 0, 0, 0, 0, 0])
-    exported = json.loads(json.dumps(law.export_learned_state()))
-    law.reset()                                            # in-process: the same update
-    other = BACLaw()
-    other.import_learned_state(exported)
-    other.reset()                                          # nothing recorded: nothing more to learn
-    for name in "FKD":
-        assert np.allclose(getattr(other, name), getattr(law, name))
-    assert other.trials_learned == law.trials_learned == 1
-    s = state(0.042)
-    assert np.allclose(other.stiffness(s), law.stiffness(s))
-    assert np.allclose(other.feed_forward(s), law.feed_forward(s))
+    run = Run(BACLaw(max_ticks=300))
+    run_bac_trial(run, [0.01, -0.005, 0.002, 0.001, 0, 0], de=[0.01, 0, 0, 0, 0, 0])
+    exported = json.loads(json.dumps(run.law.export_learned_state(run.learned)))
+    assert len(exported["F"]) == 100 and exported["trials_learned"] == 1
+    back = run.law.import_learned_state(exported)
+    np.testing.assert_array_equal(back, run.learned)
+    with pytest.raises(ValueError, match="exceed max_ticks = 50"):
+        BACLaw(max_ticks=50).import_learned_state(exported)
 
 
 def test_bac_forgets_toward_base_with_zero_error():
-    law = BACLaw(stiffness=[300] * 3 + [30] * 3)
-    run_bac_trial(law, [0.01, 0, 0, 0, 0, 0])
-    law.reset()
-    F0, K0 = law.F.copy(), law.K.copy()
+    run = Run(BACLaw(stiffness=[300] * 3 + [30] * 3, max_ticks=300))
+    run_bac_trial(run, [0.01, 0, 0, 0, 0, 0])
+    F0, K0 = run.lrn("F")[:100].copy(), run.lrn("K")[:100].copy()
     for _ in range(3):
-        run_bac_trial(law, [0, 0, 0, 0, 0, 0])
-    law.reset()
-    assert np.all(np.abs(law.F[:, 0]) < np.abs(F0[:, 0]))
-    assert np.all(law.K[:, 0] < K0[:, 0]) and np.all(law.K[:, 0] > 0)
-    assert np.allclose(law.F[:, 0], F0[:, 0] * (1 - law.q_force[0] * law.a_force) ** 3)
+        run_bac_trial(run, [0, 0, 0, 0, 0, 0])
+    F, K = run.lrn("F")[:100], run.lrn("K")[:100]
+    assert np.all(np.abs(F[:, 0]) < np.abs(F0[:, 0]))
+    assert np.all(K[:, 0] < K0[:, 0]) and np.all(K[:, 0] > 0)
+    assert np.allclose(F[:, 0], F0[:, 0] * (1 - run.law.q_force[0] * run.law.a_force) ** 3)
+    assert run.lrn("trials_learned")[0] == 4
 
 
 def test_bac_indexes_by_ticks_since_the_trial_start_and_skips_force_axes():
-    law = BACLaw()
-    law.reset()
-    law.compute(state(0.0, pose_error=[-0.01, 0, 0, 0, 0, 0]))
-    law.compute(state(0.0, pose_error=[-0.01, 0, 0, 0, 0, 0]))   # repeated tick: same index
-    law.compute(state(DT, pose_error=[-0.01, -0.01, -0.01, 0, 0, 0], force_axes=[0, 0, 1]))
-    law.reset()
-    assert law.F.shape == (2, 6)
-    assert law.F[1, 1] > 0 and law.F[1, 2] == 0           # no learning on a force-controlled axis
+    run = Run(BACLaw(max_ticks=2))
+    run.new_trial()
+    run(state(0.5, pose_error=[-0.01, 0, 0, 0, 0, 0]))
+    run(state(0.5 + DT, pose_error=[-0.01, -0.01, -0.01, 0, 0, 0], force_axes=[0, 0, 1]))
+    F = run.lrn("F")
+    assert run.lrn("ticks_learned")[0] == 2
+    assert F[1, 1] > 0 and F[1, 2] == 0                   # no learning on a force-controlled axis
+    with pytest.raises(ValueError, match="beyond max_ticks = 2"):
+        run(state(0.5 + 2 * DT))
 
 
 # --- closed loop on the station ------------------------------------------------------------
@@ -187,40 +206,36 @@ def test_bac_indexes_by_ticks_since_the_trial_start_and_skips_force_axes():
 SHORT = ["plan.segments[0].duration=6.0"]
 
 
-@pytest.fixture(scope="module")
-def porridge():
-    scenario = load_scenario(ROOT / "diagrams" / "porridge.yaml", SHORT)
-    return build_station(scenario, controller_kind="impedance")
-
-
-def simulate_with(station, law: HybridForceImpedanceLaw, trials: int = 1) -> list[dict]:
-    """Swap the station's law, run `trials` trials (learned state carried by reset()), return metrics."""
-    station.controller.law = law
+def simulate_with(kind: str, overrides=(), trials: int = 1) -> list[dict]:
+    """Build porridge (6 s) with `kind`, run `trials` trials (each a new Context starting from the
+    learned state of the last one), return their metrics."""
+    station = build_station(load_scenario(ROOT / "diagrams" / "porridge.yaml", [*SHORT, *overrides]),
+                            controller_kind=kind)
     results = []
     for _ in range(trials):
-        station.controller.reset()
         simulator = Simulator(station.diagram)
         context = simulator.get_mutable_context()
         station.set_initial_state(context)
         simulator.Initialize()
         simulator.AdvanceTo(station.plan.duration_s)
         log = _logs(station, context)
+        station.controller_learned = station.controller.learned(station.controller.GetMyContextFromRoot(context))
         assert np.all(np.isfinite(log["tool_pose"])) and np.all(np.isfinite(log["joint_torques"]))
         results.append(trial_metrics(log, station.plan.duration_s))
     return results
 
 
-def test_baselines_track_the_porridge_circle_without_diverging(porridge):
+def test_baselines_track_the_porridge_circle_without_diverging():
     laws = {
-        "impedance@2000": HybridForceImpedanceLaw([2000] * 3 + [150] * 3),
-        "impedance@300": HybridForceImpedanceLaw([300] * 3 + [30] * 3),
-        "mrac(w=1.5)": MRACLaw(omega=1.5),
-        "mrac(w=1.0)": MRACLaw(omega=1.0),
-        "aic": AICLaw(),
+        "impedance@2000": ("impedance", ["controller.impedance_gains=max"]),
+        "impedance@300": ("impedance", ["controller.impedance_gains=free"]),
+        "mrac(w=1.5)": ("mrac", ["controller.mrac_omega=1.5"]),
+        "mrac(w=1.0)": ("mrac", ["controller.mrac_omega=1.0"]),
+        "aic": ("aic", []),
     }
     rms = {}
-    for name, law in laws.items():
-        (m,) = simulate_with(porridge, law)
+    for name, (kind, overrides) in laws.items():
+        (m,) = simulate_with(kind, overrides)
         rms[name] = m["tracking_error_rms_m"]
         print(f"porridge 6 s  {name:15s} RMS {1000 * m['tracking_error_rms_m']:6.1f} mm  "
               f"max {1000 * m['tracking_error_max_m']:6.1f} mm  mean K {m['stiffness_mean_N_m']:7.1f} N/m")
@@ -232,8 +247,8 @@ def test_baselines_track_the_porridge_circle_without_diverging(porridge):
     assert rms["aic"] > rms["impedance@2000"]                   # AIC lags behind the target
 
 
-def test_bac_improves_over_trials_on_porridge(porridge):
-    ms = simulate_with(porridge, BACLaw(), trials=3)
+def test_bac_improves_over_trials_on_porridge():
+    ms = simulate_with("bac", trials=3)
     for k, m in enumerate(ms, 1):
         print(f"porridge 6 s  bac trial {k}     RMS {1000 * m['tracking_error_rms_m']:6.1f} mm  "
               f"mean K {m['stiffness_mean_N_m']:7.1f} N/m")

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from sklearn.mixture import GaussianMixture
 
-from drake_avic.core.estimators.igmm import IncrementalGMM
+from drake_avic.core.estimators.igmm import IncrementalGMM, state_size
 
 #: Typical magnitudes: m/s, rad/s, N, N·m (S), then N, N·m (D).
 FEATURE_SCALE = np.array([0.05, 0.05, 2.0, 0.2, 2.0, 0.2])
@@ -35,11 +35,26 @@ def training_rows(S: np.ndarray) -> np.ndarray:
 
 
 class IncrementalForwardModel:
-    """f_fm learned online: `update(S_prev, D)` then `predict(S)` (IGMM + GMR)."""
+    """f_fm learned online: `update(S_prev, D)` then `predict(S)` (IGMM + GMR).
 
-    def __init__(self, **igmm_params) -> None:
-        params = {"novelty_p": 0.001, "initial_std": 0.5, "max_components": 12, **igmm_params}
-        self.gmm = IncrementalGMM(n_inputs=N_INPUTS, **params)
+    With `buffer` (`state_size(**igmm_params)` doubles) the model's state is that
+    vector, updated in place (zeros: nothing learned yet).
+    """
+
+    DEFAULTS = {"novelty_p": 0.001, "initial_std": 0.5, "max_components": 12}
+
+    def __init__(self, buffer: np.ndarray | None = None, **igmm_params) -> None:
+        params = {"n_inputs": N_INPUTS, **self.DEFAULTS, **igmm_params}
+        if buffer is None:
+            self.gmm = IncrementalGMM(**params)
+        else:
+            self.gmm = IncrementalGMM.from_state(params, buffer, N_INPUTS + 2)
+
+    @classmethod
+    def state_size(cls, **igmm_params) -> int:
+        """Doubles in the state of a model with these IGMM parameters."""
+        params = {**cls.DEFAULTS, **igmm_params}
+        return state_size(N_INPUTS + 2, N_INPUTS, params["max_components"])
 
     def update(self, S_prev: np.ndarray, D: np.ndarray) -> None:
         x = np.empty(6)
@@ -60,10 +75,11 @@ class IncrementalForwardModel:
         return {"kind": "incremental", "gmm": self.gmm.to_dict() if self.n_components else None}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "IncrementalForwardModel":
-        model = cls()
+    def from_dict(cls, d: dict, buffer: np.ndarray | None = None, **igmm_params) -> "IncrementalForwardModel":
+        """The model `to_dict` wrote (in `buffer` if given, whose size follows `igmm_params`)."""
+        model = cls(buffer, **igmm_params)
         if d.get("gmm"):
-            model.gmm = IncrementalGMM.from_dict(d["gmm"])
+            model.gmm = IncrementalGMM.from_dict(d["gmm"], buffer)
         return model
 
 

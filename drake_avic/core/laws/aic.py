@@ -68,7 +68,7 @@ from typing import Sequence
 
 import numpy as np
 
-from drake_avic.core.laws.mrac import TargetIntegrator
+from drake_avic.core.laws.mrac import TARGET_PARTS, advance_target, target_position
 from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, LawOutput, TaskSpaceState, critical_damping
 
 
@@ -90,6 +90,9 @@ class AICLaw(HybridForceImpedanceLaw):
     attractor_time_constant_s : τ of f(μ) = (μ_d − μ)/τ.
     action_limit_N : |u| bound (N).
     damping_ratio, force_* : as `HybridForceImpedanceLaw` (rotation, force axes).
+
+    Memory (beyond the hybrid law's): the target integrator, the beliefs `mu`,
+    `dmu`, `ddmu` (3 each; `beliefs_set` 0 until the first measurement), the action `u`.
     """
 
     def __init__(self, stiffness: Sequence[float] = (300, 300, 300, 30, 30, 30), sigma_y: float = 1.0,
@@ -106,49 +109,50 @@ class AICLaw(HybridForceImpedanceLaw):
         self.belief_rate, self.action_rate = belief_rate, action_rate
         self.tau = attractor_time_constant_s
         self.action_limit_N = action_limit_N
-        self._target = TargetIntegrator()
         super().__init__(stiffness, damping_ratio, force_p_gain, force_i_gain, force_integral_limit_N,
                          force_damping_N_s_m)
         self.equivalent_stiffness = self.linearised_gains()[0]
 
-    def reset(self) -> None:
-        """New trial: beliefs start at the first measurement, the action at zero."""
-        super().reset()
-        self._target.reset()
-        self.mu = self.dmu = self.ddmu = None
-        self.u = np.zeros(3)
+    def _memory_parts(self) -> dict:
+        return {**super()._memory_parts(), **TARGET_PARTS, "mu": 3, "dmu": 3, "ddmu": 3, "beliefs_set": 1,
+                "u": 3}
 
     # --- the free energy and its gradients -----------------------------------------------
-    def _errors(self, y, dy, mu_d):
-        tau = self.tau
-        e_y, e_dy = y - self.mu, dy - self.dmu
-        e_mu = self.dmu + (self.mu - mu_d) / tau
-        e_dmu = self.ddmu + self.dmu / tau
+    def _errors(self, memory, y, dy, mu_d):
+        tau, m = self.tau, self.MEMORY
+        mu, dmu, ddmu = m.view(memory, "mu"), m.view(memory, "dmu"), m.view(memory, "ddmu")
+        e_y, e_dy = y - mu, dy - dmu
+        e_mu = dmu + (mu - mu_d) / tau
+        e_dmu = ddmu + dmu / tau
         return e_y, e_dy, e_mu, e_dmu
 
-    def free_energy(self, y: np.ndarray, dy: np.ndarray, mu_d: np.ndarray) -> float:
-        e_y, e_dy, e_mu, e_dmu = self._errors(y, dy, mu_d)
+    def free_energy(self, memory: np.ndarray, y: np.ndarray, dy: np.ndarray, mu_d: np.ndarray) -> float:
+        e_y, e_dy, e_mu, e_dmu = self._errors(memory, y, dy, mu_d)
         return 0.5 * float(np.sum(e_y**2 / self.sigma_y + e_dy**2 / self.sigma_dy
                                   + e_mu**2 / self.sigma_mu + e_dmu**2 / self.sigma_dmu))
 
-    def step(self, y: np.ndarray, dy: np.ndarray, mu_d: np.ndarray, h: float,
+    def step(self, memory: np.ndarray, y: np.ndarray, dy: np.ndarray, mu_d: np.ndarray, h: float,
              active: np.ndarray | float = 1.0) -> None:
-        """One Euler step of beliefs and action (`active` 0 freezes an axis)."""
-        if self.mu is None:
-            self.mu, self.dmu, self.ddmu = y.copy(), dy.copy(), np.zeros_like(y)
+        """One Euler step of beliefs and action in `memory` (`active` 0 freezes an axis); the
+        beliefs start at the first measurement."""
+        m = self.MEMORY
+        mu, dmu, ddmu, u = m.view(memory, "mu"), m.view(memory, "dmu"), m.view(memory, "ddmu"), m.view(memory, "u")
+        if not m.view(memory, "beliefs_set")[0]:
+            mu[:], dmu[:], ddmu[:] = y, dy, 0.0
+            m.view(memory, "beliefs_set")[0] = 1.0
         tau, km, ka = self.tau, self.belief_rate, self.action_rate
-        e_y, e_dy, e_mu, e_dmu = self._errors(y, dy, mu_d)
+        e_y, e_dy, e_mu, e_dmu = self._errors(memory, y, dy, mu_d)
         dF_mu = -e_y / self.sigma_y + e_mu / (self.sigma_mu * tau)
         dF_dmu = -e_dy / self.sigma_dy + e_mu / self.sigma_mu + e_dmu / (self.sigma_dmu * tau)
         dF_ddmu = e_dmu / self.sigma_dmu
         du = -ka * (e_y / self.sigma_y + e_dy / self.sigma_dy)
-        mu_dot = self.dmu - km * dF_mu
-        dmu_dot = self.ddmu - km * dF_dmu
+        mu_dot = dmu - km * dF_mu
+        dmu_dot = ddmu - km * dF_dmu
         ddmu_dot = -km * dF_ddmu
-        self.mu = self.mu + h * active * mu_dot
-        self.dmu = self.dmu + h * active * dmu_dot
-        self.ddmu = self.ddmu + h * active * ddmu_dot
-        self.u = np.clip(self.u + h * active * du, -self.action_limit_N, self.action_limit_N)
+        mu[:] = mu + h * active * mu_dot
+        dmu[:] = dmu + h * active * dmu_dot
+        ddmu[:] = ddmu + h * active * ddmu_dot
+        u[:] = np.clip(u + h * active * du, -self.action_limit_N, self.action_limit_N)
 
     def linearised_gains(self, frequency_rad_s: float = 1e-3) -> tuple[float, float]:
         """(k_P, k_I) of the linearised law u = −(k_P + k_I/s) y (target fixed, one axis)."""
@@ -171,25 +175,28 @@ class AICLaw(HybridForceImpedanceLaw):
         return float(-c.real), float(c.imag * frequency_rad_s)
 
     # --- the law ---------------------------------------------------------------------------
-    def stiffness(self, s: TaskSpaceState) -> np.ndarray:
+    def stiffness(self, s: TaskSpaceState, memory: np.ndarray) -> np.ndarray:
         return np.concatenate([np.full(3, self.equivalent_stiffness), self.stiffness_[3:]])
 
-    def compute(self, s: TaskSpaceState) -> LawOutput:
-        h = self._target.update(s)
-        y = self._target.position(s)[:3]
+    def compute(self, s: TaskSpaceState, memory: np.ndarray,
+                learned: np.ndarray) -> tuple[LawOutput, np.ndarray, np.ndarray]:
+        """Beliefs, action and the law for one tick; updates `memory` in place."""
+        m = self.MEMORY
+        h = advance_target(s, m, memory)
+        y = target_position(s, m, memory)[:3]
         dy = np.asarray(s.tool_velocity[:3], dtype=float)
-        mu_d = self._target.x_d[:3]
+        mu_d = m.view(memory, "x_d")[:3].copy()
         selection = np.concatenate([s.force_axes, np.zeros(3)])
         motion = 1.0 - selection[:3]
-        self.step(y, dy, mu_d, h, motion)
+        self.step(memory, y, dy, mu_d, h, motion)
 
         # rotation: base impedance; translational motion axes: the action alone (no damping);
         # force-controlled axes: the base class' damping and PI force loop
         k_rot = np.concatenate([np.zeros(3), self.stiffness_[3:]])
         kd = self.with_force_damping(critical_damping(s.inertia, k_rot + selection * self.stiffness_,
                                                       self.damping_ratio), s.force_axes)
-        u_fc, force_error = self.force_control(s)
+        u_fc, force_error = self.force_control(s, memory)
         wrench = k_rot * s.pose_error + kd @ s.velocity_error
-        wrench[:3] += motion * self.u
+        wrench[:3] += motion * m.view(memory, "u")
         wrench += selection * np.concatenate([u_fc, np.zeros(3)])
-        return LawOutput(wrench=wrench, stiffness=self.stiffness(s), force_error=force_error)
+        return LawOutput(wrench=wrench, stiffness=self.stiffness(s, memory), force_error=force_error), memory, learned

@@ -14,8 +14,11 @@ on motion-controlled axes; force-controlled axes keep the PI force loop, and the
 force-controlled components of the measured force (the normal force while
 sliding) are taken out of the predicted magnitude before it is applied.
 
-One forward model per contact mode (`mode` input; unconnected: mode 0);
-`force_max_stiffness` > 0.5 holds Kmax (mode detection, Algorithm 1 line 3).
+One forward model per contact mode (`mode` input; unconnected: mode 0), up to
+`max_modes`; `force_max_stiffness` > 0.5 holds Kmax (mode detection, Algorithm 1
+line 3). The forward models are the law's LEARNED state (`mode_present` and one
+IGMM state vector per mode, `models`), carried from trial to trial; λ_{t−1},
+S_{t−1}, D̂_t, the previous mode and the feed-forward directions its MEMORY.
 """
 from __future__ import annotations
 
@@ -23,7 +26,8 @@ import math
 
 import numpy as np
 
-from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, LawOutput, TaskSpaceState, critical_damping
+from drake_avic.core.layout import EMPTY, Layout
+from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, LawOutput, TaskSpaceState
 from drake_avic.core.estimators.forward_model import FixedForwardModel, IncrementalForwardModel, state_features
 
 FEEDFORWARD_DIRECTIONS = ("motion", "force")
@@ -52,7 +56,13 @@ class AVICLaw(HybridForceImpedanceLaw):
     `stiffness_max` (6 each), `logistic_rate` r (1/N), `error_midpoint` ε0 (N),
     `damping` "critical" (operational-space critical damping) or "paper"
     (Kd = sqrt(Kp/4), the paper's unit-mass rule), `feedforward_direction`,
-    `model_params` (IncrementalGMM hyper-parameters).
+    `model_params` (IncrementalGMM hyper-parameters), `max_modes` (modes with a
+    forward model; a mode beyond it is an error).
+
+    Memory (beyond the hybrid law's): `lambda` λ_{t−1}, `S_prev` (4), `D_pred`
+    (2) with `has_D_pred`, `mode_prev` (−1: none yet), `force_dir`, `torque_dir`.
+    Learned: `mode_present` (max_modes + 1), `models` (max_modes + 1, IGMM state size);
+    slot 0 is mode −1 (the mode detector's "not classified yet"), slot m + 1 mode m.
     """
 
     INPUTS = {"mode": (1, 0.0), "force_max_stiffness": (1, 0.0)}
@@ -61,7 +71,7 @@ class AVICLaw(HybridForceImpedanceLaw):
     def __init__(self, stiffness_free, stiffness_max, logistic_rate: float = 4.0,
                  error_midpoint: float = 1.0, damping: str = "critical",
                  feedforward_direction: str = "motion", model_params: dict | None = None,
-                 **force_params) -> None:
+                 max_modes: int = 8, **force_params) -> None:
         super().__init__(stiffness_max, **force_params)
         self.stiffness_free = np.asarray(stiffness_free, dtype=float)
         self.stiffness_max = np.asarray(stiffness_max, dtype=float)
@@ -71,40 +81,62 @@ class AVICLaw(HybridForceImpedanceLaw):
         if feedforward_direction not in FEEDFORWARD_DIRECTIONS:
             raise ValueError(f"feedforward_direction must be one of {FEEDFORWARD_DIRECTIONS}, "
                              f"got {feedforward_direction!r}")
+        if int(max_modes) < 1:
+            raise ValueError(f"max_modes must be >= 1, got {max_modes!r}")
         self.damping, self.feedforward_direction = damping, feedforward_direction
         self.model_params = dict(model_params or {})
-        self.models_: dict[int, IncrementalForwardModel | FixedForwardModel] = {}
+        self.max_modes = int(max_modes)
+        self.LEARNED = self._learned_layout()
+
+    def _memory_parts(self) -> dict:
+        return {**super()._memory_parts(), "lambda": 1, "S_prev": 4, "D_pred": 2, "has_D_pred": 1,
+                "mode_prev": 1, "force_dir": 3, "torque_dir": 3}
+
+    def _learned_layout(self) -> Layout:
+        size = IncrementalForwardModel.state_size(**self.model_params)
+        return Layout({"mode_present": self.max_modes + 1, "models": (self.max_modes + 1, size)})
+
+    def _slot(self, mode: int) -> int:
+        if not -1 <= mode < self.max_modes:
+            raise ValueError(f"AVIC: mode {mode} is beyond max_modes = {self.max_modes} forward models")
+        return mode + 1
+
+    def initial_memory(self) -> np.ndarray:
+        """λ_{t−1} = 0 (start stiff until the model proves itself), no previous mode."""
+        memory = super().initial_memory()
+        self.MEMORY.view(memory, "mode_prev")[0] = -1.0
+        return memory
 
     # --- models ---------------------------------------------------------------------------
-    def new_model(self) -> IncrementalForwardModel | FixedForwardModel:
-        return IncrementalForwardModel(**self.model_params)
+    def model(self, mode: int, learned: np.ndarray) -> IncrementalForwardModel | FixedForwardModel | None:
+        """The forward model of `mode`, over its part of `learned` (created empty on first use)."""
+        slot = self._slot(mode)
+        self.LEARNED.view(learned, "mode_present")[slot] = 1.0
+        return IncrementalForwardModel(self.LEARNED.view(learned, "models")[slot], **self.model_params)
 
-    def model(self, mode: int):
-        if mode not in self.models_:
-            self.models_[mode] = self.new_model()
-        return self.models_[mode]
+    def models(self, learned: np.ndarray) -> dict[int, IncrementalForwardModel | FixedForwardModel]:
+        """The forward models of the modes met so far, by mode (views of `learned`)."""
+        present = np.flatnonzero(self.LEARNED.view(learned, "mode_present"))
+        models = self.LEARNED.view(learned, "models")
+        return {int(slot) - 1: IncrementalForwardModel(models[slot], **self.model_params) for slot in present}
 
-    def reset(self) -> None:
-        super().reset()
-        self._lambda = 0.0                 # λ_{t−1}: start stiff until the model proves itself
-        self._S_prev: np.ndarray | None = None
-        self._D_pred: np.ndarray | None = None
-        self._mode_prev: int | None = None
-        self._force_dir = np.zeros(3)
-        self._torque_dir = np.zeros(3)
-
-    def export_learned_state(self) -> dict:
-        return {"models": {str(m): model.to_dict() for m, model in self.models_.items()}}
-
-    def import_learned_state(self, state: dict) -> None:
-        models = {}
-        for key, d in state.get("models", {}).items():
-            cls = FixedForwardModel if d.get("kind") == "fixed" else IncrementalForwardModel
-            models[int(key)] = cls.from_dict(d)
-        self.models_ = models
+    def import_learned_state(self, state: dict) -> np.ndarray:
+        """Also reads the format before the learned state was a vector: {"models": {mode: to_dict()}}."""
+        if isinstance(state.get("models"), dict):
+            learned = self.initial_learned()
+            for key, d in state["models"].items():
+                mode = int(key)
+                if d.get("kind") == "fixed":
+                    raise ValueError("learned state: a fixed forward model is the fixed_gmm law's parameter")
+                self.model(mode, learned)
+                IncrementalForwardModel.from_dict(d, self.LEARNED.view(learned, "models")[self._slot(mode)],
+                                                  **self.model_params)
+            return learned
+        return super().import_learned_state(state)
 
     # --- the law --------------------------------------------------------------------------
-    def _predicted_wrench(self, s: TaskSpaceState, D_pred: np.ndarray | None) -> np.ndarray:
+    def _predicted_wrench(self, s: TaskSpaceState, D_pred: np.ndarray | None,
+                          memory: np.ndarray) -> np.ndarray:
         """W_pred: the feed-forward wrench that cancels the predicted external wrench."""
         if D_pred is None:
             return np.zeros(6)
@@ -119,22 +151,28 @@ class AVICLaw(HybridForceImpedanceLaw):
             w[:3] = f_mag * _unit(s.desired_velocity[:3], _MIN_SPEED)
             w[3:] = t_mag * _unit(s.desired_velocity[3:], _MIN_SPEED)
         else:
-            w[:3] = -f_mag * self._force_dir
-            w[3:] = -t_mag * self._torque_dir
+            w[:3] = -f_mag * self.MEMORY.view(memory, "force_dir")
+            w[3:] = -t_mag * self.MEMORY.view(memory, "torque_dir")
         return w
 
-    def compute(self, s: TaskSpaceState) -> LawOutput:
+    def compute(self, s: TaskSpaceState, memory: np.ndarray,
+                learned: np.ndarray) -> tuple[LawOutput, np.ndarray, np.ndarray]:
+        """`eq:final_control_eq` with `eq:kp_update` and `eq:logistic_func` for one tick."""
+        m = self.MEMORY
+        lam_memory, S_prev, D_prev = m.view(memory, "lambda"), m.view(memory, "S_prev"), m.view(memory, "D_pred")
+        has_D_prev, mode_prev = m.view(memory, "has_D_pred"), m.view(memory, "mode_prev")
         mode = int(round(float(s.inputs.get("mode", [0.0])[0])))
-        model = self.model(mode)
+        model = self.model(mode, learned)
         S = state_features(s.tool_velocity[:3], s.tool_velocity[3:], s.measured_force, s.measured_torque)
         D = S[2:]
-        if self._S_prev is not None and self._mode_prev == mode:
-            e = D - self._D_pred if self._D_pred is not None else None
+        if mode_prev[0] == mode:              # a previous tick in this mode
+            e = D - D_prev if has_D_prev[0] else None
             error = math.sqrt(e @ e) if e is not None else math.inf
-            model.update(self._S_prev, D)
+            if model is not None:
+                model.update(S_prev, D)
         else:
             error = math.inf                # no prediction yet in this mode
-        lam_prev = self._lambda
+        lam_prev = float(lam_memory[0])
         lam = logistic_lambda(error, self.logistic_rate, self.error_midpoint)
 
         kp = self.stiffness_free + (1.0 - lam_prev) * (self.stiffness_max - self.stiffness_free)
@@ -143,36 +181,54 @@ class AVICLaw(HybridForceImpedanceLaw):
         if self.damping == "paper":
             kd = np.diag(np.sqrt(kp / 4.0))
         else:
-            kd = self.damping_matrix(s.inertia, kp)
+            kd = self.damping_matrix(s.inertia, kp, memory)
         kd = self.with_force_damping(kd, s.force_axes)
         if self.feedforward_direction == "force":
-            self._force_dir = _unit(s.measured_force, _MIN_FORCE)
-            self._torque_dir = _unit(s.measured_torque, _MIN_FORCE)
-        D_pred = model.predict(S)
-        w_pred = self._predicted_wrench(s, D_pred)
+            m.view(memory, "force_dir")[:] = _unit(s.measured_force, _MIN_FORCE)
+            m.view(memory, "torque_dir")[:] = _unit(s.measured_torque, _MIN_FORCE)
+        D_pred = model.predict(S) if model is not None else None
+        w_pred = self._predicted_wrench(s, D_pred, memory)
 
         u_ff = lam_prev * w_pred
         motion = kp * s.pose_error + u_ff
-        u_fc, force_error = self.force_control(s)
+        u_fc, force_error = self.force_control(s, memory)
         if s.force_axes.any():
             selection = np.concatenate([s.force_axes, np.zeros(3)])
             motion = (1.0 - selection) * motion + selection * np.concatenate([u_fc, np.zeros(3)])
             u_ff = (1.0 - selection) * u_ff
         wrench = motion + kd @ s.velocity_error
 
-        self._S_prev, self._D_pred, self._mode_prev, self._lambda = S, D_pred, mode, lam
+        S_prev[:] = S
+        has_D_prev[0] = D_pred is not None
+        if D_pred is not None:
+            D_prev[:] = D_pred
+        mode_prev[0], lam_memory[0] = mode, lam
         return LawOutput(wrench=wrench, stiffness=kp, force_error=force_error, feed_forward=u_ff, extras={
             "lambda": np.array([lam]), "predicted_wrench": w_pred,
-            "prediction_error": np.array([min(error, 1e6)])})
+            "prediction_error": np.array([min(error, 1e6)])}), memory, learned
 
 
 class FixedGMMLaw(AVICLaw):
-    """The `fixed_gmm` baseline: AVIC's law with a batch-fitted forward model that never learns."""
+    """The `fixed_gmm` baseline: AVIC's law with a batch-fitted forward model that never learns.
+
+    `fixed_model` (a parameter) is mode 0's model; other modes, or none given: no prediction.
+    Nothing is learned (LEARNED is empty).
+    """
 
     def __init__(self, *args, fixed_model: FixedForwardModel | None = None, **kwargs) -> None:
         super().__init__(*args, **kwargs)
-        if fixed_model is not None:
-            self.models_ = {0: fixed_model}
+        self.fixed_model = fixed_model
+        self.LEARNED = EMPTY
 
-    def new_model(self) -> FixedForwardModel:
-        return FixedForwardModel()
+    def model(self, mode: int, learned: np.ndarray) -> FixedForwardModel | None:
+        self._slot(mode)
+        return self.fixed_model if mode == 0 else None
+
+    def models(self, learned: np.ndarray) -> dict[int, FixedForwardModel]:
+        return {} if self.fixed_model is None else {0: self.fixed_model}
+
+    def import_learned_state(self, state: dict) -> np.ndarray:
+        """Nothing to learn; today's files hold the fixed model, which is the scenario's parameter."""
+        if any(d.get("kind") != "fixed" for d in state.get("models", {}).values()):
+            raise ValueError("learned state: the fixed_gmm law learns no forward model")
+        return self.initial_learned()

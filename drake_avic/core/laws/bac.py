@@ -31,11 +31,13 @@ Q·γ), the rate a is given per quantity (a_F, a_K, a_D) with the same shape
 γ = a/(1 + b‖ε‖²) (‖ε‖ over the translational axes, m/s). K + K_base is clipped to [0, Kmax], D to [0, D_max],
 |F| to F_max.
 
-Within a trial the law records ε(k), e(k), ė(k) (motion axes only; a tick
-repeated at the same time overwrites its index); `reset()` at the start of
-the next trial applies the update. `export_learned_state()` returns the
-arrays with the pending update applied (JSON lists), so a resumed run picks
-up exactly where the in-process one would.
+The update of index k needs only that index's ε, e, ė and its F, K, D, and a
+trial visits each index once: the law applies it at tick k itself, right after
+using F_j(k), K_j(k), D_j(k) (later ticks of the trial read later indices), so
+no record of the trial is kept. The learned state (LEARNED) is F, K, D as
+arrays of `max_ticks` indices, `ticks_learned` (indices met so far) and
+`trials_learned`; the memory, the trial's start time and whether this trial was
+counted. `export_learned_state` writes the first `ticks_learned` rows.
 
 Tuning protocol shared by the three baselines (MRAC, AIC, BAC)
 --------------------------------------------------------------
@@ -64,6 +66,7 @@ from typing import Sequence
 
 import numpy as np
 
+from drake_avic.core.layout import Layout
 from drake_avic.core.laws.mrac import KMAX_N_M
 from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, LawOutput, TaskSpaceState, critical_damping
 
@@ -89,6 +92,7 @@ class BACLaw(HybridForceImpedanceLaw):
     stiffness_max : bound of K_base + K (6 or scalar; translational default Kmax).
     damping_max : bound of D (N·s/m).
     force_max : bound of |F| (N).
+    max_ticks : indices k a trial may reach (a longer trial is an error).
     damping_ratio, force_* : as `HybridForceImpedanceLaw`.
     """
 
@@ -101,7 +105,7 @@ class BACLaw(HybridForceImpedanceLaw):
                  stiffness_max: float | Sequence[float] = (KMAX_N_M, KMAX_N_M, KMAX_N_M, 150, 150, 150),
                  damping_max: float = 200.0, force_max: float = 50.0, damping_ratio: float = 1.0,
                  force_p_gain: float = 0.5, force_i_gain: float = 5.0, force_integral_limit_N: float = 20.0,
-                 force_damping_N_s_m: float = 0.0) -> None:
+                 force_damping_N_s_m: float = 0.0, max_ticks: int = 16_000) -> None:
         if kappa <= 0:
             raise ValueError("BACLaw: kappa must be > 0")
         self.kappa = kappa
@@ -110,87 +114,81 @@ class BACLaw(HybridForceImpedanceLaw):
         self.b = forgetting_shape
         self.stiffness_max = _vec6(stiffness_max)
         self.damping_max, self.force_max = damping_max, force_max
-        self.F = np.zeros((0, 6))       # learned per index k
-        self.K = np.zeros((0, 6))       # learned stiffness on top of the base
-        self.D = np.zeros((0, 6))       # learned damping on top of critical damping
-        self.trials_learned = 0
-        self._records: dict[int, np.ndarray] | None = None
+        self.max_ticks = int(max_ticks)
         super().__init__(stiffness, damping_ratio, force_p_gain, force_i_gain, force_integral_limit_N,
                          force_damping_N_s_m)
+        n = self.max_ticks
+        self.LEARNED = Layout({"F": (n, 6), "K": (n, 6), "D": (n, 6), "ticks_learned": 1, "trials_learned": 1})
 
-    # --- trial bookkeeping -----------------------------------------------------------------
-    def _updated(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
-        """F, K, D after applying this trial's records (not stored); whether there were any."""
-        if not self._records:
-            return self.F, self.K, self.D, False
-        n = max(len(self.F), max(self._records) + 1)
-        F, K, D = (np.vstack([X, np.zeros((n - len(X), 6))]) for X in (self.F, self.K, self.D))
-        idx = np.fromiter(self._records.keys(), dtype=int)
-        rec = np.array([self._records[i] for i in idx])            # (m, 4, 6): ε, e, ė, motion mask
-        eps, e, de, mask = rec[:, 0], rec[:, 1], rec[:, 2], rec[:, 3]
-        gamma = 1.0 / (1.0 + self.b * np.sum(eps[:, :3] ** 2, axis=1, keepdims=True))
-        f, k, d = F[idx], K[idx], D[idx]
-        f = f + mask * self.q_force * (eps - self.a_force * gamma * f)
-        k = k + mask * self.q_stiffness * (eps * e - self.a_stiffness * gamma * k)
-        d = d + mask * self.q_damping * (eps * de - self.a_damping * gamma * d)
-        F[idx] = np.clip(f, -self.force_max, self.force_max)
-        K[idx] = np.clip(k, -self.stiffness_, self.stiffness_max - self.stiffness_)
-        D[idx] = np.clip(d, 0.0, self.damping_max)
-        return F, K, D, True
+    def _memory_parts(self) -> dict:
+        return {**super()._memory_parts(), "t0": 1, "t0_set": 1, "trial_counted": 1}
 
-    def reset(self) -> None:
-        """Start of a trial: apply the last trial's update, then record afresh."""
-        super().reset()
-        if self._records is not None:
-            self.F, self.K, self.D, learned = self._updated()
-            self.trials_learned += int(learned)
-        self._records = {}
-        self._t0: float | None = None
+    # --- learned state ---------------------------------------------------------------------
+    def export_learned_state(self, learned: np.ndarray) -> dict:
+        L = self.LEARNED
+        n = int(L.view(learned, "ticks_learned")[0])
+        return {"kind": "bac", "trials_learned": int(L.view(learned, "trials_learned")[0]),
+                **{name: L.view(learned, name)[:n].tolist() for name in "FKD"}}
 
-    def export_learned_state(self) -> dict:
-        F, K, D, learned = self._updated()
-        return {"kind": "bac", "trials_learned": self.trials_learned + int(learned),
-                "F": F.tolist(), "K": K.tolist(), "D": D.tolist()}
-
-    def import_learned_state(self, state: dict) -> None:
+    def import_learned_state(self, state: dict) -> np.ndarray:
+        L, learned = self.LEARNED, self.initial_learned()
         if not state:
-            return
-        self.F, self.K, self.D = (np.asarray(state.get(k, []), dtype=float).reshape(-1, 6) for k in "FKD")
-        self.trials_learned = int(state.get("trials_learned", 0))
-        self._records = {}
+            return learned
+        arrays = [np.asarray(state.get(k, []), dtype=float).reshape(-1, 6) for k in "FKD"]
+        n = max(len(X) for X in arrays)
+        if n > self.max_ticks:
+            raise ValueError(f"learned state: BAC's {n} time indices exceed max_ticks = {self.max_ticks}")
+        for name, X in zip("FKD", arrays):
+            L.view(learned, name)[:len(X)] = X
+        L.view(learned, "ticks_learned")[0] = n
+        L.view(learned, "trials_learned")[0] = int(state.get("trials_learned", 0))
+        return learned
 
     # --- the law ---------------------------------------------------------------------------
-    def index(self, s: TaskSpaceState) -> int:
+    def index(self, s: TaskSpaceState, memory: np.ndarray) -> int:
         """Ticks since the trial start."""
-        if self._t0 is None:
-            self._t0 = float(s.t)
-        return int(round((float(s.t) - self._t0) / s.dt))
+        t0, t0_set = self.MEMORY.view(memory, "t0"), self.MEMORY.view(memory, "t0_set")
+        if not t0_set[0]:
+            t0[0], t0_set[0] = float(s.t), 1.0
+        return int(round((float(s.t) - t0[0]) / s.dt))
 
-    def _learned(self, X: np.ndarray, k: int) -> np.ndarray:
-        return X[k] if k < len(X) else np.zeros(6)
+    def learned_at(self, learned: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """F(k), K(k), D(k) (views of `learned`)."""
+        L = self.LEARNED
+        return L.view(learned, "F")[k], L.view(learned, "K")[k], L.view(learned, "D")[k]
 
-    def stiffness(self, s: TaskSpaceState) -> np.ndarray:
-        k = self.index(s)
-        return np.clip(self.stiffness_ + self._learned(self.K, k), 0.0, self.stiffness_max)
-
-    def feed_forward(self, s: TaskSpaceState) -> np.ndarray:
-        return -self._learned(self.F, self.index(s))
-
-    def compute(self, s: TaskSpaceState) -> LawOutput:
-        k = self.index(s)
+    def compute(self, s: TaskSpaceState, memory: np.ndarray,
+                learned: np.ndarray) -> tuple[LawOutput, np.ndarray, np.ndarray]:
+        """The law at index k with F_j, K_j, D_j, then their update to F_{j+1}(k), ... in place."""
+        k = self.index(s, memory)
+        if k >= self.max_ticks:
+            raise ValueError(f"BAC: the trial reached time index {k}, beyond max_ticks = {self.max_ticks}")
+        F_k, K_k, D_k = self.learned_at(learned, k)
         e = -np.asarray(s.pose_error, dtype=float)            # x − x_d
         de = -np.asarray(s.velocity_error, dtype=float)       # ẋ − ẋ_d
         eps = de + self.kappa * e
         selection = np.concatenate([s.force_axes, np.zeros(3)])
         mask = 1.0 - selection
-        if self._records is None:
-            self._records = {}
-        self._records[k] = np.stack([eps, e, de, mask])
 
-        kp = self.stiffness(s)
-        kd = critical_damping(s.inertia, kp, self.damping_ratio) + np.diag(self._learned(self.D, k))
+        kp = np.clip(self.stiffness_ + K_k, 0.0, self.stiffness_max)
+        kd = critical_damping(s.inertia, kp, self.damping_ratio) + np.diag(D_k)
         kd = self.with_force_damping(kd, s.force_axes)
-        u_fc, force_error = self.force_control(s)
+        u_fc, force_error = self.force_control(s, memory)
         wrench = (mask * kp * s.pose_error + kd @ s.velocity_error
-                  + selection * np.concatenate([u_fc, np.zeros(3)]) + mask * self.feed_forward(s))
-        return LawOutput(wrench=wrench, stiffness=kp, force_error=force_error)
+                  + selection * np.concatenate([u_fc, np.zeros(3)]) + mask * -F_k)
+
+        gamma = 1.0 / (1.0 + self.b * np.sum(eps[:3] ** 2))
+        f = F_k + mask * self.q_force * (eps - self.a_force * gamma * F_k)
+        kk = K_k + mask * self.q_stiffness * (eps * e - self.a_stiffness * gamma * K_k)
+        d = D_k + mask * self.q_damping * (eps * de - self.a_damping * gamma * D_k)
+        F_k[:] = np.clip(f, -self.force_max, self.force_max)
+        K_k[:] = np.clip(kk, -self.stiffness_, self.stiffness_max - self.stiffness_)
+        D_k[:] = np.clip(d, 0.0, self.damping_max)
+        L = self.LEARNED
+        ticks = L.view(learned, "ticks_learned")
+        ticks[0] = max(ticks[0], k + 1)
+        counted = self.MEMORY.view(memory, "trial_counted")
+        if not counted[0]:
+            L.view(learned, "trials_learned")[0] += 1.0
+            counted[0] = 1.0
+        return LawOutput(wrench=wrench, stiffness=kp, force_error=force_error), memory, learned

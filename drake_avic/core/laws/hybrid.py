@@ -6,12 +6,22 @@ Task-space vectors are [force (3), torque (3)] / [linear (3), angular (3)],
 world frame. Kp acts on motion axes only; on force-controlled axes u_fc is a
 PI force controller with anti-windup. Kd acts on all axes. Subclasses (AVIC,
 baselines) override `stiffness` and `feed_forward`.
+
+A law is a function of its memory: it holds only its parameters (set in
+`__init__`, never written by `compute`); what it carries from one tick to the
+next is a flat float vector named by `MEMORY` (reset to `initial_memory()` at
+each trial), and what it carries from trial to trial one named by `LEARNED`
+(`initial_learned()`). `compute(state, memory, learned)` updates both in place
+(the host passes its next-state buffers, pre-filled with the current state) and
+returns `(LawOutput, memory, learned)`.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from drake_avic.core.layout import EMPTY, Layout
 
 
 @dataclass
@@ -73,6 +83,9 @@ class HybridForceImpedanceLaw:
     force_integral_limit_N : bound of the integral term (anti-windup).
     force_damping_N_s_m : extra damping on force-controlled axes.
 
+    Memory: `force_integral` (3); the Λ^½ cache `inertia` (6, 6) it was taken of,
+    `inertia_sqrt` (6, 6), `inertia_tolerance`, `inertia_cached` (0/1).
+
     Subclasses may declare more ports of the hosting controller: `INPUTS`
     (name -> (size, value when unconnected)) arrive in `TaskSpaceState.inputs`;
     `OUTPUTS` (name -> size) are filled from `LawOutput.extras`.
@@ -90,54 +103,79 @@ class HybridForceImpedanceLaw:
         self.force_i_gain = force_i_gain
         self.force_integral_limit_N = force_integral_limit_N
         self.force_damping_N_s_m = force_damping_N_s_m
-        self.reset()
+        self.MEMORY = Layout(self._memory_parts())
+        self.LEARNED = EMPTY
 
-    # --- per-trial state and learned state ------------------------------------------------
-    def reset(self) -> None:
-        """Forget the per-trial state (the force integrator); learned state is kept."""
-        self._force_integral = np.zeros(3)
-        self._inertia_cache: tuple[np.ndarray, np.ndarray, float] | None = None
+    # --- memory and learned state -----------------------------------------------------------
+    def _memory_parts(self) -> dict:
+        return {"force_integral": 3, "inertia": (6, 6), "inertia_sqrt": (6, 6), "inertia_tolerance": 1,
+                "inertia_cached": 1}
 
-    def damping_matrix(self, inertia: np.ndarray, stiffness: np.ndarray) -> np.ndarray:
+    def initial_memory(self) -> np.ndarray:
+        """The memory at the start of a trial."""
+        return np.zeros(self.MEMORY.size)
+
+    def initial_learned(self) -> np.ndarray:
+        """The learned state before the first trial."""
+        return np.zeros(self.LEARNED.size)
+
+    def export_learned_state(self, learned: np.ndarray) -> dict:
+        """JSON-able named dump of `learned`."""
+        return {name: part.tolist() for name, part in self.LEARNED.as_dict(learned).items()}
+
+    def import_learned_state(self, state: dict) -> np.ndarray:
+        """The learned vector that `export_learned_state` dumped as `state`."""
+        learned = self.initial_learned()
+        if not state:                               # nothing learned yet
+            return learned
+        for name, shape in self.LEARNED.parts.items():
+            if name not in state:
+                raise ValueError(f"learned state: no {name!r} (expected {sorted(self.LEARNED.parts)})")
+            value = np.asarray(state[name], dtype=float)
+            if value.shape != shape:
+                raise ValueError(f"learned state: {name!r} has shape {value.shape}, expected {shape}")
+            self.LEARNED.view(learned, name)[...] = value
+        return learned
+
+    def damping_matrix(self, inertia: np.ndarray, stiffness: np.ndarray, memory: np.ndarray) -> np.ndarray:
         """`critical_damping`, with Λ^½ reused while Λ changes by under 1 % (it moves slowly)."""
-        cache = self._inertia_cache
-        if cache is None or np.abs(inertia - cache[0]).max() > cache[2]:
-            cache = self._inertia_cache = (inertia, _sqrtm_spd(inertia),
-                                           INERTIA_SQRT_TOLERANCE * np.abs(inertia).max())
-        return critical_damping(inertia, stiffness, self.damping_ratio, cache[1])
-
-    def export_learned_state(self) -> dict:
-        """JSON-able learned state (none for a constant-gain law)."""
-        return {}
-
-    def import_learned_state(self, state: dict) -> None:
-        """Restore what `export_learned_state` wrote."""
+        m = self.MEMORY
+        reference, root = m.view(memory, "inertia"), m.view(memory, "inertia_sqrt")
+        tolerance, cached = m.view(memory, "inertia_tolerance"), m.view(memory, "inertia_cached")
+        if not cached[0] or np.abs(inertia - reference).max() > tolerance[0]:
+            reference[:] = inertia
+            root[:] = _sqrtm_spd(inertia)
+            tolerance[0] = INERTIA_SQRT_TOLERANCE * np.abs(inertia).max()
+            cached[0] = 1.0
+        return critical_damping(inertia, stiffness, self.damping_ratio, root)
 
     # --- hooks for adaptive laws -----------------------------------------------------------
-    def stiffness(self, s: TaskSpaceState) -> np.ndarray:
+    def stiffness(self, s: TaskSpaceState, memory: np.ndarray) -> np.ndarray:
         """Diagonal of Kp for this tick."""
         return self.stiffness_
 
-    def feed_forward(self, s: TaskSpaceState) -> np.ndarray:
+    def feed_forward(self, s: TaskSpaceState, memory: np.ndarray) -> np.ndarray:
         """u_ff for this tick (task-space wrench)."""
         return np.zeros(6)
 
     # --- the law ---------------------------------------------------------------------------
-    def force_control(self, s: TaskSpaceState) -> tuple[np.ndarray, np.ndarray]:
+    def force_control(self, s: TaskSpaceState, memory: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """u_fc (3) and the force error F_d − F_applied (3), PI with a clamped integrator."""
+        integral = self.MEMORY.view(memory, "force_integral")
         active = s.force_axes > 1e-6
         if not active.any():
-            self._force_integral[:] = 0.0
+            integral[:] = 0.0
             return np.zeros(3), np.zeros(3)
         applied = -s.measured_force
         error = np.where(active, s.force_target - applied, 0.0)
         # Integrate in proportion to the axis' force-control weight, so an axis
         # blending in from motion control does not wind up meanwhile.
-        self._force_integral = np.where(active, self._force_integral + s.force_axes * error * s.dt, 0.0)
+        new = np.where(active, integral + s.force_axes * error * s.dt, 0.0)
         if self.force_i_gain > 0:
             bound = self.force_integral_limit_N / self.force_i_gain
-            self._force_integral = np.clip(self._force_integral, -bound, bound)
-        u_fc = s.force_target + self.force_p_gain * error + self.force_i_gain * self._force_integral
+            new = np.clip(new, -bound, bound)
+        integral[:] = new
+        u_fc = s.force_target + self.force_p_gain * error + self.force_i_gain * new
         return np.where(active, u_fc, 0.0), error
 
     def with_force_damping(self, kd: np.ndarray, force_axes: np.ndarray) -> np.ndarray:
@@ -146,12 +184,14 @@ class HybridForceImpedanceLaw:
             return kd
         return kd + np.diag(np.concatenate([force_axes, np.zeros(3)]) * self.force_damping_N_s_m)
 
-    def compute(self, s: TaskSpaceState) -> LawOutput:
-        kp = self.stiffness(s)
-        kd = self.with_force_damping(self.damping_matrix(s.inertia, kp), s.force_axes)
+    def compute(self, s: TaskSpaceState, memory: np.ndarray,
+                learned: np.ndarray) -> tuple[LawOutput, np.ndarray, np.ndarray]:
+        """`eq:basic_ctrl` for one tick; updates `memory` in place."""
+        kp = self.stiffness(s, memory)
+        kd = self.with_force_damping(self.damping_matrix(s.inertia, kp, memory), s.force_axes)
         selection = np.concatenate([s.force_axes, np.zeros(3)])       # 1 = force-controlled
-        u_fc, force_error = self.force_control(s)
-        u_ff = self.feed_forward(s)
+        u_fc, force_error = self.force_control(s, memory)
+        u_ff = self.feed_forward(s, memory)
         wrench = ((1.0 - selection) * kp * s.pose_error + kd @ s.velocity_error
                   + selection * np.concatenate([u_fc, np.zeros(3)]) + u_ff)
-        return LawOutput(wrench=wrench, stiffness=kp, force_error=force_error, feed_forward=u_ff)
+        return LawOutput(wrench=wrench, stiffness=kp, force_error=force_error, feed_forward=u_ff), memory, learned

@@ -67,48 +67,39 @@ from typing import Sequence
 
 import numpy as np
 
+from drake_avic.core.layout import Layout
 from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, LawOutput, TaskSpaceState, critical_damping
 
 #: Kmax of the comparison (N/m): the bound of the adapted translational stiffness.
 KMAX_N_M = 2000.0
 
 
-class TargetIntegrator:
-    """The plan's position relative to where it started, from the desired velocity.
+#: Memory parts of the plan's position relative to where it started (`advance_target`).
+TARGET_PARTS = {"target_t": 1, "target_started": 1, "x_d": 6, "v_d": 6, "a_d": 6}
+
+
+def advance_target(s: TaskSpaceState, layout: Layout, memory: np.ndarray) -> float:
+    """Advance x_d of `memory` (parts `TARGET_PARTS`) to s.t; returns the step h (0 on the first tick).
 
     `TaskSpaceState` carries errors, not absolute positions; laws that need
     x_d and x themselves (a reference model, beliefs) integrate V_d by the
-    trapezoidal rule from 0 at the trial start and take x = x_d − Δx. A tick
-    repeated at the same time (the controller's initialisation and first
-    periodic update both run at t = 0) integrates nothing.
+    trapezoidal rule from 0 at the trial start and take x = x_d − Δx.
     """
+    t, started = layout.view(memory, "target_t"), layout.view(memory, "target_started")
+    x_d, v_prev, a_d = layout.view(memory, "x_d"), layout.view(memory, "v_d"), layout.view(memory, "a_d")
+    v_d = np.asarray(s.desired_velocity, dtype=float)
+    h = float(s.t) - t[0] if started[0] else 0.0
+    if h > 0.0:
+        x_d[:] = x_d + 0.5 * h * (v_d + v_prev)
+        a_d[:] = (v_d - v_prev) / h
+    t[0], started[0] = float(s.t), 1.0
+    v_prev[:] = v_d
+    return h
 
-    def __init__(self) -> None:
-        self.reset()
 
-    def reset(self) -> None:
-        self.t: float | None = None
-        self.x_d = np.zeros(6)
-        self.v_d = np.zeros(6)
-        self.a_d = np.zeros(6)
-
-    def update(self, s: TaskSpaceState) -> float:
-        """Advance to s.t; returns the step h (0 on the first or a repeated tick)."""
-        v_d = np.asarray(s.desired_velocity, dtype=float)
-        if self.t is None:
-            h = 0.0
-        else:
-            h = max(float(s.t) - self.t, 0.0)
-        if h > 0.0:
-            self.x_d = self.x_d + 0.5 * h * (v_d + self.v_d)
-            self.a_d = (v_d - self.v_d) / h
-        self.t = float(s.t)
-        self.v_d = v_d.copy()
-        return h
-
-    def position(self, s: TaskSpaceState) -> np.ndarray:
-        """x (6), in the same relative frame as x_d."""
-        return self.x_d - np.asarray(s.pose_error, dtype=float)
+def target_position(s: TaskSpaceState, layout: Layout, memory: np.ndarray) -> np.ndarray:
+    """x (6), in the same relative frame as x_d."""
+    return layout.view(memory, "x_d") - np.asarray(s.pose_error, dtype=float)
 
 
 class MRACLaw(HybridForceImpedanceLaw):
@@ -157,69 +148,74 @@ class MRACLaw(HybridForceImpedanceLaw):
         self.kp_bounds, self.kv_bounds = tuple(kp_bounds), tuple(kv_bounds)
         self.ff_limit_N = ff_limit_N
         self.model_feedforward = model_feedforward
-        self._target = TargetIntegrator()
         super().__init__(stiffness, damping_ratio, force_p_gain, force_i_gain, force_integral_limit_N,
                          force_damping_N_s_m)
 
-    def reset(self) -> None:
+    def _memory_parts(self) -> dict:
+        """The target integrator, the reference model (x_m relative to x_d(0); v_m set to ẋ_d(0) on
+        the first tick), the adaptation integrals and the adapted k_p, Δk_v, f."""
+        return {**super()._memory_parts(), **TARGET_PARTS, "x_m": 3, "v_m": 3, "v_m_set": 1, "a_m": 3,
+                "int_q": 3, "int_qe": 3, "int_qde": 3, "kp": 3, "dkv": 3, "f": 3}
+
+    def initial_memory(self) -> np.ndarray:
         """New trial: the reference model restarts at the target, adaptation at its initial gains."""
-        super().reset()
-        self._target.reset()
-        self.x_m = np.zeros(3)          # relative to x_d(0)
-        self.v_m = None                 # set to ẋ_d(0) on the first tick
-        self.a_m = np.zeros(3)
-        self._int_q = np.zeros(3)
-        self._int_qe = np.zeros(3)
-        self._int_qde = np.zeros(3)
-        self.kp = np.clip(self.stiffness_[:3].copy(), *self.kp_bounds)
-        self.dkv = np.zeros(3)
-        self.f = np.zeros(3)
+        memory = super().initial_memory()
+        self.MEMORY.view(memory, "kp")[:] = np.clip(self.stiffness_[:3], *self.kp_bounds)
+        return memory
 
-    def step_reference_model(self, x_d: np.ndarray, h: float) -> None:
-        """One semi-implicit Euler step of ẍ_m = ω²(x_d − x_m) − 2ζω ẋ_m."""
-        w, z = self.omega, self.zeta
-        self.a_m = w * w * (x_d - self.x_m) - 2.0 * z * w * self.v_m
-        self.v_m = self.v_m + h * self.a_m
-        self.x_m = self.x_m + h * self.v_m
+    def step_reference_model(self, memory: np.ndarray, x_d: np.ndarray, h: float) -> None:
+        """One semi-implicit Euler step of ẍ_m = ω²(x_d − x_m) − 2ζω ẋ_m (in `memory`)."""
+        m, w, z = self.MEMORY, self.omega, self.zeta
+        x_m, v_m, a_m = m.view(memory, "x_m"), m.view(memory, "v_m"), m.view(memory, "a_m")
+        a_m[:] = w * w * (x_d - x_m) - 2.0 * z * w * v_m
+        v_m[:] = v_m + h * a_m
+        x_m[:] = x_m + h * v_m
 
-    def stiffness(self, s: TaskSpaceState) -> np.ndarray:
-        return np.concatenate([self.kp, self.stiffness_[3:]])
+    def stiffness(self, s: TaskSpaceState, memory: np.ndarray) -> np.ndarray:
+        return np.concatenate([self.MEMORY.view(memory, "kp"), self.stiffness_[3:]])
 
-    def compute(self, s: TaskSpaceState) -> LawOutput:
-        h = self._target.update(s)
-        x_d = self._target.x_d[:3]
-        if self.v_m is None:
-            self.v_m = np.asarray(s.desired_velocity[:3], dtype=float).copy()
-        self.step_reference_model(x_d, h)
-        x = self._target.position(s)[:3]
+    def compute(self, s: TaskSpaceState, memory: np.ndarray,
+                learned: np.ndarray) -> tuple[LawOutput, np.ndarray, np.ndarray]:
+        """Reference model, PI adaptation and the law for one tick; updates `memory` in place."""
+        m = self.MEMORY
+        h = advance_target(s, m, memory)
+        x_d = m.view(memory, "x_d")[:3]
+        if not m.view(memory, "v_m_set")[0]:
+            m.view(memory, "v_m")[:] = np.asarray(s.desired_velocity[:3], dtype=float)
+            m.view(memory, "v_m_set")[0] = 1.0
+        self.step_reference_model(memory, x_d, h)
+        x = target_position(s, m, memory)[:3]
         v = np.asarray(s.tool_velocity[:3], dtype=float)
-        e, de = self.x_m - x, self.v_m - v
+        e, de = m.view(memory, "x_m") - x, m.view(memory, "v_m") - v
         selection = np.concatenate([s.force_axes, np.zeros(3)])
         motion = 1.0 - selection[:3]
 
         # PI adaptation (frozen on force-controlled axes)
         q = self.position_weight * e + self.velocity_weight * de
-        self._int_q += h * motion * q
-        self._int_qe += h * motion * q * e
-        self._int_qde += h * motion * q * de
+        int_q, int_qe, int_qde = m.view(memory, "int_q"), m.view(memory, "int_qe"), m.view(memory, "int_qde")
+        int_q += h * motion * q
+        int_qe += h * motion * q * e
+        int_qde += h * motion * q * de
         a1, a2 = self.alpha
         b1, b2 = self.beta
         d1, d2 = self.delta
         kp0 = self.stiffness_[:3]
-        self.kp = np.clip(kp0 + a1 * self._int_qe + a2 * q * e, *self.kp_bounds)
-        self.dkv = np.clip(b1 * self._int_qde + b2 * q * de, *self.kv_bounds)
-        self.f = np.clip(d1 * self._int_q + d2 * q, -self.ff_limit_N, self.ff_limit_N)
+        m.view(memory, "kp")[:] = np.clip(kp0 + a1 * int_qe + a2 * q * e, *self.kp_bounds)
+        dkv = m.view(memory, "dkv")
+        dkv[:] = np.clip(b1 * int_qde + b2 * q * de, *self.kv_bounds)
+        f = m.view(memory, "f")
+        f[:] = np.clip(d1 * int_q + d2 * q, -self.ff_limit_N, self.ff_limit_N)
 
-        kp = self.stiffness(s)
+        kp = self.stiffness(s, memory)
         kd = self.with_force_damping(critical_damping(s.inertia, kp, self.damping_ratio), s.force_axes)
-        u_fc, force_error = self.force_control(s)
+        u_fc, force_error = self.force_control(s, memory)
         # error vector: translational vs the model, rotational vs the plan
         err = np.concatenate([e, s.pose_error[3:]])
         derr = np.concatenate([de, s.velocity_error[3:]])
         wrench = (1.0 - selection) * kp * err + kd @ derr
-        wrench[:3] += motion * (self.dkv * de + self.f)
+        wrench[:3] += motion * (dkv * de + f)
         if self.model_feedforward and h > 0.0:
-            a_extra = np.concatenate([self.a_m - self._target.a_d[:3], np.zeros(3)])
+            a_extra = np.concatenate([m.view(memory, "a_m") - m.view(memory, "a_d")[:3], np.zeros(3)])
             wrench += (1.0 - selection) * (s.inertia @ a_extra)
         wrench += selection * np.concatenate([u_fc, np.zeros(3)])
-        return LawOutput(wrench=wrench, stiffness=kp, force_error=force_error)
+        return LawOutput(wrench=wrench, stiffness=kp, force_error=force_error), memory, learned

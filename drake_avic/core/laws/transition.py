@@ -16,15 +16,26 @@ with the predicted contact-force magnitude: before the contact that
 compensates friction, but at an impact it would "compensate" the obstacle's
 reaction and push the tool into it (a 0.03 m/s table contact rose to 93 N).
 The logged stiffness is the blend (1 − α)·K1 + α·K*.
+
+Memory: the base law's (`base`), the transition controller's (`transition`),
+the held feed-forward `held_ff` (6) and `holding` (0/1); learned: the base's.
 """
 from __future__ import annotations
 
 import numpy as np
 
+from drake_avic.core.layout import Layout
 from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, LawOutput, TaskSpaceState
 
 _OFF = 1e-9      # below this α the transition controller is not evaluated
 _IMPACTLESS = 1.0
+
+
+class _TransitionPhaseLaw(HybridForceImpedanceLaw):
+    """u2 of `eq:transition_ctrl_law`: the hybrid law with Kp* from the `transition_stiffness` input."""
+
+    def stiffness(self, s: TaskSpaceState, memory: np.ndarray) -> np.ndarray:
+        return np.asarray(s.inputs["transition_stiffness"], dtype=float)
 
 
 class TransitionBlendLaw:
@@ -32,41 +43,51 @@ class TransitionBlendLaw:
 
     def __init__(self, base: HybridForceImpedanceLaw) -> None:
         self.base = base
-        self.transition = HybridForceImpedanceLaw(
+        self.transition = _TransitionPhaseLaw(
             np.zeros(6), damping_ratio=base.damping_ratio, force_p_gain=base.force_p_gain,
             force_i_gain=base.force_i_gain, force_integral_limit_N=base.force_integral_limit_N,
             force_damping_N_s_m=base.force_damping_N_s_m)
         self.INPUTS = {**base.INPUTS, "transition_alpha": (1, 0.0), "transition_stiffness": (6, 0.0),
                        "transition_kind": (1, -1.0)}
         self.OUTPUTS = dict(base.OUTPUTS)
-        self._held_ff = None
+        self.MEMORY = Layout({"base": base.MEMORY, "transition": self.transition.MEMORY, "held_ff": 6,
+                              "holding": 1})
+        self.LEARNED = base.LEARNED
 
-    def reset(self) -> None:
-        self.base.reset()
-        self.transition.reset()
-        self._held_ff: np.ndarray | None = None
+    def initial_memory(self) -> np.ndarray:
+        memory = np.zeros(self.MEMORY.size)
+        self.MEMORY.view(memory, "base")[:] = self.base.initial_memory()
+        self.MEMORY.view(memory, "transition")[:] = self.transition.initial_memory()
+        return memory
 
-    def export_learned_state(self) -> dict:
-        return self.base.export_learned_state()
+    def initial_learned(self) -> np.ndarray:
+        return self.base.initial_learned()
 
-    def import_learned_state(self, state: dict) -> None:
-        self.base.import_learned_state(state)
+    def export_learned_state(self, learned: np.ndarray) -> dict:
+        return self.base.export_learned_state(learned)
 
-    def compute(self, s: TaskSpaceState) -> LawOutput:
-        u1 = self.base.compute(s)
+    def import_learned_state(self, state: dict) -> np.ndarray:
+        return self.base.import_learned_state(state)
+
+    def compute(self, s: TaskSpaceState, memory: np.ndarray,
+                learned: np.ndarray) -> tuple[LawOutput, np.ndarray, np.ndarray]:
+        """`eq:ctrl_interp` for one tick; updates `memory` and `learned` in place."""
+        m = self.MEMORY
+        u1, _, _ = self.base.compute(s, m.view(memory, "base"), learned)
+        held, holding = m.view(memory, "held_ff"), m.view(memory, "holding")
         alpha = float(np.clip(s.inputs["transition_alpha"][0], 0.0, 1.0))
         if alpha < 1.0:
-            self._held_ff = None
-        elif self._held_ff is None:
-            self._held_ff = u1.feed_forward.copy()
+            holding[0] = 0.0
+        elif not holding[0]:
+            held[:], holding[0] = u1.feed_forward, 1.0
         if alpha < _OFF:
-            self.transition.reset()          # its force integrator starts afresh next time
-            return u1
-        self.transition.stiffness_ = np.asarray(s.inputs["transition_stiffness"], dtype=float)
-        u2 = self.transition.compute(s)
+            # its force integrator starts afresh next time
+            m.view(memory, "transition")[:] = self.transition.initial_memory()
+            return u1, memory, learned
+        u2, _, _ = self.transition.compute(s, m.view(memory, "transition"), learned[:0])
         collision = s.inputs["transition_kind"][0] != _IMPACTLESS
-        u_ff = self._held_ff if collision and self._held_ff is not None else u1.feed_forward
+        u_ff = held if collision and holding[0] else u1.feed_forward
         return LawOutput(
             wrench=(1.0 - alpha) * u1.wrench + alpha * (u2.wrench + u_ff),
             stiffness=(1.0 - alpha) * u1.stiffness + alpha * u2.stiffness,
-            force_error=u1.force_error, extras=u1.extras, feed_forward=u1.feed_forward)
+            force_error=u1.force_error, extras=u1.extras, feed_forward=u1.feed_forward), memory, learned
