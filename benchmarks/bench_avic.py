@@ -28,21 +28,21 @@ from drake_avic.station import build_station
 
 
 def simulate(kind: str, duration: float | None, tick_times: list | None = None,
-             states: list | None = None) -> tuple[float, float, object]:
+             states: list | None = None) -> tuple[float, float, dict]:
     scenario = load_scenario(builtin_diagrams()["porridge"], [f"controller.kind={kind}"])
     station = build_station(scenario)
     law = station.controller.law
     if tick_times is not None:
         compute = law.compute
 
-        def timed(state):
+        def timed(state, memory, learned):
             t0 = time.perf_counter_ns()
-            out = compute(state)
+            out = compute(state, memory, learned)
             tick_times.append(time.perf_counter_ns() - t0)
             if states is not None:
                 states.append(state)
             return out
-        law.compute = timed
+        law.compute = timed               # instrumentation of this benchmark only
     simulator = Simulator(station.diagram)
     context = simulator.get_mutable_context()
     station.set_initial_state(context)
@@ -50,7 +50,10 @@ def simulate(kind: str, duration: float | None, tick_times: list | None = None,
     end = duration or scenario.nominal_duration_s
     wall = time.perf_counter()
     simulator.AdvanceTo(end)
-    return end, time.perf_counter() - wall, law
+    wall = time.perf_counter() - wall
+    controller = station.controller
+    models = controller.forward_models(controller.GetMyContextFromRoot(context)) if kind == "avic" else {}
+    return end, wall, models
 
 
 def main() -> None:
@@ -61,15 +64,15 @@ def main() -> None:
           f"cpus {__import__('os').cpu_count()}")
     ticks: list[int] = []
     states: list = []
-    sim_avic, wall_avic, law = simulate("avic", args.duration, ticks, states)
+    sim_avic, wall_avic, models = simulate("avic", args.duration, ticks, states)
     replay = make_control_law("avic", load_scenario(builtin_diagrams()["porridge"]).controller)
-    replay.reset()
+    memory, learned = replay.initial_memory(), replay.initial_learned()
     replayed = []
     for state in states:
         t0 = time.perf_counter_ns()
-        replay.compute(state)
+        _, memory, learned = replay.compute(state, memory, learned)
         replayed.append(time.perf_counter_ns() - t0)
-    components = [m.n_components for m in law.models_.values()]
+    components = [m.n_components for m in models.values()]
     for name, ns in (("in closed-loop simulation", ticks), ("replayed, controller alone", replayed)):
         us = np.array(ns[100:]) / 1e3                    # skip the first model creations
         print(f"AVIC tick {name:27s}: median {np.median(us):6.1f} µs, p99 {np.percentile(us, 99):6.1f} µs "

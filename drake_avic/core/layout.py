@@ -22,6 +22,7 @@ class Layout:
     def __init__(self, parts: Mapping[str, Shape | "Layout"]) -> None:
         self.parts: dict[str, tuple[int, ...] | Layout] = {}
         self.slices: dict[str, slice] = {}
+        self._reshape: dict[str, tuple[int, ...] | None] = {}    # None: the flat slice is the view
         start = 0
         for name, shape in parts.items():
             if isinstance(shape, Layout):
@@ -31,14 +32,15 @@ class Layout:
                 size = prod(shape)
             self.parts[name] = shape
             self.slices[name] = slice(start, start + size)
+            self._reshape[name] = shape if isinstance(shape, tuple) and len(shape) > 1 else None
             start += size
         self.size = start
 
     def view(self, buffer: np.ndarray, name: str) -> np.ndarray:
         """The part `name` of `buffer` (a view, in its shape; a nested layout's part: flat)."""
-        shape = self.parts[name]
         part = buffer[self.slices[name]]
-        return part if isinstance(shape, Layout) else part.reshape(shape)
+        shape = self._reshape[name]
+        return part if shape is None else part.reshape(shape)
 
     def as_dict(self, buffer: np.ndarray) -> dict[str, np.ndarray]:
         """Every part of `buffer` by name (copies; nested layouts flattened as `outer.inner`)."""

@@ -340,17 +340,14 @@ def avic_forward_predictions(log: dict[str, np.ndarray], learned_state: dict | N
     `horizon` ticks from S_k (velocities held, as the baseline's step holds v_t); row j
     predicts F at tick (j + 1)·horizon.
     """
-    from drake_avic.core.estimators.forward_model import IncrementalForwardModel, state_features
+    from drake_avic.core.estimators.forward_model import state_features
+    from drake_avic.law_factory import make_control_law
 
     S = state_features(log["tool_velocity"][:, :3], log["tool_velocity"][:, 3:],
                        log["measured_force"], log["measured_torque"])
-    models = ((learned_state or {}).get("controller_state") or {}).get("models") or {}
-    if "0" in models:
-        model = IncrementalForwardModel.from_dict(models["0"])
-    else:
-        g = scenario.controller.igmm
-        model = IncrementalForwardModel(novelty_p=g.novelty_p, initial_std=g.initial_std, v_min=g.v_min,
-                                        sp_min=g.sp_min, max_components=g.max_components)
+    law = make_control_law("avic", scenario.controller)
+    learned = law.import_learned_state((learned_state or {}).get("controller_state") or {})
+    model = law.model(0, learned)            # mode 0's model as the run started (or a new one)
     D_hat = np.full((len(S), 2), np.nan)
     rolled = np.full(len(S), np.nan)              # row k (every `horizon`-th): ‖F̂_{k+horizon}‖
     tick_ns = np.zeros(len(S), dtype=np.int64)

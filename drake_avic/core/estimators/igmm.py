@@ -98,6 +98,7 @@ _REFRESH_EVERY = 2000      # updates between full cache rebuilds (round-off cont
 #: Per-component arrays of the state, in the order `_remove` compacts them.
 _COMPONENT_PARTS = ("sp", "v", "weights", "log_weights", "logdet", "logdet_ss", "lam_lb",
                     "means", "covariances", "precisions", "prec_ss", "reg")
+_BOUND_PARTS = ("initial_std", "inv_std", "std_outer") + _COMPONENT_PARTS
 
 
 @functools.lru_cache(maxsize=None)
@@ -178,8 +179,9 @@ class IncrementalGMM(BaseEstimator):
             raise ValueError(f"IncrementalGMM state: expected {layout.size} doubles, got {buffer.shape}")
         self._buf, self._d = buffer, n_features
         self._hdr = buffer[:7]              # initialized .. init_logdet_ss, in the layout's order
-        for name in ("initial_std", "inv_std", "std_outer") + _COMPONENT_PARTS:
-            setattr(self, "_all_" + name, layout.view(buffer, name))
+        views = vars(self)
+        for name in _BOUND_PARTS:
+            views["_all_" + name] = layout.view(buffer, name)
         if self._hdr[0]:
             self.n_features_in_ = n_features
             self.n_outputs_ = n_features - int(self.n_inputs)
@@ -297,67 +299,74 @@ class IncrementalGMM(BaseEstimator):
         return self
 
     def _learn_one(self, x: np.ndarray) -> None:
-        self._hdr[2] += 1.0
-        if self._hdr[1] == 0:
+        hdr = self._hdr
+        hdr[2] += 1.0
+        k = int(hdr[1])
+        if k == 0:
             self._create(x)
             return
-        diff = x - self.means_                                    # (K, D)
-        u = (self.precisions_ @ diff[:, :, None])[:, :, 0]         # C^-1 e
+        diff = x - self._all_means[:k]                            # (K, D)
+        u = (self._all_precisions[:k] @ diff[:, :, None])[:, :, 0]   # C^-1 e
         d2 = (diff * u).sum(axis=1)
-        if d2.min() > self._hdr[4]:
+        if d2.min() > hdr[4]:
             self._create(x)
         else:
             self._update(diff, u, d2)
-        if self._hdr[1] > 1:
-            prune = (self.v_ > self.v_min) & (self.sp_ < self.sp_min)
+        k = int(hdr[1])
+        if k > 1:
+            prune = (self._all_v[:k] > self.v_min) & (self._all_sp[:k] < self.sp_min)
             if prune.any() and not prune.all():
                 self._remove(np.flatnonzero(prune))
 
     def _update(self, diff: np.ndarray, u: np.ndarray, d2: np.ndarray) -> None:
-        ns = self.n_inputs
-        logp = self._log_weights - 0.5 * (self._logdet + d2)
+        ns, k, hdr = self.n_inputs, int(self._hdr[1]), self._hdr
+        means, covariances, precisions = self._all_means[:k], self._all_covariances[:k], self._all_precisions[:k]
+        weights, log_weights, sp_, v = self._all_weights[:k], self._all_log_weights[:k], self._all_sp[:k], self._all_v[:k]
+        logdet_, logdet_ss_, prec_ss_ = self._all_logdet[:k], self._all_logdet_ss[:k], self._all_prec_ss[:k]
+        lam_lb = self._all_lam_lb[:k]
+        logp = log_weights - 0.5 * (logdet_ + d2)
         post = np.exp(logp - logp.max())
         post /= post.sum()
-        self.v_[:] += 1.0
-        sp = self.sp_ + post
-        self.sp_[:] = sp
+        v += 1.0
+        sp = sp_ + post
+        sp_[:] = sp
         w = post / sp                                              # <= 1/2
         om = 1.0 - w
-        self.means_[:] += w[:, None] * diff
+        means += w[:, None] * diff
         if self.covariance_update == "exact":
             a = w                                                  # c = w (1 - w); a = c / (1 - w)
         else:                                                      # printed Engel & Heinen form
             a = w * om - w * w / om
         # C_new = (1 - w)(C + a e e^T): Sherman-Morrison and the determinant lemma
         om3 = om[:, None, None]
-        cov = om3 * (self.covariances_ + a[:, None, None] * (diff[:, :, None] * diff[:, None, :]))
+        cov = om3 * (covariances + a[:, None, None] * (diff[:, :, None] * diff[:, None, :]))
         gamma = 1.0 + a * d2
-        prec = (self.precisions_ - (a / gamma)[:, None, None] * (u[:, :, None] * u[:, None, :])) / om3
+        prec = (precisions - (a / gamma)[:, None, None] * (u[:, :, None] * u[:, None, :])) / om3
         ds = diff[:, :ns]
-        us = (self._prec_ss @ ds[:, :, None])[:, :, 0]
+        us = (prec_ss_ @ ds[:, :, None])[:, :, 0]
         gamma_s = 1.0 + a * (ds * us).sum(axis=1)
-        prec_ss = (self._prec_ss - (a / gamma_s)[:, None, None] * (us[:, :, None] * us[:, None, :])) / om3
+        prec_ss = (prec_ss_ - (a / gamma_s)[:, None, None] * (us[:, :, None] * us[:, None, :])) / om3
         lom = np.log(om)
         # gamma, gamma_s >= 1 for "exact"; a non-positive one (printed form) is repaired below
-        logdet = self._logdet + self._d * lom + np.log(np.maximum(gamma, _GAMMA_MIN))
-        logdet_ss = self._logdet_ss + ns * lom + np.log(np.maximum(gamma_s, _GAMMA_MIN))
-        self.covariances_[:] = cov
-        self.precisions_[:] = prec
-        self._logdet[:] = logdet
-        self._prec_ss[:] = prec_ss
-        self._logdet_ss[:] = logdet_ss
-        self._reg[:] = cov[:, ns:, :ns] @ prec_ss
-        lb = om * self._lam_lb
+        logdet = logdet_ + self._d * lom + np.log(np.maximum(gamma, _GAMMA_MIN))
+        logdet_ss = logdet_ss_ + ns * lom + np.log(np.maximum(gamma_s, _GAMMA_MIN))
+        covariances[:] = cov
+        precisions[:] = prec
+        logdet_[:] = logdet
+        prec_ss_[:] = prec_ss
+        logdet_ss_[:] = logdet_ss
+        self._all_reg[:k] = cov[:, ns:, :ns] @ prec_ss
+        lb = om * lam_lb
         if self.covariance_update != "exact":
             en = diff * self._all_inv_std
             lb += np.minimum(a * om, 0.0) * (en * en).sum(axis=1)
-        self._lam_lb[:] = lb
-        self.weights_[:] = sp / sp.sum()
-        self._log_weights[:] = np.log(self.weights_)
-        self._hdr[3] += 1.0
-        if self._hdr[3] >= _REFRESH_EVERY:
-            self._recompute(np.arange(self.n_components_))
-            self._hdr[3] = 0.0
+        lam_lb[:] = lb
+        weights[:] = sp / sp.sum()
+        log_weights[:] = np.log(weights)
+        hdr[3] += 1.0
+        if hdr[3] >= _REFRESH_EVERY:
+            self._recompute(np.arange(k))
+            hdr[3] = 0.0
             return
         if self.covariance_update == "exact":          # gamma, gamma_s >= 1: only the floor can bite
             bad = (lb < self.covariance_floor) | ~np.isfinite(logdet + logdet_ss)
@@ -438,14 +447,14 @@ class IncrementalGMM(BaseEstimator):
         """Gaussian mixture regression E[D | S]: (n, n_outputs), or (n_outputs,) for one row."""
         self._check_fitted()
         S, single = self._as_rows(S, self.n_inputs, "S")
-        ns = self.n_inputs
-        means = self.means_
+        ns, k = self.n_inputs, int(self._hdr[1])
+        means = self._all_means[:k]
         diff = S[:, None, :] - means[None, :, :ns]                             # (n, K, ns)
-        u = (self._prec_ss[None] @ diff[..., None])[..., 0]
+        u = (self._all_prec_ss[:k][None] @ diff[..., None])[..., 0]
         d2 = (diff * u).sum(axis=2)                                              # (n, K)
-        logh = self._log_weights - 0.5 * (self._logdet_ss + d2)
+        logh = self._all_log_weights[:k] - 0.5 * (self._all_logdet_ss[:k] + d2)
         h = self._normalise_log_weights(logh, d2)
-        cond = means[None, :, ns:] + (self._reg[None] @ diff[..., None])[..., 0]  # (n, K, n_out)
+        cond = means[None, :, ns:] + (self._all_reg[:k][None] @ diff[..., None])[..., 0]  # (n, K, n_out)
         out = (h[:, :, None] * cond).sum(axis=1)
         return out[0] if single else out
 
