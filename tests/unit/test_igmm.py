@@ -260,3 +260,28 @@ def test_estimator_conventions_and_errors():
         model.predict(np.zeros((2, 3)))
     with pytest.raises(ValueError):
         IncrementalGMM(n_inputs=3).fit(np.zeros((5, 3)))
+
+
+def test_a_model_bound_to_a_buffer_learns_in_place_like_one_that_owns_its_state():
+    """The state is one fixed-size vector: a bound model updates it in place, bit for bit as an
+    unbound one, including component creation beyond the cap (replacement)."""
+    from drake_avic.core.estimators.igmm import state_layout, state_size
+
+    rng = np.random.default_rng(11)
+    X = three_cluster_data(rng, 1500)
+    params = dict(n_inputs=2, initial_std=0.3, novelty_p=0.05, max_components=4)
+    own = IncrementalGMM(**params)
+    buffer = np.zeros(state_size(3, 2, 4))
+    bound = IncrementalGMM.from_state(params, buffer, 3)
+    assert not hasattr(bound, "n_components_")                      # zeros: nothing learned yet
+    for x in X:
+        own.partial_fit(x)
+        bound.partial_fit(x)
+    assert own.n_components_ == bound.n_components_ == 4
+    np.testing.assert_array_equal(bound.state_, own.state_)
+    assert bound.state_ is buffer
+    np.testing.assert_array_equal(bound.means_, state_layout(3, 2, 4).view(buffer, "means")[:4])
+    S = rng.normal(0.0, 4.0, (20, 2))
+    np.testing.assert_array_equal(IncrementalGMM.from_state(params, buffer.copy(), 3).predict(S), own.predict(S))
+    with pytest.raises(ValueError, match="expected"):
+        IncrementalGMM.from_state(params, np.zeros(5), 3)
