@@ -103,6 +103,7 @@ def test_a_nan_wrench_fails_the_trial_naming_the_sensor_and_time(monkeypatch, tm
     ("learned_state.json", "", "not readable JSON"),
     ("learned_state.json", "[1, 2]", "a JSON list, not an object"),
     ("learned_state.json", '{"format": 1, "controller_state": [1, 2]}', "'controller_state' is a JSON list"),
+    ("learned_state.json", '{"format": 9, "controller_state": {}}', "format 9 is not one this version reads (1, 2)"),
     ("summary.json", "{oops", "not readable JSON"),
 ])
 def test_a_corrupt_resume_folder_is_one_line_exit_2(scenario_file, run_copy, no_build, capsys,
