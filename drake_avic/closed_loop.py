@@ -17,6 +17,7 @@ from pydrake.geometry import Meshcat
 from pydrake.systems.framework import Context, Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
+from drake_avic import learned
 from drake_avic.arm import make_controller_plant
 from drake_avic.config import Scenario, initial_positions
 from drake_avic.controllers import STATE_PORT, TORQUE_PORT, WRENCH_PORT, ControllerStack, build_controller
@@ -36,12 +37,14 @@ class ClosedLoop:
     station: Station
     controls: ControllerStack
     loggers: dict[str, VectorLogSink] = field(default_factory=dict)
-    learned: dict[str, np.ndarray] = field(default_factory=dict)   # carried from trial to trial (runner)
+    learned: dict[str, np.ndarray] = field(default_factory=dict)   # carried from trial to trial
 
     def set_initial_state(self, root_context: Context, trial: int = 1) -> None:
-        """The arm at rest at its initial positions and trial `trial`'s sensor noise stream
-        (every other state starts at its default)."""
+        """A trial's initial state: the arm at rest at its initial positions, trial `trial`'s
+        sensor noise stream, and what was learned so far (`learned`, see `learned.write`);
+        every other state starts at its default (a new trial's memory)."""
         self.station.set_initial_state(root_context, trial)
+        learned.write(self.controls, root_context, self.learned)
 
     def logs(self, root_context: Context) -> dict[str, np.ndarray]:
         """Every logged signal by name, one row per sample; `t` the sample times. The arm's

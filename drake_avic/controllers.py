@@ -78,9 +78,9 @@ def build_controller(scenario: Scenario, controller_plant: MultibodyPlant, nomin
     else:
         plan_source = builder.AddNamedSystem("plan", TaskPlanSource(plan))
     law = base_law = make_control_law(controller_kind or c.kind, c, source)
-    host = AVICController if isinstance(law, AVICLaw) else TaskSpaceController
+    host = AVICController if isinstance(base_law, AVICLaw) else TaskSpaceController
     if ch.enabled:
-        law, host = TransitionBlendLaw(base_law), TaskSpaceController
+        law = TransitionBlendLaw(base_law)
     controller = builder.AddNamedSystem("controller", host(
         controller_plant, law, period_s=period, nominal_posture=nominal_posture,
         nullspace_stiffness=c.nullspace_stiffness, nullspace_damping=c.nullspace_damping))

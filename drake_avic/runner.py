@@ -28,6 +28,7 @@ from pydrake.systems.framework import EventStatus
 from drake_avic.io import metrics, plots, results
 from drake_avic.core.estimators.contact_learning import ImpactlessTransition
 from drake_avic.config import Scenario
+from drake_avic import learned
 from drake_avic.closed_loop import ClosedLoop, build_closed_loop
 
 SETTLE_S = 0.5                 # simulated after the plan ends
@@ -103,20 +104,9 @@ def simulate_trial(loop: ClosedLoop, trial: int, label: str = "",
                    progress: bool = False) -> tuple[dict[str, np.ndarray], dict]:
     """One trial; returns (log, summary entry). A failure is recorded, not raised."""
     entry = results.empty_trial(trial)
-    loop.controls.controller.reset()
     simulator = Simulator(loop.diagram)
     context = simulator.get_mutable_context()
-    loop.set_initial_state(context, trial)          # the arm, and this trial's sensor noise
-    md = loop.controls.mode_detector
-    md_context = md.GetMyMutableContextFromRoot(context) if md is not None else None
-    if md is not None and "mode_library" in loop.learned:
-        md.set_library_state(md_context, loop.learned["mode_library"])
-    learner = loop.controls.contact_learner
-    if learner is not None:          # the trial's schedule (a parameter) and learned state
-        loop.controls.plan_source.set_schedule(loop.controls.plan_source.GetMyMutableContextFromRoot(context),
-                                               learner.start_trial(loop.controls.plan))
-        loop.controls.anticipator.set_learned_state(loop.controls.anticipator.GetMyMutableContextFromRoot(context),
-                                                    learner.belief_array(), learner.approach_array())
+    loop.set_initial_state(context, trial)      # the arm, this trial's sensor noise, what was learned
     end_s = _plan_end_s(loop, context) + SETTLE_S
     printer = _progress_printer(label or f"trial {trial}", lambda: end_s) if progress else None
     simulator.set_monitor(_make_monitor(loop, printer))
@@ -143,16 +133,17 @@ def simulate_trial(loop: ClosedLoop, trial: int, label: str = "",
     log = loop.logs(context)
     sim_time = context.get_time()
     plan_end_s = _plan_end_s(loop, context)
-    decisions = md.decisions(md_context) if md is not None else []
-    if learner is not None:
+    md = loop.controls.mode_detector
+    decisions = md.decisions(md.GetMyContextFromRoot(context)) if md is not None else []
+    loop.learned.update(learned.read(loop.controls, context))      # the next trial starts from it
+    if loop.controls.contact_learner is not None:
         entry.update(_learn_contacts(loop, context, decisions))
     entry.update(metrics.trial_metrics(log, plan_end_s))
     entry.update({"completed": failure is None, "duration_s": plan_end_s,
                   "wall_time_s": wall, "real_time_factor": sim_time / wall if wall > 0 else 0.0})
     if md is not None:
         entry["modes"] = decisions
-        entry["mode_count"] = md.mode_count(md_context)
-        loop.learned["mode_library"] = md.library_state(md_context)
+        entry["mode_count"] = md.mode_count(md.GetMyContextFromRoot(context))
     if failure is not None:
         entry["failure"] = failure
     return log, entry
@@ -189,10 +180,12 @@ def _learn_contacts(loop: ClosedLoop, context, decisions: list[dict]) -> dict:
     transitions = [ImpactlessTransition(d["trigger_t"], np.asarray(d["trigger_position"] or d["position"]))
                    for d in decisions if d["transition"] and d["trigger"] != "start" and d["mode"] != free]
     detector, anticipator = loop.controls.collision_detector, loop.controls.anticipator
-    contacts = loop.controls.contact_learner.learn(
+    learner = loop.controls.contact_learner
+    contacts = learner.learn(
         detector.events(detector.GetMyContextFromRoot(context)), transitions,
         lambda t: float(schedule.time_map.tau(t)), loop.controls.plan.segment_index,
         *anticipator.learned_state(anticipator.GetMyContextFromRoot(context)))
+    loop.learned["contact_beliefs"], loop.learned["approach_models"] = learner.belief_array(), learner.approach_array()
     return {"contacts": contacts,
             "time_in_transition_s": schedule.time_in_transition_s(_plan_end_s(loop, context))}
 
@@ -237,12 +230,8 @@ def run_trials(scenario: Scenario, out_dir: Path, options: RunOptions | None = N
             results.write_text(out_dir / "replay.html", html)   # the latest trial's
         summary["trials"].append(entry)
         results.write_json(out_dir / results.LEARNED_STATE, {
-            "format": 1, "scenario": scenario.name, "controller": kind, "trials_completed": trial,
-            "scenario_fields": _scenario_fields(scenario),
-            "controller_state": loop.controls.controller.law.export_learned_state(),
-            "mode_library": (loop.controls.mode_detector.library_from_state(loop.learned["mode_library"]).to_dict()
-                             if loop.controls.mode_detector else None),
-            "contact_handling": loop.controls.contact_learner.to_dict() if loop.controls.contact_learner else None})
+            "format": learned.FORMAT, "scenario": scenario.name, "controller": kind, "trials_completed": trial,
+            "scenario_fields": _scenario_fields(scenario), **learned.dump(loop.controls, loop.learned)})
         results.write_json(out_dir / results.SUMMARY, summary)
         if loop.controls.contact_learner is not None:
             plots.plot_contact_learning(summary, out_dir / "contact_learning.png")
@@ -262,6 +251,9 @@ def _read_resume(out_dir: Path, scenario: Scenario, kind: str) -> tuple[list[dic
     trials = previous.get("trials")
     if not isinstance(trials, list) or not all(isinstance(t, dict) for t in trials):
         raise ResumeError(f"--resume: {summary_path}: 'trials' is not a list of trials")
+    if state.get("format") not in learned.READABLE_FORMATS:
+        raise ResumeError(f"--resume: {state_path}: format {state.get('format')!r} is not one this version "
+                          f"reads ({', '.join(map(str, learned.READABLE_FORMATS))})")
     optional = (dict, type(None))
     for key, kinds in (("controller_state", dict), ("mode_library", optional), ("contact_handling", optional)):
         if not isinstance(state.get(key, {}), kinds):
@@ -315,9 +307,5 @@ def _changed_fields(old: dict, new: dict) -> list[str]:
 
 
 def _import_learned_state(loop: ClosedLoop, state: dict) -> None:
-    """The controller's models and the mode library from a learned_state.json's content."""
-    loop.controls.controller.law.import_learned_state(state.get("controller_state", {}))
-    if loop.controls.mode_detector is not None and state.get("mode_library"):
-        loop.learned["mode_library"] = loop.controls.mode_detector.library_state_from_dict(state["mode_library"])
-    if loop.controls.contact_learner is not None and state.get("contact_handling"):
-        loop.controls.contact_learner.import_state(state["contact_handling"])
+    """Start the next trial from a learned_state.json's content."""
+    loop.learned = learned.load(loop.controls, state)

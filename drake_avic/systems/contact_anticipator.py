@@ -88,13 +88,13 @@ class ContactAnticipator(LeafSystem):
         """(outputs, next memory) for a tool at p moving with v at time t (pure)."""
         M = self.memory_layout
         memory = np.array(memory, dtype=float)
-        direction, felt = M.get(memory, "direction"), M.get(memory, "felt")
+        direction, felt = M.view(memory, "direction"), M.view(memory, "felt")
         speed = math.sqrt(v @ v)
         if speed > _MIN_SPEED:
             direction[:] = v / speed
-        if collision_count > M.get(memory, "count")[0]:   # felt: the contact we were in (or nearest) is done
+        if collision_count > M.view(memory, "count")[0]:   # felt: the contact we were in (or nearest) is done
             M.set(memory, "count", collision_count)
-            times = M.get(memory, "collision_times")
+            times = M.view(memory, "collision_times")
             k = int(np.count_nonzero(~np.isnan(times)))
             if k >= len(times):
                 raise RuntimeError(f"contact anticipation: more than {len(times)} collisions in one trial "
@@ -105,12 +105,12 @@ class ContactAnticipator(LeafSystem):
             if hit is not None:
                 felt[hit[0]] = 1.0
         hit = first_ahead(beliefs, p, direction, self.region_n_std, felt > 0) if direction.any() else None
-        times = M.get(memory, "collision_times")
+        times = M.view(memory, "collision_times")
         if hit is None:
             return np.concatenate([_NOTHING_AHEAD, times]), memory
         i, distance = hit
         B = self.belief_layout
-        return np.concatenate([B.get(beliefs, "mean")[i], [B.get(beliefs, "kind")[i], distance,
+        return np.concatenate([B.view(beliefs, "mean")[i], [B.view(beliefs, "kind")[i], distance,
                                                            1.0 if distance == 0.0 else 0.0], times]), memory
 
     def CalcAnticipation(self, context, discrete_state) -> EventStatus:

@@ -28,7 +28,7 @@ def declare_plan_outputs(system: LeafSystem, sample_cache: CacheEntry) -> None:
         system.DeclareVectorOutputPort(name, size, calc, prerequisites_of_calc={sample_cache.ticket()})
 
     zeros3 = np.zeros(3)
-    get = SAMPLE.get
+    get = SAMPLE.view
     port("desired_pose", 6, lambda s: np.concatenate([get(s, "position"), FACING_DOWN_RPY]))
     port("desired_velocity", 6, lambda s: np.concatenate([get(s, "velocity"), zeros3]))
     port("desired_acceleration", 6, lambda s: np.concatenate([get(s, "acceleration"), zeros3]))

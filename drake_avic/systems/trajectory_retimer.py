@@ -56,7 +56,7 @@ class TrajectoryRetimer(LeafSystem):
         self.DeclareVectorOutputPort("desired_jerk", 6, self.CalcJerk, prerequisites_of_calc={
             self.time_ticket(), self._schedule_cache.ticket()})
         for name in _EXTRA.names:
-            self.DeclareVectorOutputPort(name, _EXTRA.shapes[name][0], self._extra(name),
+            self.DeclareVectorOutputPort(name, _EXTRA.parts[name][0], self._extra(name),
                                          prerequisites_of_calc={self._sample_cache.ticket()})
 
     def set_schedule(self, context: Context, schedule: TransitionSchedule) -> None:

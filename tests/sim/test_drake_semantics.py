@@ -23,7 +23,7 @@ from drake_avic.config import load_scenario, parse_scenario
 from drake_avic.core.force_fields import ForceFieldSpec
 from drake_avic.station import build_station
 
-CLONE_AT_S, CLONE_END_S = 2.0, 4.0     # multi_collision: sliding on the table into the wall
+CLONE_AT_S, CLONE_END_S = 2.0, 4.0     # multi_collision: the slowed approach touches the table at 2.7 s
 PURE_AT_S = 0.3
 
 
@@ -197,8 +197,6 @@ def multi_collision_clone():
     return scenario, station, continued, rerun
 
 
-@_xfail("the laws' integrators and λ (TaskSpaceController), ModeDetector, CollisionDetector, "
-        "ContactAnticipator and TrajectoryRetimer")
 def test_a_cloned_context_of_the_full_framework_reruns_bit_for_bit(multi_collision_clone):
     _, station, continued, rerun = multi_collision_clone
     plant = station.station.plant
@@ -242,12 +240,13 @@ def test_a_cloned_context_of_the_world_reruns_bit_for_bit(multi_collision_clone,
     plant_context = plant.GetMyContextFromRoot(context)
     simulator.Initialize()
     simulator.AdvanceTo(CLONE_AT_S)
-    contacts = plant.get_contact_results_output_port().Eval(plant_context).num_hydroelastic_contacts()
-    assert contacts >= 1                                  # the replayed arm presses the table
     if not with_sensor:                                   # the same scene and torques: the station's run
         at = np.flatnonzero(log["t"] == CLONE_AT_S)
         assert np.array_equal(plant.GetPositions(plant_context, iiwa), log["joint_positions"][at[0]])
     continued_world, rerun_world = _rerun_from_clone(diagram, simulator, CLONE_END_S)
+    if not with_sensor:                                   # the replayed arm touched down on the table meanwhile
+        results = plant.get_contact_results_output_port().Eval(plant.GetMyContextFromRoot(continued_world))
+        assert results.num_hydroelastic_contacts() >= 1
     x = plant.GetPositionsAndVelocities(plant.GetMyContextFromRoot(continued_world))
     x_again = plant.GetPositionsAndVelocities(plant.GetMyContextFromRoot(rerun_world))
     assert np.abs(x - x_again).max() == 0.0

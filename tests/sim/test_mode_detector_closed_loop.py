@@ -5,6 +5,7 @@ import numpy as np
 
 from drake_avic.config import parse_scenario
 from drake_avic.runner import _import_learned_state, simulate_trial
+from drake_avic import learned
 from drake_avic.closed_loop import build_closed_loop
 
 TWO_PATCHES_AND_BACK = """
@@ -42,9 +43,7 @@ def test_two_patches_and_back_give_two_contact_modes_and_recognise_the_revisit()
     assert np.all(k[detecting] == 2000.0) and k[~detecting].min() < 400.0
 
     # learned_state.json's content, into a new closed loop: its first trial knows the three modes
-    detector = loop.controls.mode_detector
-    state = json.loads(json.dumps({"controller_state": loop.controls.controller.law.export_learned_state(),
-                                   "mode_library": detector.library_from_state(loop.learned["mode_library"]).to_dict()}))
+    state = json.loads(json.dumps(learned.dump(loop.controls, loop.learned)))
     assert state["mode_library"]["version"] == 2 and state["mode_library"]["mode_count"] == 3
     again = build_closed_loop(parse_scenario(TWO_PATCHES_AND_BACK, "<test>"))
     _import_learned_state(again, state)

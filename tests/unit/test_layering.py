@@ -18,15 +18,15 @@ FLOORS = {
     "drake_avic.kinematics": 2,
     "drake_avic.config": 3,
     "drake_avic.law_factory": 4,
-    "drake_avic.learned": 4,
     "drake_avic.systems": 5,
     "drake_avic.station": 6,
     "drake_avic.controllers": 6,
-    "drake_avic.closed_loop": 7,
-    "drake_avic.runner": 8,
-    "drake_avic.experiments": 9,
-    "drake_avic.cli": 10,
-    "drake_avic": 10,           # the package's __init__
+    "drake_avic.learned": 7,
+    "drake_avic.closed_loop": 8,
+    "drake_avic.runner": 9,
+    "drake_avic.experiments": 10,
+    "drake_avic.cli": 11,
+    "drake_avic": 11,           # the package's __init__
 }
 
 

@@ -163,7 +163,7 @@ class ApproachVelocityModel:
                             ("step", _STEPS.index(self.step_)), ("n_records", len(self.history_))):
             L.set(x, name, value)
         if self.history_:
-            L.get(x, "records")[: len(self.history_)] = self.history_
+            L.view(x, "records")[: len(self.history_)] = self.history_
         return x
 
     @classmethod
@@ -172,7 +172,7 @@ class ApproachVelocityModel:
         """Inverse of `to_array` (the parameters not in the array given)."""
         x = np.asarray(x, dtype=float)
         L = approach_layout((len(x) - 6) // 2)
-        g = {name: L.get(x, name) for name in L.names}
+        g = {name: L.view(x, name) for name in L.names}
         m = cls(desired_force_N, beta, v_min, float(g["v_nominal"][0]), initial_velocity)
         m.velocity_ = float(g["velocity"][0])
         m.coef_ = None if math.isnan(g["coef"][0]) else float(g["coef"][0])

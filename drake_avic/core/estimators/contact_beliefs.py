@@ -595,7 +595,7 @@ class ContactBeliefs:
                                 ("segment", -1 if b.segment is None else b.segment), ("position", b.position),
                                 ("std", b.std0), ("mean", b.filter_.x.reshape(3)), ("covariance", b.filter_.P),
                                 ("n_updates", b.n_updates_), ("n_widened", b.n_widened_)):
-                L.get(x, name)[i] = value
+                L.view(x, name)[i] = value
         L.set(x, "n_trials", self.n_trials_)
         return x
 
@@ -608,7 +608,7 @@ class ContactBeliefs:
         if L.size != len(x):
             raise ValueError(f"a belief array has 1 + {per_contact} values per contact, got {len(x)}")
         beliefs = cls(**params)
-        g = {name: L.get(x, name) for name in L.names}
+        g = {name: L.view(x, name) for name in L.names}
         for i in np.flatnonzero(g["active"] > 0):
             b = beliefs.add(beliefs._new(belief_name(i, expected_names), CONTACT_KINDS[int(g["kind"][i])],
                                          g["position"][i], g["std"][i],
@@ -646,8 +646,8 @@ def first_ahead(x: np.ndarray, p: ArrayLike, direction: ArrayLike, n_std: float,
     s >= 0, enters first (the lowest index among equals, as `ContactBeliefs.ahead` orders them),
     or None. Beliefs with `skip[i]` and, given `kind`, of another kind are left out."""
     L = belief_layout(len(skip))
-    active, kinds = L.get(x, "active"), L.get(x, "kind")
-    means, covs = L.get(x, "mean"), L.get(x, "covariance")
+    active, kinds = L.view(x, "active"), L.view(x, "kind")
+    means, covs = L.view(x, "mean"), L.view(x, "covariance")
     best = None
     for i in range(len(skip)):
         if not active[i] or skip[i] or (kind is not None and int(kinds[i]) != kind):

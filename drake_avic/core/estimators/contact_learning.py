@@ -100,10 +100,10 @@ class ContactLearner:
         L.set(x, "command_ratio", np.full(self.max_contacts, np.nan))
         index = {name: i for i, name in enumerate(self.beliefs.names)}
         for name, model in self.approach_models_.items():
-            L.get(x, "modelled")[index[name]] = 1.0
-            L.get(x, "models")[index[name]] = model.to_array()
+            L.view(x, "modelled")[index[name]] = 1.0
+            L.view(x, "models")[index[name]] = model.to_array()
         for name, ratio in self.command_ratio_.items():
-            L.get(x, "command_ratio")[index[name]] = ratio
+            L.view(x, "command_ratio")[index[name]] = ratio
         return x
 
     def load_arrays(self, beliefs: np.ndarray, approach: np.ndarray) -> None:
@@ -114,8 +114,8 @@ class ContactLearner:
         self.approach_models_ = {
             names[i]: ApproachVelocityModel.from_array(
                 row, a.desired_force_N, a.beta, a.v_min, min(a.initial_velocity, float(row[0])))
-            for i, row in enumerate(L.get(approach, "models")) if L.get(approach, "modelled")[i]}
-        self.command_ratio_ = {names[i]: float(r) for i, r in enumerate(L.get(approach, "command_ratio"))
+            for i, row in enumerate(L.view(approach, "models")) if L.view(approach, "modelled")[i]}
+        self.command_ratio_ = {names[i]: float(r) for i, r in enumerate(L.view(approach, "command_ratio"))
                                if not np.isnan(r)}
 
     def approach_model(self, name: str, v_nominal: float) -> ApproachVelocityModel:

@@ -143,10 +143,10 @@ class CollisionDetector:
 
     def events_of(self, memory: np.ndarray) -> list[CollisionEvent]:
         """The events measured so far in the trial whose memory this is."""
-        rows = self.layout.get(np.asarray(memory, float), "events")[: self.n_events(memory)]
+        rows = self.layout.view(np.asarray(memory, float), "events")[: self.n_events(memory)]
         out = []
         for row in rows:
-            g = {name: _EVENT.get(row, name) for name in _EVENT.names}
+            g = {name: _EVENT.view(row, name) for name in _EVENT.names}
             out.append(CollisionEvent(
                 t=float(g["t"][0]), position=g["position"].copy(), normal=g["normal"].copy(),
                 direction=g["direction"].copy(), approach_speed_m_s=float(g["approach_speed_m_s"][0]),
@@ -177,24 +177,24 @@ class CollisionDetector:
         L, prm = self.layout, self.params
         phase = self.phase(x)
         if phase != IDLE:
-            n = int(L.get(x, "n_forces")[0])
+            n = int(L.view(x, "n_forces")[0])
             if n < self._impact_n:
-                L.get(x, "forces")[n] = F
+                L.view(x, "forces")[n] = F
             L.set(x, "n_forces", n + 1)
             if phase == CONFIRMING:
                 self._confirm(x, t, v, F)
             else:
                 self._measure(x, t)
             return x
-        hv, hF = L.get(x, "history_v"), L.get(x, "history_F")
-        n, full = int(L.get(x, "n_history")[0]), len(hv)
+        hv, hF = L.view(x, "history_v"), L.view(x, "history_F")
+        n, full = int(L.view(x, "n_history")[0]), len(hv)
         if n < full:
             hv[n], hF[n] = v, F
             L.set(x, "n_history", n + 1)
         else:                                   # drop the oldest
             hv[:-1], hF[:-1] = hv[1:].copy(), hF[1:].copy()
             hv[-1], hF[-1] = v, F
-        if t < L.get(x, "quiet_until")[0] or n + 1 < full:
+        if t < L.view(x, "quiet_until")[0] or n + 1 < full:
             return x
         v_ref = np.mean(hv[: self._w], axis=0)
         speed0 = float(np.linalg.norm(v_ref))
@@ -206,36 +206,36 @@ class CollisionDetector:
             for name, value in (("phase", CONFIRMING), ("onset_t", t), ("onset_p", p), ("d", d),
                                 ("speed0", speed0), ("F0", F0), ("detected_t", math.nan), ("n_forces", 1)):
                 L.set(x, name, value)
-            L.get(x, "forces")[0] = F
+            L.view(x, "forces")[0] = F
         return x
 
     def _confirm(self, x: np.ndarray, t: float, v: np.ndarray, F: np.ndarray) -> None:
         L, prm = self.layout, self.params
-        d, F0, speed0 = L.get(x, "d"), L.get(x, "F0"), L.get(x, "speed0")[0]
+        d, F0, speed0 = L.view(x, "d"), L.view(x, "F0"), L.view(x, "speed0")[0]
         against = -(F - F0) @ d
         if against > prm.force_threshold_N and v @ d < (1 - prm.velocity_loss) * speed0:
             L.set(x, "phase", MEASURING)
             L.set(x, "detected_t", t)
-        elif against < prm.onset_force_N or L.get(x, "n_forces")[0] > self._confirm_n:
+        elif against < prm.onset_force_N or L.view(x, "n_forces")[0] > self._confirm_n:
             self._back_to_watching(x)       # no collision
 
     def _measure(self, x: np.ndarray, t: float) -> None:
         L = self.layout
-        if L.get(x, "n_forces")[0] < self._impact_n:
+        if L.view(x, "n_forces")[0] < self._impact_n:
             return
         k = self.n_events(x)
         if k >= self.max_events:
             raise RuntimeError(f"collision detection: more than {self.max_events} collisions in one trial "
                                f"(at t = {t:.3f} s); raise max_events")
-        F0 = L.get(x, "F0").copy()
-        change = L.get(x, "forces") - F0
+        F0 = L.view(x, "F0").copy()
+        change = L.view(x, "forces") - F0
         biggest = change[np.argmax(np.linalg.norm(change, axis=1))]
         normal = biggest / max(np.linalg.norm(biggest), 1e-12)
-        row = L.get(x, "events")[k]
-        for name, value in (("t", L.get(x, "onset_t")), ("position", L.get(x, "onset_p")), ("normal", normal),
-                            ("direction", L.get(x, "d")), ("approach_speed_m_s", L.get(x, "speed0")),
+        row = L.view(x, "events")[k]
+        for name, value in (("t", L.view(x, "onset_t")), ("position", L.view(x, "onset_p")), ("normal", normal),
+                            ("direction", L.view(x, "d")), ("approach_speed_m_s", L.view(x, "speed0")),
                             ("pre_impact_force", F0), ("impact_force_N", float(np.max(change @ normal))),
-                            ("detected_t", L.get(x, "detected_t"))):
+                            ("detected_t", L.view(x, "detected_t"))):
             _EVENT.set(row, name, value)
         L.set(x, "n_events", k + 1)
         L.set(x, "quiet_until", t + self.params.refractory_s)
