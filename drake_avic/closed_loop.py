@@ -45,20 +45,36 @@ class ClosedLoop:
         plant.SetVelocities(plant_ctx, self.station.iiwa, np.zeros(len(self.initial_positions)))
 
     def logs(self, root_context: Context) -> dict[str, np.ndarray]:
-        """Every logged signal by name, one row per sample; `t` the sample times. The arm's
-        state is split into `joint_positions` and `joint_velocities`, the measured wrench into
-        `measured_force` and `measured_torque`."""
-        out: dict[str, np.ndarray] = {}
-        for name, logger in self.loggers.items():
-            log = logger.FindLog(root_context)
-            out.setdefault("t", log.sample_times().copy())
-            data = log.data().T.copy()
-            if name in _SPLIT:
-                n = data.shape[1] // 2
-                out[_SPLIT[name][0]], out[_SPLIT[name][1]] = data[:, :n], data[:, n:]
-            else:
-                out[name] = data
-        return out
+        """Every logged signal by name (`read_logs`)."""
+        return read_logs(self.loggers, root_context)
+
+
+def add_loggers(builder: DiagramBuilder, world: Diagram, stack: Diagram, controls: ControllerStack,
+                period_s: float) -> dict[str, VectorLogSink]:
+    """Loggers, every `period_s`, of the arm's state and the measured wrench (the world's
+    ports), the commanded joint torques and every signal the controller stack exports."""
+    sources = {name: stack.GetOutputPort(name) for name in controls.signals}
+    sources["joint_torques"] = stack.GetOutputPort(TORQUE_PORT)
+    sources["robot_state"] = world.GetOutputPort(STATE_PORT)
+    sources["measured_wrench"] = world.GetOutputPort(WRENCH_PORT)
+    return {name: LogVectorOutput(port, builder, period_s) for name, port in sources.items()}
+
+
+def read_logs(loggers: dict[str, VectorLogSink], root_context: Context) -> dict[str, np.ndarray]:
+    """Every logged signal by name, one row per sample; `t` the sample times. The arm's
+    state is split into `joint_positions` and `joint_velocities`, the measured wrench into
+    `measured_force` and `measured_torque`."""
+    out: dict[str, np.ndarray] = {}
+    for name, logger in loggers.items():
+        log = logger.FindLog(root_context)
+        out.setdefault("t", log.sample_times().copy())
+        data = log.data().T.copy()
+        if name in _SPLIT:
+            n = data.shape[1] // 2
+            out[_SPLIT[name][0]], out[_SPLIT[name][1]] = data[:, :n], data[:, n:]
+        else:
+            out[name] = data
+    return out
 
 
 def build_closed_loop(scenario: Scenario, meshcat: Meshcat | None = None, *, controller_kind: str | None = None,
@@ -78,15 +94,7 @@ def build_closed_loop(scenario: Scenario, meshcat: Meshcat | None = None, *, con
         builder.Connect(world.GetOutputPort(port), stack.GetInputPort(port))
     builder.Connect(stack.GetOutputPort(TORQUE_PORT), world.GetInputPort(TORQUE_PORT))
 
-    loggers: dict[str, VectorLogSink] = {}
-    if log:
-        period = 1.0 / scenario.controller.control_rate_hz
-        sources = {name: stack.GetOutputPort(name) for name in controls.signals}
-        sources["joint_torques"] = stack.GetOutputPort(TORQUE_PORT)
-        sources["robot_state"] = world.GetOutputPort(STATE_PORT)
-        for name, port in sources.items():
-            loggers[name] = LogVectorOutput(port, builder, period)
-        loggers["measured_wrench"] = LogVectorOutput(world.GetOutputPort(WRENCH_PORT), builder, period)
+    loggers = add_loggers(builder, world, stack, controls, 1.0 / scenario.controller.control_rate_hz) if log else {}
     diagram = builder.Build()
     diagram.set_name(scenario.name)
     return ClosedLoop(diagram=diagram, station=station, controls=controls, initial_positions=q0,

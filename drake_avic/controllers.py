@@ -65,10 +65,12 @@ class ControllerStack:
 
 
 def build_controller(scenario: Scenario, controller_plant: MultibodyPlant, nominal_posture: np.ndarray, *,
-                     controller_kind: str | None = None, source: str = "<scenario>") -> ControllerStack:
+                     controller_kind: str | None = None, source: str = "<scenario>",
+                     compensate_gravity: bool = True) -> ControllerStack:
     """The scenario's controller stack: plan (re-timed with contact handling), the task-space
     controller hosting the law of `controller_kind` (default `controller.kind`), and, as the
-    scenario enables them, the ModeDetector and the contact-handling systems."""
+    scenario enables them, the ModeDetector and the contact-handling systems. Without
+    `compensate_gravity` the controller leaves g(q) to the robot (the iiwa's torque-only driver)."""
     builder = DiagramBuilder()
     plan = TaskPlan.from_scenario(scenario.plan)
     c, ch = scenario.controller, scenario.contact_handling
@@ -86,7 +88,8 @@ def build_controller(scenario: Scenario, controller_plant: MultibodyPlant, nomin
         law, host = TransitionBlendLaw(base_law), TaskSpaceController
     controller = builder.AddNamedSystem("controller", host(
         controller_plant, law, period_s=period, nominal_posture=nominal_posture,
-        nullspace_stiffness=c.nullspace_stiffness, nullspace_damping=c.nullspace_damping))
+        nullspace_stiffness=c.nullspace_stiffness, nullspace_damping=c.nullspace_damping,
+        compensate_gravity=compensate_gravity))
 
     wrench = builder.AddNamedSystem("wrench_split", Demultiplexer([3, 3]))
     builder.ExportInput(controller.GetInputPort("robot_state"), STATE_PORT)

@@ -19,6 +19,7 @@ from typing import Any, Optional, Sequence, Union
 import yaml
 
 from drake_avic.core.events.collision_detection import CollisionParams
+from drake_avic.core.safety import SafetyLimits
 from pydrake.common.yaml import yaml_dump, yaml_load, yaml_load_typed
 
 __all__ = [
@@ -82,6 +83,7 @@ def _vec(*values: float):
 class Robot:
     # Seven joint angles (rad); None = inverse kinematics for plan.start.
     initial_positions: Optional[list[float]] = None
+    safety: SafetyLimits = field(default_factory=SafetyLimits)  # on the real arm (docs/hardware.md)
 
 
 @dataclass
@@ -102,6 +104,7 @@ class Sensor:
     force_noise_std: float = 0.0  # N
     torque_noise_std: float = 0.0  # N·m
     cutoff_hz: float = 0.0  # 0 = no low-pass filter
+    lcm_channel: Optional[str] = None  # real arm: an lcmt_force_torque channel; None: from external torques
 
 
 @dataclass

@@ -161,6 +161,7 @@ WORLD_PORTS = {
     "iiwa.state_estimated": "out: [q; v] of the arm (14)",
     "iiwa.torque": "in: joint torques commanded (7), gravity compensation included",
     "tool.wrench_measured": "out: [force; torque] the environment exerts on the tool (6), the sensor's",
+    "iiwa.generalized_contact_forces": "out: the contact forces on the arm in joint space (7), for SimIiwaDriver",
 }
 
 
@@ -330,6 +331,7 @@ def build_station(scenario: Scenario, meshcat: Meshcat | None = None) -> Station
     builder.ExportOutput(plant.get_state_output_port(iiwa), "iiwa.state_estimated")
     builder.ExportInput(plant.get_actuation_input_port(iiwa), "iiwa.torque")
     builder.ExportOutput(wrench.get_output_port(), "tool.wrench_measured")
+    builder.ExportOutput(plant.get_generalized_contact_forces_output_port(iiwa), "iiwa.generalized_contact_forces")
     visualizer = None
     if meshcat is not None:
         visualizer = MeshcatVisualizer.AddToBuilder(

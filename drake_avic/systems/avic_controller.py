@@ -19,10 +19,11 @@ from drake_avic.systems.task_space_controller import TaskSpaceController
 class AVICController(TaskSpaceController):
     def __init__(self, plant: MultibodyPlant, law: AVICLaw, period_s: float = 1e-3,
                  nominal_posture: np.ndarray | None = None, nullspace_stiffness: float = 20.0,
-                 nullspace_damping: float = 4.0) -> None:
+                 nullspace_damping: float = 4.0, compensate_gravity: bool = True) -> None:
         if not isinstance(law, AVICLaw):
             raise TypeError(f"AVICController hosts an AVICLaw, got {type(law).__name__}")
-        super().__init__(plant, law, period_s, nominal_posture, nullspace_stiffness, nullspace_damping)
+        super().__init__(plant, law, period_s, nominal_posture, nullspace_stiffness, nullspace_damping,
+                         compensate_gravity=compensate_gravity)
 
     def export_learned_state(self) -> dict:
         return self.law.export_learned_state()

@@ -33,7 +33,8 @@ class TaskSpaceController(LeafSystem):
 
     def __init__(self, plant: MultibodyPlant, law: HybridForceImpedanceLaw, period_s: float = 1e-3,
                  nominal_posture: np.ndarray | None = None, nullspace_stiffness: float = 20.0,
-                 nullspace_damping: float = 4.0, tool_frame_name: str = "tool_body") -> None:
+                 nullspace_damping: float = 4.0, tool_frame_name: str = "tool_body",
+                 compensate_gravity: bool = True) -> None:
         super().__init__()
         self._plant = plant
         self._context = plant.CreateDefaultContext()
@@ -44,6 +45,7 @@ class TaskSpaceController(LeafSystem):
         n = plant.num_positions()
         self._q_nominal = np.zeros(n) if nominal_posture is None else np.asarray(nominal_posture, float)
         self._k_null, self._d_null = nullspace_stiffness, nullspace_damping
+        self._compensate_gravity = compensate_gravity   # False: the iiwa's torque-only driver adds g(q)
         self._rpy_cache: tuple = (None, None)
         self._effort = np.array([plant.get_joint_actuator(i).effort_limit()
                                  for i in plant.GetJointActuatorIndices()])
@@ -87,7 +89,7 @@ class TaskSpaceController(LeafSystem):
         Jdot_v = np.concatenate([bias.translational(), bias.rotational()])
         M = plant.CalcMassMatrix(ctx)
         Cv = plant.CalcBiasTerm(ctx)
-        tau_g = plant.CalcGravityGeneralizedForces(ctx)
+        tau_g = plant.CalcGravityGeneralizedForces(ctx) if self._compensate_gravity else 0.0
 
         M_inv = np.linalg.inv(M)
         Lambda = np.linalg.inv(J @ M_inv @ J.T + 1e-9 * np.eye(6))

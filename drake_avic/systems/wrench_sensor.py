@@ -22,6 +22,11 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
+def low_pass_alpha(cutoff_hz: float, period_s: float) -> float:
+    """The gain of the first-order low-pass filter y += alpha (x - y) sampled at period_s (1: none)."""
+    return 1.0 - np.exp(-2.0 * np.pi * cutoff_hz * period_s) if cutoff_hz > 0 else 1.0
+
+
 class WrenchSensor(LeafSystem):
     def __init__(self, plant: MultibodyPlant, tool_body: RigidBody, sensor_frame: Frame,
                  period_s: float = 1e-3, force_noise_std: float = 0.0, torque_noise_std: float = 0.0,
@@ -41,7 +46,7 @@ class WrenchSensor(LeafSystem):
         self._seed = seed
         self._spikes = [(float(t), float(t) + spike_duration_s) for t in spike_times_s]
         self._spike = np.concatenate([np.asarray(spike_force_N, dtype=float), np.zeros(3)])
-        self._alpha = 1.0 - np.exp(-2.0 * np.pi * cutoff_hz * period_s) if cutoff_hz > 0 else 1.0
+        self._alpha = low_pass_alpha(cutoff_hz, period_s)
         self.reset()
 
         self._reaction_port = self.DeclareAbstractInputPort(

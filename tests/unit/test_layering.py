@@ -24,6 +24,7 @@ FLOORS = {
     "drake_avic.controllers": 5,
     "drake_avic.closed_loop": 6,
     "drake_avic.runner": 7,
+    "drake_avic.hardware": 7,   # the real arm over LCM: uses the runner's pieces
     "drake_avic.experiments": 8,
     "drake_avic.cli": 9,
     "drake_avic": 9,            # the package's __init__

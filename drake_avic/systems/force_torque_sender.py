@@ -1,0 +1,36 @@
+"""ForceTorqueSender: the simulated sensor's wrench as an `lcmt_force_torque` message, in the
+sensor frame, for an LcmPublisherSystem (the simulated arm behind the messages).
+
+Inputs `robot_state` (14) and `wrench` (6: the world-frame [force; torque] of `WrenchSensor`);
+the message holds both rotated into the sensor frame S with R_WS(q), the inverse of what
+`ToolWrenchEstimator` does with a real sensor's. A pure function of its inputs.
+"""
+from __future__ import annotations
+
+from drake import lcmt_force_torque
+from pydrake.common.value import AbstractValue
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.systems.framework import LeafSystem
+
+
+class ForceTorqueSender(LeafSystem):
+    def __init__(self, plant: MultibodyPlant, sensor_frame_name: str = "ft_sensor") -> None:
+        super().__init__()
+        self._plant = plant
+        self._plant_context = plant.CreateDefaultContext()     # scratch for kinematics only
+        self._frame = plant.GetFrameByName(sensor_frame_name)
+        self._robot_state_port = self.DeclareVectorInputPort("robot_state", 2 * plant.num_positions())
+        self._wrench_port = self.DeclareVectorInputPort("wrench", 6)
+        self.DeclareAbstractOutputPort("lcmt_force_torque", lambda: AbstractValue.Make(lcmt_force_torque()),
+                                       self.CalcMessage)
+
+    def CalcMessage(self, context, output: AbstractValue) -> None:
+        plant = self._plant
+        plant.SetPositions(self._plant_context, self._robot_state_port.Eval(context)[:plant.num_positions()])
+        R_SW = self._frame.CalcPoseInWorld(self._plant_context).rotation().matrix().T
+        w = self._wrench_port.Eval(context)
+        m = lcmt_force_torque()
+        m.timestamp = int(round(context.get_time() * 1e6))
+        m.fx, m.fy, m.fz = R_SW @ w[:3]
+        m.tx, m.ty, m.tz = R_SW @ w[3:]
+        output.set_value(m)
