@@ -1,0 +1,125 @@
+"""The real arm's path, offline (issue 14): the controller stack over Drake's LCM iiwa interface
+against the simulated arm behind the same messages (SimIiwaDriver torque-only, status every
+1 ms), one process, one DrakeLcm("memq://"), compared with the direct simulation."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import window
+
+pytest.importorskip("pydrake")
+
+# sliding_surfaces shortened: touch down in 1.5 s, then slide; simulated for 3 s.
+OVERRIDES = ("plan.segments[0].duration=1.5",)
+DURATION_S = 3.0
+SLIDING = (2.0, DURATION_S)          # in contact, pressing 10 N and sliding
+RMS_BOUND, FORCE_BOUND = 1.5, 0.10   # the issue's targets: RMS within 1.5x, force within 10 %
+
+
+def _scenario(*extra):
+    from drake_avic.io.resources import resolve_scenario_path
+    from drake_avic.scenario import parse_scenario
+
+    path = resolve_scenario_path("sliding_surfaces")
+    return parse_scenario(path.read_text(), str(path), list(OVERRIDES) + list(extra))
+
+
+def _direct(duration_s: float) -> dict:
+    from pydrake.systems.analysis import Simulator
+
+    from drake_avic.closed_loop import build_closed_loop
+
+    loop = build_closed_loop(_scenario())
+    simulator = Simulator(loop.diagram)
+    loop.set_initial_state(simulator.get_mutable_context())
+    simulator.Initialize()
+    simulator.AdvanceTo(duration_s)
+    return loop.logs(simulator.get_context())
+
+
+def _over_lcm(duration_s: float, *extra, **options):
+    from pydrake.lcm import DrakeLcm
+
+    from drake_avic.hardware import build_lcm_closed_loop, simulate_lcm
+
+    scenario = _scenario(*extra)
+    loop = build_lcm_closed_loop(scenario, DrakeLcm("memq://"), sim_robot=True, **options)
+    simulator, stop = simulate_lcm(loop, duration_s, scenario=scenario)
+    return loop.logs(simulator.get_context()), stop, loop.stopped(simulator.get_context())
+
+
+def _rms(log: dict, start: float, end: float) -> float:
+    from drake_avic.io.metrics import motion_axis_tracking_error
+
+    return float(np.sqrt(np.mean(motion_axis_tracking_error(log)[window(log, start, end)] ** 2)))
+
+
+def _pressing_force(log: dict, key: str = "measured_force") -> float:
+    return float(np.mean(log[key][window(log, *SLIDING), 2]))      # the table's push on the tool, up
+
+
+def lcm_targets(direct: dict, lcm: dict, end_s: float = DURATION_S) -> dict[str, float]:
+    """The issue's numbers: tracking RMS over LCM / direct, and the pressing force's relative
+    difference (the true force on the simulated arm; the estimate from the external torques)."""
+    f_direct = _pressing_force(direct)
+    out = {"rms_ratio": _rms(lcm, 0.0, end_s) / _rms(direct, 0.0, end_s)}
+    if end_s >= SLIDING[1]:
+        out["force_error"] = abs(_pressing_force(lcm, "true_force") - f_direct) / f_direct
+        out["estimate_error"] = abs(_pressing_force(lcm) - f_direct) / f_direct
+    return out
+
+
+def _met(targets: dict[str, float]) -> bool:
+    return targets["rms_ratio"] <= RMS_BOUND and all(
+        targets[k] <= FORCE_BOUND for k in ("force_error", "estimate_error") if k in targets)
+
+
+@pytest.fixture(scope="module")
+def direct():
+    return _direct(DURATION_S)
+
+
+def test_lcm_path_tracks_and_presses_as_the_direct_simulation(direct):
+    lcm, stop, _ = _over_lcm(DURATION_S)
+    assert stop is None
+    targets = lcm_targets(direct, lcm)
+    print("LCM path vs direct:", targets, "rms direct", _rms(direct, 0, DURATION_S), "rms lcm",
+          _rms(lcm, 0, DURATION_S), "force direct", _pressing_force(direct))
+    assert _pressing_force(direct) == pytest.approx(10.0, rel=0.1)   # the plan's 10 N, so the window is in contact
+    assert _met(targets), targets
+    # The command published is the controller's: no rate limit or guard acted on this run.
+    assert np.abs(lcm["torque_commanded"][1:] - lcm["joint_torques"][1:]).max() < 1e-9
+    assert not lcm["stop_reason"].any()
+
+
+def test_doubled_gravity_compensation_is_caught(direct):
+    """A deliberately wrong flag (the controller adds g(q) on top of the driver's) fails the targets."""
+    end_s = 1.0
+    doubled, _, _ = _over_lcm(end_s, compensate_gravity=True)
+    targets = lcm_targets(direct, doubled, end_s)
+    print("doubled gravity:", targets, "rms", _rms(doubled, 0, end_s), "direct", _rms(direct, 0, end_s))
+    assert not _met(targets)
+    assert targets["rms_ratio"] > 10 * RMS_BOUND
+
+
+def test_watchdog_holds_within_20_ms_when_the_status_stream_stops():
+    from drake_avic.core.safety import STOP_REASONS, WATCHDOG
+
+    cut_s = 1.0
+    log, stop, (reason, stopped) = _over_lcm(2.0, status_cut_s=cut_s)
+    t = log["t"]
+    print("watchdog: stopped", stopped - cut_s, "s after the last fresh status;", stop)
+    assert reason == WATCHDOG and stop.startswith(STOP_REASONS[WATCHDOG])
+    assert log["stop_reason"][-1, 0] == WATCHDOG
+    # The last fresh status (sent at cut_s - 1 ms) arrives at cut_s; the hold starts 20 ms later.
+    assert stopped - cut_s == pytest.approx(0.020, abs=1e-9)
+    # The run ended hold_s (0.2 s) after the stop, not at 2 s.
+    assert t[-1] == pytest.approx(stopped + 0.2, abs=2e-3)
+    # From the stop on the command leaves the controller's for the damped hold (−D v of the
+    # last status), at most 1 N·m per tick.
+    after = t >= stopped
+    steps = np.abs(np.diff(log["torque_commanded"][after], axis=0))
+    assert steps.max() <= 1.0 + 1e-9
+    v_last = log["joint_velocities"][after][-1]
+    np.testing.assert_allclose(log["torque_commanded"][-1], -5.0 * v_last, atol=1e-6)
