@@ -31,6 +31,15 @@ def _parser() -> argparse.ArgumentParser:
                      help="override a scenario field, e.g. --set surfaces[1].friction=0.3")
     run.add_argument("--meshcat", action="store_true", help="show the simulation live in Meshcat")
     run.add_argument("--record-html", action="store_true", help="write a self-contained replay.html")
+    run.add_argument("--robot", choices=("sim", "lcm"), default="sim",
+                     help="sim: the simulated world (default); lcm: an iiwa over Drake's LCM driver interface "
+                          "(docs/hardware.md)")
+    run.add_argument("--lcm-url", metavar="URL", help="with --robot lcm: the LCM URL (default: LCM's own; "
+                                                      "memq:// with --sim-robot)")
+    run.add_argument("--sim-robot", action="store_true",
+                     help="with --robot lcm: the simulated arm behind the messages, in this process")
+    run.add_argument("--dry-run", action="store_true",
+                     help="with --robot lcm: run the whole stack against the incoming status, publish zero torques")
     sub.add_parser("list", help="list the built-in diagrams")
     rep = sub.add_parser("reproduce", help="reproduce an experiment of the paper (figures, tables)")
     rep.add_argument("experiment", choices=EXPERIMENTS + ("all",),
@@ -77,6 +86,10 @@ def _run(args: argparse.Namespace) -> int:
     out = args.resume or args.out or Path("results")
     if args.resume is None and (problem := _out_problem(out)):
         return _fail(problem)
+    if args.robot == "lcm":
+        return _run_lcm(args, scenario, out, path)
+    if args.lcm_url or args.sim_robot or args.dry_run:
+        return _fail("--lcm-url, --sim-robot and --dry-run go with --robot lcm")
     meshcat = None
     if args.meshcat:
         from pydrake.geometry import Meshcat
@@ -96,6 +109,26 @@ def _run(args: argparse.Namespace) -> int:
                   f"impacts: {', '.join(impacts)}")
     print(f"results in {out}/ (summary.json, trial_K/log.npz, figures)")
     return 0 if all(t["completed"] for t in summary["trials"]) else 1
+
+
+def _run_lcm(args: argparse.Namespace, scenario, out: Path, path: Path) -> int:
+    """`run --robot lcm`: one trial over the LCM iiwa interface (drake_avic.hardware.run_lcm)."""
+    from drake_avic.hardware import StartError, run_lcm
+
+    if args.trials not in (None, 1) or args.resume is not None or args.meshcat or args.record_html:
+        return _fail("--robot lcm runs one trial: not with --trials, --resume, --meshcat or --record-html")
+    try:
+        summary = run_lcm(scenario, out, lcm_url=args.lcm_url, sim_robot=args.sim_robot, dry_run=args.dry_run,
+                          controller_kind=args.controller, source=str(path))
+    except StartError as exc:
+        print(f"drake-avic: {exc}", file=sys.stderr)
+        return 1
+    t = summary["trials"][0]
+    status = "ok" if t["completed"] else f"STOPPED: {t.get('failure', '')}"
+    print(f"lcm trial: {status}; tracking rms {1e3 * t['tracking_error_rms_m']:.2f} mm, "
+          f"peak force {t['peak_force_N']:.1f} N, real-time factor {t['real_time_factor']:.2f}")
+    print(f"results in {out}/ (summary.json, trial_1/log.npz, figures)")
+    return 0 if t["completed"] else 1
 
 
 def _reproduce(args: argparse.Namespace) -> int:

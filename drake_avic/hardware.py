@@ -16,7 +16,6 @@ status every 1 ms, for testing the whole path in one process on one `DrakeLcm("m
 """
 from __future__ import annotations
 
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -339,11 +338,7 @@ def run_lcm(scenario: Scenario, out_dir: Path, *, lcm_url: str | None = None, si
                "sim_robot": sim_robot, "dry_run": dry_run, "trials": []}
     entry = results.empty_trial(1)
     wall = time.perf_counter()
-    try:
-        simulator, failure = simulate_lcm(loop, realtime=not sim_robot, scenario=scenario)
-    except (StartError, RuntimeError) as exc:
-        print(f"drake-avic: {exc}", file=sys.stderr)
-        raise
+    simulator, failure = simulate_lcm(loop, realtime=not sim_robot, scenario=scenario)
     wall = time.perf_counter() - wall
     context = simulator.get_context()
     log = loop.logs(context)

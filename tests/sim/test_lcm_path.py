@@ -123,3 +123,36 @@ def test_watchdog_holds_within_20_ms_when_the_status_stream_stops():
     assert steps.max() <= 1.0 + 1e-9
     v_last = log["joint_velocities"][after][-1]
     np.testing.assert_allclose(log["torque_commanded"][-1], -5.0 * v_last, atol=1e-6)
+
+
+def test_dry_run_publishes_zero_torques_while_the_stack_runs():
+    log, stop, _ = _over_lcm(0.3, dry_run=True)
+    assert stop is None
+    np.testing.assert_array_equal(log["torque_commanded"], 0.0)
+    assert np.abs(log["joint_torques"]).max() > 1.0                  # the controller computed torques
+    # The driver's gravity compensation alone holds the arm where it started.
+    assert np.abs(log["true_joint_positions"] - log["true_joint_positions"][0]).max() < 1e-3
+
+
+def test_cli_runs_a_scenario_over_lcm_against_the_simulated_arm(tmp_path):
+    import json
+
+    from drake_avic.cli import main
+
+    plan = "plan.segments=[{to: [0.55, -0.38, 0.22], duration: 1.0}, {to: [0.55, -0.38, 0.30], duration: 0.5}]"
+    code = main(["run", "sliding_surfaces", "--robot", "lcm", "--lcm-url", "memq://", "--sim-robot",
+                 "--out", str(tmp_path), "--set", plan])
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert code == 0
+    assert summary["robot"] == "lcm" and summary["sim_robot"] and summary["lcm_url"] == "memq://"
+    (trial,) = summary["trials"]
+    assert trial["completed"] and 0 < trial["tracking_error_rms_m"] < 0.005
+    assert (tmp_path / "trial_1" / "log.npz").exists()
+
+
+def test_lcm_options_without_robot_lcm_are_bad_input(tmp_path, capsys):
+    from drake_avic.cli import main
+
+    assert main(["run", "sliding_surfaces", "--sim-robot", "--out", str(tmp_path / "out")]) == 2
+    assert "--robot lcm" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
