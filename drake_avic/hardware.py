@@ -210,8 +210,10 @@ class LcmLoop:
     """The controller stack over the LCM interface (and, with a simulated arm, that arm)."""
 
     diagram: Diagram
+    scenario: Scenario
     interface: LcmInterface
     controls: ControllerStack
+    controller_plant: MultibodyPlant
     initial_positions: np.ndarray
     sim_robot: SimRobot | None = None
     loggers: dict[str, VectorLogSink] = field(default_factory=dict)
@@ -273,25 +275,25 @@ def build_lcm_closed_loop(scenario: Scenario, lcm: DrakeLcmInterface, *, sim_rob
             loggers["true_state"] = LogVectorOutput(robot_system.GetOutputPort("iiwa.state_true"), builder, period)
     diagram = builder.Build()
     diagram.set_name(f"{scenario.name}_lcm")
-    return LcmLoop(diagram=diagram, interface=interface, controls=controls, initial_positions=q0,
-                   sim_robot=robot, loggers=loggers)
+    return LcmLoop(diagram=diagram, scenario=scenario, interface=interface, controls=controls,
+                   controller_plant=controller_plant, initial_positions=q0, sim_robot=robot, loggers=loggers)
 
 
 class StartError(RuntimeError):
-    """The arm's first status does not put the tool where the plan starts."""
+    """No first status from the arm, or it does not put the tool where the plan starts."""
 
 
-def simulate_lcm(loop: LcmLoop, end_s: float | None = None, realtime: bool = False,
-                 scenario: Scenario | None = None) -> tuple[Simulator, str | None]:
+def simulate_lcm(loop: LcmLoop, end_s: float | None = None, realtime: bool = False) -> tuple[Simulator, str | None]:
     """Run `loop` until `end_s` (default: the (re-timed) plan's end + runner.SETTLE_S) or until
     TorqueSafety has held the arm for robot.safety.hold_s after a stop. With `realtime` the
-    simulator is paced to the wall clock (the real arm). Returns (simulator, stop reason or None)."""
+    simulator is paced to the wall clock (the real arm). Returns (simulator, stop reason or
+    None); StartError when the first status is missing or does not put the tool at plan.start."""
     simulator = Simulator(loop.diagram)
     context = simulator.get_mutable_context()
     loop.set_initial_state(context)
     if realtime:
         simulator.set_target_realtime_rate(1.0)
-    hold_s = scenario.robot.safety.hold_s if scenario is not None else 0.2
+    hold_s = loop.scenario.robot.safety.hold_s
 
     def monitor(root_context):
         reason, t_stop = loop.stopped(root_context)
@@ -300,14 +302,16 @@ def simulate_lcm(loop: LcmLoop, end_s: float | None = None, realtime: bool = Fal
         return EventStatus.Succeeded()
 
     simulator.set_monitor(monitor)
-    simulator.Initialize()
-    if scenario is not None:
-        x = loop.diagram.GetSubsystemByName("lcm_interface").GetOutputPort(STATE_PORT).Eval(
-            loop.interface.diagram.GetMyContextFromRoot(context))
-        try:
-            check_initial_positions(x[:7], loop.controls.controller._plant, scenario.plan.start, "iiwa status")
-        except ValueError as exc:
-            raise StartError(f"the arm's first status: {exc}") from None
+    try:
+        simulator.Initialize()                 # waits for the first status
+    except RuntimeError as exc:
+        raise StartError(f"no status from the arm: {str(exc).strip().splitlines()[-1]}") from None
+    interface = loop.interface.diagram
+    x = interface.GetOutputPort(STATE_PORT).Eval(interface.GetMyContextFromRoot(context))
+    try:
+        check_initial_positions(x[:7], loop.controller_plant, loop.scenario.plan.start, "the arm's first status")
+    except ValueError as exc:
+        raise StartError(str(exc)) from None
     fixed_end = end_s is not None
     end_s = end_s if fixed_end else _plan_end_s(loop) + SETTLE_S
     while context.get_time() < end_s - 1e-9:
@@ -338,7 +342,7 @@ def run_lcm(scenario: Scenario, out_dir: Path, *, lcm_url: str | None = None, si
                "sim_robot": sim_robot, "dry_run": dry_run, "trials": []}
     entry = results.empty_trial(1)
     wall = time.perf_counter()
-    simulator, failure = simulate_lcm(loop, realtime=not sim_robot, scenario=scenario)
+    simulator, failure = simulate_lcm(loop, realtime=not sim_robot)
     wall = time.perf_counter() - wall
     context = simulator.get_context()
     log = loop.logs(context)

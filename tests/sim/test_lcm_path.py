@@ -45,7 +45,7 @@ def _over_lcm(duration_s: float, *extra, **options):
 
     scenario = _scenario(*extra)
     loop = build_lcm_closed_loop(scenario, DrakeLcm("memq://"), sim_robot=True, **options)
-    simulator, stop = simulate_lcm(loop, duration_s, scenario=scenario)
+    simulator, stop = simulate_lcm(loop, duration_s)
     return loop.logs(simulator.get_context()), stop, loop.stopped(simulator.get_context())
 
 
@@ -125,6 +125,16 @@ def test_watchdog_holds_within_20_ms_when_the_status_stream_stops():
     np.testing.assert_allclose(log["torque_commanded"][-1], -5.0 * v_last, atol=1e-6)
 
 
+def test_the_wrench_can_come_from_a_force_torque_sensor_on_its_own_channel():
+    """sensor.lcm_channel: the simulated sensor's wrench, published in the sensor frame, rotated back."""
+    log, stop, _ = _over_lcm(2.2, "sensor.lcm_channel=FT_SENSOR")
+    assert stop is None
+    pressing = window(log, 2.0, 2.2)
+    true, estimate = log["true_force"][pressing].mean(0), log["measured_force"][pressing].mean(0)
+    assert true[2] == pytest.approx(10.0, rel=0.1)
+    np.testing.assert_allclose(estimate, true, atol=0.01 * np.linalg.norm(true))
+
+
 def test_dry_run_publishes_zero_torques_while_the_stack_runs():
     log, stop, _ = _over_lcm(0.3, dry_run=True)
     assert stop is None
@@ -156,3 +166,13 @@ def test_lcm_options_without_robot_lcm_are_bad_input(tmp_path, capsys):
     assert main(["run", "sliding_surfaces", "--sim-robot", "--out", str(tmp_path / "out")]) == 2
     assert "--robot lcm" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+def test_no_status_from_the_arm_stops_the_start_with_a_reason():
+    from pydrake.lcm import DrakeLcm
+
+    from drake_avic.hardware import StartError, build_lcm_closed_loop, simulate_lcm
+
+    loop = build_lcm_closed_loop(_scenario(), DrakeLcm("memq://"), log=False)   # nobody publishes status
+    with pytest.raises(StartError, match="no status from the arm: .*IIWA_STATUS"):
+        simulate_lcm(loop, 0.1)
