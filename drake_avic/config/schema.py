@@ -23,6 +23,7 @@ from drake_avic.core.events.mode_detection import DetectorParams
 from drake_avic.core.force_fields import ForceFieldSpec, Spring
 from drake_avic.core.laws.hybrid import STIFFNESS_FREE, STIFFNESS_MAX, ForceGains
 from drake_avic.core.motion.transition_schedule import BLEND_TIME_S, REGION_N_STD
+from drake_avic.core.safety import SafetyLimits
 
 __all__ = [
     "CONTROLLER_KINDS",
@@ -74,6 +75,7 @@ def _vec(*values: float):
 class Robot:
     # Seven joint angles (rad); None = inverse kinematics for plan.start.
     initial_positions: Optional[list[float]] = None
+    safety: SafetyLimits = field(default_factory=SafetyLimits)  # on the real arm (docs/hardware.md)
 
 
 @dataclass
@@ -84,6 +86,7 @@ class Sensor:
     force_noise_std: float = 0.0  # N
     torque_noise_std: float = 0.0  # N·m
     cutoff_hz: float = 0.0  # 0 = no low-pass filter
+    lcm_channel: Optional[str] = None  # real arm: an lcmt_force_torque channel; None: from external torques
 
 
 @dataclass

@@ -43,7 +43,8 @@ class TaskSpaceController(LeafSystem):
     def __init__(self, plant: MultibodyPlant, law: HybridForceImpedanceLaw | TransitionBlendLaw,
                  period_s: float = 1e-3,
                  nominal_posture: np.ndarray | None = None, nullspace_stiffness: float = 20.0,
-                 nullspace_damping: float = 4.0, tool_frame_name: str = TOOL_FRAME) -> None:
+                 nullspace_damping: float = 4.0, tool_frame_name: str = TOOL_FRAME,
+                 compensate_gravity: bool = True) -> None:
         super().__init__()
         self._plant = plant
         self._context = plant.CreateDefaultContext()
@@ -54,6 +55,7 @@ class TaskSpaceController(LeafSystem):
         n = plant.num_positions()
         self._q_nominal = np.zeros(n) if nominal_posture is None else np.asarray(nominal_posture, float)
         self._k_null, self._d_null = nullspace_stiffness, nullspace_damping
+        self._compensate_gravity = compensate_gravity   # False: the iiwa's torque-only driver adds g(q)
         self._effort = np.array([plant.get_joint_actuator(i).effort_limit()
                                  for i in plant.GetJointActuatorIndices()])
 
@@ -114,7 +116,7 @@ class TaskSpaceController(LeafSystem):
         Jdot_v = np.concatenate([bias.translational(), bias.rotational()])
         M = plant.CalcMassMatrix(ctx)
         Cv = plant.CalcBiasTerm(ctx)
-        tau_g = plant.CalcGravityGeneralizedForces(ctx)
+        tau_g = plant.CalcGravityGeneralizedForces(ctx) if self._compensate_gravity else 0.0
 
         M_inv = np.linalg.inv(M)
         Lambda = np.linalg.inv(J @ M_inv @ J.T + 1e-9 * np.eye(6))
