@@ -1,37 +1,58 @@
-"""The `drake-avic` command: run scenarios, list the built-in diagrams.
+"""The `drake-avic` command: run scenarios, list the built-in diagrams, export logs.
 
-Exit codes (design.md, "Results"): 0 success, 1 a trial failed (the summary
+Exit codes (docs/formats.md, "Results"): 0 success, 1 a trial failed (the summary
 still holds every finished trial), 2 bad input (one line, no traceback).
+
+Only the standard library and the light registries are imported here, so that `--help`
+and bad arguments answer at once; each command imports Drake and the rest when it runs.
 """
 from __future__ import annotations
 
 import argparse
+import difflib
 import os
+import re
+import shutil
 import sys
+import textwrap
 from pathlib import Path
 from typing import Sequence
 
 from drake_avic.experiments.registry import EXPERIMENTS
 from drake_avic.io.resources import builtin_diagrams, resolve_scenario_path
-from drake_avic.scenario import CONTROLLER_KINDS, ScenarioError, load_scenario
 
+# What a results folder of ours holds (the runner's and `reproduce`'s outputs): --overwrite
+# clears a folder only when it holds one of the first two.
+_RESULTS_MARKERS = ("summary.json", "learned_state.json")
+_TRIAL_DIR = re.compile(r"trial_\d+")
+# LaTeX labels the diagrams' comments cite, as in "(fig:collision_task_setup)".
+_LATEX_LABEL = re.compile(r"\s*\((?:(?:fig|tab|sec|eq|alg):[\w-]+(?:,\s*)?)+\)")
 
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="drake-avic", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="simulate trials of a scenario and write results")
-    run.add_argument("scenario", help="a scenario YAML file, or the name of a built-in diagram")
+    run.add_argument("scenario", help="a scenario YAML file, or the name of a built-in diagram (drake-avic list)")
     run.add_argument("--trials", type=int, help="number of trials (default: the scenario's)")
-    run.add_argument("--controller", choices=CONTROLLER_KINDS, help="controller kind")
-    run.add_argument("--out", type=Path, help="output folder (default: results; not with --resume)")
+    run.add_argument("--controller", help="controller kind (default: the scenario's; drake-avic list shows them)")
+    run.add_argument("--out", help="output folder, new or empty (default: results; not with --resume)")
+    run.add_argument("--overwrite", action="store_true",
+                     help="clear the --out folder first (only a results folder: summary.json or trial_K/ in it)")
     run.add_argument("--resume", type=Path, metavar="DIR",
                      help="continue the trials in DIR from its learned_state.json (writes into DIR)")
     run.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
                      help="override a scenario field, e.g. --set surfaces[1].friction=0.3")
-    run.add_argument("--meshcat", action="store_true", help="show the simulation live in Meshcat")
+    run.add_argument("--meshcat", action="store_true",
+                     help="show the simulation live in Meshcat; the server stays up after the run until Enter")
+    run.add_argument("--meshcat-port", type=int, metavar="PORT",
+                     help="Meshcat's port (default: the first free one from 7000)")
     run.add_argument("--record-html", action="store_true", help="write a self-contained replay.html")
-    sub.add_parser("list", help="list the built-in diagrams")
+    sub.add_parser("list", help="list the built-in diagrams and the controller kinds")
+    exp = sub.add_parser("export", help="convert a run's trial logs (trial_K/log.npz) for other tools")
+    exp.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="a run's output folder")
+    exp.add_argument("--mcap", action="store_true",
+                     help="write trial_K/log.mcap (JSON-schema channels, one per signal) for Foxglove")
     rep = sub.add_parser("reproduce", help="reproduce an experiment of the paper (figures, tables)")
     rep.add_argument("experiment", choices=EXPERIMENTS + ("all",),
                      help="which hypothesis; all: every one and report.md / report.html")
@@ -45,43 +66,135 @@ def _fail(message: str) -> int:
     return 2
 
 
-def _out_problem(out: Path) -> str | None:
-    """Why results cannot be written into `out`, or None (nothing is created here)."""
+def _did_you_mean(word: str, choices: Sequence[str]) -> str:
+    close = difflib.get_close_matches(word, choices, n=1)
+    return f"did you mean {close[0]}? " if close else ""
+
+
+def _unknown_scenario(name: str) -> str:
+    builtin = list(builtin_diagrams())
+    return (f"{name}: no such file or built-in diagram; {_did_you_mean(Path(name).stem, builtin)}"
+            f"built-in: {', '.join(builtin)}")
+
+
+def _is_results_folder(folder: Path) -> bool:
+    return any((folder / m).is_file() for m in _RESULTS_MARKERS) or any(
+        p.is_dir() and _TRIAL_DIR.fullmatch(p.name) for p in folder.iterdir())
+
+
+def _out_problem(out: Path, overwrite: bool = False) -> str | None:
+    """Why results cannot be written into `out`, or None (nothing is created or cleared here).
+    A non-empty `out` is refused unless `overwrite`, and even then unless it is a results
+    folder of ours and not the current folder, an ancestor of it, home or root."""
     existing = next(p for p in (out, *out.absolute().parents) if p.exists())
     if not existing.is_dir():
         return f"--out {out}: {existing} exists and is not a folder"
     if not os.access(existing, os.W_OK | os.X_OK):
         return f"--out {out}: cannot write in {existing}"
+    if existing != out or not any(out.iterdir()):
+        return None
+    if not overwrite:
+        return f"--out {out}: not empty; give --overwrite to replace it, or --resume {out} to add trials"
+    resolved, cwd = out.resolve(), Path.cwd().resolve()
+    if resolved in (Path.home().resolve(), Path(resolved.anchor)) or cwd == resolved or resolved in cwd.parents:
+        return f"--out {out}: --overwrite will not clear {resolved} (the current folder, one above it, home or root)"
+    if not _is_results_folder(out):
+        return (f"--out {out}: --overwrite clears only a results folder, and {out} holds no "
+                f"{' or '.join(_RESULTS_MARKERS)} or trial_K/")
     return None
 
 
+def _clear(folder: Path) -> None:
+    for child in folder.iterdir():
+        if child.is_dir() and not child.is_symlink():
+            shutil.rmtree(child)
+        else:
+            child.unlink()
+
+
+def _description(path: Path) -> str:
+    """The first sentence of a diagram's leading comment, without its LaTeX labels."""
+    lines = []
+    for line in path.read_text().splitlines():
+        if not line.startswith("#"):
+            break
+        lines.append(line[1:].strip())
+    text = _LATEX_LABEL.sub("", " ".join(lines))
+    first = re.split(r"(?<=[.!?])\s+(?=[A-Z])", text.strip(), maxsplit=1)[0]
+    return first[:1].upper() + first[1:]
+
+
 def _list() -> int:
+    from drake_avic.scenario import CONTROLLER_KINDS
+
+    width = shutil.get_terminal_size((100, 24)).columns
     for name, path in builtin_diagrams().items():
-        first = next((ln[1:].strip() for ln in path.read_text().splitlines() if ln.startswith("#")), "")
-        print(f"{name:20s} {first}")
+        print(textwrap.fill(_description(path), width=max(width, 60), initial_indent=f"{name:18s}",
+                            subsequent_indent=" " * 18))
+    print(f"\ncontroller kinds (--controller): {' '.join(CONTROLLER_KINDS)}")
     return 0
 
 
+def _export(args: argparse.Namespace) -> int:
+    if not args.mcap:
+        return _fail("export: give the format to write (--mcap)")
+    if not args.run_dir.is_dir():
+        return _fail(f"export {args.run_dir}: no such folder")
+    from drake_avic.io.mcap_export import export_run
+
+    written = export_run(args.run_dir)
+    if not written:
+        return _fail(f"export {args.run_dir}: no trial_K/log.npz there")
+    for path in written:
+        print(path)
+    return 0
+
+
+def _keep_meshcat_alive(meshcat) -> None:
+    """Keep the live view (and its last trial's recording) until Enter or Ctrl-C."""
+    print(f"Meshcat still at {meshcat.web_url()}; press Enter (or Ctrl-C) to quit", file=sys.stderr)
+    try:
+        input()
+    except (EOFError, KeyboardInterrupt):      # no terminal on stdin, or Ctrl-C: quit now
+        pass
+
+
 def _run(args: argparse.Namespace) -> int:
-    # Imported here so that `drake-avic list` and bad input answer fast.
+    if args.trials is not None and args.trials < 1:
+        return _fail(f"--trials: must be >= 1, got {args.trials}")
+    if args.out == "":
+        return _fail("--out: empty; give a folder")
+    if args.resume is not None and args.out is not None:
+        return _fail(f"--out and --resume: give one (--resume {args.resume} writes into {args.resume})")
+    if args.resume is not None and args.overwrite:
+        return _fail(f"--overwrite and --resume: give one (--resume {args.resume} adds trials to it)")
+    out = args.resume or Path(args.out or "results")
+    if args.resume is None and (problem := _out_problem(out, args.overwrite)):
+        return _fail(problem)
+    path = resolve_scenario_path(args.scenario)
+    if not path.exists():
+        return _fail(_unknown_scenario(args.scenario))
+    # Imported here so that `--help`, `list` and bad arguments answer fast.
+    from drake_avic.io.replay import frame_task, make_meshcat
+    from drake_avic.scenario import CONTROLLER_KINDS, load_scenario
+
+    if args.controller is not None and args.controller not in CONTROLLER_KINDS:
+        return _fail(f"--controller {args.controller}: unknown; {_did_you_mean(args.controller, CONTROLLER_KINDS)}"
+                     f"kinds: {', '.join(CONTROLLER_KINDS)}")
     from drake_avic.runner import RunOptions, run_trials
     from drake_avic.station import check_plan_reachable
 
-    if args.trials is not None and args.trials < 1:
-        return _fail(f"--trials: must be >= 1, got {args.trials}")
-    if args.resume is not None and args.out is not None:
-        return _fail(f"--out and --resume: give one (--resume {args.resume} writes into {args.resume})")
-    path = resolve_scenario_path(args.scenario)
     scenario = load_scenario(path, args.overrides)
     check_plan_reachable(scenario, str(path))
-    out = args.resume or args.out or Path("results")
-    if args.resume is None and (problem := _out_problem(out)):
-        return _fail(problem)
+    if args.resume is None and out.is_dir():
+        _clear(out)                 # only now: bad input above leaves the folder as it was
     meshcat = None
-    if args.meshcat:
-        from pydrake.geometry import Meshcat
-        meshcat = Meshcat()
-        print(f"Meshcat: {meshcat.web_url()}", file=sys.stderr)
+    if args.meshcat or args.record_html:
+        # Only a live view announces its server; a recording's is quiet and gone at the end.
+        meshcat = make_meshcat(args.meshcat_port, quiet=not args.meshcat)
+        frame_task(meshcat, scenario.plan)
+        if args.meshcat:
+            print(f"Meshcat: {meshcat.web_url()}", file=sys.stderr)
     summary = run_trials(scenario, out, RunOptions(
         trials=args.trials, controller_kind=args.controller, resume=args.resume is not None,
         meshcat=meshcat, record_html=args.record_html), source=str(path))
@@ -95,6 +208,8 @@ def _run(args: argparse.Namespace) -> int:
             print(f"  task {t['duration_s']:.2f} s ({t['time_in_transition_s']:.2f} s in transition); "
                   f"impacts: {', '.join(impacts)}")
     print(f"results in {out}/ (summary.json, trial_K/log.npz, figures)")
+    if args.meshcat:
+        _keep_meshcat_alive(meshcat)
     return 0 if all(t["completed"] for t in summary["trials"]) else 1
 
 
@@ -116,17 +231,23 @@ def _reproduce(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from drake_avic.runner import ResumeError
-
     args = _parser().parse_args(argv)
+    if args.command == "list":
+        return _list()
+    if args.command == "export":
+        return _export(args)
     try:
-        if args.command == "list":
-            return _list()
         if args.command == "reproduce":
             return _reproduce(args)
         return _run(args)
-    except (ScenarioError, ResumeError) as exc:
-        return _fail(str(exc))
+    except Exception as exc:
+        # Imported only now (Drake with them): bad input is told in one line, anything else raises.
+        from drake_avic.runner import ResumeError
+        from drake_avic.scenario import ScenarioError
+
+        if isinstance(exc, (ScenarioError, ResumeError)):
+            return _fail(str(exc))
+        raise
 
 
 if __name__ == "__main__":

@@ -109,7 +109,7 @@ def test_bad_input_is_one_line_exit_2(scenario_file, tmp_path, capsys, override,
 def test_unreachable_start_names_the_file_and_field(tmp_path, capsys):
     path = tmp_path / "far.yaml"
     path.write_text(SHORT.replace("start: [0.55, -0.03, 0.27]", "start: [0.1, 0.0, 1.4]"))
-    assert main(["run", str(path)]) == 2
+    assert main(["run", str(path), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert "far.yaml" in err and "plan.start" in err
 
