@@ -1,0 +1,67 @@
+"""A run into a used results folder with --overwrite, recorded for the replay, then exported
+to MCAP: the old results are gone, the recording server said nothing, and every MCAP channel
+equals the trial's log.npz."""
+import base64
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from drake_avic.cli import main
+from drake_avic.io.mcap_export import read_mcap
+from drake_avic.io.results import read_log
+
+SHORT = """
+name: short_press
+surfaces:
+  - {name: S1, center: [0.55, 0.0], size: [0.2, 0.2], friction: 0.3}
+plan:
+  start: [0.55, -0.03, 0.27]
+  segments:
+    - {to: [0.55, -0.03, 0.218], duration: 0.6}
+    - {to: [0.55, 0.0, 0.218], duration: 0.6, force: [0, 0, -8]}
+"""
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("run")
+    (tmp / "short.yaml").write_text(SHORT)
+    out = tmp / "results"
+    for leftover in ("trial_1", "trial_2", "trial_3"):           # an earlier run's, with more trials
+        (out / leftover).mkdir(parents=True)
+    (out / "summary.json").write_text('{"scenario": "multi_collision"}')
+    (out / "contact_learning.png").write_bytes(b"old")
+    done = subprocess.run([sys.executable, "-m", "drake_avic.cli", "run", str(tmp / "short.yaml"), "--trials", "1",
+                           "--out", str(out), "--overwrite", "--record-html"], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    return out, done
+
+
+def test_overwrite_leaves_only_this_runs_results(run):
+    out, _ = run
+    assert sorted(p.name for p in out.iterdir()) == [
+        "learned_state.json", "replay.html", "summary.json", "trial_1"]
+    assert '"short_press"' in (out / "summary.json").read_text()
+
+
+def test_the_recording_server_is_quiet_and_the_replay_framed(run):
+    out, done = run
+    assert "Meshcat" not in done.stderr and "listening" not in done.stderr
+    # The replay's commands are msgpack blobs in base64; Meshcat's default view sets no camera.
+    blobs = [base64.b64decode(b) for b in re.findall(r'base64,([A-Za-z0-9+/=]+)"', (out / "replay.html").read_text())]
+    assert any(b"/Cameras/default/rotated/<object>" in b and b"position" in b for b in blobs)
+
+
+def test_export_mcap_equals_the_log_exactly(run, capsys):
+    out, _ = run
+    assert main(["export", str(out), "--mcap"]) == 0
+    assert capsys.readouterr().out.split() == [str(out / "trial_1" / "log.mcap")]
+    log, back = read_log(out / "trial_1" / "log.npz"), read_mcap(out / "trial_1" / "log.mcap")
+    assert set(back) == set(log) and len(log) > 12
+    assert np.abs(back["t"] - log["t"]).max() < 1e-9           # nanosecond log times
+    for name in set(log) - {"t"}:
+        expected = log[name].astype(np.float64).reshape(len(log["t"]), -1)
+        assert np.array_equal(back[name], expected), name
