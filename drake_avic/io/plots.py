@@ -1,6 +1,7 @@
 """Matplotlib figures from trial logs (see `metrics` for the log layout)."""
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -207,3 +208,87 @@ def plot_profiles(path, v1: float = 1.2, v2: float = 0.5, T: float = 1.0, margin
     fig.suptitle(f"Velocity {v1:g} \u2192 {v2:g} in {T:g} s (fig:velprofeg)")
     fig.tight_layout()
     return save_figure(fig, path, dpi=120)
+
+
+def diagram_figure(diagram, title: str = "") -> Figure:
+    """A Drake `Diagram` drawn with matplotlib alone (no Graphviz `dot` binary needed): a box per
+    subsystem in columns along the signal flow, an arrow per connected pair labelled with its
+    ports (grey and curved when it feeds back), the exported inputs at the left and each
+    system's exported outputs under its box."""
+    systems = list(diagram.GetSystems())
+    index = {id(s): i for i, s in enumerate(systems)}
+    edges: dict[tuple[int, int], list[str]] = {}
+    for (dst, _), (src, out) in diagram.connection_map().items():
+        edges.setdefault((index[id(src)], index[id(dst)]), []).append(src.get_output_port(out).get_name())
+    inputs = [(diagram.get_input_port(i).get_name(), index[id(s)])
+              for i in range(diagram.num_input_ports())
+              for s, _ in diagram.GetInputPortLocators(diagram.get_input_port(i).get_index())]
+    outputs: dict[int, list[str]] = {}
+    for i in range(diagram.num_output_ports()):
+        src, _ = diagram.get_output_port_locator(diagram.get_output_port(i).get_index())
+        outputs.setdefault(index[id(src)], []).append(diagram.get_output_port(i).get_name())
+    # Columns: the longest path of forward connections (a depth-first walk in the order the
+    # systems were added marks the feedback ones, which point back to a system on its stack).
+    back: set[tuple[int, int]] = set()
+    state: dict[int, int] = {}
+
+    def walk(i: int) -> None:
+        state[i] = 1
+        for a, d in edges:
+            if a == i and state.get(d) == 1:
+                back.add((a, d))
+            elif a == i and d not in state:
+                walk(d)
+        state[i] = 2
+
+    for i in range(len(systems)):
+        if i not in state:
+            walk(i)
+    rank = dict.fromkeys(range(len(systems)), 0)
+    for _ in systems:
+        for a, d in edges:
+            if (a, d) not in back:
+                rank[d] = max(rank[d], rank[a] + 1)
+    columns: dict[int, list[int]] = {}
+    for i in sorted(rank, key=lambda i: (rank[i], i)):
+        columns.setdefault(rank[i], []).append(i)
+    dx, dy = 3.4, 2.4
+    pos = {i: (dx * r, -dy * row) for r, col in columns.items() for row, i in enumerate(col)}
+    width, height = 2.0, 0.7
+    n_cols, n_rows = max(columns) + 1, max(len(c) for c in columns.values())
+    fig, ax = plt.subplots(figsize=(3.0 * n_cols + 3, 2.0 * n_rows + 1))
+    for i, s in enumerate(systems):
+        x, y = pos[i]
+        ax.add_patch(plt.Rectangle((x - width / 2, y - height / 2), width, height, fc="#e8f0fa", ec="C0"))
+        ax.text(x, y + 0.1, s.get_name(), ha="center", va="center", fontsize=9, weight="bold")
+        ax.text(x, y - 0.18, type(s).__name__, ha="center", va="center", fontsize=7, color="0.3")
+        if i in outputs:
+            ax.text(x - width / 2, y - height / 2 - 0.08, textwrap.fill("exports " + ", ".join(outputs[i]), 48),
+                    ha="left", va="top", fontsize=6, color="C2")
+    for (a, d), ports in edges.items():
+        (xa, ya), (xd, yd) = pos[a], pos[d]
+        feedback = (a, d) in back
+        start, end = (xa + width / 2, ya + 0.15), (xd - width / 2, yd + 0.15)
+        if feedback:        # from the top of the later box back to the top of the earlier one
+            start, end = (xa, ya + height / 2), (xd + 0.3, yd + height / 2)
+        ax.annotate("", xy=end, xytext=start,
+                    arrowprops=dict(arrowstyle="-|>", color="0.55" if feedback else "C0", lw=1,
+                                    connectionstyle=f"arc3,rad={0.4 if feedback else 0.0}"))
+        label = ", ".join(ports[:2]) + (f" +{len(ports) - 2}" if len(ports) > 2 else "")
+        lx, ly = start[0] + 0.3 * (end[0] - start[0]), start[1] + 0.3 * (end[1] - start[1])
+        ax.text(lx, ly + (0.35 if feedback else 0.06), label, ha="center", fontsize=6,
+                color="0.45" if feedback else "C0")
+    for k, (name, i) in enumerate(inputs):
+        x, y = pos[i]
+        ax.annotate(name, xy=(x - width / 2, y - 0.2), xytext=(x - width / 2 - 0.3, y - height - 0.3 * k),
+                    ha="right", va="center", fontsize=8, color="C3",
+                    arrowprops=dict(arrowstyle="-|>", color="C3", lw=1))
+    right = dx * (n_cols - 1) + width / 2 + 0.5
+    ax.set_xlim(-width - 2.4, right)
+    ax.set_ylim(-dy * (n_rows - 1) - 1.4, 1.6)
+    ax.set_axis_off()
+    ax.set_title(title or diagram.get_name(), fontsize=10)
+    ax.text(0.0, -0.02, "red: exported inputs; green: exported outputs; grey arrows feed back",
+            transform=ax.transAxes, fontsize=7, color="0.4")
+    fig.tight_layout()
+    return fig

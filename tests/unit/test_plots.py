@@ -111,3 +111,32 @@ def test_overview_marks_contacts_transitions_segments_and_labels_the_stiffness_a
     assert "translational" in ax[3].get_ylabel() and "rotational" in ax[4].get_ylabel()
     assert ax[0].get_legend().get_bbox_to_anchor().x0 > ax[0].get_window_extent().x1 - 1   # beside, not over
     plt.close(fig)
+
+
+def test_a_diagram_is_drawn_with_a_box_per_system_and_its_feedback_in_grey():
+    from matplotlib.patches import Rectangle
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import Adder, PassThrough, ZeroOrderHold
+
+    from drake_avic.io.plots import diagram_figure
+
+    builder = DiagramBuilder()
+    inlet = builder.AddNamedSystem("inlet", PassThrough(1))
+    adder = builder.AddNamedSystem("adder", Adder(2, 1))
+    gain = builder.AddNamedSystem("gain", ZeroOrderHold(0.1, 1))
+    builder.ExportInput(inlet.get_input_port(), "u")
+    builder.Connect(inlet.get_output_port(), adder.get_input_port(0))
+    builder.Connect(adder.get_output_port(), gain.get_input_port())
+    builder.Connect(gain.get_output_port(), adder.get_input_port(1))       # feedback
+    builder.ExportOutput(gain.get_output_port(), "y")
+    fig = diagram_figure(builder.Build(), "loop")
+    ax = fig.axes[0]
+    boxes = [p for p in ax.patches if isinstance(p, Rectangle)]
+    assert sorted(b.get_x() for b in boxes) == pytest.approx([-1.0, 2.4, 5.8])   # one column each, in flow order
+    texts = {t.get_text() for t in ax.texts}
+    assert {"inlet", "adder", "gain", "PassThrough", "Adder", "ZeroOrderHold", "u", "exports y"} <= texts
+    arrows = [matplotlib.colors.to_hex(a.arrow_patch.get_edgecolor()) for a in ax.texts
+              if getattr(a, "arrow_patch", None) is not None]
+    assert len(arrows) == 4                                       # u, inlet->adder, adder->gain, gain->adder
+    assert arrows.count(matplotlib.colors.to_hex("0.55")) == 1    # the feedback
+    plt.close(fig)
