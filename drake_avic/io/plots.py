@@ -1,21 +1,22 @@
-"""Matplotlib figures from trial logs (see `metrics` for the log layout)."""
+"""Matplotlib figures from trial logs (see `metrics` for the log layout).
+
+The figures are made with matplotlib's object API (`Figure`, no pyplot figure manager), so
+they need no backend: a script writes them headless, and in a notebook (`%matplotlib inline`)
+a returned figure shows inline, without this module switching the notebook's backend."""
 from __future__ import annotations
 
 import textwrap
 from pathlib import Path
 from typing import Mapping, Sequence
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch, Rectangle
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-from matplotlib.lines import Line2D  # noqa: E402
-from matplotlib.patches import Patch  # noqa: E402
-
-from drake_avic.io import results  # noqa: E402
-from drake_avic.io.metrics import motion_axis_tracking_error  # noqa: E402
+from drake_avic.io import results
+from drake_avic.io.metrics import motion_axis_tracking_error
 
 AXES = "xyz"
 # Force sign convention (docs/formats.md, "Trial logs"): the log's `measured_force` is the force
@@ -59,7 +60,8 @@ def trial_figure(log: Mapping[str, np.ndarray], title: str = "",
     t = log["t"]
     contacts, in_transition = _events(log)
     segments = _segment_times(log, segment_ends_s)
-    fig, ax = plt.subplots(5, 1, figsize=(10, 12), sharex=True)
+    fig = Figure(figsize=(10, 12))
+    ax = fig.subplots(5, 1, sharex=True)
     for j, (c, _, _) in enumerate(_AXIS_STYLES):
         ax[0].plot(t, log["desired_pose"][:, j], c + "--", lw=1)
         ax[0].plot(t, log["tool_pose"][:, j], c, lw=1.2, label=AXES[j])
@@ -148,7 +150,8 @@ def contact_learning_figure(summary: Mapping) -> Figure:
     trials = summary["trials"]
     k = [t["trial"] for t in trials]
     names = _contact_names(trials)
-    fig, ax = plt.subplots(3, 1, figsize=(9, 9), sharex=True)
+    fig = Figure(figsize=(9, 9))
+    ax = fig.subplots(3, 1, sharex=True)
     ax[0].plot(k, [t["duration_s"] for t in trials], "ko-", label="task")
     ax[0].plot(k, [t["time_in_transition_s"] for t in trials], "s--", color="0.5", label="in transition phases")
     ax[0].axhline(summary["nominal_duration_s"], color="k", lw=0.8, ls=":", label="nominal (plan)")
@@ -190,7 +193,8 @@ def plot_profiles(path, v1: float = 1.2, v2: float = 0.5, T: float = 1.0, margin
     from drake_avic.core.motion.retiming import SEPTIC, SMOOTH, SpeedProfile
 
     t = np.linspace(-margin * T, (1.0 + margin) * T, 1501)
-    fig, axes = plt.subplots(4, 2, figsize=(9, 8), sharex=True, sharey="row")
+    fig = Figure(figsize=(9, 8))
+    axes = fig.subplots(4, 2, sharex=True, sharey="row")
     rows = [("position", "arc_length"), ("velocity", "speed"), ("acceleration", "acceleration"),
             ("jerk", "jerk")]
     for col, blend in enumerate((SMOOTH, SEPTIC)):
@@ -256,10 +260,11 @@ def diagram_figure(diagram, title: str = "") -> Figure:
     pos = {i: (dx * r, -dy * row) for r, col in columns.items() for row, i in enumerate(col)}
     width, height = 2.0, 0.7
     n_cols, n_rows = max(columns) + 1, max(len(c) for c in columns.values())
-    fig, ax = plt.subplots(figsize=(3.0 * n_cols + 3, 2.0 * n_rows + 1))
+    fig = Figure(figsize=(3.0 * n_cols + 3, 2.0 * n_rows + 1))
+    ax = fig.subplots()
     for i, s in enumerate(systems):
         x, y = pos[i]
-        ax.add_patch(plt.Rectangle((x - width / 2, y - height / 2), width, height, fc="#e8f0fa", ec="C0"))
+        ax.add_patch(Rectangle((x - width / 2, y - height / 2), width, height, fc="#e8f0fa", ec="C0"))
         ax.text(x, y + 0.1, s.get_name(), ha="center", va="center", fontsize=9, weight="bold")
         ax.text(x, y - 0.18, type(s).__name__, ha="center", va="center", fontsize=7, color="0.3")
         if i in outputs:
