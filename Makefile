@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test check reproduce benchmark clean
+.PHONY: demo test check reproduce benchmark lab clean
 
 $(STAMP): pyproject.toml
 	test -d $(VENV) || $(PYTHON) -m venv $(VENV)
@@ -13,8 +13,17 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m ipykernel install --sys-prefix --name python3 >/dev/null
 	touch $(STAMP)
 
+# Rewrites results/ each time (--overwrite clears only a results folder of ours).
 demo: $(STAMP)
-	$(BIN)/drake-avic run diagrams/multi_collision.yaml --trials 3 --out results --record-html
+	$(BIN)/drake-avic run diagrams/multi_collision.yaml --trials 3 --out results --overwrite --record-html
+
+# JupyterLab on notebooks/, from .venv (installs the notebooks extra first).
+lab: $(STAMP) $(VENV)/.lab
+	$(BIN)/jupyter lab --notebook-dir=notebooks
+
+$(VENV)/.lab: pyproject.toml
+	$(BIN)/pip install --quiet -e ".[test,notebooks]"
+	touch $@
 
 # Every tier (unit, systems, sim, repro) on all cores.
 test: $(STAMP)
