@@ -51,7 +51,7 @@ def simulate(kind: str, duration: float | None, tick_times: list | None = None,
     wall = time.perf_counter()
     simulator.AdvanceTo(end)
     wall = time.perf_counter() - wall
-    controller = station.controller
+    controller = station.controls.controller
     models = controller.forward_models(controller.GetMyContextFromRoot(context)) if kind == "avic" else {}
     return end, wall, models
 

@@ -19,7 +19,7 @@ if TYPE_CHECKING:
 
 
 def make_control_law(kind: str, params: Controller, source: str = "<scenario>") -> HybridForceImpedanceLaw:
-    """The law of a `controller.kind`, configured from a `scenario.Controller` (of file `source`)."""
+    """The law of a `controller.kind`, configured from a `config.Controller` (of file `source`)."""
     # The section's ForceGains part (Controller IS-A ForceGains), shared by every law.
     force = {f.name: getattr(params, f.name) for f in dataclasses.fields(ForceGains)}
     if kind == "impedance":

@@ -1,7 +1,7 @@
 """Trial metrics of the results contract, computed from a trial's logs (numpy only).
 
 A log is a mapping name -> array, with `t` (N,) and one (N, k) array per
-logged signal (see `station.LOGGED_SIGNALS`).
+logged signal (`closed_loop.add_loggers`; docs/formats.md, "Trial logs").
 """
 from __future__ import annotations
 

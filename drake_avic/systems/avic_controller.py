@@ -1,8 +1,8 @@
 """AVICController: the task-space controller hosting the AVIC law (`eq:final_control_eq`).
 
-The machinery is `TaskSpaceController`'s; the law is `laws.avic.AVICLaw` (or the
+The machinery is `TaskSpaceController`'s; the law is `core.laws.avic.AVICLaw` (or the
 `fixed_gmm` baseline's `FixedGMMLaw`), possibly blended with the transition-phase
-controller (`laws.transition.TransitionBlendLaw`, `eq:ctrl_interp`) when contact
+controller (`core.laws.transition.TransitionBlendLaw`, `eq:ctrl_interp`) when contact
 handling is on. On top of the common ports it has the inputs `mode` (the active
 contact mode; unconnected: mode 0) and `force_max_stiffness` (> 0.5 holds Kmax),
 and the outputs `lambda`, `predicted_wrench` (6) and `prediction_error`. The

@@ -2,7 +2,6 @@
 the Context, a cloned Context re-runs bit for bit, and Monte-Carlo runs draw the sensor noise
 through pydrake's RandomGenerator.
 
-Tests marked xfail name the system that still keeps tick-to-tick memory outside its Context.
 """
 from __future__ import annotations
 
@@ -25,11 +24,6 @@ from drake_avic.station import build_station
 
 CLONE_AT_S, CLONE_END_S = 2.0, 4.0     # multi_collision: the slowed approach touches the table at 2.7 s
 PURE_AT_S = 0.3
-
-
-def _xfail(system: str):
-    return pytest.mark.xfail(reason=f"issue 11: {system} still keeps memory outside the Context",
-                             strict=False)
 
 
 # ------------------------------------------------------------------ helpers
