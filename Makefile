@@ -27,7 +27,7 @@ $(VENV)/.lab: pyproject.toml
 
 # Every tier (unit, systems, sim, repro) on all cores.
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n auto
+	$(BIN)/python -m pytest -q -n auto --dist loadgroup
 
 # The fast unit tier: numpy cores and scenario checks, no simulation.
 check: $(STAMP)

@@ -29,6 +29,14 @@ def window(log: dict, start: float, end: float) -> np.ndarray:
 
 
 
+def pytest_collection_modifyitems(items):
+    """Every test of the shared quick reproduction runs in one xdist worker (`--dist loadgroup`):
+    a session fixture is made once per worker, and `reproduce all --quick` is the costliest."""
+    for item in items:
+        if "quick_reproduction" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.xdist_group("quick_reproduction"))
+
+
 @pytest.fixture(scope="session")
 def quick_reproduction(tmp_path_factory):
     """`drake-avic reproduce all --quick`, once per test session, through the real command.
