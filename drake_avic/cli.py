@@ -3,13 +3,18 @@
 Exit codes (docs/formats.md, "Results"): 0 success, 1 a trial failed (the summary
 still holds every finished trial), 2 bad input (one line, no traceback).
 
-Only the standard library and the light registries are imported here, so that `--help`
+Only the standard library, tqdm and the light registries are imported here, so that `--help`
 and bad arguments answer at once; each command imports Drake and the rest when it runs.
+
+Messages go to stderr through the `drake_avic` loggers (INFO by default, `-q` warnings only,
+`-v` debug); stdout holds only what a user or a script reads back: `list`, the paths `export`
+writes, `reproduce`'s targets and report.
 """
 from __future__ import annotations
 
 import argparse
 import difflib
+import logging
 import os
 import re
 import shutil
@@ -19,7 +24,10 @@ from pathlib import Path
 from typing import Sequence
 
 from drake_avic.experiments.registry import EXPERIMENTS
+from drake_avic.io.progress import configure_logging
 from drake_avic.io.resources import builtin_diagrams, resolve_scenario_path
+
+_logger = logging.getLogger("drake_avic.cli")     # also as __main__ (python -m drake_avic.cli)
 
 # What a results folder of ours holds (the runner's and `reproduce`'s outputs): --overwrite
 # clears a folder only when it holds one of the first two.
@@ -29,8 +37,19 @@ _TRIAL_DIR = re.compile(r"trial_\d+")
 _LATEX_LABEL = re.compile(r"\s*\((?:(?:fig|tab|sec|eq|alg):[\w-]+(?:,\s*)?)+\)")
 
 
+def _add_verbosity(parser: argparse.ArgumentParser, default) -> None:
+    """-v/-q, before the command or after it (a command's own copy leaves the first one's value
+    alone unless given: `default` argparse.SUPPRESS)."""
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("-v", "--verbose", dest="verbosity", action="store_const", const=1, default=default,
+                       help="also debug messages")
+    group.add_argument("-q", "--quiet", dest="verbosity", action="store_const", const=-1, default=default,
+                       help="only warnings and errors: no progress, no per-trial lines")
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="drake-avic", description=__doc__.splitlines()[0])
+    _add_verbosity(p, 0)
     sub = p.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="simulate trials of a scenario and write results")
     run.add_argument("scenario", help="a scenario YAML file, or the name of a built-in diagram (drake-avic list)")
@@ -57,7 +76,7 @@ def _parser() -> argparse.ArgumentParser:
                      help="with --robot lcm: the simulated arm behind the messages, in this process")
     run.add_argument("--dry-run", action="store_true",
                      help="with --robot lcm: run the whole stack against the incoming status, publish zero torques")
-    sub.add_parser("list", help="list the built-in diagrams and the controller kinds")
+    listing = sub.add_parser("list", help="list the built-in diagrams and the controller kinds")
     exp = sub.add_parser("export", help="convert a run's trial logs (trial_K/log.npz) for other tools")
     exp.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="a run's output folder")
     exp.add_argument("--mcap", action="store_true",
@@ -67,11 +86,13 @@ def _parser() -> argparse.ArgumentParser:
                      help="which hypothesis; all: every one and report.md / report.html")
     rep.add_argument("--out", type=Path, help="output folder (default: results/EXPERIMENT; all: results)")
     rep.add_argument("--quick", action="store_true", help="a shortened run (minutes, for CI)")
+    for command in (run, listing, exp, rep):
+        _add_verbosity(command, argparse.SUPPRESS)
     return p
 
 
 def _fail(message: str) -> int:
-    print(f"drake-avic: error: {message}", file=sys.stderr)
+    _logger.error(message)
     return 2
 
 
@@ -161,6 +182,7 @@ def _export(args: argparse.Namespace) -> int:
 
 def _keep_meshcat_alive(meshcat) -> None:
     """Keep the live view (and its last trial's recording) until Enter or Ctrl-C."""
+    # A prompt, not a log line: it shows even with -q, since the process waits for the user.
     print(f"Meshcat still at {meshcat.web_url()}; press Enter (or Ctrl-C) to quit", file=sys.stderr)
     try:
         input()
@@ -207,20 +229,12 @@ def _run(args: argparse.Namespace) -> int:
         meshcat = make_meshcat(args.meshcat_port, quiet=not args.meshcat)
         frame_task(meshcat, scenario.plan)
         if args.meshcat:
-            print(f"Meshcat: {meshcat.web_url()}", file=sys.stderr)
+            _logger.info(f"Meshcat: {meshcat.web_url()}")
+    # The runner tells each trial as it finishes (and its progress, unless -q).
     summary = run_trials(scenario, out, RunOptions(
         trials=args.trials, controller_kind=args.controller, resume=args.resume is not None,
-        meshcat=meshcat, record_html=args.record_html), source=str(path))
-    for t in summary["trials"]:
-        status = "ok" if t["completed"] else f"FAILED: {t.get('failure', '')}"
-        print(f"trial {t['trial']}: {status}; tracking rms {1e3 * t['tracking_error_rms_m']:.2f} mm, "
-              f"peak force {t['peak_force_N']:.1f} N, real-time factor {t['real_time_factor']:.2f}")
-        impacts = [f"{c['name']} {c['impact_force_N']:.1f} N" for c in t["contacts"]
-                   if c["kind"] == "collision" and not c["recontact"]]
-        if impacts:
-            print(f"  task {t['duration_s']:.2f} s ({t['time_in_transition_s']:.2f} s in transition); "
-                  f"impacts: {', '.join(impacts)}")
-    print(f"results in {out}/ (summary.json, trial_K/log.npz, figures)")
+        meshcat=meshcat, record_html=args.record_html, progress=args.verbosity >= 0), source=str(path))
+    _logger.info(f"results in {out}/ (summary.json, trial_K/log.npz, figures)")
     if args.meshcat:
         _keep_meshcat_alive(meshcat)
     return 0 if all(t["completed"] for t in summary["trials"]) else 1
@@ -236,13 +250,13 @@ def _run_lcm(args: argparse.Namespace, scenario, out: Path, path: Path) -> int:
         summary = run_lcm(scenario, out, lcm_url=args.lcm_url, sim_robot=args.sim_robot, dry_run=args.dry_run,
                           controller_kind=args.controller, source=str(path))
     except StartError as exc:
-        print(f"drake-avic: {exc}", file=sys.stderr)
+        _logger.error(str(exc))
         return 1
     t = summary["trials"][0]
     status = "ok" if t["completed"] else f"STOPPED: {t.get('failure', '')}"
-    print(f"lcm trial: {status}; tracking rms {1e3 * t['tracking_error_rms_m']:.2f} mm, "
-          f"peak force {t['peak_force_N']:.1f} N, real-time factor {t['real_time_factor']:.2f}")
-    print(f"results in {out}/ (summary.json, trial_1/log.npz, figures)")
+    _logger.info(f"lcm trial: {status}; tracking rms {1e3 * t['tracking_error_rms_m']:.2f} mm, "
+              f"peak force {t['peak_force_N']:.1f} N, real-time factor {t['real_time_factor']:.2f}")
+    _logger.info(f"results in {out}/ (summary.json, trial_1/log.npz, figures)")
     return 0 if t["completed"] else 1
 
 
@@ -265,6 +279,7 @@ def _reproduce(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    configure_logging(args.verbosity)
     if args.command == "list":
         return _list()
     if args.command == "export":

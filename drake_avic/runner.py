@@ -14,11 +14,11 @@ that is not the summary's trial count (a run that stopped between the writes).
 from __future__ import annotations
 
 import json
+import logging
 import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 from pydrake.geometry import Meshcat
@@ -26,6 +26,8 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import EventStatus
 
 from drake_avic.io import metrics, plots, results
+from drake_avic.io.progress import Progress
+from drake_avic.io.replay import frame_task, make_meshcat
 from drake_avic.core.estimators.contact_learning import ImpactlessTransition
 from drake_avic.config import Scenario
 from drake_avic import learned
@@ -36,6 +38,7 @@ CHECK_END_S = 0.5              # with contact handling, how often the re-timed e
 MAX_TRACKING_ERROR_M = 0.25    # beyond this a trial has diverged
 JOINT_LIMIT_MARGIN_RAD = 1e-3  # SAP holds a joint at its limit: reaching it fails the trial
 _MISSING = object()
+_logger = logging.getLogger(__name__)
 
 
 class ResumeError(ValueError):
@@ -49,11 +52,11 @@ class RunOptions:
     resume: bool = False                # continue the trials found in out_dir
     meshcat: Meshcat | None = None
     record_html: bool = False
-    progress: bool | None = None        # default: when stderr is a terminal
+    progress: bool = True               # a bar on a terminal, else periodic INFO lines; per trial and over trials
     learned_state: dict | None = None   # a learned_state.json's content to start from
 
 
-def _make_monitor(loop: ClosedLoop, progress: Callable[[float], None] | None):
+def _make_monitor(loop: ClosedLoop, progress: Progress | None):
     plant, iiwa = loop.station.plant, loop.station.iiwa
     plan_source = loop.controls.plan_source
     desired_pose = plan_source.GetOutputPort("desired_pose")
@@ -77,39 +80,23 @@ def _make_monitor(loop: ClosedLoop, progress: Callable[[float], None] | None):
         if err > MAX_TRACKING_ERROR_M:
             return EventStatus.Failed(plant, f"diverged: tool {err:.3f} m from the plan at t = {t:.3f} s")
         if progress is not None:
-            progress(t)
+            progress.update_to(t)
         return EventStatus.Succeeded()
     return monitor
 
 
-def _progress_printer(label: str, end: Callable[[], float]) -> Callable[[float], None]:
-    """A progress bar on stderr; `end()` is the trial's end time (it may move earlier)."""
-    state = {"last": -1.0}
-
-    def show(t: float) -> None:
-        end_s = end()
-        if t - state["last"] < 0.1 and t < end_s - 1e-9:
-            return
-        state["last"] = t
-        n = 30
-        done = int(n * min(t / end_s, 1.0))
-        sys.stderr.write(f"\r{label} [{'#' * done}{'.' * (n - done)}] {t:6.2f}/{end_s:.2f} s")
-        if t >= end_s - 1e-9:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
-    return show
-
-
 def simulate_trial(loop: ClosedLoop, trial: int, label: str = "",
                    progress: bool = False) -> tuple[dict[str, np.ndarray], dict]:
-    """One trial; returns (log, summary entry). A failure is recorded, not raised."""
+    """One trial; returns (log, summary entry). A failure is recorded, not raised. `progress`:
+    over simulated time, a bar on a terminal, else INFO lines (every 10 %, at most one a wall second)."""
     entry = results.empty_trial(trial)
     simulator = Simulator(loop.diagram)
     context = simulator.get_mutable_context()
     loop.set_initial_state(context, trial)      # the arm, this trial's sensor noise, what was learned
     end_s = _plan_end_s(loop, context) + SETTLE_S
-    printer = _progress_printer(label or f"trial {trial}", lambda: end_s) if progress else None
-    simulator.set_monitor(_make_monitor(loop, printer))
+    bar = Progress(end_s, label or f"trial {trial}", bar=sys.stderr.isatty(), logger=_logger, unit="s",
+                   stats="{n:.2f}/{total:.2f} s [{elapsed}<{remaining}]", leave=False) if progress else None
+    simulator.set_monitor(_make_monitor(loop, bar))
     if loop.station.visualizer is not None:
         loop.station.visualizer.DeleteRecording()
         loop.station.visualizer.StartRecording()
@@ -122,10 +109,13 @@ def simulate_trial(loop: ClosedLoop, trial: int, label: str = "",
         while context.get_time() < end_s - 1e-9:
             simulator.AdvanceTo(min(end_s, context.get_time() + CHECK_END_S))
             end_s = min(end_s, _plan_end_s(loop, context) + SETTLE_S)
+            if bar is not None:
+                bar.set_total(end_s)
     except Exception as exc:           # the monitor's failure, a solver's, or any system's
         failure = _failure_message(exc, context.get_time())
-        if printer is not None:
-            sys.stderr.write("\n")
+    finally:
+        if bar is not None:
+            bar.close()
     wall = time.perf_counter() - wall
     if loop.station.visualizer is not None:
         loop.station.visualizer.StopRecording()
@@ -204,8 +194,11 @@ def run_trials(scenario: Scenario, out_dir: Path, options: RunOptions | None = N
         summary["desired_impact_force_N"] = scenario.desired_impact_force_N
     meshcat = options.meshcat
     if options.record_html and meshcat is None:
-        meshcat = Meshcat()
+        meshcat = make_meshcat(quiet=True)       # only records the replay: no server message
+        frame_task(meshcat, scenario.plan)
+    built = time.perf_counter()
     loop = build_closed_loop(scenario, meshcat, controller_kind=kind, source=source)
+    _logger.debug(f"built the {kind} closed loop of {scenario.name} in {time.perf_counter() - built:.2f} s")
     out_dir.mkdir(parents=True, exist_ok=True)      # after the build: bad input leaves no folder
     if options.learned_state is not None:
         _import_learned_state(loop, options.learned_state)
@@ -216,14 +209,23 @@ def run_trials(scenario: Scenario, out_dir: Path, options: RunOptions | None = N
         except (AttributeError, KeyError, TypeError, ValueError, IndexError) as exc:
             raise ResumeError(f"--resume: {out_dir / results.LEARNED_STATE}: its learned state does not "
                               f"fit this controller ({type(exc).__name__}: {exc})") from None
-    progress = sys.stderr.isatty() if options.progress is None else options.progress
     first = len(summary["trials"]) + 1
     count = options.trials or scenario.trials
-    for trial in range(first, first + count):
-        log, entry = simulate_trial(loop, trial, f"{scenario.name} trial {trial}", progress)
+    last = first + count - 1
+    # Nominal segment ends: the figure re-times them through the log's plan_time when it has one.
+    segment_ends_s = np.cumsum([s.duration for s in scenario.plan.segments])
+    trials_bar = Progress(count, scenario.name, bar=sys.stderr.isatty(), logger=_logger, unit="trial",
+                          stats="{n_fmt}/{total_fmt} trials [{elapsed}<{remaining}, {rate_fmt}]",
+                          min_s=0.0) if options.progress and count > 1 else None
+    for trial in range(first, last + 1):
+        log, entry = simulate_trial(loop, trial, f"{scenario.name} trial {trial}/{last}", options.progress)
+        _logger.info(trial_line(entry))
         trial_dir = out_dir / f"trial_{trial}"
         results.write_log(trial_dir / "log.npz", log)
-        plots.plot_trial(log, trial_dir / "overview.png", f"{scenario.name}, {kind}, trial {trial}")
+        plots.plot_trial(log, trial_dir / "overview.png", f"{scenario.name}, {kind}, trial {trial}",
+                         segment_ends_s=segment_ends_s)
+        _logger.debug(f"trial {trial}: {len(log['t'])} samples, {entry['wall_time_s']:.2f} s wall; "
+                      f"wrote {trial_dir}")
         if options.record_html and meshcat is not None:
             html = meshcat.StaticHtml()
             results.write_text(trial_dir / "replay.html", html)
@@ -235,9 +237,26 @@ def run_trials(scenario: Scenario, out_dir: Path, options: RunOptions | None = N
         results.write_json(out_dir / results.SUMMARY, summary)
         if loop.controls.contact_learner is not None:
             plots.plot_contact_learning(summary, out_dir / "contact_learning.png")
+        if trials_bar is not None:
+            trials_bar.update_to(trial - first + 1)
         if not entry["completed"]:
             break
+    if trials_bar is not None:
+        trials_bar.close()
     return summary
+
+
+def trial_line(entry: dict) -> str:
+    """A finished trial in one line (two with impacts): status, tracking, forces, speed."""
+    status = "ok" if entry["completed"] else f"FAILED: {entry.get('failure', '')}"
+    line = (f"trial {entry['trial']}: {status}; tracking rms {1e3 * entry['tracking_error_rms_m']:.2f} mm, "
+            f"peak force {entry['peak_force_N']:.1f} N, real-time factor {entry['real_time_factor']:.2f}")
+    impacts = [f"{c['name']} {c['impact_force_N']:.1f} N" for c in entry["contacts"]
+               if c["kind"] == "collision" and not c["recontact"]]
+    if impacts:
+        line += (f"\n  task {entry['duration_s']:.2f} s ({entry['time_in_transition_s']:.2f} s in transition); "
+                 f"impacts: {', '.join(impacts)}")
+    return line
 
 
 def _read_resume(out_dir: Path, scenario: Scenario, kind: str) -> tuple[list[dict], dict]:
@@ -268,8 +287,8 @@ def _read_resume(out_dir: Path, scenario: Scenario, kind: str) -> tuple[list[dic
     if "scenario_fields" in state:
         changed = _changed_fields(state["scenario_fields"], _scenario_fields(scenario))
         if changed:
-            print(f"warning: --resume {out_dir}: the scenario differs from the resumed run's "
-                  f"in {', '.join(changed)}", file=sys.stderr)
+            _logger.warning(f"--resume {out_dir}: the scenario differs from the resumed run's "
+                         f"in {', '.join(changed)}")
     return list(trials), state
 
 

@@ -1,8 +1,8 @@
 """Shared by the experiments: worker-process runs, table formatting, lag."""
 from __future__ import annotations
 
+import logging
 import multiprocessing
-import sys
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -10,6 +10,8 @@ from pathlib import Path
 import numpy as np
 
 from drake_avic.io.resources import builtin_diagrams
+
+_logger = logging.getLogger(__name__)
 
 
 @dataclass
@@ -40,7 +42,7 @@ def run_job(job: Job) -> dict:
 
 
 def run_jobs(jobs: list[Job], workers: int = 2) -> list[dict]:
-    """Run jobs in worker processes (2 by default, one per core), printing progress."""
+    """Run jobs in worker processes (2 by default, one per core), logging each as it ends."""
     ctx = multiprocessing.get_context("spawn")
     summaries: list[dict | None] = [None] * len(jobs)
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
@@ -49,7 +51,7 @@ def run_jobs(jobs: list[Job], workers: int = 2) -> list[dict]:
         for done, future in enumerate(as_completed(futures), 1):
             i = futures[future]
             summaries[i] = future.result()
-            print(f"  [{done}/{len(jobs)}] {jobs[i].label}", file=sys.stderr, flush=True)
+            _logger.info(f"  [{done}/{len(jobs)}] {jobs[i].label}")
     return summaries  # type: ignore[return-value]
 
 

@@ -14,7 +14,7 @@ RMS and max tracking error, mean stiffness and lag for each controller.
 from __future__ import annotations
 
 import json
-import sys
+import logging
 from pathlib import Path
 
 import matplotlib
@@ -29,6 +29,7 @@ from drake_avic.core.estimators.forward_model import state_features  # noqa: E40
 from drake_avic.io.plots import save_figure  # noqa: E402
 from drake_avic.law_factory import fit_fixed_model  # noqa: E402
 
+_logger = logging.getLogger(__name__)
 TRAIN_DAMPING_END = 80.0
 TEST_DAMPING_END = 150.0
 
@@ -59,7 +60,7 @@ def run(out_dir: Path, quick: bool = False, workers: int = 2) -> dict:
     """Run H1 into out_dir; returns the numbers (also in h1.json, h1.md and figures)."""
     out_dir = Path(out_dir)
     shorten = ["plan.segments[0].duration=6.0"] if quick else []
-    print("H1: training runs", file=sys.stderr)
+    _logger.info("H1: training runs")
     train = [Job(f"{env} training (avic)", env, out_dir / env / "train",
                  ENVIRONMENTS[env]["train"] + shorten + ["controller.kind=avic"]) for env in ENVIRONMENTS]
     run_jobs(train, workers)
@@ -75,7 +76,7 @@ def run(out_dir: Path, quick: bool = False, workers: int = 2) -> dict:
                             ENVIRONMENTS[env]["test"] + shorten + overrides + extra,
                             trials=min(trials, 3) if quick else trials,
                             learned_state_from=train_dir / results.LEARNED_STATE if label == "avic" else None))
-    print("H1: controller comparison", file=sys.stderr)
+    _logger.info("H1: controller comparison")
     run_jobs(jobs, workers)
 
     predictions = _predictions(out_dir / "porridge")

@@ -11,7 +11,7 @@ for new modes; mean stiffness and RMS tracking error. Figures
 """
 from __future__ import annotations
 
-import sys
+import logging
 from pathlib import Path
 
 import matplotlib
@@ -26,6 +26,7 @@ from drake_avic.io.plots import save_figure  # noqa: E402
 from drake_avic.io.resources import builtin_diagrams  # noqa: E402
 from drake_avic.config import load_scenario  # noqa: E402
 
+_logger = logging.getLogger(__name__)
 AVIC = ["controller.kind=avic", "mode_detection.enabled=true"]
 REVERSED = ["plan.start=[0.55, 0.38, 0.30]", "plan.segments[0].to=[0.55, 0.38, 0.215]",
             "plan.segments[1].to=[0.55, -0.36, 0.215]", "plan.segments[2].to=[0.62, -0.36, 0.215]",
@@ -130,10 +131,10 @@ def run(out_dir: Path, quick: bool = False, workers: int = 2) -> dict:
     out_dir = Path(out_dir)
     runs = {k: v for k, v in RUNS.items() if not quick or k in ("10 N", "impedance@Kmax", "5 N")}
     first = [label for label in runs if label not in CARRY_OVER]
-    print("H2: sliding_surfaces, learning from scratch", file=sys.stderr)
+    _logger.info("H2: sliding_surfaces, learning from scratch")
     run_jobs([Job(f"sliding_surfaces {label}", "sliding_surfaces", out_dir / _slug(label), runs[label])
               for label in first], workers)
-    print("H2: sliding_surfaces, starting from what the 10 N run learned", file=sys.stderr)
+    _logger.info("H2: sliding_surfaces, starting from what the 10 N run learned")
     learned = out_dir / _slug("10 N") / results.LEARNED_STATE
     run_jobs([Job(f"sliding_surfaces {label}", "sliding_surfaces", out_dir / _slug(label), runs[label],
                   learned_state_from=learned) for label in runs if label in CARRY_OVER], workers)

@@ -40,8 +40,8 @@ feed-forward itself (its y component, opposite the motion) is reported too.
 """
 from __future__ import annotations
 
+import logging
 import multiprocessing
-import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -59,6 +59,7 @@ from drake_avic.io.plots import save_figure  # noqa: E402
 from drake_avic.io.resources import builtin_diagrams  # noqa: E402
 from drake_avic.config import load_scenario  # noqa: E402
 
+_logger = logging.getLogger(__name__)
 DIAGRAM = "wall_friction"
 TEST_FRICTION = 0.9
 SINGLE_FRICTION = 0.6
@@ -204,7 +205,7 @@ def _simulate(chains: list[list[Job]], workers: int) -> None:
                 if failed:
                     raise RuntimeError(f"H3: {job.label} ({job.out_dir}) did not complete: "
                                        f"{failed[0].get('failure', 'unknown failure')}")
-            print(f"  [{done}/{total}] {chain[-1].label}", file=sys.stderr, flush=True)
+            _logger.info(f"  [{done}/{total}] {chain[-1].label}")
 
 
 def _log(run_dir: Path) -> dict[str, np.ndarray]:
@@ -323,8 +324,8 @@ def _fit_all(specs: list[dict], workers: int) -> dict[str, dict]:
         for future in as_completed(futures):
             r = future.result()
             fits[r["name"]] = r
-            print(f"  fitted {r['name']}: {r['n_modes']} mode(s) from {r['n_transitions']} transitions "
-                  f"in {r['fit_time_s']:.1f} s", file=sys.stderr, flush=True)
+            _logger.info(f"  fitted {r['name']}: {r['n_modes']} mode(s) from {r['n_transitions']} transitions "
+                         f"in {r['fit_time_s']:.1f} s")
     return fits
 
 
@@ -608,9 +609,9 @@ def run(out_dir: Path, quick: bool = False, workers: int = 2) -> dict:
     out_dir = Path(out_dir)
     settings = QUICK if quick else FULL
     chains = _tasks(out_dir, settings)
-    print(f"H3: {sum(len(c) for c in chains)} runs of {DIAGRAM} (demonstrations, tests, AVIC)", file=sys.stderr)
+    _logger.info(f"H3: {sum(len(c) for c in chains)} runs of {DIAGRAM} (demonstrations, tests, AVIC)")
     _simulate(chains, workers)
-    print("H3: fitting the offline baseline (Khader et al. 2020)", file=sys.stderr)
+    _logger.info("H3: fitting the offline baseline (Khader et al. 2020)")
     fits = _fit_all(_fit_specs(out_dir, settings), workers)
     scenario = load_scenario(builtin_diagrams()[DIAGRAM])
     train, test = avic_dirs(out_dir, settings)

@@ -19,7 +19,7 @@ Every number comes from the runs' summary.json and logs.
 """
 from __future__ import annotations
 
-import sys
+import logging
 from pathlib import Path
 
 import matplotlib
@@ -36,6 +36,7 @@ from drake_avic.io.plots import save_figure  # noqa: E402
 from drake_avic.io.resources import builtin_diagrams  # noqa: E402
 from drake_avic.config import load_scenario  # noqa: E402
 
+_logger = logging.getLogger(__name__)
 AXES = "xyz"
 ACCEL_WINDOW_S = 0.3        # peak acceleration within this of a surface change
 
@@ -44,8 +45,7 @@ def run(out_dir: Path, quick: bool = False, workers: int = 2) -> dict:
     """Run H4 into out_dir; returns the numbers (also in h4.json, h4.md and figures)."""
     out_dir = Path(out_dir)
     n_multi, n_impactless = (3, 2) if quick else (5, 3)
-    print("H4: multi_collision with contact handling, the base controller at nominal speed, impactless",
-          file=sys.stderr)
+    _logger.info("H4: multi_collision with contact handling, the base controller at nominal speed, impactless")
     run_jobs([Job("multi_collision, contact handling", "multi_collision", out_dir / "multi_collision",
                   trials=n_multi),
               Job("multi_collision, base controller at nominal speed", "multi_collision", out_dir / "nominal",

@@ -10,23 +10,23 @@ outputs: the module's markdown and targets of the numbers it returned. An
 experiment that raises is recorded (its error in the report) and the others
 still run; the report is rewritten after each experiment, so an interrupted
 run leaves the finished ones reported. Progress (which experiment, elapsed
-time) goes to stderr.
+time) is logged at INFO (`drake_avic.experiments.report`; the command line shows it on stderr).
 """
 from __future__ import annotations
 
 import base64
 import html
 import importlib
+import logging
 import platform
 import re
-import sys
 import threading
 import time
 import traceback
 from datetime import datetime, timezone
 from pathlib import Path
 from types import ModuleType
-from typing import Callable, Sequence, TextIO
+from typing import Callable, Sequence
 
 from drake_avic.io import results
 
@@ -46,6 +46,7 @@ HYPOTHESES = {
 #: The issue's time budget for the whole of `reproduce all` on the 2-core machine (s).
 TIME_LIMIT_S = {False: 60 * 60.0, True: 8 * 60.0}
 HEARTBEAT_S = 30.0
+_logger = logging.getLogger(__name__)
 
 
 def import_experiment(name: str) -> ModuleType:
@@ -71,10 +72,10 @@ def _fmt_s(seconds: float) -> str:
 
 
 class _Heartbeat:
-    """Prints `[reproduce all] NAME (i/n): elapsed ...` to the stream every `interval` s."""
+    """Logs `[reproduce all] NAME (i/n): elapsed ...` every `interval` s."""
 
-    def __init__(self, stream: TextIO, start: float, interval: float = HEARTBEAT_S) -> None:
-        self.stream, self.start, self.interval = stream, start, interval
+    def __init__(self, start: float, interval: float = HEARTBEAT_S) -> None:
+        self.start, self.interval = start, interval
         self.label, self.t0 = "", start
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, daemon=True)
@@ -93,8 +94,8 @@ class _Heartbeat:
 
     def say(self, what: str) -> None:
         now = time.perf_counter()
-        print(f"[reproduce all] {self.label}: {what}, {_fmt_s(now - self.t0)} "
-              f"(total {_fmt_s(now - self.start)})", file=self.stream, flush=True)
+        _logger.info(f"[reproduce all] {self.label}: {what}, {_fmt_s(now - self.t0)} "
+                     f"(total {_fmt_s(now - self.start)})")
 
     def _loop(self) -> None:
         while not self._stop.wait(self.interval):
@@ -103,7 +104,7 @@ class _Heartbeat:
 
 
 def run_all(out_dir: Path, quick: bool = False, workers: int = 2, experiments: Sequence[str] | None = None,
-            importer: Callable[[str], ModuleType] | None = None, stream: TextIO | None = None,
+            importer: Callable[[str], ModuleType] | None = None,
             heartbeat_s: float = HEARTBEAT_S) -> dict:
     """Run every experiment into out_dir/<name>; write report.md, report.html, report.json.
 
@@ -112,7 +113,6 @@ def run_all(out_dir: Path, quick: bool = False, workers: int = 2, experiments: S
     `importer` maps a name to its module (default `import_experiment`).
     """
     out_dir = Path(out_dir)
-    stream = sys.stderr if stream is None else stream
     importer = importer or import_experiment
     names = tuple(experiments) if experiments is not None else _default_experiments()
     if not names:
@@ -123,7 +123,7 @@ def run_all(out_dir: Path, quick: bool = False, workers: int = 2, experiments: S
     start = time.perf_counter()
     started = datetime.now(timezone.utc)
     entries: list[dict] = []
-    with _Heartbeat(stream, start, heartbeat_s) as beat:
+    with _Heartbeat(start, heartbeat_s) as beat:
         for i, name in enumerate(names, 1):
             beat.begin(f"{name} ({i}/{len(names)})")
             t0 = time.perf_counter()
@@ -143,8 +143,8 @@ def run_all(out_dir: Path, quick: bool = False, workers: int = 2, experiments: S
             beat.say("done" if entry["status"] == "ok" else f"FAILED ({entry['error'][:200]})")
             _write(out_dir, entries, names, quick, start, started, final=False)
     summary = _write(out_dir, entries, names, quick, start, started, final=True)
-    print(f"[reproduce all] report: {out_dir / 'report.md'} and report.html; "
-          f"{summary['total_wall_time_s'] / 60:.1f} min in all", file=stream, flush=True)
+    _logger.info(f"[reproduce all] report: {out_dir / 'report.md'} and report.html; "
+                 f"{summary['total_wall_time_s'] / 60:.1f} min in all")
     return summary
 
 

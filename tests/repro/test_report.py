@@ -5,8 +5,8 @@ with the experiments' quick tests); the report's machinery (failures, HTML) is a
 on small stand-in experiment modules.
 """
 import base64
-import io
 import json
+import logging
 import re
 import sys
 import types
@@ -92,11 +92,11 @@ def _fake(name: str, fail: bool = False, value: float = 1.25):
     return module
 
 
-def test_a_failing_experiment_is_reported_and_the_others_still_run(tmp_path):
+def test_a_failing_experiment_is_reported_and_the_others_still_run(tmp_path, caplog):
     modules = {"h1": _fake("h1"), "h2": _fake("h2", fail=True), "h3": _fake("h3", value=2.5)}
-    stream = io.StringIO()
-    summary = report.run_all(tmp_path, quick=True, experiments=("h1", "h2", "h3"), importer=modules.__getitem__,
-                             stream=stream)
+    with caplog.at_level(logging.INFO, logger=report.__name__):
+        summary = report.run_all(tmp_path, quick=True, experiments=("h1", "h2", "h3"),
+                                 importer=modules.__getitem__)
     assert [e["status"] for e in summary["experiments"]] == ["ok", "failed", "ok"]
     assert "RuntimeError: h2 broke" in summary["experiments"][1]["error"]
     text = (tmp_path / "report.md").read_text()
@@ -106,7 +106,7 @@ def test_a_failing_experiment_is_reported_and_the_others_still_run(tmp_path):
     assert "| H2 | **failed** |" in text and "| H1 | 2/2 targets met |" in text
     assert "- ✅ value below 2" not in text          # the modules' own target lists are replaced by the tables
     assert "![](h1/fig.png)" in text and "![](h3/fig.png)" in text
-    log = stream.getvalue()
+    log = caplog.text
     assert "h2 (2/3): FAILED" in log and "h3 (3/3): done" in log and "total" in log
     page = (tmp_path / "report.html").read_text()
     assert page.count("data:image/png;base64,") == 2
@@ -122,12 +122,12 @@ def test_the_report_is_written_after_each_experiment(tmp_path):
             seen.append((tmp_path / "report.md").read_text())
         return _fake(name)
 
-    report.run_all(tmp_path, experiments=("h1", "h2"), importer=importer, stream=io.StringIO())
+    report.run_all(tmp_path, experiments=("h1", "h2"), importer=importer)
     assert "In progress" in seen[0] and "still to run: h2" in seen[0] and "## H1" in seen[0]
     assert "In progress" not in (tmp_path / "report.md").read_text()
 
 
-def test_the_progress_display_ticks_while_an_experiment_runs(tmp_path):
+def test_the_progress_display_ticks_while_an_experiment_runs(tmp_path, caplog):
     slow = _fake("h1")
     inner = slow.run
 
@@ -137,19 +137,19 @@ def test_the_progress_display_ticks_while_an_experiment_runs(tmp_path):
         return inner(out_dir, quick, workers)
 
     slow.run = run
-    stream = io.StringIO()
-    report.run_all(tmp_path, experiments=("h1",), importer=lambda n: slow, stream=stream, heartbeat_s=0.1)
-    assert stream.getvalue().count("h1 (1/1): running") >= 2
+    with caplog.at_level(logging.INFO, logger=report.__name__):
+        report.run_all(tmp_path, experiments=("h1",), importer=lambda n: slow, heartbeat_s=0.1)
+    assert caplog.text.count("h1 (1/1): running") >= 2
 
 
 def test_bad_experiment_lists_are_clear_errors(tmp_path):
     with pytest.raises(ValueError, match="twice"):
-        report.run_all(tmp_path, experiments=("h1", "h1"), importer=lambda n: _fake(n), stream=io.StringIO())
+        report.run_all(tmp_path, experiments=("h1", "h1"), importer=lambda n: _fake(n))
     with pytest.raises(ValueError, match="no experiments"):
-        report.run_all(tmp_path, experiments=(), stream=io.StringIO())
+        report.run_all(tmp_path, experiments=())
     with pytest.raises(ValueError, match="not an experiment name"):
         report.import_experiment("../h1")
-    summary = report.run_all(tmp_path, experiments=("nosuch",), stream=io.StringIO())
+    summary = report.run_all(tmp_path, experiments=("nosuch",))
     assert summary["experiments"][0]["status"] == "failed" and "nosuch" in summary["experiments"][0]["error"]
 
 
