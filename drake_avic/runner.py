@@ -288,7 +288,7 @@ def _read_resume(out_dir: Path, scenario: Scenario, kind: str) -> tuple[list[dic
         changed = _changed_fields(state["scenario_fields"], _scenario_fields(scenario))
         if changed:
             _logger.warning(f"--resume {out_dir}: the scenario differs from the resumed run's "
-                         f"in {', '.join(changed)}")
+                            f"in {', '.join(changed)}")
     return list(trials), state
 
 
