@@ -112,6 +112,10 @@ class ModeInfo:
     std: float
 
 
+#: Most contact modes a library holds; AVIC keeps one forward model for each (core.laws.avic).
+MAX_MODES = 16
+
+
 @lru_cache(maxsize=None)
 def state_layout(max_modes: int, max_subclusters: int) -> dict[str, tuple[slice, tuple[int, ...]]]:
     """The named parts of a library's state array: name -> (slice of the flat array, shape).
@@ -148,20 +152,22 @@ class ModeLibrary(BaseEstimator):
     branching_factor : BIRCH branching factor.
     min_batch : smallest batch accepted, and fewest novel samples founding a mode.
     tolerance_factor : a sample is assigned within tolerance_factor * threshold of a centroid.
-    rebuild_cap : most representatives per centroid when the tree is rebuilt.
+    rebuild_cap : most representatives per centroid when the tree is rebuilt for a new mode.
+    known_rebuild_cap : the same for a batch of a known mode (near its full weight; bounds the cost).
     max_modes : most modes the library holds (a ValueError names it when a new one does not fit).
     max_subclusters : most centroids per mode (likewise).
     """
 
     def __init__(self, threshold=LibraryParams.threshold, confidence_threshold=LibraryParams.confidence_threshold,
-                 branching_factor=50, min_batch=20, tolerance_factor=1.5, rebuild_cap=50, max_modes=16,
-                 max_subclusters=32):
+                 branching_factor=50, min_batch=20, tolerance_factor=1.5, rebuild_cap=50, known_rebuild_cap=1000,
+                 max_modes=MAX_MODES, max_subclusters=32):
         self.threshold = threshold
         self.confidence_threshold = confidence_threshold
         self.branching_factor = branching_factor
         self.min_batch = min_batch
         self.tolerance_factor = tolerance_factor
         self.rebuild_cap = rebuild_cap
+        self.known_rebuild_cap = known_rebuild_cap
         self.max_modes = max_modes
         self.max_subclusters = max_subclusters
 
@@ -239,7 +245,7 @@ class ModeLibrary(BaseEstimator):
             self.state_[0] += 1                # the new row is all zeros
         else:
             fed = x[labels == decision.mode]
-        self._fit(fed, decision.mode)
+        self._fit(fed, decision.mode, decision.new)
         self._add_stats(decision.mode, fed)
         return decision
 
@@ -296,7 +302,7 @@ class ModeLibrary(BaseEstimator):
             raise ValueError("threshold must be > 0")
         if not 0 < self.confidence_threshold <= 1:
             raise ValueError("confidence_threshold must be in (0, 1]")
-        if (int(self.min_batch) < 1 or int(self.rebuild_cap) < 1 or not self.tolerance_factor > 0
+        if (int(self.min_batch) < 1 or int(self.rebuild_cap) < 1 or int(self.known_rebuild_cap) < 1 or not self.tolerance_factor > 0
                 or int(self.max_modes) < 1 or int(self.max_subclusters) < 1):
             raise ValueError("min_batch, rebuild_cap, tolerance_factor, max_modes and max_subclusters "
                              "must be positive")
@@ -355,20 +361,24 @@ class ModeLibrary(BaseEstimator):
                                 novel_share=n_novel / n, ambiguous=ambiguous)
         return decision, labels
 
-    def _rebuilt_birch(self) -> Birch:
-        """A fresh tree from each centroid repeated min(weight, rebuild_cap) times, interleaved."""
+    def _rebuilt_birch(self, cap: int) -> Birch:
+        """A fresh tree from each centroid repeated min(weight, cap) times, interleaved."""
         birch = self._new_birch()
         cent, _, w = self._table()
         if cent.size:
-            reps = np.clip(np.rint(w), 1, int(self.rebuild_cap)).astype(int)
+            reps = np.clip(np.rint(w), 1, int(cap)).astype(int)
             rounds = [cent[reps > k] for k in range(reps.max())]
             birch.partial_fit(np.concatenate(rounds)[:, None])
         return birch
 
-    def _fit(self, fed: np.ndarray, mode: int):
-        """partial_fit the fed samples on the rebuilt tree, then re-map BIRCH subclusters to modes."""
+    def _fit(self, fed: np.ndarray, mode: int, new: bool):
+        """partial_fit the fed samples on the tree rebuilt from the library, then re-map BIRCH
+        subclusters to modes. Before a new mode the centroids' weights are capped at
+        `rebuild_cap` (a heavy subcluster would swallow the new batch); a known mode's batch
+        meets the centroids near their full weight (`known_rebuild_cap`), as in a tree kept from
+        tick to tick: at `rebuild_cap`, H2's returning S2 batch at 5 N pulled S2 towards S3."""
         prev_c, prev_o, prev_w = self._table()
-        birch = self._rebuilt_birch()
+        birch = self._rebuilt_birch(self.rebuild_cap if new else self.known_rebuild_cap)
         if fed.size:
             birch.partial_fit(fed[:, None])
         if not hasattr(birch, "subcluster_centers_"):

@@ -28,6 +28,7 @@ import numpy as np
 
 from drake_avic.core.layout import EMPTY, Layout
 from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, LawOutput, TaskSpaceState
+from drake_avic.core.estimators.modes import MAX_MODES
 from drake_avic.core.estimators.forward_model import FixedForwardModel, IncrementalForwardModel, state_features
 
 FEEDFORWARD_DIRECTIONS = ("motion", "force")
@@ -71,7 +72,7 @@ class AVICLaw(HybridForceImpedanceLaw):
     def __init__(self, stiffness_free, stiffness_max, logistic_rate: float = 4.0,
                  error_midpoint: float = 1.0, damping: str = "critical",
                  feedforward_direction: str = "motion", model_params: dict | None = None,
-                 max_modes: int = 8, **force_params) -> None:
+                 max_modes: int = MAX_MODES, **force_params) -> None:
         super().__init__(stiffness_max, **force_params)
         self.stiffness_free = np.asarray(stiffness_free, dtype=float)
         self.stiffness_max = np.asarray(stiffness_max, dtype=float)
