@@ -62,6 +62,25 @@ def _parser() -> argparse.ArgumentParser:
     exp.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="a run's output folder")
     exp.add_argument("--mcap", action="store_true",
                      help="write trial_K/log.mcap (JSON-schema channels, one per signal) for Foxglove")
+    sw = sub.add_parser("sweep", help="run a scenario over a grid of fields, controllers and seeds on Ray")
+    sw.add_argument("scenario", nargs="?", help="a scenario YAML file or a built-in diagram (not with --resume)")
+    sw.add_argument("--grid", action="append", default=[], metavar="FIELD=V1,V2,...",
+                    help="sweep a field over values (as --set), e.g. --grid surfaces[1].friction=0.2,0.4")
+    sw.add_argument("--random", action="append", default=[], metavar="FIELD=LOW:HIGH",
+                    help="draw a field uniformly in [LOW, HIGH], --samples times (the random fields jointly)")
+    sw.add_argument("--samples", type=int, default=0, metavar="N", help="how many random draws")
+    sw.add_argument("--seeds", type=int, default=1, metavar="N", help="seeds per cell: the scenario's seed + 0..N-1")
+    sw.add_argument("--trials", type=int, metavar="K", help="learning trials per cell (default: the scenario's)")
+    sw.add_argument("--controller", help="controller kind(s), comma-separated (default: the scenario's)")
+    sw.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
+                    help="override a scenario field in every cell")
+    sw.add_argument("--workers", type=int, metavar="N", help="CPUs of the local Ray cluster (default: the cores)")
+    sw.add_argument("--address", metavar="ADDR", help="run on an existing Ray cluster (e.g. 127.0.0.1:6379)")
+    sw.add_argument("--out", type=Path, help="output folder, new or empty (default: results/sweep)")
+    sw.add_argument("--resume", type=Path, metavar="DIR", help="run the cells of the sweep in DIR not complete yet")
+    sw.add_argument("--plot", action="store_true", help="draw DIR/sweep.png at the end")
+    plot = sub.add_parser("plot", help="draw a sweep's figure (SWEEP_DIR/sweep.png)")
+    plot.add_argument("sweep_dir", type=Path, metavar="SWEEP_DIR", help="a sweep's output folder")
     rep = sub.add_parser("reproduce", help="reproduce an experiment of the paper (figures, tables)")
     rep.add_argument("experiment", choices=EXPERIMENTS + ("all",),
                      help="which hypothesis; all: every one and report.md / report.html")
@@ -263,6 +282,53 @@ def _reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sweep(args: argparse.Namespace) -> int:
+    if args.workers is not None and args.workers < 1:
+        return _fail(f"--workers: must be >= 1, got {args.workers}")
+    if args.workers is not None and args.address is not None:
+        return _fail("--workers and --address: give one (the cluster at --address has its own CPUs)")
+    if args.resume is not None:
+        if args.scenario or args.out or args.grid or args.random or args.overrides or args.controller \
+                or args.samples or args.seeds != 1 or args.trials is not None:
+            return _fail(f"--resume {args.resume}: the sweep is the one planned in {args.resume}; "
+                         "give no SCENARIO, --out or axes")
+        out = args.resume
+    else:
+        if args.scenario is None:
+            return _fail("sweep: give a SCENARIO (or --resume DIR)")
+        out = args.out or Path("results") / "sweep"
+        if problem := _out_problem(out):
+            return _fail(problem)
+        path = resolve_scenario_path(args.scenario)
+        if not path.exists():
+            return _fail(_unknown_scenario(args.scenario))
+    from drake_avic.experiments import sweep
+
+    if args.resume is not None:
+        spec = sweep.read_spec(out)
+    else:
+        kinds = [k.strip() for k in args.controller.split(",")] if args.controller else []
+        spec = sweep.plan_sweep(path.read_text(encoding="utf-8"), str(path), args.grid, args.random, args.samples,
+                                args.seeds, kinds, args.trials, args.overrides)
+    try:
+        rows = sweep.run_sweep(out, spec, args.workers, args.address, resume=args.resume is not None)
+    except KeyboardInterrupt:
+        return 130
+    counts = sweep.status_counts(rows)
+    print(f"{len(spec.cells)} cells: {counts['ok']} ok, {counts['failed']} failed, {counts['error']} error; "
+          f"table {out / sweep.TABLE}")
+    if args.plot:
+        print(f"figure {sweep.plot_sweep(out)}")
+    return 0 if counts["ok"] == len(spec.cells) else 1
+
+
+def _plot(args: argparse.Namespace) -> int:
+    from drake_avic.experiments import sweep
+
+    print(sweep.plot_sweep(args.sweep_dir))
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.command == "list":
@@ -272,13 +338,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.command == "reproduce":
             return _reproduce(args)
+        if args.command == "sweep":
+            return _sweep(args)
+        if args.command == "plot":
+            return _plot(args)
         return _run(args)
     except Exception as exc:
         # Imported only now (Drake with them): bad input is told in one line, anything else raises.
         from drake_avic.runner import ResumeError
         from drake_avic.config import ScenarioError
+        from drake_avic.experiments.sweep import SweepError
 
-        if isinstance(exc, (ScenarioError, ResumeError)):
+        if isinstance(exc, (ScenarioError, ResumeError, SweepError)):
             return _fail(str(exc))
         raise
 

@@ -297,3 +297,62 @@ def diagram_figure(diagram, title: str = "") -> Figure:
             transform=ax.transAxes, fontsize=7, color="0.4")
     fig.tight_layout()
     return fig
+
+
+# A sweep's metrics that describe the machine, not the controller: not drawn.
+_SWEEP_SKIP = ("wall_time_s", "real_time_factor", "completed", "duration_s")
+
+
+def _number(text) -> float:
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        return float("nan")
+
+
+def sweep_figure(rows: Sequence[Mapping], axes: Sequence[tuple[str, bool]], metrics: Sequence[str],
+                 title: str = "") -> Figure:
+    """Each metric (a row of panels) against each swept axis (a column): one line per controller,
+    the median over the cells at a value (seeds, and the other axes' values) and the interquartile
+    band. A cell counts with its last trial (what it has learned by then); cells that raised an
+    error have no trial and are left out. `axes`: (field, random); a random axis is binned into
+    quantile bins, drawn at each bin's median. `rows`: sweep.csv's rows (text or numbers)."""
+    last: dict[str, Mapping] = {}
+    for row in rows:
+        if str(row["trial"]) != "":
+            last[row["cell"]] = row          # rows are in trial order: the last one wins
+    cells = list(last.values())
+    drawn = [m for m in metrics if m not in _SWEEP_SKIP
+             and len({_number(c[m]) for c in cells if np.isfinite(_number(c[m]))}) > 1]
+    controllers = list(dict.fromkeys(c["controller"] for c in cells))
+    # A row of panels per metric, a column per axis; with one axis the metrics wrap, three a row.
+    ncols = len(axes) if len(axes) > 1 else max(1, min(3, len(drawn)))
+    nrows = max(1, -(-len(drawn) * len(axes) // ncols))
+    fig = Figure(figsize=(4.2 * ncols, 3.0 * nrows), layout="constrained")
+    grid = fig.subplots(nrows, ncols, squeeze=False).ravel()
+    for j, (name, random) in enumerate(axes):
+        x_all = np.array([_number(c[name]) for c in cells])
+        if random:
+            edges = np.unique(np.quantile(x_all, np.linspace(0, 1, min(8, max(2, len(x_all) // 3)) + 1)))
+            group = np.clip(np.searchsorted(edges, x_all, side="right") - 1, 0, len(edges) - 2)
+        else:
+            group = np.unique(x_all, return_inverse=True)[1]
+        for i, metric in enumerate(drawn):
+            ax = grid[i * len(axes) + j]
+            y_all = np.array([_number(c[metric]) for c in cells])
+            for k, kind in enumerate(controllers):
+                mine = np.array([c["controller"] == kind for c in cells]) & np.isfinite(y_all)
+                groups = np.unique(group[mine])
+                x = np.array([np.median(x_all[mine & (group == g)]) for g in groups])
+                q = np.array([np.percentile(y_all[mine & (group == g)], (25, 50, 75)) for g in groups]).reshape(-1, 3)
+                ax.fill_between(x, q[:, 0], q[:, 2], color=f"C{k}", alpha=0.25, linewidth=0)
+                ax.plot(x, q[:, 1], color=f"C{k}", marker=_MARKERS[k % len(_MARKERS)], label=kind)
+            ax.set_xlabel(name)
+            ax.set_ylabel(metric)
+            ax.grid(alpha=0.3)
+    for ax in grid[len(drawn) * len(axes):]:
+        ax.set_visible(False)
+    if drawn and controllers:
+        grid[0].legend(title="median, IQR band", fontsize=8, title_fontsize=8)
+    fig.suptitle(title or "sweep")
+    return fig

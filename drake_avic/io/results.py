@@ -39,7 +39,11 @@ def _atomic(path: Path, write) -> Path:
 
 
 def write_text(path: Path, text: str) -> Path:
-    return _atomic(path, lambda f: f.write(text.encode()))
+    return write_bytes(path, text.encode())
+
+
+def write_bytes(path: Path, data: bytes) -> Path:
+    return _atomic(path, lambda f: f.write(data))
 
 
 def write_json(path: Path, data: Any) -> Path:

@@ -1,0 +1,361 @@
+"""Sweeps and Monte-Carlo studies on Ray: a grid (and random samples) of scenario fields, controllers
+and seeds; each cell a `runner.run_trials` into ``DIR/cells/<id>/`` inside a Ray task.
+
+Drake diagrams cannot be pickled: a task ships the scenario's YAML text, its ``--set`` overrides and
+its seed, and the worker (a Ray worker process, never a fork of this one) builds its own diagram.
+The sweep is planned once into ``DIR/sweep.json`` (the scenario text and every cell), so
+``--resume DIR`` runs exactly the cells that are not complete. After each finished cell its record
+is written to ``cells/<id>/cell.json`` and the whole table ``sweep.csv`` is rewritten atomically:
+Ctrl-C keeps every finished cell and a valid table.
+
+A cell's status: ``ok`` (every trial completed), ``failed`` (a trial failed: diverged, a joint
+limit; the runner's failure message), ``error`` (an exception, or its worker died twice: Ray
+retries a task whose worker dies once, ``max_retries=1``). ``--resume`` reruns only ``error``
+and missing cells: a failed trial is a result, an error is not.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import itertools
+import json
+import os
+import shutil
+import socket
+import sys
+import time
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from drake_avic.io import results
+
+SWEEP = "sweep.json"
+TABLE = "sweep.csv"
+CELL = "cell.json"
+ATTEMPTS = "attempts.txt"        # one line per start of the cell: the worker's host and pid
+FORMAT = 1
+DONE = ("ok", "failed")          # statuses --resume keeps
+# The summary.json trial entry's scalar fields (docs/formats.md, "Results"), one column each.
+METRICS = tuple(k for k, v in results.empty_trial(0).items() if not isinstance(v, list) and k != "trial") + (
+    "failure",)
+
+
+class SweepError(ValueError):
+    """A sweep's arguments or its --resume folder are not usable (told in one line, exit 2)."""
+
+
+@dataclass
+class Axis:
+    """One swept field: its ``--set`` path and the values, as ``--set`` text."""
+
+    field: str
+    values: list[str]
+    random: bool = False
+
+
+@dataclass
+class SweepSpec:
+    """Everything a sweep runs: planned once, stored in DIR/sweep.json."""
+
+    scenario_text: str
+    source: str
+    axes: list[Axis]
+    cells: list[dict]               # {"id", "values": {field: text}, "controller", "seed", "overrides"}
+    trials: int | None = None       # per cell; default: the scenario's
+    overrides: list[str] = field(default_factory=list)     # --set, every cell
+
+
+def split_values(text: str) -> list[str]:
+    """``0.2,0.4`` -> ['0.2', '0.4']; commas inside brackets stay (``[0,1],[1,0]``)."""
+    out, depth, start = [], 0, 0
+    for i, ch in enumerate(text):
+        depth += {"[": 1, "{": 1, "]": -1, "}": -1}.get(ch, 0)
+        if ch == "," and depth == 0:
+            out.append(text[start:i].strip())
+            start = i + 1
+    out.append(text[start:].strip())
+    return out
+
+
+def _assignment(text: str, option: str) -> tuple[str, str]:
+    name, sep, value = text.partition("=")
+    if not sep or not name.strip() or not value.strip():
+        raise SweepError(f"{option} {text}: expected FIELD=VALUE")
+    return name.strip(), value.strip()
+
+
+def parse_grid(text: str) -> Axis:
+    """``--grid FIELD=V1,V2,...``."""
+    name, values = _assignment(text, "--grid")
+    items = split_values(values)
+    if any(not v for v in items):
+        raise SweepError(f"--grid {text}: an empty value")
+    return Axis(name, items)
+
+
+def parse_random(text: str, samples: int, rng: np.random.Generator) -> Axis:
+    """``--random FIELD=LOW:HIGH``: `samples` values drawn uniformly (6 significant digits, so the
+    table shows exactly the value simulated)."""
+    name, bounds = _assignment(text, "--random")
+    try:
+        low, high = (float(b) for b in bounds.split(":"))
+    except ValueError:
+        raise SweepError(f"--random {text}: expected FIELD=LOW:HIGH with two numbers") from None
+    if not low < high:
+        raise SweepError(f"--random {text}: LOW must be below HIGH")
+    return Axis(name, [f"{v:.6g}" for v in rng.uniform(low, high, samples)], random=True)
+
+
+def plan_sweep(scenario_text: str, source: str, grid: Sequence[str] = (), random: Sequence[str] = (),
+               samples: int = 0, seeds: int = 1, controllers: Sequence[str] = (), trials: int | None = None,
+               overrides: Sequence[str] = (), sample_seed: int = 0) -> SweepSpec:
+    """The cells: the grid's product x the random samples (drawn jointly) x controllers x seeds.
+    Every cell's scenario is parsed here, so a bad field path or value is told before anything runs
+    (`ScenarioError`). Seed i of a cell is the scenario's seed + i."""
+    from drake_avic.config import CONTROLLER_KINDS, parse_scenario
+
+    if random and samples < 1:
+        raise SweepError("--random needs --samples N (N >= 1)")
+    if seeds < 1:
+        raise SweepError(f"--seeds: must be >= 1, got {seeds}")
+    if trials is not None and trials < 1:
+        raise SweepError(f"--trials: must be >= 1, got {trials}")
+    for kind in controllers:
+        if kind not in CONTROLLER_KINDS:
+            raise SweepError(f"--controller {kind}: unknown; kinds: {', '.join(CONTROLLER_KINDS)}")
+    rng = np.random.default_rng(sample_seed)
+    axes = [parse_grid(g) for g in grid] + [parse_random(r, samples, rng) for r in random]
+    names = [a.field for a in axes]
+    if len(set(names)) != len(names):
+        raise SweepError(f"a field swept twice: {', '.join(names)}")
+    base = parse_scenario(scenario_text, source, overrides)
+    grid_points = itertools.product(*(a.values for a in axes if not a.random))
+    random_axes = [a for a in axes if a.random]
+    random_points = list(zip(*(a.values for a in random_axes))) if random_axes else [()]
+    grid_names = [a.field for a in axes if not a.random]
+    cells = []
+    for g, r in itertools.product(list(grid_points), random_points):
+        values = dict(zip(grid_names + [a.field for a in random_axes], g + r))
+        for kind in controllers or (base.controller.kind,):
+            for i in range(seeds):
+                cell_overrides = [*overrides, *(f"{k}={v}" for k, v in values.items()), f"seed={base.seed + i}"]
+                parse_scenario(scenario_text, source, cell_overrides)
+                cells.append({"id": f"{len(cells):04d}", "values": values, "controller": kind,
+                              "seed": base.seed + i, "overrides": cell_overrides})
+    return SweepSpec(scenario_text, source, axes, cells, trials, list(overrides))
+
+
+def write_spec(out_dir: Path, spec: SweepSpec) -> None:
+    results.write_json(out_dir / SWEEP, {
+        "format": FORMAT, "source": spec.source, "scenario_text": spec.scenario_text,
+        "axes": [vars(a) for a in spec.axes], "trials": spec.trials, "overrides": spec.overrides,
+        "cells": spec.cells})
+
+
+def read_spec(out_dir: Path) -> SweepSpec:
+    """The sweep planned in out_dir (for --resume and plot); SweepError if there is none."""
+    path = Path(out_dir) / SWEEP
+    try:
+        data = results.read_json(path)
+    except (OSError, ValueError) as exc:
+        raise SweepError(f"{out_dir}: no readable {SWEEP} ({exc})") from None
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise SweepError(f"{path}: not a sweep of format {FORMAT}")
+    return SweepSpec(data["scenario_text"], data["source"], [Axis(**a) for a in data["axes"]],
+                     data["cells"], data["trials"], data["overrides"])
+
+
+# --------------------------------------------------------------------------
+# One cell, in a Ray worker
+# --------------------------------------------------------------------------
+
+def run_cell(spec: SweepSpec, cell: dict, cell_dir: Path) -> dict:
+    """Simulate one cell's trials into cell_dir; its record (status, error, the trials' metrics).
+    Any exception is recorded, not raised: only a dead worker makes Ray retry the task."""
+    from drake_avic.config import check_plan_reachable, parse_scenario
+    from drake_avic.runner import RunOptions, run_trials
+
+    cell_dir = Path(cell_dir)
+    cell_dir.mkdir(parents=True, exist_ok=True)
+    worker = f"{socket.gethostname()}:{os.getpid()}"
+    with open(cell_dir / ATTEMPTS, "a") as f:       # a retried cell shows two lines
+        f.write(worker + "\n")
+    for child in cell_dir.iterdir():                 # a killed attempt's results: this one rewrites them
+        if child.is_dir():
+            shutil.rmtree(child)
+        elif child.name != ATTEMPTS:
+            child.unlink()
+    wall = time.perf_counter()
+    record = {"id": cell["id"], "worker": worker, "trials": []}
+    try:
+        scenario = parse_scenario(spec.scenario_text, spec.source, cell["overrides"])
+        check_plan_reachable(scenario, spec.source)
+        summary = run_trials(scenario, cell_dir, RunOptions(trials=spec.trials, controller_kind=cell["controller"],
+                                                            progress=False), source=spec.source)
+        record["trials"] = [{k: t.get(k) for k in ("trial",) + METRICS} for t in summary["trials"]]
+        failed = [t for t in summary["trials"] if not t["completed"]]
+        record["status"] = "failed" if failed else "ok"
+        record["error"] = failed[0].get("failure", "") if failed else ""
+    except Exception as exc:
+        record["status"] = "error"
+        record["error"] = f"{type(exc).__name__}: {str(exc).strip().splitlines()[-1] if str(exc).strip() else ''}"
+        record["traceback"] = traceback.format_exc()
+    record["wall_time_s"] = time.perf_counter() - wall
+    record["attempts"] = len((cell_dir / ATTEMPTS).read_text().splitlines())
+    return record
+
+
+# --------------------------------------------------------------------------
+# The table
+# --------------------------------------------------------------------------
+
+def table_rows(spec: SweepSpec, records: dict[str, dict]) -> list[dict]:
+    """One row per finished cell and trial (one row for a cell with no trial), in cell order."""
+    rows = []
+    for cell in spec.cells:
+        record = records.get(cell["id"])
+        if record is None:
+            continue
+        head = {"cell": cell["id"], "controller": cell["controller"], "seed": cell["seed"], **cell["values"],
+                "status": record["status"], "error": record.get("error", ""), "attempts": record.get("attempts", 0),
+                "worker": record.get("worker", ""), "cell_wall_time_s": record.get("wall_time_s", 0.0)}
+        for trial in record["trials"] or [{}]:
+            rows.append({**head, "trial": trial.get("trial", ""), **{k: trial.get(k, "") for k in METRICS}})
+    return rows
+
+
+def columns(spec: SweepSpec) -> list[str]:
+    return (["cell", "controller", "seed", *(a.field for a in spec.axes), "trial", "status", "error", "attempts",
+             "worker", "cell_wall_time_s", *METRICS])
+
+
+def write_table(out_dir: Path, spec: SweepSpec, records: dict[str, dict]) -> list[dict]:
+    """sweep.csv (and sweep.parquet when pyarrow is importable), each written atomically."""
+    rows = table_rows(spec, records)
+    text = io.StringIO()
+    writer = csv.DictWriter(text, columns(spec), lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    results.write_text(out_dir / TABLE, text.getvalue())
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError:
+        return rows
+    table = pa.Table.from_pylist([{k: ("" if r.get(k) is None else str(r.get(k))) for k in columns(spec)}
+                                  for r in rows])
+    sink = pa.BufferOutputStream()
+    pq.write_table(table, sink)
+    results.write_bytes(out_dir / "sweep.parquet", sink.getvalue().to_pybytes())
+    return rows
+
+
+def read_table(out_dir: Path) -> list[dict]:
+    with open(Path(out_dir) / TABLE, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def finished_records(out_dir: Path, spec: SweepSpec) -> dict[str, dict]:
+    """The records of the cells already complete in out_dir (status ok or failed)."""
+    out = {}
+    for cell in spec.cells:
+        path = Path(out_dir) / "cells" / cell["id"] / CELL
+        if path.exists():
+            record = results.read_json(path)
+            if record.get("status") in DONE:
+                out[cell["id"]] = record
+    return out
+
+
+# --------------------------------------------------------------------------
+# The driver
+# --------------------------------------------------------------------------
+
+def _duration(s: float) -> str:
+    return f"{int(s // 60)}m{int(s % 60):02d}s" if s >= 60 else f"{s:.0f}s"
+
+
+def _start_ray(workers: int | None, address: str | None):
+    import ray
+
+    if address is not None:
+        ray.init(address=address, log_to_driver=False)
+    else:
+        ray.init(num_cpus=workers or os.cpu_count(), include_dashboard=False, log_to_driver=False)
+    return ray
+
+
+def run_sweep(out_dir: Path, spec: SweepSpec, workers: int | None = None, address: str | None = None,
+              resume: bool = False, log=sys.stderr) -> list[dict]:
+    """Run the cells of `spec` not yet complete in out_dir on Ray (a local cluster of `workers` CPUs,
+    or the cluster at `address`); returns the table's rows. A progress line per finished cell."""
+    out_dir = Path(out_dir)
+    records = finished_records(out_dir, spec) if resume else {}
+    if not resume:
+        write_spec(out_dir, spec)
+    todo = [c for c in spec.cells if c["id"] not in records]
+    write_table(out_dir, spec, records)
+    if not todo:
+        print(f"sweep: all {len(spec.cells)} cells complete in {out_dir}", file=log, flush=True)
+        return table_rows(spec, records)
+    start = time.perf_counter()
+    ray = _start_ray(workers, address)
+    try:
+        task = ray.remote(num_cpus=1, max_retries=1)(run_cell)
+        spec_ref = ray.put(spec)
+        pending = {task.remote(spec_ref, c, (out_dir / "cells" / c["id"]).absolute()): c for c in todo}
+        print(f"sweep: {len(todo)} of {len(spec.cells)} cells to run on {int(ray.cluster_resources().get('CPU', 0))} "
+              f"CPUs (Ray started in {time.perf_counter() - start:.1f} s)", file=log, flush=True)
+        done = 0
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            cell = pending.pop(ready[0])
+            try:
+                record = ray.get(ready[0])
+            except ray.exceptions.RayError as exc:     # the worker died twice, or the node
+                cell_dir = out_dir / "cells" / cell["id"]
+                attempts = cell_dir / ATTEMPTS
+                record = {"id": cell["id"], "status": "error", "trials": [], "worker": "", "wall_time_s": 0.0,
+                          "error": f"{type(exc).__name__}: {str(exc).strip().splitlines()[0]}",
+                          "attempts": len(attempts.read_text().splitlines()) if attempts.exists() else 0}
+            results.write_json(out_dir / "cells" / cell["id"] / CELL, record)
+            records[cell["id"]] = record
+            write_table(out_dir, spec, records)
+            done += 1
+            elapsed = time.perf_counter() - start
+            eta = elapsed / done * (len(todo) - done)
+            note = "" if record["status"] == "ok" else f": {record['error']}"
+            print(f"sweep [{done}/{len(todo)}] cell {cell['id']} {record['status']}{note} "
+                  f"({record['wall_time_s']:.1f} s); elapsed {_duration(elapsed)}, ETA {_duration(eta)}",
+                  file=log, flush=True)
+    except KeyboardInterrupt:
+        for ref in pending:
+            ray.cancel(ref, force=True)
+        print(f"sweep: interrupted; {len(records)} of {len(spec.cells)} cells in {out_dir / TABLE} "
+              f"(--resume {out_dir} runs the rest)", file=log, flush=True)
+        raise
+    finally:
+        ray.shutdown()
+    return table_rows(spec, records)
+
+
+def status_counts(rows: Iterable[dict]) -> dict[str, int]:
+    cells = {r["cell"]: r["status"] for r in rows}
+    return {s: sum(1 for v in cells.values() if v == s) for s in ("ok", "failed", "error")}
+
+
+def plot_sweep(out_dir: Path) -> Path:
+    """DIR/sweep.png: each metric against each swept axis (`plots.sweep_figure`)."""
+    from drake_avic.io import plots
+
+    spec = read_spec(out_dir)
+    if not spec.axes:
+        raise SweepError(f"plot {out_dir}: the sweep has no axis to draw against (give --grid or --random)")
+    rows = read_table(out_dir)
+    fig = plots.sweep_figure(rows, [(a.field, a.random) for a in spec.axes], METRICS,
+                             f"sweep of {Path(spec.source).name}: {len({r['cell'] for r in rows})} cells")
+    return plots.save_figure(fig, Path(out_dir) / "sweep.png")
