@@ -27,7 +27,7 @@ import time
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable, Sequence
+from typing import Iterable, Sequence, TextIO
 
 import numpy as np
 
@@ -36,7 +36,7 @@ from drake_avic.io import results
 SWEEP = "sweep.json"
 TABLE = "sweep.csv"
 CELL = "cell.json"
-ATTEMPTS = "attempts.txt"        # one line per start of the cell: the worker's host and pid
+ATTEMPTS = "attempts.txt"        # one line per start of the cell: the worker's host, pid and Ray node
 FORMAT = 1
 DONE = ("ok", "failed")          # statuses --resume keeps
 # The summary.json trial entry's scalar fields (docs/formats.md, "Results"), one column each.
@@ -181,7 +181,9 @@ def run_cell(spec: SweepSpec, cell: dict, cell_dir: Path) -> dict:
 
     cell_dir = Path(cell_dir)
     cell_dir.mkdir(parents=True, exist_ok=True)
-    worker = f"{socket.gethostname()}:{os.getpid()}"
+    import ray
+
+    worker = f"{socket.gethostname()}:{os.getpid()}:{ray.get_runtime_context().get_node_id()[:8]}"
     with open(cell_dir / ATTEMPTS, "a") as f:       # a retried cell shows two lines
         f.write(worker + "\n")
     for child in cell_dir.iterdir():                 # a killed attempt's results: this one rewrites them
@@ -290,10 +292,12 @@ def _start_ray(workers: int | None, address: str | None):
 
 
 def run_sweep(out_dir: Path, spec: SweepSpec, workers: int | None = None, address: str | None = None,
-              resume: bool = False, log=sys.stderr) -> list[dict]:
+              resume: bool = False, log: TextIO | None = None) -> list[dict]:
     """Run the cells of `spec` not yet complete in out_dir on Ray (a local cluster of `workers` CPUs,
-    or the cluster at `address`); returns the table's rows. A progress line per finished cell."""
+    or the cluster at `address`); returns the table's rows. A progress line per finished cell on
+    `log` (default: stderr)."""
     out_dir = Path(out_dir)
+    log = log or sys.stderr
     records = finished_records(out_dir, spec) if resume else {}
     if not resume:
         write_spec(out_dir, spec)

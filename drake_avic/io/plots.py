@@ -332,6 +332,10 @@ def sweep_figure(rows: Sequence[Mapping], axes: Sequence[tuple[str, bool]], metr
     grid = fig.subplots(nrows, ncols, squeeze=False).ravel()
     for j, (name, random) in enumerate(axes):
         x_all = np.array([_number(c[name]) for c in cells])
+        labels = None
+        if not np.all(np.isfinite(x_all)):      # values that are not numbers (a point, a kind): in order
+            labels = list(dict.fromkeys(str(c[name]) for c in cells))
+            x_all = np.array([float(labels.index(str(c[name]))) for c in cells])
         if random:
             edges = np.unique(np.quantile(x_all, np.linspace(0, 1, min(8, max(2, len(x_all) // 3)) + 1)))
             group = np.clip(np.searchsorted(edges, x_all, side="right") - 1, 0, len(edges) - 2)
@@ -347,6 +351,8 @@ def sweep_figure(rows: Sequence[Mapping], axes: Sequence[tuple[str, bool]], metr
                 q = np.array([np.percentile(y_all[mine & (group == g)], (25, 50, 75)) for g in groups]).reshape(-1, 3)
                 ax.fill_between(x, q[:, 0], q[:, 2], color=f"C{k}", alpha=0.25, linewidth=0)
                 ax.plot(x, q[:, 1], color=f"C{k}", marker=_MARKERS[k % len(_MARKERS)], label=kind)
+            if labels is not None:
+                ax.set_xticks(range(len(labels)), labels, fontsize=7)
             ax.set_xlabel(name)
             ax.set_ylabel(metric)
             ax.grid(alpha=0.3)
