@@ -86,6 +86,8 @@ def _parser() -> argparse.ArgumentParser:
                      help="which hypothesis; all: every one and report.md / report.html")
     rep.add_argument("--out", type=Path, help="output folder (default: results/EXPERIMENT; all: results)")
     rep.add_argument("--quick", action="store_true", help="a shortened run (minutes, for CI)")
+    rep.add_argument("--workers", type=int, metavar="N", help="CPUs of the local Ray cluster (default: the cores)")
+    rep.add_argument("--address", metavar="ADDR", help="run on an existing Ray cluster (e.g. 127.0.0.1:6379)")
     return p
 
 
@@ -265,17 +267,31 @@ def _run_lcm(args: argparse.Namespace, scenario, out: Path, path: Path) -> int:
     return 0 if t["completed"] else 1
 
 
+def _workers_problem(args: argparse.Namespace) -> str | None:
+    if args.workers is not None and args.workers < 1:
+        return f"--workers: must be >= 1, got {args.workers}"
+    if args.workers is not None and args.address is not None:
+        return "--workers and --address: give one (the cluster at --address has its own CPUs)"
+    return None
+
+
 def _reproduce(args: argparse.Namespace) -> int:
     import importlib
 
-    if args.experiment == "all":
-        from drake_avic.experiments import report
+    if problem := _workers_problem(args):
+        return _fail(problem)
+    from drake_avic.experiments import cluster
 
-        summary = report.run_all(args.out or Path("results"), quick=args.quick)
-        return 1 if any(e["status"] != "ok" for e in summary["experiments"]) else 0
-    experiment = importlib.import_module(f"drake_avic.experiments.{args.experiment}")
-    out = args.out or Path("results") / args.experiment
-    numbers = experiment.run(out, quick=args.quick)
+    workers = args.workers or os.cpu_count() or 1
+    with cluster.session(workers, args.address):        # one Ray session for every experiment's runs
+        if args.experiment == "all":
+            from drake_avic.experiments import report
+
+            summary = report.run_all(args.out or Path("results"), quick=args.quick, workers=workers)
+            return 1 if any(e["status"] != "ok" for e in summary["experiments"]) else 0
+        experiment = importlib.import_module(f"drake_avic.experiments.{args.experiment}")
+        out = args.out or Path("results") / args.experiment
+        numbers = experiment.run(out, quick=args.quick, workers=workers)
     for name, ok, detail in experiment.targets(numbers):
         print(f"{'met ' if ok else 'MISS'} {name}: {detail}")
     print(f"report: {out / (args.experiment + '.md')}")
@@ -283,10 +299,8 @@ def _reproduce(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    if args.workers is not None and args.workers < 1:
-        return _fail(f"--workers: must be >= 1, got {args.workers}")
-    if args.workers is not None and args.address is not None:
-        return _fail("--workers and --address: give one (the cluster at --address has its own CPUs)")
+    if problem := _workers_problem(args):
+        return _fail(problem)
     if args.resume is not None:
         if args.scenario or args.out or args.grid or args.random or args.overrides or args.controller \
                 or args.samples or args.seeds != 1 or args.trials is not None:

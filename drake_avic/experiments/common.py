@@ -1,20 +1,19 @@
-"""Shared by the experiments: worker-process runs, table formatting, lag."""
+"""Shared by the experiments: runs as Ray tasks, table formatting, lag."""
 from __future__ import annotations
 
-import multiprocessing
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from drake_avic.experiments import cluster
 from drake_avic.io.resources import builtin_diagrams
 
 
 @dataclass
 class Job:
-    """One `run_trials` of a built-in diagram, run in a worker process."""
+    """One `run_trials` of a built-in diagram, run as a Ray task."""
 
     label: str
     diagram: str
@@ -25,8 +24,7 @@ class Job:
 
 
 def run_job(job: Job) -> dict:
-    # Imported in the worker: each run builds its diagrams in a fresh process
-    # (rebuilding diagrams in one long-lived process leaks in some Drake versions).
+    # Imported in the worker: the driver needs no Drake, and each run builds its own diagrams.
     from drake_avic.io.results import read_json
     from drake_avic.runner import RunOptions, run_trials
     from drake_avic.config import load_scenario
@@ -40,16 +38,12 @@ def run_job(job: Job) -> dict:
 
 
 def run_jobs(jobs: list[Job], workers: int = 2) -> list[dict]:
-    """Run jobs in worker processes (2 by default, one per core), printing progress."""
-    ctx = multiprocessing.get_context("spawn")
+    """Run jobs as Ray tasks (`cluster.imap_unordered`: in `reproduce`'s session, else a local cluster
+    of `workers` CPUs), printing progress; the summaries in the jobs' order."""
     summaries: list[dict | None] = [None] * len(jobs)
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        futures = {pool.submit(run_job, job): i for i, job in enumerate(jobs)}
-        from concurrent.futures import as_completed
-        for done, future in enumerate(as_completed(futures), 1):
-            i = futures[future]
-            summaries[i] = future.result()
-            print(f"  [{done}/{len(jobs)}] {jobs[i].label}", file=sys.stderr, flush=True)
+    for done, (i, summary) in enumerate(cluster.imap_unordered(run_job, jobs, workers), 1):
+        summaries[i] = summary
+        print(f"  [{done}/{len(jobs)}] {jobs[i].label}", file=sys.stderr, flush=True)
     return summaries  # type: ignore[return-value]
 
 

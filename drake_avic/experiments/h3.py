@@ -40,10 +40,8 @@ feed-forward itself (its y component, opposite the motion) is reported too.
 """
 from __future__ import annotations
 
-import multiprocessing
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -54,6 +52,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from drake_avic.io import results  # noqa: E402
+from drake_avic.experiments import cluster  # noqa: E402
 from drake_avic.experiments.common import Job, markdown_table, run_job  # noqa: E402
 from drake_avic.io.plots import save_figure  # noqa: E402
 from drake_avic.io.resources import builtin_diagrams  # noqa: E402
@@ -183,28 +182,22 @@ def _tasks(out_dir: Path, settings: Settings) -> list[list[Job]]:
 
 
 def run_chain(jobs: list[Job]) -> list[dict]:
-    """Run jobs one after the other (a worker-process task)."""
+    """Run jobs one after the other (one Ray task)."""
     return [run_job(job) for job in jobs]
-
-
-def _pool(workers: int) -> ProcessPoolExecutor:
-    return ProcessPoolExecutor(max_workers=max(1, workers), mp_context=multiprocessing.get_context("spawn"))
 
 
 def _simulate(chains: list[list[Job]], workers: int) -> None:
     total = sum(len(c) for c in chains)
     done = 0
-    with _pool(workers) as pool:
-        futures = {pool.submit(run_chain, chain): chain for chain in chains}
-        for future in as_completed(futures):
-            chain = futures[future]
-            for job, summary in zip(chain, future.result()):
-                done += 1
-                failed = [t for t in summary["trials"] if not t["completed"]]
-                if failed:
-                    raise RuntimeError(f"H3: {job.label} ({job.out_dir}) did not complete: "
-                                       f"{failed[0].get('failure', 'unknown failure')}")
-            print(f"  [{done}/{total}] {chain[-1].label}", file=sys.stderr, flush=True)
+    for i, summaries in cluster.imap_unordered(run_chain, chains, workers):
+        chain = chains[i]
+        for job, summary in zip(chain, summaries):
+            done += 1
+            failed = [t for t in summary["trials"] if not t["completed"]]
+            if failed:
+                raise RuntimeError(f"H3: {job.label} ({job.out_dir}) did not complete: "
+                                   f"{failed[0].get('failure', 'unknown failure')}")
+        print(f"  [{done}/{total}] {chain[-1].label}", file=sys.stderr, flush=True)
 
 
 def _log(run_dir: Path) -> dict[str, np.ndarray]:
@@ -318,13 +311,10 @@ def _fit_specs(out_dir: Path, settings: Settings) -> list[dict]:
 
 def _fit_all(specs: list[dict], workers: int) -> dict[str, dict]:
     fits: dict[str, dict] = {}
-    with _pool(workers) as pool:
-        futures = {pool.submit(fit_and_predict, s): s["name"] for s in specs}
-        for future in as_completed(futures):
-            r = future.result()
-            fits[r["name"]] = r
-            print(f"  fitted {r['name']}: {r['n_modes']} mode(s) from {r['n_transitions']} transitions "
-                  f"in {r['fit_time_s']:.1f} s", file=sys.stderr, flush=True)
+    for _, r in cluster.imap_unordered(fit_and_predict, specs, workers):
+        fits[r["name"]] = r
+        print(f"  fitted {r['name']}: {r['n_modes']} mode(s) from {r['n_transitions']} transitions "
+              f"in {r['fit_time_s']:.1f} s", file=sys.stderr, flush=True)
     return fits
 
 

@@ -31,6 +31,7 @@ from typing import Iterable, Sequence, TextIO
 
 import numpy as np
 
+from drake_avic.experiments import cluster
 from drake_avic.io import results
 
 SWEEP = "sweep.json"
@@ -173,16 +174,17 @@ def read_spec(out_dir: Path) -> SweepSpec:
 # One cell, in a Ray worker
 # --------------------------------------------------------------------------
 
-def run_cell(spec: SweepSpec, cell: dict, cell_dir: Path) -> dict:
-    """Simulate one cell's trials into cell_dir; its record (status, error, the trials' metrics).
+def run_cell(task: dict) -> dict:
+    """Simulate one cell's trials into ``task["cell_dir"]``; its record (status, error, the trials'
+    metrics). `task`: the scenario's "text" and "source", the "cell", "trials" (None: the scenario's).
     Any exception is recorded, not raised: only a dead worker makes Ray retry the task."""
+    import ray
+
     from drake_avic.config import check_plan_reachable, parse_scenario
     from drake_avic.runner import RunOptions, run_trials
 
-    cell_dir = Path(cell_dir)
+    cell, cell_dir, source = task["cell"], Path(task["cell_dir"]), task["source"]
     cell_dir.mkdir(parents=True, exist_ok=True)
-    import ray
-
     worker = f"{socket.gethostname()}:{os.getpid()}:{ray.get_runtime_context().get_node_id()[:8]}"
     with open(cell_dir / ATTEMPTS, "a") as f:       # a retried cell shows two lines
         f.write(worker + "\n")
@@ -194,10 +196,10 @@ def run_cell(spec: SweepSpec, cell: dict, cell_dir: Path) -> dict:
     wall = time.perf_counter()
     record = {"id": cell["id"], "worker": worker, "trials": []}
     try:
-        scenario = parse_scenario(spec.scenario_text, spec.source, cell["overrides"])
-        check_plan_reachable(scenario, spec.source)
-        summary = run_trials(scenario, cell_dir, RunOptions(trials=spec.trials, controller_kind=cell["controller"],
-                                                            progress=False), source=spec.source)
+        scenario = parse_scenario(task["text"], source, cell["overrides"])
+        check_plan_reachable(scenario, source)
+        summary = run_trials(scenario, cell_dir, RunOptions(trials=task["trials"], controller_kind=cell["controller"],
+                                                            progress=False), source=source)
         record["trials"] = [{k: t.get(k) for k in ("trial",) + METRICS} for t in summary["trials"]]
         failed = [t for t in summary["trials"] if not t["completed"]]
         record["status"] = "failed" if failed else "ok"
@@ -277,26 +279,12 @@ def finished_records(out_dir: Path, spec: SweepSpec) -> dict[str, dict]:
 # The driver
 # --------------------------------------------------------------------------
 
-def _duration(s: float) -> str:
-    return f"{int(s // 60)}m{int(s % 60):02d}s" if s >= 60 else f"{s:.0f}s"
-
-
-def _start_ray(workers: int | None, address: str | None):
-    import ray
-
-    if address is not None:
-        ray.init(address=address, log_to_driver=False)
-    else:
-        ray.init(num_cpus=workers or os.cpu_count(), include_dashboard=False, log_to_driver=False)
-    return ray
-
-
 def run_sweep(out_dir: Path, spec: SweepSpec, workers: int | None = None, address: str | None = None,
               resume: bool = False, log: TextIO | None = None) -> list[dict]:
     """Run the cells of `spec` not yet complete in out_dir on Ray (a local cluster of `workers` CPUs,
     or the cluster at `address`); returns the table's rows. A progress line per finished cell on
     `log` (default: stderr)."""
-    out_dir = Path(out_dir)
+    out_dir = Path(out_dir).absolute()
     log = log or sys.stderr
     records = finished_records(out_dir, spec) if resume else {}
     if not resume:
@@ -306,44 +294,30 @@ def run_sweep(out_dir: Path, spec: SweepSpec, workers: int | None = None, addres
     if not todo:
         print(f"sweep: all {len(spec.cells)} cells complete in {out_dir}", file=log, flush=True)
         return table_rows(spec, records)
+    tasks = [{"text": spec.scenario_text, "source": spec.source, "trials": spec.trials, "cell": c,
+              "cell_dir": str(out_dir / "cells" / c["id"])} for c in todo]
     start = time.perf_counter()
-    ray = _start_ray(workers, address)
-    try:
-        task = ray.remote(num_cpus=1, max_retries=1)(run_cell)
-        spec_ref = ray.put(spec)
-        pending = {task.remote(spec_ref, c, (out_dir / "cells" / c["id"]).absolute()): c for c in todo}
-        print(f"sweep: {len(todo)} of {len(spec.cells)} cells to run on {int(ray.cluster_resources().get('CPU', 0))} "
-              f"CPUs (Ray started in {time.perf_counter() - start:.1f} s)", file=log, flush=True)
-        done = 0
-        while pending:
-            ready, _ = ray.wait(list(pending), num_returns=1)
-            cell = pending.pop(ready[0])
-            try:
-                record = ray.get(ready[0])
-            except ray.exceptions.RayError as exc:     # the worker died twice, or the node
-                cell_dir = out_dir / "cells" / cell["id"]
-                attempts = cell_dir / ATTEMPTS
-                record = {"id": cell["id"], "status": "error", "trials": [], "worker": "", "wall_time_s": 0.0,
-                          "error": f"{type(exc).__name__}: {str(exc).strip().splitlines()[0]}",
-                          "attempts": len(attempts.read_text().splitlines()) if attempts.exists() else 0}
-            results.write_json(out_dir / "cells" / cell["id"] / CELL, record)
-            records[cell["id"]] = record
-            write_table(out_dir, spec, records)
-            done += 1
-            elapsed = time.perf_counter() - start
-            eta = elapsed / done * (len(todo) - done)
-            note = "" if record["status"] == "ok" else f": {record['error']}"
-            print(f"sweep [{done}/{len(todo)}] cell {cell['id']} {record['status']}{note} "
-                  f"({record['wall_time_s']:.1f} s); elapsed {_duration(elapsed)}, ETA {_duration(eta)}",
-                  file=log, flush=True)
-    except KeyboardInterrupt:
-        for ref in pending:
-            ray.cancel(ref, force=True)
-        print(f"sweep: interrupted; {len(records)} of {len(spec.cells)} cells in {out_dir / TABLE} "
-              f"(--resume {out_dir} runs the rest)", file=log, flush=True)
-        raise
-    finally:
-        ray.shutdown()
+    with cluster.session(workers, address):
+        print(f"sweep: {len(todo)} of {len(spec.cells)} cells to run on {cluster.cpus()} CPUs "
+              f"(Ray up in {time.perf_counter() - start:.1f} s)", file=log, flush=True)
+        progress = cluster.Progress(len(todo), log, "sweep ")
+        try:
+            for i, record in cluster.imap_unordered(run_cell, tasks, return_exceptions=True):
+                cell = todo[i]
+                if isinstance(record, Exception):       # its worker died twice, or its node
+                    attempts = out_dir / "cells" / cell["id"] / ATTEMPTS
+                    record = {"id": cell["id"], "status": "error", "trials": [], "worker": "", "wall_time_s": 0.0,
+                              "error": f"{type(record).__name__}: {str(record).strip().splitlines()[0]}",
+                              "attempts": len(attempts.read_text().splitlines()) if attempts.exists() else 0}
+                results.write_json(out_dir / "cells" / cell["id"] / CELL, record)
+                records[cell["id"]] = record
+                write_table(out_dir, spec, records)
+                note = "" if record["status"] == "ok" else f": {record['error']}"
+                progress.step(f"cell {cell['id']} {record['status']}{note} ({record['wall_time_s']:.1f} s)")
+        except KeyboardInterrupt:
+            print(f"sweep: interrupted; {len(records)} of {len(spec.cells)} cells in {out_dir / TABLE} "
+                  f"(--resume {out_dir} runs the rest)", file=log, flush=True)
+            raise
     return table_rows(spec, records)
 
 
