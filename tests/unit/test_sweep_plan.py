@@ -69,6 +69,12 @@ def test_the_command_tells_bad_input_before_anything_runs(tmp_path, capsys):
     assert "give no SCENARIO" in capsys.readouterr().err
     assert main(["sweep", "--resume", str(tmp_path)]) == 2
     assert "no readable sweep.json" in capsys.readouterr().err
+    for command in (["sweep", "sliding_surfaces"], ["reproduce", "h1"]):
+        assert main([*command, "--workers", "0", "--out", str(out)]) == 2
+        assert "--workers: must be >= 1" in capsys.readouterr().err
+        assert main([*command, "--workers", "2", "--address", "127.0.0.1:1", "--out", str(out)]) == 2
+        assert "give one" in capsys.readouterr().err
+    assert not out.exists()
 
 
 def _records(spec):
