@@ -4,8 +4,8 @@ The rule, per line of a ```sh block (a `#` starts a comment):
 - run: `drake-avic list`, any `drake-avic ... --help`, and every bad-input example, a line
   whose comment starts with `exit 2:` (it must exit 2 and print the quoted text on stderr);
 - skip: `make ...` (sets up .venv, then minutes of simulation or a server), `source ...` (shell
-  state), `drake-avic run|reproduce|export` otherwise (simulations of minutes; an export needs
-  a run: tests/sim/test_results_folders.py runs one), `.venv/bin/python -m pytest` (this suite).
+  state), `drake-avic run|reproduce|export|sweep|plot` otherwise (simulations of minutes; an
+  export or a plot needs a run: tests/sim/test_results_folders.py and test_sweep.py run them), `.venv/bin/python -m pytest` (this suite).
 Any other line fails the test, so a new kind of command gets a rule here.
 """
 import re
@@ -40,7 +40,7 @@ def _classify(command: str, comment: str) -> str:
             return "bad input"
         if words[1:] == ["list"] or "--help" in words:
             return "run"
-        if words[1] in ("run", "reproduce", "export"):
+        if words[1] in ("run", "reproduce", "export", "sweep", "plot"):
             return "skip"
     if words[0] in ("make", "source") or words[:4] == ["python", "-m", "pytest", "-m"]:
         return "skip"
