@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -98,6 +99,7 @@ def ray_cluster():
         for p in reversed(procs):
             os.killpg(p.pid, signal.SIGTERM)
             p.wait(timeout=60)
+        shutil.rmtree(temp, ignore_errors=True)
 
 
 def test_sweep_through_address_runs_on_both_nodes(tmp_path, ray_cluster):
