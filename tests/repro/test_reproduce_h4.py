@@ -23,11 +23,6 @@ def _check(out, numbers):
     assert_report_is_its_numbers(out, h4, numbers)
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "known regression, open: in multi_collision's trial 3 the mode detector switches mode at the block "
-    "just before the transition blend reaches 1, so the collision controller holds AVIC's feed-forward "
-    "of a model with no prediction yet (zero); at Kp* = 1000 N/m the creeping tool sticks on the wall "
-    "1.7 mm short of the block and the block is never felt"))
 def test_reproduce_h4_quick_learns_the_contacts_and_shortens_the_task(quick_reproduction):
     experiment_status(quick_reproduction, "h4")
     out = quick_reproduction / "h4"

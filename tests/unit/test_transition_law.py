@@ -58,17 +58,21 @@ def test_the_blend_is_the_weighted_sum_of_the_base_and_the_transition_law(alpha,
     assert law.OUTPUTS == law.base.OUTPUTS
 
 
-def test_at_a_collision_u2_holds_the_feed_forward_it_had_when_alpha_reached_one():
+def test_at_a_collision_u2_holds_the_feed_forward_of_the_blend_in():
+    """α 0.5 for ticks 0..29, 1 from tick 30: the held feed-forward is the base's mean over the
+    ticks with 0 < α (tick 30 included), and it stays while the live one moves on."""
     rng = np.random.default_rng(2)
     law = TransitionBlendLaw(AVICLaw(K_FREE, K_MAX))
     blend, base, transition = Run(law), Run(law.base), Run(HybridForceImpedanceLaw(K_STAR))
-    held = None
+    seen = []
     for k in range(60):
         s = _state(rng, 1.0 if k >= 30 else 0.5, 0.0)
         out = blend(s)
         u1, u2 = base(s), transition(s)
-        if k == 30:
-            held = u1.feed_forward.copy()
+        if k <= 30:
+            seen.append(u1.feed_forward.copy())
+    held = np.mean(seen, axis=0)
+    assert np.abs(held).max() > 0
     assert not np.allclose(u1.feed_forward, held)                      # the live one has moved on
     assert np.allclose(out.wrench, u2.wrench + held, atol=1e-9)
 

@@ -10,15 +10,16 @@ critically damped Kd* and the same force control on force-controlled axes.
 `transition_alpha` (1), `transition_stiffness` (6) and `transition_kind` (1:
 0 collision, 1 impact-less) from the TrajectoryRetimer's transition schedule
 (sec:transition-ctrlr): an impact-less transition gets Kmax and the base law's
-u_ff; an expected collision a lowered Kp* and the base's u_ff as it was when
-α reached 1 (at p_c), held from then on. AVIC's u_ff pushes along the motion
+u_ff; an expected collision a lowered Kp* and the base's u_ff averaged over the
+blend-in, held from when α reached 1 (at p_c). AVIC's u_ff pushes along the motion
 with the predicted contact-force magnitude: before the contact that
 compensates friction, but at an impact it would "compensate" the obstacle's
 reaction and push the tool into it (a 0.03 m/s table contact rose to 93 N).
 The logged stiffness is the blend (1 − α)·K1 + α·K*.
 
 Memory: the base law's (`base`), the transition controller's (`transition`),
-the held feed-forward `held_ff` (6) and `holding` (0/1); learned: the base's.
+the held feed-forward `held_ff` (6) and `holding` (0/1), the blend-in's sum of the base's
+feed-forward `blend_ff_sum` (6) and its `blend_ticks`; learned: the base's.
 """
 from __future__ import annotations
 
@@ -51,7 +52,7 @@ class TransitionBlendLaw:
                        "transition_kind": (1, -1.0)}
         self.OUTPUTS = dict(base.OUTPUTS)
         self.MEMORY = Layout({"base": base.MEMORY, "transition": self.transition.MEMORY, "held_ff": 6,
-                              "holding": 1})
+                              "holding": 1, "blend_ff_sum": 6, "blend_ticks": 1})
         self.LEARNED = base.LEARNED
 
     def initial_memory(self) -> np.ndarray:
@@ -75,11 +76,20 @@ class TransitionBlendLaw:
         m = self.MEMORY
         u1, _, _ = self.base.compute(s, m.view(memory, "base"), learned)
         held, holding = m.view(memory, "held_ff"), m.view(memory, "holding")
+        ff_sum, ticks = m.view(memory, "blend_ff_sum"), m.view(memory, "blend_ticks")
         alpha = float(np.clip(s.inputs["transition_alpha"][0], 0.0, 1.0))
+        if alpha < _OFF:
+            ff_sum[:], ticks[0] = 0.0, 0.0
+        elif not holding[0]:
+            ff_sum += u1.feed_forward
+            ticks[0] += 1.0
         if alpha < 1.0:
             holding[0] = 0.0
         elif not holding[0]:
-            held[:], holding[0] = u1.feed_forward, 1.0
+            # The base's feed-forward while blending in, averaged: at a mode switch just before α
+            # reaches 1 AVIC's is momentarily zero (its new mode's model has no prediction yet).
+            held[:], holding[0] = ff_sum / ticks[0], 1.0
+            ff_sum[:], ticks[0] = 0.0, 0.0
         if alpha < _OFF:
             # its force integrator starts afresh next time
             m.view(memory, "transition")[:] = self.transition.initial_memory()
