@@ -7,6 +7,19 @@ import numpy as np
 import pytest
 
 
+# A short press-and-slide run for the command-line tests (2.5 s with the settling time).
+SHORT_PRESS = """
+name: short_press
+surfaces:
+  - {name: S1, center: [0.55, 0.0], size: [0.2, 0.2], friction: 0.3}
+plan:
+  start: [0.55, -0.03, 0.27]
+  segments:
+    - {to: [0.55, -0.03, 0.218], duration: 1.0}
+    - {to: [0.55, 0.03, 0.218], duration: 1.0, force: [0, 0, -8]}
+"""
+
+
 def simulate(text: str, duration_s: float | None = None, overrides=()) -> dict[str, np.ndarray]:
     """Build the scenario's station, simulate, return the logs (see drake_avic.io.metrics)."""
     from pydrake.systems.analysis import Simulator         # here: the learning tests load no Drake

@@ -8,17 +8,8 @@ import pytest
 
 from drake_avic.cli import main
 from drake_avic.io.results import read_log
+from conftest import SHORT_PRESS as SHORT
 
-SHORT = """
-name: short_press
-surfaces:
-  - {name: S1, center: [0.55, 0.0], size: [0.2, 0.2], friction: 0.3}
-plan:
-  start: [0.55, -0.03, 0.27]
-  segments:
-    - {to: [0.55, -0.03, 0.218], duration: 1.0}
-    - {to: [0.55, 0.03, 0.218], duration: 1.0, force: [0, 0, -8]}
-"""
 
 TRIAL_FIELDS = {"trial", "completed", "duration_s", "tracking_error_rms_m", "tracking_error_max_m",
                 "stiffness_mean_N_m", "peak_force_N", "peak_acceleration_m_s2", "peak_jerk_m_s3",

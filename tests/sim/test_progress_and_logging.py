@@ -7,17 +7,8 @@ import sys
 import pytest
 
 from drake_avic.cli import main
+from conftest import SHORT_PRESS as SHORT
 
-SHORT = """
-name: short_press
-surfaces:
-  - {name: S1, center: [0.55, 0.0], size: [0.2, 0.2], friction: 0.3}
-plan:
-  start: [0.55, -0.03, 0.27]
-  segments:
-    - {to: [0.55, -0.03, 0.218], duration: 1.0}
-    - {to: [0.55, 0.03, 0.218], duration: 1.0, force: [0, 0, -8]}
-"""
 PROGRESS = re.compile(r"short_press trial (\d)/\d: +(\d+)% ([\d.]+)/2\.50 s \[")
 TRIAL = re.compile(r"trial (\d): ok; tracking rms [\d.]+ mm, peak force [\d.]+ N, real-time factor [\d.]+")
 
