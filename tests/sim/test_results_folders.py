@@ -12,17 +12,7 @@ import pytest
 from drake_avic.cli import main
 from drake_avic.io.mcap_export import read_mcap
 from drake_avic.io.results import read_log
-
-SHORT = """
-name: short_press
-surfaces:
-  - {name: S1, center: [0.55, 0.0], size: [0.2, 0.2], friction: 0.3}
-plan:
-  start: [0.55, -0.03, 0.27]
-  segments:
-    - {to: [0.55, -0.03, 0.218], duration: 0.6}
-    - {to: [0.55, 0.0, 0.218], duration: 0.6, force: [0, 0, -8]}
-"""
+from conftest import SHORT_PRESS as SHORT
 
 
 @pytest.fixture(scope="module")
