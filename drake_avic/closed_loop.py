@@ -24,9 +24,23 @@ from drake_avic.controllers import STATE_PORT, TORQUE_PORT, WRENCH_PORT, Control
 from drake_avic.station import Station, build_station
 
 
-# Logged vectors stored as two halves: log name -> (first half, second half).
-_SPLIT = {"robot_state": ("joint_positions", "joint_velocities"),
-          "measured_wrench": ("measured_force", "measured_torque")}
+@dataclass
+class SignalLog:
+    """One VectorLogSink recording several signals end to end (name -> slice of its vector)."""
+
+    sink: VectorLogSink
+    slices: dict[str, slice]
+
+
+def log_port(builder: DiagramBuilder, port, period_s: float, slices: dict[str, slice] | None = None,
+             name: str = "") -> SignalLog:
+    """A SignalLog of `port` every `period_s` (no `slices`: the whole vector as `name`)."""
+    return SignalLog(LogVectorOutput(port, builder, period_s), slices or {name: slice(0, port.size())})
+
+
+def halves(first: str, second: str, size: int) -> dict[str, slice]:
+    """Slices naming the two halves of a vector of `size`."""
+    return {first: slice(0, size // 2), second: slice(size // 2, size)}
 
 
 @dataclass
@@ -36,7 +50,7 @@ class ClosedLoop:
     diagram: Diagram
     station: Station
     controls: ControllerStack
-    loggers: dict[str, VectorLogSink] = field(default_factory=dict)
+    loggers: dict[str, SignalLog] = field(default_factory=dict)
     learned: dict[str, np.ndarray] = field(default_factory=dict)   # carried from trial to trial
 
     def set_initial_state(self, root_context: Context, trial: int = 1) -> None:
@@ -52,30 +66,28 @@ class ClosedLoop:
 
 
 def add_loggers(builder: DiagramBuilder, world: Diagram, stack: Diagram, controls: ControllerStack,
-                period_s: float) -> dict[str, VectorLogSink]:
+                period_s: float) -> dict[str, SignalLog]:
     """Loggers, every `period_s`, of the arm's state and the measured wrench (the world's
-    ports), the commanded joint torques and every signal the controller stack exports."""
-    sources = {name: stack.GetOutputPort(name) for name in controls.signals}
-    sources["joint_torques"] = stack.GetOutputPort(TORQUE_PORT)
-    sources["robot_state"] = world.GetOutputPort(STATE_PORT)
-    sources["measured_wrench"] = world.GetOutputPort(WRENCH_PORT)
-    return {name: LogVectorOutput(port, builder, period_s) for name, port in sources.items()}
+    ports), the commanded joint torques and every signal the controller stack exports: one
+    per system, of its `SIGNALS_PORT` (`ControllerStack.signal_groups`)."""
+    state, wrench = world.GetOutputPort(STATE_PORT), world.GetOutputPort(WRENCH_PORT)
+    loggers = {STATE_PORT: log_port(builder, state, period_s,
+                                    halves("joint_positions", "joint_velocities", state.size())),
+               WRENCH_PORT: log_port(builder, wrench, period_s, halves("measured_force", "measured_torque", 6))}
+    for group, slices in controls.signal_groups.items():
+        loggers[group] = log_port(builder, stack.GetOutputPort(group), period_s, slices)
+    return loggers
 
 
-def read_logs(loggers: dict[str, VectorLogSink], root_context: Context) -> dict[str, np.ndarray]:
-    """Every logged signal by name, one row per sample; `t` the sample times. The arm's
-    state is split into `joint_positions` and `joint_velocities`, the measured wrench into
-    `measured_force` and `measured_torque`."""
+def read_logs(loggers: dict[str, SignalLog], root_context: Context) -> dict[str, np.ndarray]:
+    """Every logged signal by name, one row per sample; `t` the sample times."""
     out: dict[str, np.ndarray] = {}
-    for name, logger in loggers.items():
-        log = logger.FindLog(root_context)
+    for logger in loggers.values():
+        log = logger.sink.FindLog(root_context)
         out.setdefault("t", log.sample_times().copy())
-        data = log.data().T.copy()
-        if name in _SPLIT:
-            n = data.shape[1] // 2
-            out[_SPLIT[name][0]], out[_SPLIT[name][1]] = data[:, :n], data[:, n:]
-        else:
-            out[name] = data
+        data = log.data()
+        for name, sl in logger.slices.items():
+            out[name] = data[sl].T.copy()
     return out
 
 

@@ -6,7 +6,9 @@
 Its inputs and `iiwa.torque` match the station's ports by name (`station.WORLD_PORTS`), so
 `closed_loop.build_closed_loop` connects the two halves by name only, and a real arm's driver
 can stand in for the simulated world. Every signal worth logging is exported as an output
-port of the same name (`ControllerStack.signals`).
+port of the same name (`ControllerStack.signals`); each system's signals also leave end to
+end through one `<role>.signals` port (`ControllerStack.signal_groups`), which is what the
+loggers record.
 """
 from __future__ import annotations
 
@@ -29,6 +31,7 @@ from drake_avic.systems.avic_controller import AVICController
 from drake_avic.systems.collision_detector import CollisionDetector
 from drake_avic.systems.contact_anticipator import ContactAnticipator
 from drake_avic.systems.mode_detector import ModeDetector
+from drake_avic.systems.state_outputs import SIGNALS_PORT
 from drake_avic.systems.task_plan_source import TaskPlanSource
 from drake_avic.systems.task_space_controller import TaskSpaceController
 from drake_avic.systems.trajectory_retimer import TrajectoryRetimer
@@ -55,6 +58,7 @@ class ControllerStack:
     plan_source: TaskPlanSource
     controller: TaskSpaceController
     signals: tuple[str, ...]
+    signal_groups: dict[str, dict[str, slice]]   # exported `<role>.signals` port -> its signals' slices
     mode_detector: ModeDetector | None = None
     collision_detector: CollisionDetector | None = None
     anticipator: ContactAnticipator | None = None
@@ -121,12 +125,17 @@ def build_controller(scenario: Scenario, controller_plant: MultibodyPlant, nomin
         roles.update(collision_detector=collision_detector, anticipator=anticipator)
         exported += [(name, role) for role, names in _CONTACT_SIGNALS.items() for name in names]
 
+    groups: dict[str, dict[str, slice]] = {"controller": {"joint_torques": controller.signal_slices["joint_torques"]}}
     for name, role in exported:
         builder.ExportOutput(roles[role].GetOutputPort(name), name)
+        groups.setdefault(role, {})[name] = roles[role].signal_slices[name]
+    for role in groups:
+        builder.ExportOutput(roles[role].GetOutputPort(SIGNALS_PORT), f"{role}.{SIGNALS_PORT}")
     diagram = builder.Build()
     diagram.set_name("controller_stack")
     return ControllerStack(diagram=diagram, plan=plan, plan_source=plan_source, controller=controller,
                            signals=tuple(name for name, _ in exported), mode_detector=mode_detector,
+                           signal_groups={f"{role}.{SIGNALS_PORT}": slices for role, slices in groups.items()},
                            collision_detector=collision_detector, anticipator=anticipator,
                            contact_learner=learner, systems=roles)
 

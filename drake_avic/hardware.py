@@ -30,11 +30,11 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Context, Diagram, DiagramBuilder, EventStatus
 from pydrake.systems.lcm import LcmInterfaceSystem, LcmPublisherSystem, LcmSubscriberSystem
-from pydrake.systems.primitives import Demultiplexer, LogVectorOutput, Multiplexer, VectorLogSink
+from pydrake.systems.primitives import Demultiplexer, Multiplexer
 
 from drake_avic import learned
 from drake_avic.arm import make_controller_plant
-from drake_avic.closed_loop import add_loggers, read_logs
+from drake_avic.closed_loop import SignalLog, add_loggers, halves, log_port, read_logs
 from drake_avic.config import Scenario, check_initial_positions, initial_positions
 from drake_avic.controllers import STATE_PORT, TORQUE_PORT, WRENCH_PORT, ControllerStack, build_controller
 from drake_avic.core.safety import STOP_REASONS, workspace_box
@@ -218,7 +218,7 @@ class LcmLoop:
     controller_plant: MultibodyPlant
     initial_positions: np.ndarray
     sim_robot: SimRobot | None = None
-    loggers: dict[str, VectorLogSink] = field(default_factory=dict)
+    loggers: dict[str, SignalLog] = field(default_factory=dict)
 
     def set_initial_state(self, root_context: Context) -> None:
         """The controller stack's first trial (nothing learned yet; with contact handling the
@@ -231,14 +231,7 @@ class LcmLoop:
     def logs(self, root_context: Context) -> dict[str, np.ndarray]:
         """The logs of `closed_loop.read_logs`, plus `torque_commanded` (published) and `stop_reason`;
         with a simulated arm also its true `true_force`, `true_torque` and `true_joint_positions`."""
-        out = read_logs(self.loggers, root_context)
-        for name, split in (("true_wrench", ("true_force", "true_torque")),
-                            ("true_state", ("true_joint_positions", "true_joint_velocities"))):
-            if name in out:
-                data = out.pop(name)
-                n = data.shape[1] // 2
-                out[split[0]], out[split[1]] = data[:, :n], data[:, n:]
-        return out
+        return read_logs(self.loggers, root_context)
 
     def stopped(self, root_context: Context) -> tuple[int, float]:
         """TorqueSafety's (stop reason code, time), (0, nan) while it runs."""
@@ -269,15 +262,17 @@ def build_lcm_closed_loop(scenario: Scenario, lcm: DrakeLcmInterface, *, sim_rob
     if sim_robot:
         robot = build_sim_robot(scenario, lcm, status_cut_s=status_cut_s)
         robot_system = builder.AddNamedSystem("sim_robot", robot.diagram)
-    loggers: dict[str, VectorLogSink] = {}
+    loggers: dict[str, SignalLog] = {}
     if log:
         period = 1.0 / scenario.controller.control_rate_hz
         loggers = add_loggers(builder, world, stack, controls, period)
         for name in ("iiwa.torque_commanded", "safety.stop_reason"):
-            loggers[name.split(".")[1]] = LogVectorOutput(world.GetOutputPort(name), builder, period)
+            loggers[name] = log_port(builder, world.GetOutputPort(name), period, name=name.split(".")[1])
         if robot is not None:
-            loggers["true_wrench"] = LogVectorOutput(robot_system.GetOutputPort("tool.wrench_true"), builder, period)
-            loggers["true_state"] = LogVectorOutput(robot_system.GetOutputPort("iiwa.state_true"), builder, period)
+            for name, parts in (("tool.wrench_true", ("true_force", "true_torque")),
+                                ("iiwa.state_true", ("true_joint_positions", "true_joint_velocities"))):
+                port = robot_system.GetOutputPort(name)
+                loggers[name] = log_port(builder, port, period, halves(*parts, port.size()))
     diagram = builder.Build()
     diagram.set_name(f"{scenario.name}_lcm")
     return LcmLoop(diagram=diagram, scenario=scenario, interface=interface, controls=controls,

@@ -22,12 +22,13 @@ from pydrake.math import RigidTransform
 from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, MultibodyPlant, MultibodyPlantConfig
 from pydrake.multibody.tree import ModelInstanceIndex
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import Multiplexer, RandomSource
+from pydrake.systems.primitives import RandomSource
 
 from drake_avic.arm import SENSOR_FRAME, TOOL_FRAME, Tool, add_arm_and_tool, make_controller_plant
 from drake_avic.config import Scenario, initial_positions
 from drake_avic.core.motion.plan import TaskPlan
 from drake_avic.systems.force_field import ForceField
+from drake_avic.systems.state_outputs import SIGNALS_PORT
 from drake_avic.systems.wrench_sensor import WrenchSensor, add_noise_source, seed_noise
 
 TABLE_LAYER_M = 0.01              # thickness of the table-top tiles carrying friction
@@ -165,9 +166,6 @@ def build_station(scenario: Scenario, meshcat: Meshcat | None = None,
     builder.Connect(plant.get_body_spatial_velocities_output_port(), sensor.GetInputPort("body_spatial_velocities"))
     builder.Connect(plant.get_body_spatial_accelerations_output_port(),
                     sensor.GetInputPort("body_spatial_accelerations"))
-    wrench = builder.AddNamedSystem("wrench_join", Multiplexer([3, 3]))
-    builder.Connect(sensor.GetOutputPort("force"), wrench.get_input_port(0))
-    builder.Connect(sensor.GetOutputPort("torque"), wrench.get_input_port(1))
     if scenario.force_field is not None:
         duration_s = TaskPlan.from_scenario(scenario.plan).duration_s
         field = builder.AddNamedSystem("force_field", ForceField(plant, tool_body, scenario.force_field, duration_s))
@@ -178,7 +176,7 @@ def build_station(scenario: Scenario, meshcat: Meshcat | None = None,
 
     builder.ExportOutput(plant.get_state_output_port(iiwa), "iiwa.state_estimated")
     builder.ExportInput(plant.get_actuation_input_port(iiwa), "iiwa.torque")
-    builder.ExportOutput(wrench.get_output_port(), "tool.wrench_measured")
+    builder.ExportOutput(sensor.GetOutputPort(SIGNALS_PORT), "tool.wrench_measured")   # [force; torque]
     builder.ExportOutput(plant.get_generalized_contact_forces_output_port(iiwa), "iiwa.generalized_contact_forces")
     visualizer = None
     if meshcat is not None:

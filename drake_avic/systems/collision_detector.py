@@ -28,7 +28,7 @@ class CollisionDetector(LeafSystem):
         self._velocity_port = self.DeclareVectorInputPort("tool_velocity", 6)
         self._force_port = self.DeclareVectorInputPort("measured_force", 3)
         self._memory = self.DeclareDiscreteState(self.detector.initial_memory())
-        self._outputs, _ = declare_state_outputs(self, {"collision_count": 1, "collision_state": 1})
+        self._outputs, self.signal_slices = declare_state_outputs(self, {"collision_count": 1, "collision_state": 1})
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self.CalcDetection)
 
     def events(self, context: Context) -> list[CollisionEvent]:

@@ -66,7 +66,7 @@ class ContactAnticipator(LeafSystem):
         self._beliefs = self.DeclareDiscreteState(beliefs.to_array(self.expected_names, self.max_contacts))
         self._approach = self.DeclareDiscreteState(approach_state_layout(self.max_contacts).zeros())
         self._memory = self.DeclareDiscreteState(memory)
-        self._outputs, _ = declare_state_outputs(self, _OUTPUTS, np.concatenate([_NOTHING_AHEAD,
+        self._outputs, self.signal_slices = declare_state_outputs(self, _OUTPUTS, np.concatenate([_NOTHING_AHEAD,
                                                                                  np.full(MAX_EVENTS, np.nan)]))
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self.CalcAnticipation)
 

@@ -43,7 +43,7 @@ class ModeDetector(LeafSystem):
         self._velocity_port = self.DeclareVectorInputPort("tool_velocity", 6)
         self._position_port = self.DeclareVectorInputPort("tool_pose", 6)
         self._error_port = self.DeclareVectorInputPort("prediction_error", 1)
-        self._outputs, _ = declare_state_outputs(self, {name: 1 for name in _OUTPUTS})
+        self._outputs, self.signal_slices = declare_state_outputs(self, {name: 1 for name in _OUTPUTS})
         self._memory = self.DeclareDiscreteState(self._detector.initial_memory())
         self._decisions = self.DeclareDiscreteState(decision_buffer(self._detector.params.max_decisions))
         self._library = self.DeclareDiscreteState(

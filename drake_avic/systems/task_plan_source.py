@@ -7,38 +7,40 @@ from pydrake.systems.framework import BasicVector, CacheEntry, LeafSystem, Value
 
 from drake_avic.core.layout import Layout
 from drake_avic.core.motion.plan import FACING_DOWN_RPY, PlanSample, TaskPlan
+from drake_avic.systems.state_outputs import SIGNALS_PORT, declare_slice_outputs
 
-#: The plan sample the output ports share (one cache entry per tick, not one sample per port).
-SAMPLE = Layout(position=3, velocity=3, acceleration=3, force=3, force_axes=3)
+#: The plan sample the output ports share (one cache entry per tick, not one sample per port):
+#: each port's value end to end, so that a port is a slice and the loggers record the whole.
+SAMPLE = Layout(desired_pose=6, desired_velocity=6, desired_acceleration=6, force_target=3, force_axes=3)
 
 
 def declare_sample_cache(system: LeafSystem, size: int, calc, prerequisites: set) -> CacheEntry:
-    """A BasicVector cache entry of `size`, computed by calc(context, out: BasicVector)."""
+    """A BasicVector cache entry of `size`, computed in place by calc(context, out: np.ndarray)."""
     def producer(context, value) -> None:
-        calc(context, value.get_mutable_value())
+        calc(context, value.get_mutable_value().get_mutable_value())
     return system.DeclareCacheEntry("plan sample", ValueProducer(
         allocate=lambda: AbstractValue.Make(BasicVector(size)), calc=producer), prerequisites)
 
 
-def declare_plan_outputs(system: LeafSystem, sample_cache: CacheEntry) -> None:
-    """The five plan outputs of `TaskPlanSource`, read from the SAMPLE-shaped head of the cache."""
-    def port(name: str, size: int, pick) -> None:
-        def calc(context, output: BasicVector) -> None:
-            output.SetFromVector(pick(sample_cache.Eval(context).value()))
-        system.DeclareVectorOutputPort(name, size, calc, prerequisites_of_calc={sample_cache.ticket()})
+def declare_plan_outputs(system: LeafSystem, sample_cache: CacheEntry, slices: dict[str, slice]) -> None:
+    """An output port per name of `slices` (of the cached sample), and the whole sample as
+    `SIGNALS_PORT`."""
+    def read(context) -> np.ndarray:
+        return sample_cache.Eval(context).value()
 
-    zeros3 = np.zeros(3)
-    get = SAMPLE.view
-    port("desired_pose", 6, lambda s: np.concatenate([get(s, "position"), FACING_DOWN_RPY]))
-    port("desired_velocity", 6, lambda s: np.concatenate([get(s, "velocity"), zeros3]))
-    port("desired_acceleration", 6, lambda s: np.concatenate([get(s, "acceleration"), zeros3]))
-    port("force_target", 3, lambda s: get(s, "force"))
-    port("force_axes", 3, lambda s: get(s, "force_axes"))
+    prerequisites = {sample_cache.ticket()}
+    declare_slice_outputs(system, slices, read, prerequisites)
+    size = max(sl.stop for sl in slices.values())
+    system.DeclareVectorOutputPort(SIGNALS_PORT, size, lambda context, output: output.SetFromVector(read(context)),
+                                   prerequisites_of_calc=prerequisites)
 
 
 def write_sample(out: np.ndarray, s: PlanSample) -> None:
-    """A PlanSample into the SAMPLE-shaped head of out."""
-    out[: SAMPLE.size] = np.concatenate([s.position, s.velocity, s.acceleration, s.force, s.force_axes])
+    """A PlanSample into the SAMPLE-shaped head of out (orientation facing down, no angular motion)."""
+    out[:3], out[3:6] = s.position, FACING_DOWN_RPY
+    out[6:9], out[9:12] = s.velocity, 0.0
+    out[12:15], out[15:18] = s.acceleration, 0.0
+    out[18:21], out[21:24] = s.force, s.force_axes
 
 
 class TaskPlanSource(LeafSystem):
@@ -55,9 +57,8 @@ class TaskPlanSource(LeafSystem):
         super().__init__()
         self.plan = plan
         self._sample_cache = declare_sample_cache(self, SAMPLE.size, self.CalcSample, {self.time_ticket()})
-        declare_plan_outputs(self, self._sample_cache)
+        self.signal_slices = dict(SAMPLE.slices)
+        declare_plan_outputs(self, self._sample_cache, self.signal_slices)
 
-    def CalcSample(self, context, out: BasicVector) -> None:
-        s = np.empty(SAMPLE.size)
-        write_sample(s, self.plan.sample(context.get_time()))
-        out.SetFromVector(s)
+    def CalcSample(self, context, out: np.ndarray) -> None:
+        write_sample(out, self.plan.sample(context.get_time()))

@@ -70,7 +70,7 @@ class TaskSpaceController(LeafSystem):
         self._law_inputs = {name: (self.DeclareVectorInputPort(name, size), np.full(size, default))
                             for name, (size, default) in law.INPUTS.items()}
 
-        self._state_index, self._slices = declare_state_outputs(self, {**_STATE_LAYOUT, **law.OUTPUTS})
+        self._state_index, self.signal_slices = declare_state_outputs(self, {**_STATE_LAYOUT, **law.OUTPUTS})
         self._memory_index = self.DeclareDiscreteState(law.initial_memory())
         self._learned_index = self.DeclareDiscreteState(law.initial_learned())
         # The initialization event is the tick at t = 0; the periodic ones follow from one period on.
@@ -152,7 +152,7 @@ class TaskSpaceController(LeafSystem):
                   "tool_velocity": V, **out.extras}
         xd = discrete_state.get_mutable_vector(self._state_index)
         buf = np.empty(xd.size())
-        for name, sl in self._slices.items():
+        for name, sl in self.signal_slices.items():
             buf[sl] = values[name]
         xd.SetFromVector(buf)
         return EventStatus.Succeeded()

@@ -31,6 +31,7 @@ from drake_avic.core.layout import Layout
 from drake_avic.core.motion.plan import PlanSample, TaskPlan
 from drake_avic.core.motion.retiming import retime_sample
 from drake_avic.core.motion.transition_schedule import TransitionSchedule
+from drake_avic.systems.state_outputs import layout_slices
 from drake_avic.systems.task_plan_source import SAMPLE, declare_plan_outputs, declare_sample_cache, write_sample
 
 #: The retimed sample: the plan sample, then the transition's signals.
@@ -52,12 +53,11 @@ class TrajectoryRetimer(LeafSystem):
             {self.abstract_parameter_ticket(AbstractParameterIndex(self._schedule_param)), self._times_port.ticket()})
         self._sample_cache = declare_sample_cache(self, SAMPLE.size + _EXTRA.size, self.CalcSample,
                                                   {self.time_ticket(), self._schedule_cache.ticket()})
-        declare_plan_outputs(self, self._sample_cache)
+        self.signal_slices = {**SAMPLE.slices, **layout_slices(
+            {name: shape[0] for name, shape in _EXTRA.parts.items()}, start=SAMPLE.size)}
+        declare_plan_outputs(self, self._sample_cache, self.signal_slices)
         self.DeclareVectorOutputPort("desired_jerk", 6, self.CalcJerk, prerequisites_of_calc={
             self.time_ticket(), self._schedule_cache.ticket()})
-        for name in _EXTRA.names:
-            self.DeclareVectorOutputPort(name, _EXTRA.parts[name][0], self._extra(name),
-                                         prerequisites_of_calc={self._sample_cache.ticket()})
 
     def set_schedule(self, context: Context, schedule: TransitionSchedule) -> None:
         """The schedule of the trial of this (new) context."""
@@ -79,26 +79,19 @@ class TrajectoryRetimer(LeafSystem):
             schedule = schedule.after_contact(t)
         value.set_value((base, felt, schedule))
 
-    def CalcSample(self, context, out: BasicVector) -> None:
+    def CalcSample(self, context, out: np.ndarray) -> None:
         schedule, t = self.schedule(context), context.get_time()
         r = retime_sample(self.plan.sample, schedule.time_map, t, jerk_step=None)
         active = schedule.active(t)
-        s = np.empty(SAMPLE.size + _EXTRA.size)
-        write_sample(s, PlanSample(position=r.position, velocity=r.velocity, acceleration=r.acceleration,
-                                   force=r.source.force, force_axes=r.source.force_axes))
-        s[SAMPLE.size:] = np.concatenate([
-            [float(r.tau), schedule.alpha(t)], self._stiffness[active.window.kind] if active else np.zeros(6),
-            [float(CONTACT_KINDS.index(active.window.kind)) if active else -1.0]])
-        out.SetFromVector(s)
+        write_sample(out, PlanSample(position=r.position, velocity=r.velocity, acceleration=r.acceleration,
+                                     force=r.source.force, force_axes=r.source.force_axes))
+        extra, at = out[SAMPLE.size:], _EXTRA.slices
+        extra[at["plan_time"]] = float(r.tau)
+        extra[at["transition_alpha"]] = schedule.alpha(t)
+        extra[at["transition_stiffness"]] = self._stiffness[active.window.kind] if active else 0.0
+        extra[at["transition_kind"]] = float(CONTACT_KINDS.index(active.window.kind)) if active else -1.0
 
     def CalcJerk(self, context, output: BasicVector) -> None:
         """The jerk (on demand: it costs two more plan samples, and the controller does not use it)."""
         r = retime_sample(self.plan.sample, self.schedule(context).time_map, context.get_time())
         output.SetFromVector(np.concatenate([r.jerk, np.zeros(3)]))
-
-    def _extra(self, name: str):
-        sl = slice(SAMPLE.size + _EXTRA.slices[name].start, SAMPLE.size + _EXTRA.slices[name].stop)
-
-        def calc(context, output: BasicVector) -> None:
-            output.SetFromVector(self._sample_cache.Eval(context).value()[sl])
-        return calc

@@ -64,7 +64,7 @@ class WrenchSensor(LeafSystem):
         self._accelerations_port = self.DeclareAbstractInputPort(
             "body_spatial_accelerations", plant.get_body_spatial_accelerations_output_port().Allocate())
         self._noise_port = self.DeclareVectorInputPort("noise", 6) if self.noisy else None
-        self._state_index, _ = declare_state_outputs(self, {"force": 3, "torque": 3})
+        self._state_index, self.signal_slices = declare_state_outputs(self, {"force": 3, "torque": 3})
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self.CalcSample)
 
     @property
