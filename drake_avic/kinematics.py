@@ -1,7 +1,5 @@
-"""Rotations, task-space errors and inverse kinematics for the tool frame."""
+"""Inverse kinematics for the tool frame (task-space errors: `core.task_space`)."""
 from __future__ import annotations
-
-import math
 
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
@@ -14,35 +12,6 @@ from drake_avic.core.motion.plan import FACING_DOWN_RPY
 
 #: A comfortable elbow-up posture with the flange pointing down; IK's first guess.
 NOMINAL_POSTURE = np.array([0.0, 0.6, 0.0, -1.5, 0.0, 1.0, 0.0])
-
-
-def rotation_error(R_desired: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """Axis-angle vector (world frame) of R_desired * R^T: the rotation still to go."""
-    R_err = R_desired @ R.T
-    cos = np.clip(0.5 * (np.trace(R_err) - 1.0), -1.0, 1.0)
-    angle = np.arccos(cos)
-    w = np.array([R_err[2, 1] - R_err[1, 2], R_err[0, 2] - R_err[2, 0], R_err[1, 0] - R_err[0, 1]])
-    if angle < 1e-9:
-        return 0.5 * w
-    if np.pi - angle < 1e-6:        # half-turn: axis from the symmetric part
-        axis = np.sqrt(np.maximum(np.diag(R_err) + 1.0, 0.0) / 2.0)
-        return angle * axis
-    return angle / (2.0 * np.sin(angle)) * w
-
-
-def rpy_to_matrix(rpy: np.ndarray) -> np.ndarray:
-    """R = Rz(yaw) Ry(pitch) Rx(roll), Drake's RollPitchYaw convention."""
-    cr, sr = math.cos(rpy[0]), math.sin(rpy[0])
-    cp, sp = math.cos(rpy[1]), math.sin(rpy[1])
-    cy, sy = math.cos(rpy[2]), math.sin(rpy[2])
-    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-                     [-sp, cp * sr, cp * cr]])
-
-
-def matrix_to_rpy(R: np.ndarray) -> np.ndarray:
-    """Roll-pitch-yaw of R (pitch in [-pi/2, pi/2]), as Drake's RollPitchYaw."""
-    return RollPitchYaw(RotationMatrix(R)).vector()
 
 
 class ToolIK:

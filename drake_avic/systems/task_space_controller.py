@@ -21,6 +21,7 @@ on: exactly one tick at t = 0.
 from __future__ import annotations
 
 import numpy as np
+from pydrake.math import RollPitchYaw
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.framework import EventStatus, LeafSystem
@@ -28,7 +29,7 @@ from pydrake.systems.framework import EventStatus, LeafSystem
 from drake_avic.arm import TOOL_FRAME
 from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, TaskSpaceState
 from drake_avic.core.laws.transition import TransitionBlendLaw
-from drake_avic.kinematics import matrix_to_rpy, rotation_error, rpy_to_matrix
+from drake_avic.core.task_space import joint_torques, operational_space, pose_error as task_space_pose_error
 from drake_avic.systems.state_outputs import declare_state_outputs
 
 # The outputs every law has, in the discrete state: name -> size. The law's own
@@ -118,13 +119,11 @@ class TaskSpaceController(LeafSystem):
         Cv = plant.CalcBiasTerm(ctx)
         tau_g = plant.CalcGravityGeneralizedForces(ctx) if self._compensate_gravity else 0.0
 
-        M_inv = np.linalg.inv(M)
-        Lambda = np.linalg.inv(J @ M_inv @ J.T + 1e-9 * np.eye(6))
+        M_inv, Lambda = operational_space(M, J)
         V = J @ v
         pose_d = self._desired_pose_port.Eval(context)
-        R = X_WT.rotation().matrix()
-        pose_error = np.concatenate([pose_d[:3] - X_WT.translation(),
-                                     rotation_error(rpy_to_matrix(pose_d[3:]), R)])
+        R_WT = X_WT.rotation()
+        pose_error = task_space_pose_error(pose_d, X_WT.translation(), R_WT.matrix())
         state = TaskSpaceState(
             t=context.get_time(), dt=self._period, pose_error=pose_error,
             velocity_error=self._desired_velocity_port.Eval(context) - V, tool_velocity=V,
@@ -140,19 +139,14 @@ class TaskSpaceController(LeafSystem):
         out, _, _ = self.law.compute(state, memory, learned)
         wrench = Lambda @ (self._desired_acceleration_port.Eval(context) - Jdot_v) + out.wrench
 
-        J_bar = M_inv @ J.T @ Lambda                                   # dynamically consistent inverse
-        N_T = np.eye(n) - J.T @ J_bar.T
         tau_posture = self._k_null * (self._q_nominal - q) - self._d_null * v
-        tau = J.T @ wrench + Cv - tau_g + N_T @ tau_posture
-        tau = np.minimum(np.maximum(tau, -self._effort), self._effort)
+        tau = joint_torques(J, M_inv, Lambda, wrench, Cv - tau_g, tau_posture, self._effort)
 
         values = {"joint_torques": tau, "stiffness": out.stiffness, "force_error": out.force_error,
                   "commanded_wrench": out.wrench,
-                  "tool_pose": np.concatenate([X_WT.translation(), matrix_to_rpy(R)]),
+                  "tool_pose": np.concatenate([X_WT.translation(), RollPitchYaw(R_WT).vector()]),
                   "tool_velocity": V, **out.extras}
-        xd = discrete_state.get_mutable_vector(self._state_index)
-        buf = np.empty(xd.size())
+        published = discrete_state.get_mutable_value(self._state_index)
         for name, sl in self.signal_slices.items():
-            buf[sl] = values[name]
-        xd.SetFromVector(buf)
+            published[sl] = values[name]
         return EventStatus.Succeeded()

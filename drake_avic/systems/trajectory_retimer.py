@@ -36,6 +36,7 @@ from drake_avic.systems.task_plan_source import SAMPLE, declare_plan_outputs, de
 
 #: The retimed sample: the plan sample, then the transition's signals.
 _EXTRA = Layout(plan_time=1, transition_alpha=1, transition_stiffness=6, transition_kind=1)
+_NO_TIMES = np.full(MAX_EVENTS, np.nan)
 
 
 class TrajectoryRetimer(LeafSystem):
@@ -49,7 +50,7 @@ class TrajectoryRetimer(LeafSystem):
         self._schedule_param = self.DeclareAbstractParameter(AbstractValue.Make(schedule or TransitionSchedule()))
         self._times_port = self.DeclareVectorInputPort("collision_times", MAX_EVENTS)
         self._schedule_cache = self.DeclareCacheEntry("effective schedule", ValueProducer(
-            allocate=lambda: AbstractValue.Make((None, (), None)), calc=self.CalcSchedule),
+            allocate=lambda: AbstractValue.Make((None, b"", None)), calc=self.CalcSchedule),
             {self.abstract_parameter_ticket(AbstractParameterIndex(self._schedule_param)), self._times_port.ticket()})
         self._sample_cache = declare_sample_cache(self, SAMPLE.size + _EXTRA.size, self.CalcSample,
                                                   {self.time_ticket(), self._schedule_cache.ticket()})
@@ -69,25 +70,25 @@ class TrajectoryRetimer(LeafSystem):
 
     def CalcSchedule(self, context, value) -> None:
         base = context.get_abstract_parameter(self._schedule_param).get_value()
-        times = self._times_port.Eval(context) if self._times_port.HasValue(context) else np.full(MAX_EVENTS, np.nan)
-        felt = tuple(float(t) for t in times if not np.isnan(t))
-        held_base, held_felt, _ = value.get_value()
-        if held_base is base and held_felt == felt:
+        times = self._times_port.Eval(context) if self._times_port.HasValue(context) else _NO_TIMES
+        held_base, held_times, _ = value.get_value()
+        key = times.tobytes()                 # NaN-padded: compared as bytes
+        if held_base is base and held_times == key:
             return                          # the same inputs: the value held is this one
         schedule = base
-        for t in felt:
-            schedule = schedule.after_contact(t)
-        value.set_value((base, felt, schedule))
+        for t in times[~np.isnan(times)]:
+            schedule = schedule.after_contact(float(t))
+        value.set_value((base, key, schedule))
 
     def CalcSample(self, context, out: np.ndarray) -> None:
         schedule, t = self.schedule(context), context.get_time()
         r = retime_sample(self.plan.sample, schedule.time_map, t, jerk_step=None)
-        active = schedule.active(t)
+        alpha, active = schedule.blend_at(t)
         write_sample(out, PlanSample(position=r.position, velocity=r.velocity, acceleration=r.acceleration,
                                      force=r.source.force, force_axes=r.source.force_axes))
         extra, at = out[SAMPLE.size:], _EXTRA.slices
-        extra[at["plan_time"]] = float(r.tau)
-        extra[at["transition_alpha"]] = schedule.alpha(t)
+        extra[at["plan_time"]] = r.tau
+        extra[at["transition_alpha"]] = alpha
         extra[at["transition_stiffness"]] = self._stiffness[active.window.kind] if active else 0.0
         extra[at["transition_kind"]] = float(CONTACT_KINDS.index(active.window.kind)) if active else -1.0
 

@@ -90,10 +90,11 @@ def _laws():
 
 @pytest.mark.parametrize("name", sorted(_laws()))
 def test_a_law_is_a_function_of_its_memory(name):
-    """compute writes no attribute, updates the given arrays in place, and repeats on the same input."""
+    """compute writes no attribute (but AVIC's bindings of its models to the buffers it is given,
+    views that hold no state), updates the given arrays in place, and repeats on the same input."""
     law = _laws()[name]
     rng = np.random.default_rng(4)
-    params = copy.deepcopy(vars(law))
+    params = _parameters(law)
     memory, learned = law.initial_memory(), law.initial_learned()
     assert memory.shape == (law.MEMORY.size,) and learned.shape == (law.LEARNED.size,)
     for k in range(100):
@@ -111,7 +112,12 @@ def test_a_law_is_a_function_of_its_memory(name):
             np.testing.assert_array_equal(l2, after[1])
     assert np.isfinite(out.wrench).all()
     assert not np.array_equal(memory, law.initial_memory())   # it remembered something
-    assert _same(vars(law), params)
+    assert _same(_parameters(law), params)
+
+
+def _parameters(law) -> dict:
+    return copy.deepcopy({k: _parameters(v) if hasattr(v, "__dict__") and not isinstance(v, type) else v
+                          for k, v in vars(law).items() if k != "_bound"})
 
 
 def _same(a, b) -> bool:

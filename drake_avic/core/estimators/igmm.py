@@ -89,6 +89,7 @@ from scipy.stats import chi2
 from sklearn.base import BaseEstimator
 from sklearn.exceptions import NotFittedError
 
+from drake_avic.core.estimators.igmm_kernels import learn_row, regress_row
 from drake_avic.core.layout import Layout
 
 _LOG_2PI = float(np.log(2.0 * np.pi))
@@ -322,76 +323,26 @@ class IncrementalGMM(BaseEstimator):
         if k == 0:
             self._create(x)
             return
-        diff = x - self._all_means[:k]                            # (K, D)
-        u = (self._all_precisions[:k] @ diff[:, :, None])[:, :, 0]   # C^-1 e
-        d2 = (diff * u).sum(axis=1)
-        if d2.min() > hdr[4]:
+        bad = np.zeros(k, dtype=np.bool_)
+        novel = learn_row(x, k, self.n_inputs, hdr[4], self.covariance_update == "exact",
+                          float(self.covariance_floor), _GAMMA_MIN, self._all_means, self._all_covariances,
+                          self._all_precisions, self._all_prec_ss, self._all_reg, self._all_logdet,
+                          self._all_logdet_ss, self._all_log_weights, self._all_weights, self._all_sp,
+                          self._all_v, self._all_lam_lb, self._all_inv_std, bad)
+        if novel:
             self._create(x)
         else:
-            self._update(diff, u, d2)
+            hdr[3] += 1.0
+            if hdr[3] >= _REFRESH_EVERY:
+                self._recompute(np.arange(k))
+                hdr[3] = 0.0
+            elif bad.any():
+                self._recompute(np.flatnonzero(bad))
         k = int(hdr[1])
         if k > 1:
             prune = (self._all_v[:k] > self.v_min) & (self._all_sp[:k] < self.sp_min)
             if prune.any() and not prune.all():
                 self._remove(np.flatnonzero(prune))
-
-    def _update(self, diff: np.ndarray, u: np.ndarray, d2: np.ndarray) -> None:
-        ns, k, hdr = self.n_inputs, int(self._hdr[1]), self._hdr
-        means, covariances, precisions = self._all_means[:k], self._all_covariances[:k], self._all_precisions[:k]
-        weights, log_weights, sp_, v = self._all_weights[:k], self._all_log_weights[:k], self._all_sp[:k], self._all_v[:k]
-        logdet_, logdet_ss_, prec_ss_ = self._all_logdet[:k], self._all_logdet_ss[:k], self._all_prec_ss[:k]
-        lam_lb = self._all_lam_lb[:k]
-        logp = log_weights - 0.5 * (logdet_ + d2)
-        post = np.exp(logp - logp.max())
-        post /= post.sum()
-        v += 1.0
-        sp = sp_ + post
-        sp_[:] = sp
-        w = post / sp                                              # <= 1/2
-        om = 1.0 - w
-        means += w[:, None] * diff
-        if self.covariance_update == "exact":
-            a = w                                                  # c = w (1 - w); a = c / (1 - w)
-        else:                                                      # printed Engel & Heinen form
-            a = w * om - w * w / om
-        # C_new = (1 - w)(C + a e e^T): Sherman-Morrison and the determinant lemma
-        om3 = om[:, None, None]
-        cov = om3 * (covariances + a[:, None, None] * (diff[:, :, None] * diff[:, None, :]))
-        gamma = 1.0 + a * d2
-        prec = (precisions - (a / gamma)[:, None, None] * (u[:, :, None] * u[:, None, :])) / om3
-        ds = diff[:, :ns]
-        us = (prec_ss_ @ ds[:, :, None])[:, :, 0]
-        gamma_s = 1.0 + a * (ds * us).sum(axis=1)
-        prec_ss = (prec_ss_ - (a / gamma_s)[:, None, None] * (us[:, :, None] * us[:, None, :])) / om3
-        lom = np.log(om)
-        # gamma, gamma_s >= 1 for "exact"; a non-positive one (printed form) is repaired below
-        logdet = logdet_ + self._d * lom + np.log(np.maximum(gamma, _GAMMA_MIN))
-        logdet_ss = logdet_ss_ + ns * lom + np.log(np.maximum(gamma_s, _GAMMA_MIN))
-        covariances[:] = cov
-        precisions[:] = prec
-        logdet_[:] = logdet
-        prec_ss_[:] = prec_ss
-        logdet_ss_[:] = logdet_ss
-        self._all_reg[:k] = cov[:, ns:, :ns] @ prec_ss
-        lb = om * lam_lb
-        if self.covariance_update != "exact":
-            en = diff * self._all_inv_std
-            lb += np.minimum(a * om, 0.0) * (en * en).sum(axis=1)
-        lam_lb[:] = lb
-        weights[:] = sp / sp.sum()
-        log_weights[:] = np.log(weights)
-        hdr[3] += 1.0
-        if hdr[3] >= _REFRESH_EVERY:
-            self._recompute(np.arange(k))
-            hdr[3] = 0.0
-            return
-        if self.covariance_update == "exact":          # gamma, gamma_s >= 1: only the floor can bite
-            bad = (lb < self.covariance_floor) | ~np.isfinite(logdet + logdet_ss)
-        else:
-            bad = ((lb < self.covariance_floor) | (gamma < _GAMMA_MIN) | (gamma_s < _GAMMA_MIN)
-                   | ~np.isfinite(logdet + logdet_ss))
-        if bad.any():
-            self._recompute(np.flatnonzero(bad))
 
     def _create(self, x: np.ndarray) -> None:
         if self._hdr[1] >= int(self.max_components):
@@ -465,6 +416,11 @@ class IncrementalGMM(BaseEstimator):
         self._check_fitted()
         S, single = self._as_rows(S, self.n_inputs, "S")
         ns, k = self.n_inputs, int(self._hdr[1])
+        if single:                                       # the control tick's query: compiled
+            out = np.empty(self._d - ns)
+            regress_row(S[0], k, self._all_means, self._all_prec_ss, self._all_logdet_ss,
+                        self._all_log_weights, self._all_reg, out)
+            return out
         means = self._all_means[:k]
         diff = S[:, None, :] - means[None, :, :ns]                             # (n, K, ns)
         u = (self._all_prec_ss[:k][None] @ diff[..., None])[..., 0]

@@ -9,6 +9,7 @@ held facing down throughout.
 """
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass
 
 import numpy as np
@@ -81,6 +82,20 @@ class TaskPlan:
         self.forces = [np.asarray(f, dtype=float) for f in forces]
         self.start_times = np.concatenate([[0.0], np.cumsum(self.durations)[:-1]])
         self.duration_s = float(np.sum(self.durations))
+        self._starts = [float(x) for x in self.start_times]       # for bisect, once per tick
+        # Per segment, the force targets and axes it blends from and to (see `sample`).
+        self._force_blends = [self._force_blend(i) for i in range(len(self.durations))]
+
+    def _force_blend(self, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(force at blend 0, its change to blend 1, axes at blend 0, their change) of segment i.
+        An axis entering force control takes its target at once (its weight ramps in); one
+        leaving keeps the old target while its weight ramps out."""
+        f_prev = self.forces[i - 1] if i > 0 else np.zeros(3)
+        f_now = self.forces[i]
+        axes_prev, axes_now = (f_prev != 0).astype(float), (f_now != 0).astype(float)
+        ramped = (axes_prev != 0) & (axes_now != 0)
+        force0 = np.where(axes_prev == 0, f_now, f_prev)
+        return force0, np.where(ramped, f_now - f_prev, 0.0), axes_prev, axes_now - axes_prev
 
     @classmethod
     def from_scenario(cls, plan) -> "TaskPlan":
@@ -91,13 +106,12 @@ class TaskPlan:
 
     def segment_index(self, t: float) -> int:
         """The segment active at time t (the last one after the plan ends)."""
-        return int(np.clip(np.searchsorted(self.start_times, t, side="right") - 1,
-                           0, len(self.durations) - 1))
+        return min(max(bisect.bisect_right(self._starts, t) - 1, 0), len(self._starts) - 1)
 
     def sample(self, t: float) -> PlanSample:
         i = self.segment_index(t)
         D = self.durations[i]
-        tl = float(np.clip(t - self.start_times[i], 0.0, D))
+        tl = min(max(t - self._starts[i], 0.0), float(D))
         r = ramp_time(D)
         cruise = 1.0 / (D - r)              # path parameter rate; each ramp covers r/2 of it
         if tl < r:
@@ -110,19 +124,13 @@ class TaskPlan:
             sigma, dsigma = smooth_step_scalar((D - tl) / r)
             s = 1.0 - cruise * r * smooth_step_integral_scalar((D - tl) / r)
             sd, sdd = cruise * sigma, -cruise * dsigma / r
-        f_prev = self.forces[i - 1] if i > 0 else np.zeros(3)
         blend = smooth_step_scalar(tl / r)[0]
-        axes_prev = (f_prev != 0).astype(float)
-        axes_now = (self.forces[i] != 0).astype(float)
-        # An axis entering force control takes its target at once (its weight ramps
-        # in); one leaving keeps the old target while its weight ramps out.
-        force = np.where(axes_prev == 0, self.forces[i],
-                         np.where(axes_now == 0, f_prev, f_prev + blend * (self.forces[i] - f_prev)))
+        force0, force_change, axes0, axes_change = self._force_blends[i]
         p, dp, d2p = self.paths[i].at(s)
         return PlanSample(
             position=p,
             velocity=sd * dp,
             acceleration=sdd * dp + sd * sd * d2p,
-            force=force,
-            force_axes=axes_prev + blend * (axes_now - axes_prev),
+            force=force0 + blend * force_change,
+            force_axes=axes0 + blend * axes_change,
         )

@@ -429,12 +429,13 @@ def retime_sample(sample: Callable[[float], object], time_map: TimeMap, t: float
     tau, tau1, tau2, tau3 = time_map.derivatives_at(float(t))
     raw = sample(tau)
     P, D1, D2 = (np.asarray(getattr(raw, k), dtype=float) for k in ("position", "velocity", "acceleration"))
-    D3 = None
+    j = None
     if jerk_step is not None:
         D3 = (np.asarray(sample(tau + jerk_step).acceleration, dtype=float)
               - np.asarray(sample(tau - jerk_step).acceleration, dtype=float)) / (2.0 * jerk_step)
-    v, a, j = _chain(tau1, tau2, tau3, P, D1, D2, D3)
-    return RetimedSample(np.asarray(t, dtype=float), np.asarray(tau), P, v, a, j, raw)
+        j = D3 * tau1 ** 3 + 3.0 * D2 * tau1 * tau2 + D1 * tau3
+    # `_chain` for one time (the retimer calls this every control tick)
+    return RetimedSample(t, tau, P, D1 * tau1, D2 * tau1 ** 2 + D1 * tau2, j, raw)
 
 
 class RetimedPlan:

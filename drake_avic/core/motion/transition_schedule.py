@@ -192,12 +192,20 @@ class TransitionSchedule:
 
     def alpha(self, t: float) -> float:
         """The blending weight of the transition-phase controller at time t (`eq:ctrl_interp`)."""
-        return max((sw.alpha(t) for sw in self.scheduled), default=0.0)
+        return self.blend_at(t)[0]
 
     def active(self, t: float) -> ScheduledWindow | None:
         """The window with the largest alpha at t, if any has alpha > 0."""
-        best = max(self.scheduled, key=lambda sw: sw.alpha(t), default=None)
-        return best if best is not None and best.alpha(t) > 0.0 else None
+        return self.blend_at(t)[1]
+
+    def blend_at(self, t: float) -> tuple[float, ScheduledWindow | None]:
+        """(`alpha(t)`, `active(t)`), each window's α computed once (the retimer's tick)."""
+        best, best_alpha = None, 0.0
+        for sw in self.scheduled:
+            a = sw.alpha(t)
+            if best is None or a > best_alpha:
+                best, best_alpha = sw, a
+        return best_alpha, (best if best_alpha > 0.0 else None)
 
     def after_contact(self, t: float) -> "TransitionSchedule":
         """The schedule with the window active at t ending at t (unchanged if none is, or it

@@ -1,0 +1,148 @@
+"""The IGMM's per-row arithmetic, compiled (numba; no Drake import).
+
+`igmm.IncrementalGMM` learns one row per control tick and predicts one row per tick. In
+numpy each is some eighty calls on (K, 6, 6) arrays, ~2 µs apiece, for K ≤ 12 components;
+these loops do the same arithmetic in a few µs (benchmarks/bench_igmm.py). The algorithm and
+its notation are the module docstring of `igmm`; only the order of floating-point sums
+differs from the numpy formulation (results agree to round-off, not bit for bit).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def learn_row(x, k, ns, threshold, exact, floor, gamma_min, means, covariances, precisions, prec_ss, reg,
+              logdet, logdet_ss, log_weights, weights, sp, v, lam_lb, inv_std, bad):
+    """One row x for the first k components: the novelty test, then (not novel) the update of
+    every component (posterior, mean, rank-one covariance with Sherman–Morrison caches) and
+    the priors. Returns True when x is novel for all (nothing updated: create a component).
+    bad[j] is set where component j's caches must be rebuilt (floor, denominator, non-finite)."""
+    d = x.shape[0]
+    diff = np.empty((k, d))
+    u = np.empty((k, d))
+    d2 = np.empty(k)
+    nearest = math.inf
+    for j in range(k):
+        for i in range(d):
+            diff[j, i] = x[i] - means[j, i]
+        total = 0.0
+        for i in range(d):
+            acc = 0.0
+            for m in range(d):
+                acc += precisions[j, i, m] * diff[j, m]
+            u[j, i] = acc
+            total += diff[j, i] * acc
+        d2[j] = total
+        nearest = min(nearest, total)
+    if nearest > threshold:
+        return True
+
+    logp = np.empty(k)
+    top = -math.inf
+    for j in range(k):
+        logp[j] = log_weights[j] - 0.5 * (logdet[j] + d2[j])
+        top = max(top, logp[j])
+    norm = 0.0
+    for j in range(k):
+        logp[j] = math.exp(logp[j] - top)
+        norm += logp[j]
+    us = np.empty(ns)
+    sp_total = 0.0
+    for j in range(k):
+        post = logp[j] / norm
+        v[j] += 1.0
+        sp[j] += post
+        sp_total += sp[j]
+        w = post / sp[j]                                   # <= 1/2
+        om = 1.0 - w
+        a = w if exact else w * om - w * w / om
+        for i in range(d):
+            means[j, i] += w * diff[j, i]
+        gamma = 1.0 + a * d2[j]
+        ag = a / gamma
+        for i in range(d):
+            for m in range(d):
+                covariances[j, i, m] = om * (covariances[j, i, m] + a * (diff[j, i] * diff[j, m]))
+                precisions[j, i, m] = (precisions[j, i, m] - ag * (u[j, i] * u[j, m])) / om
+        quad = 0.0
+        for i in range(ns):
+            acc = 0.0
+            for m in range(ns):
+                acc += prec_ss[j, i, m] * diff[j, m]
+            us[i] = acc
+            quad += diff[j, i] * acc
+        gamma_s = 1.0 + a * quad
+        ags = a / gamma_s
+        for i in range(ns):
+            for m in range(ns):
+                prec_ss[j, i, m] = (prec_ss[j, i, m] - ags * (us[i] * us[m])) / om
+        lom = math.log(om)
+        logdet[j] += d * lom + math.log(max(gamma, gamma_min))
+        logdet_ss[j] += ns * lom + math.log(max(gamma_s, gamma_min))
+        for i in range(d - ns):                            # C_DS C_SS^-1
+            for m in range(ns):
+                acc = 0.0
+                for r in range(ns):
+                    acc += covariances[j, ns + i, r] * prec_ss[j, r, m]
+                reg[j, i, m] = acc
+        lb = om * lam_lb[j]
+        if not exact:
+            en2 = 0.0
+            for i in range(d):
+                en2 += (diff[j, i] * inv_std[i]) ** 2
+            lb += min(a * om, 0.0) * en2
+        lam_lb[j] = lb
+        bad[j] = (lb < floor or not math.isfinite(logdet[j] + logdet_ss[j])
+                  or (not exact and (gamma < gamma_min or gamma_s < gamma_min)))
+    for j in range(k):
+        weights[j] = sp[j] / sp_total
+        log_weights[j] = math.log(weights[j])
+    return False
+
+
+@njit(cache=True)
+def regress_row(s, k, means, prec_ss, logdet_ss, log_weights, reg, out):
+    """Gaussian mixture regression E[D | S = s] of the first k components into out
+    (`eq:w1-fmodel_function`); where every responsibility underflows, the nearest
+    component by Mahalanobis distance answers alone."""
+    ns, n_out = s.shape[0], out.shape[0]
+    diff = np.empty((k, ns))
+    d2 = np.empty(k)
+    logh = np.empty(k)
+    top = -math.inf
+    for j in range(k):
+        for i in range(ns):
+            diff[j, i] = s[i] - means[j, i]
+        total = 0.0
+        for i in range(ns):
+            acc = 0.0
+            for m in range(ns):
+                acc += prec_ss[j, i, m] * diff[j, m]
+            total += diff[j, i] * acc
+        d2[j] = total
+        logh[j] = log_weights[j] - 0.5 * (logdet_ss[j] + total)
+        top = max(top, logh[j])
+    if not math.isfinite(top):
+        best, nearest = 0, math.inf
+        for j in range(k):
+            if math.isfinite(d2[j]) and d2[j] < nearest:
+                best, nearest = j, d2[j]
+        for j in range(k):
+            logh[j] = 0.0 if j == best else -math.inf
+        top = 0.0
+    norm = 0.0
+    for j in range(k):
+        logh[j] = math.exp(logh[j] - top)
+        norm += logh[j]
+    out[:] = 0.0
+    for j in range(k):
+        h = logh[j] / norm
+        for i in range(n_out):
+            acc = means[j, ns + i]
+            for m in range(ns):
+                acc += reg[j, i, m] * diff[j, m]
+            out[i] += h * acc

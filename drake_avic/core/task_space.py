@@ -1,0 +1,76 @@
+"""The operational-space algebra of the task-space controller, compiled (numba; no Drake import).
+
+    Λ = (J M⁻¹ Jᵀ)⁻¹,   J̄ = M⁻¹ Jᵀ Λ,   τ = Jᵀ W + b + (I − Jᵀ J̄ᵀ) τ_posture
+
+(`eq:basic_ctrl` in operational-space form; b the Coriolis and gravity terms). For a 7-joint
+arm each is a handful of 7×7 products that numpy spends more time dispatching than computing.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+#: Regularisation of J M⁻¹ Jᵀ before inversion (near singular postures).
+LAMBDA_REGULARISATION = 1e-9
+
+
+@njit(cache=True)
+def operational_space(M: np.ndarray, J: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(M⁻¹, Λ) for the mass matrix M (n, n) and the task Jacobian J (6, n)."""
+    M_inv = np.linalg.inv(M)
+    A = J @ M_inv @ J.T
+    for i in range(A.shape[0]):
+        A[i, i] += LAMBDA_REGULARISATION
+    return M_inv, np.linalg.inv(A)
+
+
+@njit(cache=True)
+def joint_torques(J: np.ndarray, M_inv: np.ndarray, Lambda: np.ndarray, wrench: np.ndarray,
+                  bias: np.ndarray, tau_posture: np.ndarray, effort: np.ndarray) -> np.ndarray:
+    """τ = Jᵀ W + b + Nᵀ τ_posture, Nᵀ = I − Jᵀ J̄ᵀ (dynamically consistent null space),
+    saturated at ±effort."""
+    J_bar = M_inv @ J.T @ Lambda
+    null_part = tau_posture - J.T @ (J_bar.T @ tau_posture)
+    tau = J.T @ wrench + bias + null_part
+    for i in range(tau.shape[0]):
+        tau[i] = min(max(tau[i], -effort[i]), effort[i])
+    return tau
+
+
+@njit(cache=True)
+def rotation_error(R_desired: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """Axis-angle vector (world frame) of R_desired Rᵀ: the rotation still to go."""
+    R_err = R_desired @ R.T
+    cos = min(max(0.5 * (R_err[0, 0] + R_err[1, 1] + R_err[2, 2] - 1.0), -1.0), 1.0)
+    angle = math.acos(cos)
+    w = np.array([R_err[2, 1] - R_err[1, 2], R_err[0, 2] - R_err[2, 0], R_err[1, 0] - R_err[0, 1]])
+    if angle < 1e-9:
+        return 0.5 * w
+    if math.pi - angle < 1e-6:        # half-turn: axis from the symmetric part
+        axis = np.empty(3)
+        for i in range(3):
+            axis[i] = math.sqrt(max(R_err[i, i] + 1.0, 0.0) / 2.0)
+        return angle * axis
+    return angle / (2.0 * math.sin(angle)) * w
+
+
+@njit(cache=True)
+def rpy_to_matrix(rpy: np.ndarray) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll), Drake's RollPitchYaw convention."""
+    cr, sr = math.cos(rpy[0]), math.sin(rpy[0])
+    cp, sp = math.cos(rpy[1]), math.sin(rpy[1])
+    cy, sy = math.cos(rpy[2]), math.sin(rpy[2])
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])
+
+
+@njit(cache=True)
+def pose_error(pose_desired: np.ndarray, p: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """[p_d − p; rotation still to go] for a desired pose [x y z roll pitch yaw]."""
+    out = np.empty(6)
+    out[:3] = pose_desired[:3] - p
+    out[3:] = rotation_error(rpy_to_matrix(pose_desired[3:]), R)
+    return out
