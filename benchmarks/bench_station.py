@@ -1,153 +1,220 @@
-"""Benchmark the station: real-time factor, controller tick, plant step, sensor sample.
+"""Benchmark the closed loop against the plant alone, per built-in diagram and controller stack.
 
-What is measured, and how:
+For each diagram, these variants are simulated for `--duration` seconds, interleaved
+(A, B, C, … then again, `--repeats` rounds; medians reported), in one process:
 
-1. Real-time factor: a fresh station (`controller.kind: impedance`, default
-   loggers on) is built, initialised and simulated for `--duration` seconds;
-   RTF = simulated time / wall time spent inside `Simulator.AdvanceTo`.
-   Building (`build_station`) and initialisation (Simulator + initial state +
-   `Initialize`) are timed separately. With `--repeats`, medians are reported.
-   The run is advanced in pieces, pausing at a few snapshot times (mid-segment
-   of the plan, and the end) to `Clone()` the root context; pausing on the
-   1 ms grid does not change the trajectory and the cloning is not timed.
+* `plant`: the plant and scene graph alone (`build_station(..., sensing=False)`, no Python
+  system), driven open loop by the joint torques the default stack logged on the same scene,
+  through Drake's C++ `TrajectorySource` (zero-order hold): the same motion and contacts;
+* `impedance`, `avic`: that controller, no mode detection, no contact handling;
+* `avic+modes`: AVIC with mode detection;
+* `full`: AVIC, mode detection and contact handling (diagrams with contacts to handle);
+* `default`: the diagram as written, when it is none of the above.
 
-2. Controller tick: at each snapshot, `TaskSpaceController.CalcControl` is
-   called `--calls` times on the snapshot's controller context with a freshly
-   allocated discrete state, `perf_counter_ns` around each call. Its input
-   ports stay cached between calls, so this is the controller's own cost
-   (its internal plant context is rewritten, hence recomputed, every call).
-   The law's force integral advances across calls; that is harmless here.
-
-3. Plant step: the plant has sampled output ports, so its step is a periodic
-   *unrestricted* update (`EvalUniquePeriodicDiscreteUpdate` raises); the same
-   step is exposed as a forced event, `plant.CalcForcedUnrestrictedUpdate`,
-   written into a scratch State (it reproduces the Simulator's next step).
-   To defeat the cache, the arm's positions are rewritten (alternating a
-   1e-9 rad offset) before every timed call, so geometry queries, contact and
-   the SAP solve are redone. A cached call is timed too ("cached" column) to
-   show the timed calls are real work.
-
-4. Wrench sensor: `WrenchSensor.CalcSample` at each snapshot, like 2 (its
-   plant inputs stay cached: the sensor's own Newton-Euler cost only).
-
-Timings are reported, never asserted on.
+Printed per variant: the real-time factor (simulated / wall time in `AdvanceTo`), the wall time
+per simulated second relative to `plant`, and the cost per control tick of each Python
+system: its update and output calculations, exclusive of the systems it evaluates (a
+profile attributed to each LeafSystem class, from wrapping its `Calc*` methods; median and
+p99 over ticks), and of all of them together. Then the resident memory of the process.
+`--json FILE` writes the same numbers for `benchmarks/compare.py`. Timings are reported,
+never asserted on.
 """
 from __future__ import annotations
 
 import argparse
-import importlib.metadata
+import collections
+import functools
+import inspect
+import json
 import os
 import platform
+import resource
 import statistics
 import time
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import TrajectorySource
+from pydrake.trajectories import PiecewisePolynomial
 
-from drake_avic.io.resources import builtin_diagrams
-from drake_avic.config import load_scenario
+import drake_avic.systems as systems_package
 from drake_avic.closed_loop import build_closed_loop
+from drake_avic.config import load_scenario
+from drake_avic.io.resources import builtin_diagrams
+from drake_avic.station import build_station
+
+VARIANTS = {
+    "impedance": ["controller.kind=impedance", "mode_detection.enabled=false", "contact_handling.enabled=false"],
+    "avic": ["controller.kind=avic", "mode_detection.enabled=false", "contact_handling.enabled=false"],
+    "avic+modes": ["controller.kind=avic", "mode_detection.enabled=true", "contact_handling.enabled=false"],
+    "full": ["controller.kind=avic", "mode_detection.enabled=true", "contact_handling.enabled=true"],
+}
 
 
-def drake_version() -> str:
-    import pydrake
-    return getattr(pydrake, "__version__", None) or importlib.metadata.version("drake")
+class SystemProfile:
+    """Exclusive wall time of every `Calc*` method of the package's LeafSystem classes, per tick."""
+
+    def __init__(self) -> None:
+        self.ticks: dict[str, dict[float, float]] = {}
+        self.enabled = False
+        self._stack: list[float] = []       # time spent in callees of the frames below
+        self.install()
+
+    def start(self) -> None:
+        self.ticks = collections.defaultdict(lambda: collections.defaultdict(float))
+        self.enabled = True
+
+    def stop(self) -> dict[str, dict[str, float]]:
+        self.enabled = False
+        return self.summary()
+
+    def install(self) -> None:
+        for module in _system_modules():
+            for cls in vars(module).values():
+                if inspect.isclass(cls) and cls.__module__ == module.__name__:
+                    for name, fn in list(vars(cls).items()):
+                        if name.startswith("Calc") and callable(fn):
+                            setattr(cls, name, self._wrap(cls.__name__, fn))
+
+    def _wrap(self, label: str, fn):
+        @functools.wraps(fn)
+        def timed(system, context, *args):
+            if not self.enabled:
+                return fn(system, context, *args)
+            self._stack.append(0.0)
+            start = time.perf_counter_ns()
+            try:
+                return fn(system, context, *args)
+            finally:
+                elapsed = time.perf_counter_ns() - start
+                callees = self._stack.pop()
+                if self._stack:
+                    self._stack[-1] += elapsed
+                self.ticks[label][round(context.get_time(), 6)] += (elapsed - callees) / 1e3
+        return timed
+
+    def summary(self) -> dict[str, dict[str, float]]:
+        """Per system and for all together: median and p99 µs per tick."""
+        out, total = {}, collections.defaultdict(float)
+        for label, per_tick in self.ticks.items():
+            values = np.array(list(per_tick.values()))
+            out[label] = {"median_us": float(np.median(values)), "p99_us": float(np.percentile(values, 99))}
+            for t, v in per_tick.items():
+                total[t] += v
+        if total:
+            values = np.array(list(total.values()))
+            out["all systems"] = {"median_us": float(np.median(values)), "p99_us": float(np.percentile(values, 99))}
+        return out
 
 
-def time_calls(fn, n: int, before=None) -> np.ndarray:
-    """Wall time (µs) of each of n calls of fn(); before(k) runs untimed ahead of call k."""
-    out = np.empty(n)
-    for k in range(n):
-        if before is not None:
-            before(k)
-        t0 = time.perf_counter_ns()
-        fn()
-        out[k] = (time.perf_counter_ns() - t0) / 1e3
+def _system_modules():
+    import importlib
+    import pkgutil
+    return [importlib.import_module(f"{systems_package.__name__}.{m.name}")
+            for m in pkgutil.iter_modules(systems_package.__path__)]
+
+
+def simulate_loop(scenario, duration: float, profile: SystemProfile | None = None):
+    """(wall s in AdvanceTo, the loop's logs, the profile's summary or {}) of one closed-loop run."""
+    loop = build_closed_loop(scenario)
+    simulator = Simulator(loop.diagram)
+    loop.set_initial_state(simulator.get_mutable_context())
+    simulator.Initialize()
+    if profile is not None:
+        profile.start()
+    start = time.perf_counter()
+    simulator.AdvanceTo(duration)
+    wall = time.perf_counter() - start
+    summary = profile.stop() if profile is not None else {}
+    return wall, loop.logs(simulator.get_context()), summary
+
+
+def simulate_plant(scenario, torques: PiecewisePolynomial, duration: float) -> float:
+    """Wall s in AdvanceTo of the plant alone replaying `torques`."""
+    builder = DiagramBuilder()
+    world = build_station(scenario, sensing=False)
+    station = builder.AddSystem(world.diagram)
+    source = builder.AddSystem(TrajectorySource(torques))
+    builder.Connect(source.get_output_port(), station.GetInputPort("iiwa.torque"))
+    simulator = Simulator(builder.Build())
+    world.set_initial_state(simulator.get_mutable_context())
+    simulator.Initialize()
+    start = time.perf_counter()
+    simulator.AdvanceTo(duration)
+    return time.perf_counter() - start
+
+
+def variants_of(path) -> dict[str, object]:
+    """The scenario variants of one diagram (see the module docstring)."""
+    default = load_scenario(path)
+    out = {name: load_scenario(path, sets) for name, sets in VARIANTS.items()}
+    if not default.contact_handling.enabled:
+        del out["full"]
+    as_written = {name: s for name, s in out.items() if s == default}
+    if not as_written:
+        out["default"] = default
     return out
 
 
-def snapshot_times(plan, duration: float) -> list[float]:
-    """Mid-points of the plan's segments that fall in the run, and the run's end (1 ms grid)."""
-    mids = [round(s + 0.5 * d, 3) for s, d in zip(plan.start_times, plan.durations)]
-    return [t for t in mids if t < duration] + [duration]
+def bench_diagram(path, duration: float, repeats: int, profile: SystemProfile) -> dict:
+    variants = variants_of(path)
+    default = load_scenario(path)
+    duration = min(duration, default.nominal_duration_s)
+    _, log, _ = simulate_loop(default, duration)
+    torques = PiecewisePolynomial.ZeroOrderHold(log["t"], log["joint_torques"].T)
+    walls: dict[str, list[float]] = collections.defaultdict(list)
+    costs = {}
+    for _ in range(repeats):
+        walls["plant"].append(simulate_plant(default, torques, duration))
+        for variant, scenario in variants.items():
+            walls[variant].append(simulate_loop(scenario, duration)[0])
+    for variant, scenario in variants.items():      # profiled apart: the wrappers' cost stays out of the RTFs
+        costs[variant] = simulate_loop(scenario, duration, profile)[2]
+    plant = statistics.median(walls["plant"])
+    rows = {}
+    for variant, values in walls.items():
+        wall = statistics.median(values)
+        rows[variant] = {"real_time_factor": duration / wall, "ratio_to_plant": wall / plant,
+                         "wall_s": wall, "systems": costs.get(variant, {})}
+    return {"duration_s": duration, "variants": rows}
 
 
-def run_once(scenario, duration: float | None):
-    """Build and simulate; returns (station, build_s, init_s, sim_s, duration, {t: root context clone})."""
-    t0 = time.perf_counter()
-    station = build_closed_loop(scenario, controller_kind="impedance")
-    t1 = time.perf_counter()
-    sim = Simulator(station.diagram)
-    station.set_initial_state(sim.get_mutable_context())
-    sim.Initialize()
-    t2 = time.perf_counter()
-    duration = station.controls.plan.duration_s if duration is None else duration
-    sim_s, snaps = 0.0, {}
-    for t in snapshot_times(station.controls.plan, duration):
-        a = time.perf_counter()
-        sim.AdvanceTo(t)
-        sim_s += time.perf_counter() - a
-        snaps[t] = sim.get_context().Clone()
-    return station, t1 - t0, t2 - t1, sim_s, duration, snaps
+def print_diagram(name: str, result: dict) -> None:
+    print(f"\n{name} ({result['duration_s']:.1f} s simulated)")
+    print(f"  {'variant':<12} {'RTF':>6} {'÷ plant':>8}   µs per tick, median / p99")
+    for variant, row in result["variants"].items():
+        systems = row["systems"]
+        cells = ", ".join(f"{label} {v['median_us']:.0f}/{v['p99_us']:.0f}" for label, v in systems.items())
+        print(f"  {variant:<12} {row['real_time_factor']:6.2f} {row['ratio_to_plant']:8.2f}   {cells}")
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scenario", default=str(builtin_diagrams()["sliding_surfaces"]))
-    ap.add_argument("--duration", type=float, default=None, help="simulated seconds (default: whole plan)")
-    ap.add_argument("--repeats", type=int, default=1)
-    ap.add_argument("--calls", type=int, default=2000, help="timed calls per snapshot state")
-    args = ap.parse_args()
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--diagrams", nargs="*", default=None, help="built-in diagram names (default: all)")
+    parser.add_argument("--duration", type=float, default=4.0, help="simulated seconds per run")
+    parser.add_argument("--repeats", type=int, default=5, help="interleaved rounds (medians)")
+    parser.add_argument("--json", default=None, help="write the results to this file")
+    args = parser.parse_args()
 
-    print(f"python {platform.python_version()}  drake {drake_version()}  cpu_count {os.cpu_count()}"
-          f"  ({platform.machine()}, {platform.system()})")
-    print(f"scenario {args.scenario}  repeats {args.repeats}  calls/state {args.calls}")
-
-    scenario = load_scenario(args.scenario)
-    runs = [run_once(scenario, args.duration) for _ in range(args.repeats)]
-    station, _, _, _, duration, snaps = runs[-1]
-    build = statistics.median(r[1] for r in runs)
-    init = statistics.median(r[2] for r in runs)
-    sim_s = statistics.median(r[3] for r in runs)
-    print()
-    print(f"{'build (s)':>10} {'init (s)':>9} {'sim time (s)':>13} {'wall (s)':>9} {'RTF':>7}")
-    print(f"{build:10.2f} {init:9.2f} {duration:13.3f} {sim_s:9.2f} {duration / sim_s:7.3f}")
-
-    plant, iiwa, ctrl, sensor = station.station.plant, station.station.iiwa, station.controls.controller, station.station.sensor
-    scratch = plant.CreateDefaultContext()              # owns the State the plant step writes
-    scratch_state = scratch.get_mutable_state()
-    print()
-    print(f"{'t (s)':>7} {'contact':>8} | {'ctrl med':>8} {'p99':>7} | {'plant med':>9} {'p99':>7}"
-          f" {'cached':>6} | {'ratio':>5} | {'sensor med':>10}   (µs)")
-    all_ctrl, all_plant, all_sensor = [], [], []
-    for t, root in snaps.items():
-        c_ctx = ctrl.GetMyContextFromRoot(root)
-        xd = ctrl.AllocateDiscreteVariables()
-        tc = time_calls(lambda: ctrl.CalcControl(c_ctx, xd), args.calls)
-
-        p_ctx = plant.GetMyMutableContextFromRoot(root)
-        contact = plant.get_contact_results_output_port().Eval(p_ctx).num_hydroelastic_contacts() > 0
-        q = plant.GetPositions(p_ctx, iiwa).copy()
-        step = lambda: plant.CalcForcedUnrestrictedUpdate(p_ctx, scratch_state)
-        tp = time_calls(step, args.calls, before=lambda k: plant.SetPositions(p_ctx, iiwa, q + 1e-9 * (k % 2)))
-        plant.SetPositions(p_ctx, iiwa, q)
-        step()
-        cached = time_calls(step, 200)
-
-        s_ctx = sensor.GetMyContextFromRoot(root)
-        sd = sensor.AllocateDiscreteVariables()
-        ts = time_calls(lambda: sensor.CalcSample(s_ctx, sd), args.calls)
-
-        all_ctrl.append(tc)
-        all_plant.append(tp)
-        all_sensor.append(ts)
-        print(f"{t:7.3f} {'yes' if contact else 'no':>8} | {np.median(tc):8.1f} {np.percentile(tc, 99):7.1f}"
-              f" | {np.median(tp):9.1f} {np.percentile(tp, 99):7.1f} {np.median(cached):6.1f}"
-              f" | {np.median(tc) / np.median(tp):5.2f} | {np.median(ts):10.1f}")
-    tc, tp, ts = (np.concatenate(a) for a in (all_ctrl, all_plant, all_sensor))
-    print(f"{'all':>7} {'':>8} | {np.median(tc):8.1f} {np.percentile(tc, 99):7.1f}"
-          f" | {np.median(tp):9.1f} {np.percentile(tp, 99):7.1f} {'':>6}"
-          f" | {np.median(tc) / np.median(tp):5.2f} | {np.median(ts):10.1f}")
+    load = os.getloadavg()
+    import pydrake
+    header = {"python": platform.python_version(), "drake": getattr(pydrake, "__version__", "?"),
+              "cpu_count": os.cpu_count(), "load_average": load, "repeats": args.repeats}
+    print(" ".join(f"{k} {v}" for k, v in header.items()))
+    diagrams = builtin_diagrams()
+    profile = SystemProfile()
+    results = {}
+    for name in args.diagrams or sorted(diagrams):
+        results[name] = bench_diagram(diagrams[name], args.duration, args.repeats, profile)
+        print_diagram(name, results[name])
+    header["max_rss_MiB"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    header["load_average_after"] = os.getloadavg()
+    print(f"\nmax resident memory {header['max_rss_MiB']:.0f} MiB; load average before {load}, "
+          f"after {header['load_average_after']}")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"machine": header, "diagrams": results}, f, indent=1)
 
 
 if __name__ == "__main__":

@@ -114,7 +114,7 @@ class Station:
     diagram: Diagram
     plant: MultibodyPlant
     scene_graph: SceneGraph
-    sensor: WrenchSensor
+    sensor: WrenchSensor | None                               # None: built without sensing
     iiwa: ModelInstanceIndex
     initial_positions: np.ndarray
     seed: int = 0                                             # trial k's sensor noise: seed + k - 1
@@ -135,9 +135,11 @@ class Station:
 
 
 def build_station(scenario: Scenario, meshcat: Meshcat | None = None,
-                  q0: np.ndarray | None = None, source: str = "<scenario>") -> Station:
+                  q0: np.ndarray | None = None, source: str = "<scenario>", *, sensing: bool = True) -> Station:
     """The scenario's world as a Diagram: the plant with hydroelastic contact, its scene graph,
     the wrench sensor and the force field, exporting the robot's interface (`WORLD_PORTS`).
+    Without `sensing`: the plant and its scene graph only (no Python system, no
+    `tool.wrench_measured`; the cost of the physics alone, benchmarks/bench_station.py).
 
     With `meshcat`, a MeshcatVisualizer draws the scene (as manipulation's MakeHardwareStation).
     `q0` (default: `initial_positions(scenario, ...)`) are the arm's initial and default positions.
@@ -155,6 +157,27 @@ def build_station(scenario: Scenario, meshcat: Meshcat | None = None,
     q0 = initial_positions(scenario, make_controller_plant(scenario.tool), source) if q0 is None else q0
     plant.SetDefaultPositions(iiwa, q0)      # so a default or random Context (Monte Carlo) starts there too
 
+    sensor = sensor_noise = None
+    if sensing:
+        sensor, sensor_noise = _add_sensing(builder, scenario, plant, tool_body)
+    builder.ExportOutput(plant.get_state_output_port(iiwa), "iiwa.state_estimated")
+    builder.ExportInput(plant.get_actuation_input_port(iiwa), "iiwa.torque")
+    if sensor is not None:
+        builder.ExportOutput(sensor.GetOutputPort(SIGNALS_PORT), "tool.wrench_measured")   # [force; torque]
+    builder.ExportOutput(plant.get_generalized_contact_forces_output_port(iiwa), "iiwa.generalized_contact_forces")
+    visualizer = None
+    if meshcat is not None:
+        visualizer = MeshcatVisualizer.AddToBuilder(
+            builder, scene_graph, meshcat, MeshcatVisualizerParams(role=Role.kIllustration))
+    diagram = builder.Build()
+    diagram.set_name("station")
+    return Station(diagram=diagram, plant=plant, scene_graph=scene_graph, sensor=sensor, iiwa=iiwa,
+                   initial_positions=q0, seed=scenario.seed, sensor_noise=sensor_noise, visualizer=visualizer)
+
+
+def _add_sensing(builder: DiagramBuilder, scenario: Scenario, plant: MultibodyPlant,
+                 tool_body) -> tuple[WrenchSensor, RandomSource | None]:
+    """The wrench sensor (with its noise source) and the force field, on the plant's ports."""
     sensor = builder.AddNamedSystem("wrench_sensor", WrenchSensor(
         plant, tool_body, plant.GetFrameByName(SENSOR_FRAME),
         period_s=scenario.time_step, force_noise_std=scenario.sensor.force_noise_std,
@@ -173,16 +196,4 @@ def build_station(scenario: Scenario, meshcat: Meshcat | None = None,
         builder.Connect(plant.get_body_spatial_velocities_output_port(),
                         field.GetInputPort("body_spatial_velocities"))
         builder.Connect(field.get_output_port(), plant.get_applied_spatial_force_input_port())
-
-    builder.ExportOutput(plant.get_state_output_port(iiwa), "iiwa.state_estimated")
-    builder.ExportInput(plant.get_actuation_input_port(iiwa), "iiwa.torque")
-    builder.ExportOutput(sensor.GetOutputPort(SIGNALS_PORT), "tool.wrench_measured")   # [force; torque]
-    builder.ExportOutput(plant.get_generalized_contact_forces_output_port(iiwa), "iiwa.generalized_contact_forces")
-    visualizer = None
-    if meshcat is not None:
-        visualizer = MeshcatVisualizer.AddToBuilder(
-            builder, scene_graph, meshcat, MeshcatVisualizerParams(role=Role.kIllustration))
-    diagram = builder.Build()
-    diagram.set_name("station")
-    return Station(diagram=diagram, plant=plant, scene_graph=scene_graph, sensor=sensor, iiwa=iiwa,
-                   initial_positions=q0, seed=scenario.seed, sensor_noise=sensor_noise, visualizer=visualizer)
+    return sensor, sensor_noise
