@@ -182,7 +182,8 @@ def _add_sensing(builder: DiagramBuilder, scenario: Scenario, plant: MultibodyPl
         plant, tool_body, plant.GetFrameByName(SENSOR_FRAME),
         period_s=scenario.time_step, force_noise_std=scenario.sensor.force_noise_std,
         torque_noise_std=scenario.sensor.torque_noise_std, cutoff_hz=scenario.sensor.cutoff_hz,
-        spike_times_s=scenario.sensor.spike_times_s, spike_force_N=scenario.sensor.spike_force_N))
+        spike_times_s=scenario.sensor.spike_times_s, spike_force_N=scenario.sensor.spike_force_N,
+        faults=scenario.faults))
     sensor_noise = add_noise_source(builder, sensor) if sensor.noisy else None
     builder.Connect(plant.get_reaction_forces_output_port(), sensor.GetInputPort("reaction_forces"))
     builder.Connect(plant.get_body_poses_output_port(), sensor.GetInputPort("body_poses"))

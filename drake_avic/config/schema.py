@@ -24,6 +24,7 @@ from drake_avic.core.force_fields import ForceFieldSpec, Spring
 from drake_avic.core.laws.hybrid import STIFFNESS_FREE, STIFFNESS_MAX, ForceGains
 from drake_avic.core.motion.transition_schedule import BLEND_TIME_S, REGION_N_STD
 from drake_avic.core.safety import SafetyLimits
+from drake_avic.core.sensor_faults import SensorFaults
 
 __all__ = [
     "CONTROLLER_KINDS",
@@ -216,6 +217,7 @@ class Scenario:
     robot: Robot = field(default_factory=Robot)
     tool: Tool = field(default_factory=Tool)
     sensor: Sensor = field(default_factory=Sensor)
+    faults: SensorFaults = field(default_factory=SensorFaults)
     table: Table = field(default_factory=Table)
     surfaces: list[Surface] = field(default_factory=list)
     obstacles: list[Obstacle] = field(default_factory=list)

@@ -141,6 +141,7 @@ def _check_fields(c: _Checker, scenario: Scenario) -> None:
     c.nonnegative("sensor.force_noise_std", sensor.force_noise_std)
     c.nonnegative("sensor.torque_noise_std", sensor.torque_noise_std)
     c.nonnegative("sensor.cutoff_hz", sensor.cutoff_hz)
+    _check_faults(c, scenario.faults, scenario.time_step)
 
     table = scenario.table
     c.length("table.center", table.center, 3)
@@ -348,3 +349,21 @@ def _check_table_top(c: _Checker, scenario: Scenario) -> None:
             if overlap_x > _TOLERANCE and overlap_y > _TOLERANCE:
                 c.fail(p, f"overlaps surfaces[{j}] ({scenario.surfaces[j].name})")
         rects.append(rect)
+
+
+def _check_faults(c, faults, time_step: float) -> None:
+    for name in ("force_bias_N", "torque_bias_Nm", "force_drift_N_s"):
+        c.length(f"faults.{name}", getattr(faults, name), 3)
+    for kind, windows in (("noise_bursts", faults.noise_bursts), ("stale", faults.stale)):
+        for i, w in enumerate(windows):
+            c.nonnegative(f"faults.{kind}[{i}].start_s", w.start_s)
+            c.nonnegative(f"faults.{kind}[{i}].duration_s", w.duration_s)
+    for i, b in enumerate(faults.noise_bursts):
+        c.nonnegative(f"faults.noise_bursts[{i}].force_std_N", b.force_std_N)
+        c.nonnegative(f"faults.noise_bursts[{i}].torque_std_Nm", b.torque_std_Nm)
+    if faults.drop_every < 0 or faults.drop_every == 1:
+        c.fail("faults.drop_every", f"must be 0 (none) or at least 2 (every n-th sample lost), "
+                                    f"got {faults.drop_every}")
+    c.nonnegative("faults.delay_s", faults.delay_s)
+    if faults.delay_s > 0 and abs(faults.delay_s / time_step - round(faults.delay_s / time_step)) > 1e-6:
+        c.fail("faults.delay_s", f"must be a whole number of time steps ({time_step} s), got {faults.delay_s}")

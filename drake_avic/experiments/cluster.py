@@ -5,7 +5,6 @@ take plain data (scenario text, overrides, paths), since Drake diagrams cannot b
 from __future__ import annotations
 
 import os
-import time
 from contextlib import contextmanager
 from typing import Any, Callable, Iterator, Sequence
 
@@ -60,22 +59,3 @@ def cpus() -> int:
     import ray
 
     return int(ray.cluster_resources().get("CPU", 0))
-
-
-def duration(seconds: float) -> str:
-    return f"{int(seconds // 60)}m{int(seconds % 60):02d}s" if seconds >= 60 else f"{seconds:.0f}s"
-
-
-class Progress:
-    """A line per finished task: count, elapsed time and the ETA at the rate so far."""
-
-    def __init__(self, total: int, stream, label: str = ""):
-        self.total, self.stream, self.label, self.done = total, stream, label, 0
-        self.start = time.perf_counter()
-
-    def step(self, note: str) -> None:
-        self.done += 1
-        elapsed = time.perf_counter() - self.start
-        eta = elapsed / self.done * (self.total - self.done)
-        print(f"{self.label}[{self.done}/{self.total}] {note}; elapsed {duration(elapsed)}, ETA {duration(eta)}",
-              file=self.stream, flush=True)

@@ -18,6 +18,7 @@ from __future__ import annotations
 import csv
 import io
 import itertools
+import logging
 import os
 import shutil
 import socket
@@ -26,12 +27,15 @@ import time
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable, Sequence, TextIO
+from typing import Iterable, Sequence
 
 import numpy as np
 
 from drake_avic.experiments import cluster
 from drake_avic.io import results
+from drake_avic.io.progress import Progress
+
+_logger = logging.getLogger(__name__)
 
 SWEEP = "sweep.json"
 TABLE = "sweep.csv"
@@ -279,27 +283,26 @@ def finished_records(out_dir: Path, spec: SweepSpec) -> dict[str, dict]:
 # --------------------------------------------------------------------------
 
 def run_sweep(out_dir: Path, spec: SweepSpec, workers: int | None = None, address: str | None = None,
-              resume: bool = False, log: TextIO | None = None) -> list[dict]:
+              resume: bool = False) -> list[dict]:
     """Run the cells of `spec` not yet complete in out_dir on Ray (a local cluster of `workers` CPUs,
-    or the cluster at `address`); returns the table's rows. A progress line per finished cell on
-    `log` (default: stderr)."""
+    or the cluster at `address`); returns the table's rows. Progress over cells with an ETA (a bar
+    on a terminal, else lines) and a line per finished cell on the package's logger."""
     out_dir = Path(out_dir).absolute()
-    log = log or sys.stderr
     records = finished_records(out_dir, spec) if resume else {}
     if not resume:
         write_spec(out_dir, spec)
     todo = [c for c in spec.cells if c["id"] not in records]
     write_table(out_dir, spec, records)
     if not todo:
-        print(f"sweep: all {len(spec.cells)} cells complete in {out_dir}", file=log, flush=True)
+        _logger.info("sweep: all %d cells complete in %s", len(spec.cells), out_dir)
         return table_rows(spec, records)
     tasks = [{"text": spec.scenario_text, "source": spec.source, "trials": spec.trials, "cell": c,
               "cell_dir": str(out_dir / "cells" / c["id"])} for c in todo]
     start = time.perf_counter()
     with cluster.session(workers, address):
-        print(f"sweep: {len(todo)} of {len(spec.cells)} cells to run on {cluster.cpus()} CPUs "
-              f"(Ray up in {time.perf_counter() - start:.1f} s)", file=log, flush=True)
-        progress = cluster.Progress(len(todo), log, "sweep ")
+        _logger.info("sweep: %d of %d cells to run on %d CPUs (Ray up in %.1f s)",
+                     len(todo), len(spec.cells), cluster.cpus(), time.perf_counter() - start)
+        progress = Progress(len(todo), "sweep", bar=sys.stderr.isatty(), logger=_logger, unit="cell")
         try:
             for i, record in cluster.imap_unordered(run_cell, tasks, return_exceptions=True):
                 cell = todo[i]
@@ -312,11 +315,15 @@ def run_sweep(out_dir: Path, spec: SweepSpec, workers: int | None = None, addres
                 records[cell["id"]] = record
                 write_table(out_dir, spec, records)
                 note = "" if record["status"] == "ok" else f": {record['error']}"
-                progress.step(f"cell {cell['id']} {record['status']}{note} ({record['wall_time_s']:.1f} s)")
+                _logger.info("sweep: cell %s %s%s (%.1f s)", cell["id"], record["status"], note,
+                             record["wall_time_s"])
+                progress.update_to(progress.n + 1)
         except KeyboardInterrupt:
-            print(f"sweep: interrupted; {len(records)} of {len(spec.cells)} cells in {out_dir / TABLE} "
-                  f"(--resume {out_dir} runs the rest)", file=log, flush=True)
+            _logger.warning("sweep: interrupted; %d of %d cells in %s (--resume %s runs the rest)",
+                            len(records), len(spec.cells), out_dir / TABLE, out_dir)
             raise
+        finally:
+            progress.close()
     return table_rows(spec, records)
 
 

@@ -72,6 +72,11 @@ class Progress:
         self._bar = tqdm(total=total, desc=desc, unit=unit, leave=leave, file=sys.stderr, dynamic_ncols=True,
                          bar_format=f"{{desc}}: {{percentage:3.0f}}%|{{bar}}| {stats}") if bar else None
 
+    @property
+    def n(self) -> float:
+        """The count so far."""
+        return self._bar.n if self._bar is not None else self._n
+
     def set_total(self, total: float) -> None:
         """The total has moved (a re-timed trial ends earlier)."""
         self._total = total

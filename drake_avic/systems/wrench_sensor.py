@@ -6,6 +6,8 @@ wrench the environment exerts on the tool. Outputs, world frame:
 `force` (N) and `torque` (N·m, about the sensor origin on the tool's top face).
 Optional Gaussian noise, injected spikes (for tests of the mode detector)
 and a first-order low-pass filter, sampled at `period_s`; the outputs are the sensor's state (a zero-order hold).
+`faults` (`core.sensor_faults.SensorFaults`) add a bias and drift, noise bursts, a delay of
+whole samples and lost samples (the last one held), in the order that module gives.
 
 With a noise std > 0 the sensor has a `noise` input (6, unit-variance Gaussian)
 that it scales by the stds: `add_noise_source` connects a Drake `RandomSource`
@@ -21,6 +23,7 @@ from pydrake.multibody.tree import Frame, RigidBody
 from pydrake.systems.framework import Context, DiagramBuilder, EventStatus, LeafSystem
 from pydrake.systems.primitives import RandomSource
 
+from drake_avic.core.sensor_faults import SensorFaults
 from drake_avic.systems.state_outputs import declare_state_outputs
 
 
@@ -38,7 +41,7 @@ class WrenchSensor(LeafSystem):
     def __init__(self, plant: MultibodyPlant, tool_body: RigidBody, sensor_frame: Frame,
                  period_s: float = 1e-3, force_noise_std: float = 0.0, torque_noise_std: float = 0.0,
                  cutoff_hz: float = 0.0, spike_times_s=(), spike_force_N=(0.0, 0.0, 0.0),
-                 spike_duration_s: float = 0.002) -> None:
+                 spike_duration_s: float = 0.002, faults: SensorFaults | None = None) -> None:
         super().__init__()
         weld = next(plant.get_joint(j) for j in plant.GetJointIndices()
                     if plant.get_joint(j).child_body().index() == tool_body.index())
@@ -54,6 +57,8 @@ class WrenchSensor(LeafSystem):
         self._spike = np.concatenate([np.asarray(spike_force_N, dtype=float), np.zeros(3)])
         self._alpha = low_pass_alpha(cutoff_hz, period_s)
         self.period_s = period_s
+        self._faults = faults if faults is not None and faults.any else None
+        delay = self._faults.delay_samples(period_s) if self._faults is not None else 0
 
         self._reaction_port = self.DeclareAbstractInputPort(
             "reaction_forces", plant.get_reaction_forces_output_port().Allocate())
@@ -65,12 +70,15 @@ class WrenchSensor(LeafSystem):
             "body_spatial_accelerations", plant.get_body_spatial_accelerations_output_port().Allocate())
         self._noise_port = self.DeclareVectorInputPort("noise", 6) if self.noisy else None
         self._state_index, self.signal_slices = declare_state_outputs(self, {"force": 3, "torque": 3})
+        # With a delay of d samples: the last d + 1 filtered samples, oldest first (the newest is
+        # the filter's state); the output is the oldest.
+        self._pipeline = self.DeclareDiscreteState(6 * (delay + 1)) if delay else None
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self.CalcSample)
 
     @property
     def noisy(self) -> bool:
-        """Whether a noise std is > 0 (then the `noise` input must be connected)."""
-        return bool(self._noise_std.any())
+        """Whether a noise std > 0 or a noise burst (then the `noise` input must be connected)."""
+        return bool(self._noise_std.any()) or (self._faults is not None and self._faults.noisy)
 
     def contact_wrench(self, context) -> np.ndarray:
         """[force, torque about the sensor origin] the environment exerts on the tool, world frame."""
@@ -103,13 +111,25 @@ class WrenchSensor(LeafSystem):
             # Raised, not EventStatus.Failed(self, ...): that crashes pydrake 1.51 from a Python handler.
             raise RuntimeError(f"wrench sensor {self.get_name()!r}: non-finite measured wrench "
                                f"{np.round(raw, 3).tolist()} at t = {t:.3f} s")
+        faults = self._faults
+        if faults is not None:
+            if faults.held(t, int(round(t / self.period_s))):
+                return EventStatus.Succeeded()          # lost: the state (and output) held
+            raw = raw + faults.offset(t)
         if self._noise_port is not None:
-            raw = raw + self._noise_port.Eval(context) * self._noise_std
+            std = self._noise_std if faults is None else self._noise_std + faults.burst_std(t)
+            raw = raw + self._noise_port.Eval(context) * std
         if any(a <= t < b for a, b in self._spikes):
             raw = raw + self._spike
-        xd = discrete_state.get_mutable_vector(self._state_index)
-        prev = context.get_discrete_state(self._state_index).value()
-        xd.SetFromVector(prev + self._alpha * (raw - prev))
+        output = discrete_state.get_mutable_value(self._state_index)
+        if self._pipeline is None:
+            output[:] = output + self._alpha * (raw - output)
+            return EventStatus.Succeeded()
+        line = discrete_state.get_mutable_value(self._pipeline)   # the last delay + 1 samples, oldest first
+        filtered = line[-6:] + self._alpha * (raw - line[-6:])
+        line[:-6] = line[6:]
+        line[-6:] = filtered
+        output[:] = line[:6]
         return EventStatus.Succeeded()
 
 

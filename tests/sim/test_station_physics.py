@@ -136,3 +136,18 @@ plan:
     stretch = np.linalg.norm([0.55, 0.2, 0.35] - p) - 0.05
     assert f[1] == pytest.approx(100.0 * stretch, rel=0.02)      # towards the anchor (+y)
     assert abs(f[0]) < 0.05 and abs(f[2]) < 0.05
+
+
+def test_sensor_faults_reach_the_controller_through_the_station():
+    """A bias and a 3-sample delay (the `faults:` section) in the closed loop: in free space the
+    measured force is the bias, and the press's force rise arrives 3 ms late."""
+    quiet = simulate(PRESS, 2.0)
+    free = window(quiet, 0.2, 0.8)
+    biased = simulate(PRESS, 0.8, ["faults.force_bias_N=[0.0, 0.0, 2.0]"])
+    offset = biased["measured_force"][window(biased, 0.2, 0.8)] - quiet["measured_force"][free]
+    assert np.abs(offset - [0.0, 0.0, 2.0]).max() < 0.05
+    delayed = simulate(PRESS, 2.0, ["faults.delay_s=0.003"])
+
+    def rise(log) -> int:       # the first sample 3 N above the free-space reading
+        return int(np.argmax(np.abs(log["measured_force"][:, 2] - log["measured_force"][free][0, 2]) > 3.0))
+    assert rise(quiet) > 0 and rise(delayed) - rise(quiet) == 3

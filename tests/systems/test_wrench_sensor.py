@@ -7,13 +7,15 @@ from pydrake.systems.framework import DiagramBuilder
 
 from drake_avic.config import Tool
 from drake_avic.arm import SENSOR_FRAME, TOOL_FRAME, add_arm_and_tool
+from drake_avic.core.sensor_faults import FaultWindow, NoiseBurst, SensorFaults
 from drake_avic.systems.wrench_sensor import WrenchSensor, add_noise_source, seed_noise
 
 Q = np.array([0.0, 0.6, 0.0, -1.5, 0.0, 1.0, 0.0])
 STD = np.array([0.5, 0.5, 0.5, 0.05, 0.05, 0.05])
 
 
-def _sensor_context(noise: np.ndarray | None, cutoff_hz: float = 0.0, previous=np.zeros(6)):
+def _sensor_context(noise: np.ndarray | None, cutoff_hz: float = 0.0, previous=np.zeros(6),
+                    faults: SensorFaults | None = None):
     """A sensor whose plant inputs are fixed from an unactuated plant at Q; noise None: a quiet sensor."""
     plant = MultibodyPlant(time_step=1e-3)
     _, tool = add_arm_and_tool(plant, Tool())
@@ -22,7 +24,7 @@ def _sensor_context(noise: np.ndarray | None, cutoff_hz: float = 0.0, previous=n
     plant.SetPositions(plant_context, Q)
     stds = STD if noise is not None else np.zeros(6)
     sensor = WrenchSensor(plant, plant.GetBodyByName(TOOL_FRAME, tool), plant.GetFrameByName(SENSOR_FRAME),
-                          force_noise_std=stds[0], torque_noise_std=stds[3], cutoff_hz=cutoff_hz)
+                          force_noise_std=stds[0], torque_noise_std=stds[3], cutoff_hz=cutoff_hz, faults=faults)
     context = sensor.CreateDefaultContext()
     for name, port in (("reaction_forces", plant.get_reaction_forces_output_port()),
                        ("body_poses", plant.get_body_poses_output_port()),
@@ -31,12 +33,24 @@ def _sensor_context(noise: np.ndarray | None, cutoff_hz: float = 0.0, previous=n
         sensor.GetInputPort(name).FixValue(context, port.Eval(plant_context))
     if noise is not None:
         sensor.GetInputPort("noise").FixValue(context, noise)
-    context.SetDiscreteState(previous)
+    context.SetDiscreteState(0, previous)
     return sensor, context
 
 
 def _sample(sensor, context) -> np.ndarray:
-    return sensor.EvalUniquePeriodicDiscreteUpdate(context).value().copy()
+    return sensor.EvalUniquePeriodicDiscreteUpdate(context).get_vector(0).value().copy()
+
+
+def _outputs(sensor, context, ticks: int, noise=None) -> np.ndarray:
+    """The sensor's output after each of `ticks` samples (1 ms apart, the first at t = 0)."""
+    out = []
+    for k in range(ticks):
+        context.SetTime(k * 1e-3)
+        if noise is not None:
+            sensor.GetInputPort("noise").FixValue(context, noise[k])
+        context.get_mutable_discrete_state().SetFrom(sensor.EvalUniquePeriodicDiscreteUpdate(context))
+        out.append(context.get_discrete_state(0).value().copy())
+    return np.array(out)
 
 
 def test_the_noise_input_is_scaled_by_the_stds_and_only_a_noisy_sensor_has_one():
@@ -78,3 +92,39 @@ def test_the_random_source_stream_is_the_contexts_seed():
     assert np.array_equal(a, first_sample(4)) and not np.array_equal(a, first_sample(5))
     draws = np.array([first_sample(seed) for seed in range(200)]).ravel()
     assert abs(draws.mean()) < 0.15 and 0.9 < draws.std() < 1.1      # unit Gaussian: the sensor scales it
+
+
+def test_a_bias_and_a_drift_offset_every_sample():
+    raw = _sample(*_sensor_context(None))
+    faults = SensorFaults(force_bias_N=[1.0, -2.0, 0.5], torque_bias_Nm=[0.1, 0.0, 0.0], force_drift_N_s=[0.0, 0.0, 4.0])
+    out = _outputs(*_sensor_context(None, faults=faults), ticks=501)
+    expected = raw + np.array([1.0, -2.0, 0.5 + 4.0 * 0.5, 0.1, 0.0, 0.0])
+    np.testing.assert_allclose(out[500], expected, atol=1e-9)
+    np.testing.assert_allclose(out[0] - raw, [1.0, -2.0, 0.5, 0.1, 0.0, 0.0], atol=1e-9)
+
+
+def test_a_noise_burst_adds_its_std_only_inside_its_window_and_needs_a_noise_input():
+    faults = SensorFaults(noise_bursts=[NoiseBurst(start_s=0.010, duration_s=0.005, force_std_N=3.0)])
+    sensor, context = _sensor_context(None, faults=faults)
+    assert sensor.noisy and sensor.HasInputPort("noise")
+    raw = _sample(*_sensor_context(None))
+    noise = np.ones((20, 6))
+    out = _outputs(sensor, context, 20, noise)
+    burst = np.zeros((20, 6))
+    burst[10:15, :3] = 3.0
+    np.testing.assert_allclose(out - raw, burst, atol=1e-9)
+
+
+def test_lost_samples_hold_the_last_one_and_a_delay_shifts_by_whole_samples():
+    noise = np.arange(30, dtype=float)[:, None] * np.ones(6)      # each sample distinct
+    quiet = _outputs(*_sensor_context(np.zeros(6)), 30, noise)
+    held = _outputs(*_sensor_context(np.zeros(6), faults=SensorFaults(
+        drop_every=4, stale=[FaultWindow(start_s=0.020, duration_s=0.003)])), 30, noise)
+    for k in range(30):
+        lost = (k > 0 and k % 4 == 0) or 20 <= k < 23
+        assert np.array_equal(held[k], held[k - 1]) == lost or (lost and k == 0)
+        if not lost:
+            np.testing.assert_array_equal(held[k], quiet[k])
+    delayed = _outputs(*_sensor_context(np.zeros(6), faults=SensorFaults(delay_s=0.003)), 30, noise)
+    np.testing.assert_array_equal(delayed[3:], quiet[:-3])
+    np.testing.assert_array_equal(delayed[:3], np.zeros((3, 6)))
