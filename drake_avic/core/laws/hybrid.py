@@ -20,6 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from drake_avic.core.layout import EMPTY, Layout
 
@@ -82,8 +83,45 @@ def critical_damping(inertia: np.ndarray, stiffness: np.ndarray, damping_ratio: 
     2ζ·sqrt(Λ K) when Λ is diagonal, unlike the unit-mass 2·sqrt(K).
     """
     L = _sqrtm_spd(inertia) if inertia_sqrt is None else inertia_sqrt
+    return _factorised_damping(np.ascontiguousarray(L, dtype=float), np.asarray(stiffness, dtype=float),
+                               float(damping_ratio))
+
+
+@njit(cache=True)
+def _factorised_damping(L: np.ndarray, stiffness: np.ndarray, damping_ratio: float) -> np.ndarray:
+    n = L.shape[0]
     k = np.sqrt(np.maximum(stiffness, 0.0))
-    return damping_ratio * (L * k[None, :] + k[:, None] * L)
+    kd = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            kd[i, j] = damping_ratio * (L[i, j] * k[j] + k[i] * L[i, j])
+    return kd
+
+
+@njit(cache=True)
+def _max_abs_difference(a: np.ndarray, b: np.ndarray) -> float:
+    worst = 0.0
+    for i in range(a.shape[0]):
+        for j in range(a.shape[1]):
+            worst = max(worst, abs(a[i, j] - b[i, j]))
+    return worst
+
+
+@njit(cache=True)
+def _pi_force_control(force_axes, measured_force, force_target, integral, dt, p_gain, i_gain, bound):
+    """u_fc and F_d − F_applied on the axes with force_axes > 1e-6; the integral in place."""
+    u_fc, error = np.zeros(3), np.zeros(3)
+    for i in range(3):
+        if force_axes[i] <= 1e-6:
+            integral[i] = 0.0
+            continue
+        error[i] = force_target[i] + measured_force[i]           # applied = −measured
+        # Integrate in proportion to the axis' force-control weight, so an axis
+        # blending in from motion control does not wind up meanwhile.
+        value = integral[i] + force_axes[i] * error[i] * dt
+        integral[i] = min(max(value, -bound), bound) if i_gain > 0 else value
+        u_fc[i] = force_target[i] + p_gain * error[i] + i_gain * integral[i]
+    return u_fc, error
 
 
 #: Λ^½ is recomputed when Λ has changed by more than this (relative, max-norm).
@@ -162,7 +200,7 @@ class HybridForceImpedanceLaw:
         m = self.MEMORY
         reference, root = m.view(memory, "inertia"), m.view(memory, "inertia_sqrt")
         tolerance, cached = m.view(memory, "inertia_tolerance"), m.view(memory, "inertia_cached")
-        if not cached[0] or np.abs(inertia - reference).max() > tolerance[0]:
+        if not cached[0] or _max_abs_difference(inertia, reference) > tolerance[0]:
             reference[:] = inertia
             root[:] = _sqrtm_spd(inertia)
             tolerance[0] = INERTIA_SQRT_TOLERANCE * np.abs(inertia).max()
@@ -182,21 +220,10 @@ class HybridForceImpedanceLaw:
     def force_control(self, s: TaskSpaceState, memory: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """u_fc (3) and the force error F_d − F_applied (3), PI with a clamped integrator."""
         integral = self.MEMORY.view(memory, "force_integral")
-        active = s.force_axes > 1e-6
-        if not active.any():
-            integral[:] = 0.0
-            return np.zeros(3), np.zeros(3)
-        applied = -s.measured_force
-        error = np.where(active, s.force_target - applied, 0.0)
-        # Integrate in proportion to the axis' force-control weight, so an axis
-        # blending in from motion control does not wind up meanwhile.
-        new = np.where(active, integral + s.force_axes * error * s.dt, 0.0)
-        if self.force_i_gain > 0:
-            bound = self.force_integral_limit_N / self.force_i_gain
-            new = np.clip(new, -bound, bound)
-        integral[:] = new
-        u_fc = s.force_target + self.force_p_gain * error + self.force_i_gain * new
-        return np.where(active, u_fc, 0.0), error
+        bound = self.force_integral_limit_N / self.force_i_gain if self.force_i_gain > 0 else np.inf
+        return _pi_force_control(np.asarray(s.force_axes, dtype=float), np.asarray(s.measured_force, dtype=float),
+                                 np.asarray(s.force_target, dtype=float), integral, float(s.dt),
+                                 float(self.force_p_gain), float(self.force_i_gain), float(bound))
 
     def with_force_damping(self, kd: np.ndarray, force_axes: np.ndarray) -> np.ndarray:
         """Kd plus `force_damping_N_s_m` on the force-controlled axes (every law adds it)."""
