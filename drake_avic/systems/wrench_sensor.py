@@ -1,7 +1,7 @@
 """WrenchSensor: a force–torque sensor between the flange and the tool.
 
 It reads the plant's reaction force at the flange–tool weld and removes the
-tool's weight and inertial load (Newton–Euler on the tool block), leaving the
+tool's weight and inertial load (Newton–Euler on the tool block, `core.tool_load`), leaving the
 wrench the environment exerts on the tool. Outputs, world frame:
 `force` (N) and `torque` (N·m, about the sensor origin on the tool's top face).
 Optional Gaussian noise, injected spikes (for tests of the mode detector)
@@ -24,12 +24,8 @@ from pydrake.systems.framework import Context, DiagramBuilder, EventStatus, Leaf
 from pydrake.systems.primitives import RandomSource
 
 from drake_avic.core.sensor_faults import SensorFaults
+from drake_avic.core.tool_load import environment_wrench
 from drake_avic.systems.state_outputs import declare_state_outputs
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a × b for 3-vectors (np.cross costs ~10x more for one pair)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
 def low_pass_alpha(cutoff_hz: float, period_s: float) -> float:
@@ -47,7 +43,8 @@ class WrenchSensor(LeafSystem):
                     if plant.get_joint(j).child_body().index() == tool_body.index())
         self._weld_index = int(weld.index())
         self._body_index = int(tool_body.index())
-        self._X_BS = sensor_frame.GetFixedPoseInBodyFrame()
+        X_BS = sensor_frame.GetFixedPoseInBodyFrame()
+        self._R_BS, self._p_BS = X_BS.rotation().matrix(), X_BS.translation()
         self._mass = tool_body.default_mass()
         self._p_BoBcm = tool_body.default_com()
         self._I_Bcm = tool_body.default_rotational_inertia().CopyToFullMatrix3()
@@ -86,22 +83,10 @@ class WrenchSensor(LeafSystem):
         X_WB = self._poses_port.Eval(context)[self._body_index]
         V_WB = self._velocities_port.Eval(context)[self._body_index]
         A_WB = self._accelerations_port.Eval(context)[self._body_index]
-        R_WB = X_WB.rotation().matrix()
-        X_WS = X_WB.multiply(self._X_BS)
-        R_WS = X_WS.rotation().matrix()
-        p_S = X_WS.translation()
-        p_cm = X_WB.multiply(self._p_BoBcm)
-        f_weld = R_WS @ F_CJc_Jc.translational()                     # on the tool, from the flange
-        tau_weld_S = R_WS @ F_CJc_Jc.rotational()
-        w, alpha = V_WB.rotational(), A_WB.rotational()
-        # Acceleration of the centre of mass from that of the body origin.
-        r = p_cm - X_WB.translation()
-        a_cm = A_WB.translational() + _cross(alpha, r) + _cross(w, _cross(w, r))
-        I_W = R_WB @ self._I_Bcm @ R_WB.T
-        f_ext = self._mass * (a_cm - self._gravity) - f_weld
-        tau_ext_cm = I_W @ alpha + _cross(w, I_W @ w) - (tau_weld_S + _cross(p_S - p_cm, f_weld))
-        tau_ext_S = tau_ext_cm + _cross(p_cm - p_S, f_ext)
-        return np.concatenate([f_ext, tau_ext_S])
+        return environment_wrench(X_WB.rotation().matrix(), X_WB.translation(), self._R_BS, self._p_BS,
+                                  self._p_BoBcm, self._I_Bcm, self._mass, self._gravity,
+                                  F_CJc_Jc.translational(), F_CJc_Jc.rotational(), V_WB.rotational(),
+                                  A_WB.rotational(), A_WB.translational())
 
     def CalcSample(self, context, discrete_state) -> EventStatus:
         """One sample; a non-finite wrench raises RuntimeError (the runner records it, the trial fails)."""
