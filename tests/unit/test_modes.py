@@ -191,3 +191,17 @@ def test_the_state_is_one_fixed_size_array_with_named_parts():
         ModeLibrary(max_modes=1, max_subclusters=1).set_state(np.zeros(3))
     with pytest.raises(ValueError, match="version 7"):
         ModeLibrary.from_dict({**lib.to_dict(), "version": 7})
+
+
+def test_a_mode_with_more_centroids_than_its_slots_keeps_a_merged_summary():
+    """More subclusters than `max_subclusters` (a long contact phase) merge the closest ones
+    (weights summed, the weighted mean kept) instead of failing the trial."""
+    from drake_avic.core.estimators.modes import _merged
+    c = np.array([0.10, 0.50, 0.11, 0.90, 0.52])
+    w = np.array([1.0, 2.0, 3.0, 1.0, 2.0])
+    merged_c, merged_w = _merged(c, w, 3)
+    assert len(merged_c) == 3 and merged_w.sum() == w.sum()
+    np.testing.assert_allclose(merged_c, [(0.10 + 3 * 0.11) / 4, 0.51, 0.90])
+    assert (merged_c * merged_w).sum() == pytest.approx((c * w).sum())
+    same_c, same_w = _merged(c, w, 5)
+    assert same_c is c and same_w is w

@@ -405,10 +405,8 @@ class ModeLibrary(BaseEstimator):
             self._set_centroids(m, centers[mine], weights)
 
     def _set_centroids(self, m: int, centroids, weights):
+        centroids, weights = _merged(np.asarray(centroids, float), np.asarray(weights, float), self.max_subclusters)
         k = len(centroids)
-        if k > self.max_subclusters:
-            raise ValueError(f"mode library: mode {m} would hold {k} centroids, more than "
-                             f"max_subclusters={self.max_subclusters}")
         self.centroids_[m, :] = 0.0
         self.weights_[m, :] = 0.0
         self.centroids_[m, :k] = centroids
@@ -428,3 +426,19 @@ class ModeLibrary(BaseEstimator):
         mean += delta * n_b / n
         m2 += m2_b + delta * delta * n_a * n_b / n
         count[0] = n
+
+
+def _merged(centroids: np.ndarray, weights: np.ndarray, cap: int) -> tuple[np.ndarray, np.ndarray]:
+    """At most `cap` centroids: the two closest merged (weighted mean, summed weight) until they
+    fit, as BIRCH merges subclusters when its tree is full; a mode's summary stays in its slots."""
+    order = np.argsort(centroids, kind="stable")
+    c, w = list(centroids[order]), list(weights[order])
+    while len(c) > cap:
+        i = int(np.argmin(np.diff(c)))
+        total = w[i] + w[i + 1]
+        c[i] = (c[i] * w[i] + c[i + 1] * w[i + 1]) / total if total > 0 else 0.5 * (c[i] + c[i + 1])
+        w[i] = total
+        del c[i + 1], w[i + 1]
+    if len(c) == len(centroids):
+        return centroids, weights                      # fits: as given (the order is BIRCH's)
+    return np.array(c), np.array(w)
