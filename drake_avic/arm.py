@@ -15,10 +15,19 @@ from pydrake.multibody.tree import FixedOffsetFrame, ModelInstanceIndex
 
 from drake_avic.io.resources import models_dir
 
-__all__ = ["SENSOR_FRAME", "TOOL_FRAME", "Tool", "add_arm_and_tool", "make_controller_plant"]
+__all__ = ["HYDROELASTIC_MODULUS_RANGE_PA", "SENSOR_FRAME", "TOOL_FRAME", "TOOL_MASS_RANGE_KG", "Tool",
+           "add_arm_and_tool", "base_cylinder", "make_controller_plant"]
 
 TOOL_FRAME = "tool_body"          # the tool frame T: the block's geometric centre
 SENSOR_FRAME = "ft_sensor"        # on the tool's top face, welded to the flange
+BASE_LINK = "iiwa_link_0"         # welded at the world origin
+
+#: The tool's plausible mass (kg): up to the iiwa14's rated payload, and heavy enough that its own
+#: dynamics do not vanish against the contact's.
+TOOL_MASS_RANGE_KG = (0.01, 14.0)
+#: The tool's plausible hydroelastic modulus (Pa): from soft foam (1e4 Pa sinks about 3 mm under a
+#: 10 N press on the 8 cm tool; softer, the press goes unfelt) to hard plastic.
+HYDROELASTIC_MODULUS_RANGE_PA = (1.0e4, 1.0e9)
 
 
 @dataclass
@@ -58,13 +67,23 @@ def _tool_sdf(tool: Tool) -> str:
     return ET.tostring(root, encoding="unicode")
 
 
+def base_cylinder() -> tuple[tuple[float, float, float], float, float]:
+    """The robot base's collision cylinder (link 0, vertical, welded at the world origin) as
+    models/iiwa14.sdf gives it: (centre, radius, length), m."""
+    root = ET.parse(models_dir() / "iiwa14.sdf").getroot()
+    collision = root.find(f".//link[@name='{BASE_LINK}']/collision")
+    x, y, z = (float(v) for v in collision.find("pose").text.split()[:3])
+    cylinder = collision.find("geometry/cylinder")
+    return (x, y, z), float(cylinder.find("radius").text), float(cylinder.find("length").text)
+
+
 def add_arm_and_tool(plant: MultibodyPlant, tool: Tool) -> tuple[ModelInstanceIndex, ModelInstanceIndex]:
     """The iiwa14 welded to the world and the tool welded to its flange via the sensor frame."""
     parser = Parser(plant)
     parser.package_map().AddPackageXml(str(models_dir() / "package.xml"))
     (iiwa,) = parser.AddModels(url="package://drake_avic/iiwa14.sdf")
     (tool_instance,) = parser.AddModelsFromString(_tool_sdf(tool), "sdf")
-    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("iiwa_link_0", iiwa))
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName(BASE_LINK, iiwa))
     tool_body = plant.GetBodyByName(TOOL_FRAME, tool_instance)
     sensor = plant.AddFrame(FixedOffsetFrame(
         SENSOR_FRAME, tool_body.body_frame(), RigidTransform([0.0, 0.0, -0.5 * tool.size[2]])))

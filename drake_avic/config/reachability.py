@@ -1,7 +1,8 @@
-"""Checks of a scenario's plan against the arm and the scene: plan points clear of the table and
-obstacles, `robot.initial_positions` at `plan.start`, every plan point reachable with the tool
-facing down (checked every REACH_SPACING_M along each segment). They build the arm's model, so
-they run after `validate` (the CLI's `check` and `run`; `build_station` solves the initial positions).
+"""Checks of a scenario's plan against the arm and the scene: the table and obstacles clear of the
+robot's base, the tool clear of them at the plan's points and along its whole path (every
+SWEEP_SPACING_M), `robot.initial_positions` at `plan.start`, every plan point reachable with the
+tool facing down (checked every REACH_SPACING_M along each segment). They build the arm's model,
+so they run after `validate` (the CLI's `run`, sweeps; `build_station` solves the initial positions).
 """
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import numpy as np
 from pydrake.math import RollPitchYaw, RotationMatrix
 from pydrake.multibody.plant import MultibodyPlant
 
-from drake_avic.arm import make_controller_plant
+from drake_avic.arm import base_cylinder, make_controller_plant
 from drake_avic.config.errors import ScenarioError
 from drake_avic.config.schema import Scenario
 from drake_avic.core.motion.plan import FACING_DOWN_RPY, TaskPlan
@@ -21,6 +22,7 @@ START_TOLERANCE_M = 0.01          # robot.initial_positions must put the tool th
 START_TOLERANCE_RAD = np.radians(5.0)   # ... and this close to facing down
 LIMIT_MARGIN_RAD = 0.01           # ... with every joint this far inside its limits
 REACH_SPACING_M = 0.05            # reachability is checked this often along each segment
+SWEEP_SPACING_M = 0.005           # the tool's clearance of the scene this often (the depth is allowed 2 cm)
 
 
 def _solve_facing_down(ik: ToolIK, point, field: str, source: str, guess=None) -> np.ndarray:
@@ -67,31 +69,72 @@ def initial_positions(scenario: Scenario, controller_plant: MultibodyPlant,
     return _solve_facing_down(ToolIK(controller_plant), scenario.plan.start, "plan.start", source)
 
 
-def _penetration(p, half: np.ndarray, center, size) -> float:
-    """How far a box of half-extents `half` at p must move to clear the box (center, size); <= 0: clear."""
+def _penetration(p, half: np.ndarray, center, size) -> np.ndarray:
+    """How far a box of half-extents `half` at each of the points p (N, 3) must move to clear the box
+    (center, size), per point; <= 0: clear."""
     p, center, half_b = np.asarray(p, dtype=float), np.asarray(center, dtype=float), 0.5 * np.asarray(size)
-    return float(np.minimum(p + half - (center - half_b), center + half_b - (p - half)).min())
+    return np.minimum(p + half - (center - half_b), center + half_b - (p - half)).min(axis=-1)
+
+
+def _boxes(scenario: Scenario) -> list[tuple[str, str, list[float], list[float]]]:
+    """(field path, name in messages, centre, size) of the table and every obstacle."""
+    boxes = [("table", "the table", scenario.table.center, scenario.table.size)]
+    return boxes + [(f"obstacles[{i}]", f"obstacles[{i}] ({o.name})", o.center, o.size)
+                    for i, o in enumerate(scenario.obstacles)]
+
+
+def _check_base_clear(scenario: Scenario, source: str) -> None:
+    """Raise ScenarioError if the table or an obstacle cuts into the robot's base (link 0's cylinder)."""
+    (cx, cy, cz), radius, length = base_cylinder()
+    for field_path, name, center, size in _boxes(scenario):
+        lo, hi = np.asarray(center) - 0.5 * np.asarray(size), np.asarray(center) + 0.5 * np.asarray(size)
+        nearest = np.clip([cx, cy], lo[:2], hi[:2])         # the box's point nearest the base's axis
+        if np.hypot(*(nearest - [cx, cy])) < radius and lo[2] < cz + 0.5 * length and hi[2] > cz - 0.5 * length:
+            raise ScenarioError(source, field_path, f"{name} cuts into the robot's base (a cylinder of radius "
+                                                    f"{radius:g} m and height {length:g} m around the origin)")
+
+
+def _deepest(scenario: Scenario, points) -> tuple[float, np.ndarray, int, str]:
+    """(depth, point, its index, box name) of the deepest of `points` the tool centred there reaches
+    into the table or an obstacle (depth <= 0: clear of them all)."""
+    half, points = 0.5 * np.asarray(scenario.tool.size, dtype=float), np.asarray(points, dtype=float)
+    found = []
+    for _, name, center, size in _boxes(scenario):
+        depth = _penetration(points, half, center, size)
+        k = int(np.argmax(depth))
+        found.append((float(depth[k]), points[k], k, name))
+    return max(found, key=lambda f: f[0])
+
+
+def _check_clear(scenario: Scenario, source: str, field_path: str, points, where=lambda k: "") -> None:
+    """Raise ScenarioError if the tool centred at any of `points` is more than half its height
+    inside a box, naming the deepest; `where(k)` describes point k in the message."""
+    depth, p, k, name = _deepest(scenario, points)
+    half_height = 0.5 * scenario.tool.size[2]
+    if depth > half_height:
+        raise ScenarioError(source, field_path,
+                            f"the tool (a {' x '.join(f'{v:g}' for v in scenario.tool.size)} m box centred "
+                            f"at {_point(p)}{where(k)}) would be {100 * depth:.1f} cm inside {name}; at most "
+                            f"{100 * half_height:g} cm (half the tool's height) is allowed")
 
 
 def check_plan_clear_of_scene(scenario: Scenario, source: str = "<scenario>") -> None:
-    """Raise ScenarioError if the tool, at plan.start or a waypoint, is deep inside the table or an obstacle.
+    """Raise ScenarioError if the table or an obstacle cuts into the robot's base, or if the tool, at
+    plan.start, a waypoint or anywhere on the path between them, is deep inside one.
 
     Contact plans push the tool a little past a surface on purpose; more than half
     the tool's height is taken as a mistake.
     """
-    half = 0.5 * np.asarray(scenario.tool.size, dtype=float)
-    boxes = [("the table", scenario.table.center, scenario.table.size)]
-    boxes += [(f"obstacles[{i}] ({o.name})", o.center, o.size) for i, o in enumerate(scenario.obstacles)]
-    points = [("plan.start", scenario.plan.start)]
-    points += [(f"plan.segments[{i}].to", seg.to) for i, seg in enumerate(scenario.plan.segments)]
-    for field_path, p in points:
-        for name, center, size in boxes:
-            depth = _penetration(p, half, center, size)
-            if depth > half[2]:
-                raise ScenarioError(source, field_path,
-                                    f"the tool (a {' x '.join(f'{v:g}' for v in scenario.tool.size)} m box centred "
-                                    f"at {_point(p)}) would be {100 * depth:.1f} cm inside {name}; at most "
-                                    f"{100 * half[2]:g} cm (half the tool's height) is allowed")
+    _check_base_clear(scenario, source)
+    _check_clear(scenario, source, "plan.start", [scenario.plan.start])
+    for i, seg in enumerate(scenario.plan.segments):
+        _check_clear(scenario, source, f"plan.segments[{i}].to", [seg.to])
+    plan = TaskPlan.from_scenario(scenario.plan)
+    for i, (seg, path) in enumerate(zip(scenario.plan.segments, plan.paths)):
+        samples = _path_samples(path, SWEEP_SPACING_M)
+        if samples:
+            _check_clear(scenario, source, f"plan.segments[{i}]", [p for _, p in samples],
+                         lambda k: f", {samples[k][0]:.0%} of the way to {_point(seg.to)}")
 
 
 def _path_samples(path, spacing: float = REACH_SPACING_M) -> list[tuple[float, np.ndarray]]:

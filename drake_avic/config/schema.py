@@ -28,6 +28,8 @@ from drake_avic.core.sensor_faults import SensorFaults
 
 __all__ = [
     "CONTROLLER_KINDS",
+    "CONTROL_RATE_RANGE_HZ",
+    "TIME_STEP_RANGE_S",
     "IMPEDANCE_GAINS",
     "Robot",
     "Tool",
@@ -50,6 +52,13 @@ __all__ = [
 # Known controller kinds; later issues extend this tuple.
 CONTROLLER_KINDS: tuple[str, ...] = ("impedance", "avic", "fixed_gmm", "mrac", "aic", "bac")
 IMPEDANCE_GAINS: tuple[str, ...] = ("max", "free")
+
+#: The plant's time step (s, `time_step`): finer than 0.1 ms only multiplies the steps (hours
+#: per trial here), coarser than 10 ms leaves the 1 kHz contact and control loops unresolved ...
+TIME_STEP_RANGE_S = (1.0e-4, 1.0e-2)
+#: ... and the control rate (Hz, `controller.control_rate_hz`): real torque loops run at 1 kHz
+#: (KUKA FRI, Franka FCI), and the range is a decade either side of that.
+CONTROL_RATE_RANGE_HZ = (100.0, 10000.0)
 
 # yaml_load_typed default-constructs every dataclass, so "required" fields
 # carry a placeholder default (one that fails validation) plus this marker;

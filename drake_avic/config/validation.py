@@ -10,13 +10,21 @@ import math
 from pathlib import Path
 from typing import Any, Sequence
 
+import numpy as np
+
+from drake_avic.arm import HYDROELASTIC_MODULUS_RANGE_PA, TOOL_MASS_RANGE_KG
 from drake_avic.config.errors import ScenarioError, join_path as _join
 from drake_avic.config.schema import (
-    CONTROLLER_KINDS, IMPEDANCE_GAINS, ContactHandling, Controller, ModeDetection, Scenario, Segment)
+    CONTROL_RATE_RANGE_HZ, CONTROLLER_KINDS, IMPEDANCE_GAINS, TIME_STEP_RANGE_S, ContactHandling, Controller,
+    ModeDetection, Scenario, Segment)
 from drake_avic.core.estimators.contact_beliefs import CONTACT_KINDS
 from drake_avic.core.events.collision_detection import CollisionParams
 from drake_avic.core.force_fields import FORCE_FIELD_KINDS
 from drake_avic.core.laws.avic import DAMPING_RULES, FEEDFORWARD_DIRECTIONS
+from drake_avic.core.laws.hybrid import STIFFNESS_LIMIT
+from drake_avic.core.motion.plan import (
+    MAX_FORCE_AXIS_TRAVEL_M, MAX_FORCE_TARGET_N, MAX_TOOL_ACCELERATION_M_S2, MAX_TOOL_SPEED_M_S,
+    MIN_SEGMENT_DURATION_S, TaskPlan)
 
 __all__ = ["combined_friction", "validate"]
 
@@ -69,6 +77,25 @@ class _Checker:
         for i, v in enumerate(values):
             self.positive(f"{path}[{i}]", v)
 
+    def within(self, path: str, value: float, bounds: tuple[float, float], unit: str) -> None:
+        lo, hi = bounds
+        if not lo <= value <= hi:
+            self.fail(path, f"must be in [{_fmt(lo)}, {_fmt(hi)}] {unit}, got {_fmt(value)}")
+
+    def stiffness(self, path: str, values: Sequence[float]) -> None:
+        """6 positive stiffnesses, each at most STIFFNESS_LIMIT."""
+        self.positive_vec(path, values, 6)
+        for i, (k, limit) in enumerate(zip(values, STIFFNESS_LIMIT)):
+            if k > limit:
+                unit = "N/m" if i < 3 else "N·m/rad"
+                self.fail(f"{path}[{i}]", f"must be at most {_fmt(limit)} {unit} (the iiwa's Cartesian "
+                                          f"impedance limit), got {_fmt(k)}")
+
+    def force_target(self, path: str, values: Sequence[float]) -> None:
+        norm = math.hypot(*values)
+        if norm > MAX_FORCE_TARGET_N:
+            self.fail(path, f"a force target of {_fmt(norm)} N is above the plausible {_fmt(MAX_FORCE_TARGET_N)} N")
+
     def friction(self, path: str, value: float) -> None:
         if not 0.0 < value <= 2.0:
             self.fail(path, f"friction must be in (0, 2], got {_fmt(value)}")
@@ -120,8 +147,7 @@ def _check_fields(c: _Checker, scenario: Scenario) -> None:
     c.name("name", scenario.name)
     if not 0 <= scenario.seed < 2**32:
         c.fail("seed", f"must be in [0, 2^32), got {scenario.seed}")
-    if not 0.0 < scenario.time_step <= 0.01:
-        c.fail("time_step", f"must be in (0, 0.01] s, got {_fmt(scenario.time_step)}")
+    c.within("time_step", scenario.time_step, TIME_STEP_RANGE_S, "s")
     if scenario.trials < 1:
         c.fail("trials", f"must be >= 1, got {scenario.trials}")
 
@@ -130,9 +156,9 @@ def _check_fields(c: _Checker, scenario: Scenario) -> None:
 
     tool = scenario.tool
     c.positive_vec("tool.size", tool.size, 3)
-    c.positive("tool.mass", tool.mass)
+    c.within("tool.mass", tool.mass, TOOL_MASS_RANGE_KG, "kg")
     c.friction("tool.friction", tool.friction)
-    c.positive("tool.hydroelastic_modulus", tool.hydroelastic_modulus)
+    c.within("tool.hydroelastic_modulus", tool.hydroelastic_modulus, HYDROELASTIC_MODULUS_RANGE_PA, "Pa")
     c.nonnegative("tool.hunt_crossley_dissipation", tool.hunt_crossley_dissipation)
     c.nonnegative("tool.relaxation_time", tool.relaxation_time)
 
@@ -181,7 +207,10 @@ def _check_fields(c: _Checker, scenario: Scenario) -> None:
         p = f"plan.segments[{i}]"
         c.length(f"{p}.to", seg.to, 3)
         c.positive(f"{p}.duration", seg.duration)
+        if seg.duration < MIN_SEGMENT_DURATION_S:
+            c.fail(f"{p}.duration", f"must be at least {_fmt(MIN_SEGMENT_DURATION_S)} s, got {_fmt(seg.duration)}")
         c.length(f"{p}.force", seg.force, 3)
+        c.force_target(f"{p}.force", seg.force)
         if seg.circle_center is not None:
             c.length(f"{p}.circle_center", seg.circle_center, 3)
 
@@ -219,16 +248,17 @@ def _check_controller(c: _Checker, ctrl: Controller) -> None:
         c.fail("controller.fixed_gmm_components", f"must be >= 1, got {ctrl.fixed_gmm_components}")
     if ctrl.fixed_gmm_log and not Path(ctrl.fixed_gmm_log).is_file():   # whatever kind --controller picks
         c.fail("controller.fixed_gmm_log", f"no such file: {ctrl.fixed_gmm_log}")
-    c.positive_vec("controller.stiffness_free", ctrl.stiffness_free, 6)
-    c.positive_vec("controller.stiffness_max", ctrl.stiffness_max, 6)
+    c.stiffness("controller.stiffness_free", ctrl.stiffness_free)
+    c.stiffness("controller.stiffness_max", ctrl.stiffness_max)
     c.positive("controller.damping_ratio", ctrl.damping_ratio)
     c.nonnegative("controller.force_p_gain", ctrl.force_p_gain)
     c.nonnegative("controller.force_i_gain", ctrl.force_i_gain)
     c.nonnegative("controller.force_integral_limit_N", ctrl.force_integral_limit_N)
     c.nonnegative("controller.nullspace_stiffness", ctrl.nullspace_stiffness)
     c.nonnegative("controller.nullspace_damping", ctrl.nullspace_damping)
-    c.positive("controller.control_rate_hz", ctrl.control_rate_hz)
+    c.within("controller.control_rate_hz", ctrl.control_rate_hz, CONTROL_RATE_RANGE_HZ, "Hz")
     c.positive("controller.desired_impact_force_N", ctrl.desired_impact_force_N)
+    c.force_target("controller.desired_impact_force_N", [ctrl.desired_impact_force_N])
     c.nonnegative("controller.force_damping_N_s_m", ctrl.force_damping_N_s_m)
 
 
@@ -247,11 +277,12 @@ def _check_mode_detection(c: _Checker, md: ModeDetection) -> None:
 def _check_contact_handling(c: _Checker, ch: ContactHandling) -> None:
     if ch.desired_impact_force_N is not None:
         c.positive("contact_handling.desired_impact_force_N", ch.desired_impact_force_N)
+        c.force_target("contact_handling.desired_impact_force_N", [ch.desired_impact_force_N])
     for name in ("region_n_std", "blend_time_s", "initial_approach_speed_m_s", "min_approach_speed_m_s",
                  "velocity_learning_rate", "measurement_std_m", "discovery_std_m", "collision_force_threshold_N"):
         c.positive(f"contact_handling.{name}", getattr(ch, name))
     c.nonnegative("contact_handling.process_std_m", ch.process_std_m)
-    c.positive_vec("contact_handling.collision_stiffness", ch.collision_stiffness, 6)
+    c.stiffness("contact_handling.collision_stiffness", ch.collision_stiffness)
     if not 0.0 < ch.collision_velocity_loss < 1.0:
         c.fail("contact_handling.collision_velocity_loss", f"must be in (0, 1), got {ch.collision_velocity_loss}")
 
@@ -283,6 +314,7 @@ def _check_across_fields(c: _Checker, scenario: Scenario) -> None:
             if problem:
                 c.fail(f"plan.segments[{i}].circle_center", problem)
         previous = seg.to
+    _check_plan_motion(c, scenario)
 
     n_segments = len(scenario.plan.segments)
     for i, ec in enumerate(scenario.expected_contacts):
@@ -314,6 +346,27 @@ def _check_across_fields(c: _Checker, scenario: Scenario) -> None:
     if ch.min_approach_speed_m_s > ch.initial_approach_speed_m_s:
         c.fail("contact_handling.min_approach_speed_m_s",
                f"{ch.min_approach_speed_m_s} is above initial_approach_speed_m_s {ch.initial_approach_speed_m_s}")
+
+
+def _check_plan_motion(c: _Checker, scenario: Scenario) -> None:
+    """Each segment's peak speed and acceleration plausible, and no force target on an axis the
+    segment moves along (force control there would silently replace the motion)."""
+    plan = TaskPlan.from_scenario(scenario.plan)
+    for i, seg in enumerate(scenario.plan.segments):
+        p = f"plan.segments[{i}]"
+        speed, acceleration = plan.segment_peaks(i)
+        if speed > MAX_TOOL_SPEED_M_S:
+            c.fail(f"{p}.duration", f"{_fmt(seg.duration)} s moves the tool at up to {speed:.3g} m/s, above the "
+                                    f"plausible {_fmt(MAX_TOOL_SPEED_M_S)} m/s")
+        if acceleration > MAX_TOOL_ACCELERATION_M_S2:
+            c.fail(f"{p}.duration", f"{_fmt(seg.duration)} s accelerates the tool at up to {acceleration:.3g} m/s², "
+                                    f"above the plausible {_fmt(MAX_TOOL_ACCELERATION_M_S2)} m/s²")
+        travel = plan.segment_travel(i)
+        for axis in np.flatnonzero(np.asarray(seg.force) != 0):
+            if travel[axis] > MAX_FORCE_AXIS_TRAVEL_M:
+                c.fail(f"{p}.force[{axis}]",
+                       f"force-controls {'xyz'[axis]}, along which the segment moves {100 * travel[axis]:.3g} cm: "
+                       f"force control would replace that motion (give 0, or move along other axes)")
 
 
 def _check_table_top(c: _Checker, scenario: Scenario) -> None:

@@ -92,7 +92,9 @@ def test_plan_start_inside_the_table_is_rejected():
 
 
 def test_waypoint_deep_in_an_obstacle_is_rejected():
-    err = error(COLLISION, ["plan.segments[1].to=[0.5, 0.21, 0.215]"])       # 3.5 cm into the wall
+    # The wall moved 2 cm towards the plan (moving the waypoint instead would make the next segment
+    # travel along the wall's normal, which it force-controls: another error).
+    err = error(COLLISION, ["obstacles[0].center=[0.6, 0.20, 0.215]"])       # 3.5 cm into the wall
     assert err.field == "plan.segments[1].to" and "3.5 cm inside obstacles[0] (wall)" in err.message
 
 

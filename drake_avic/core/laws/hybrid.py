@@ -29,6 +29,10 @@ from drake_avic.core.layout import EMPTY, Layout
 STIFFNESS_FREE: tuple[float, ...] = (300.0, 300.0, 300.0, 30.0, 30.0, 30.0)
 #: ... and its bound Kmax (`controller.stiffness_max`; the comparison's Kmax = 2000 N/m).
 STIFFNESS_MAX: tuple[float, ...] = (2000.0, 2000.0, 2000.0, 150.0, 150.0, 150.0)
+#: The highest stiffness a scenario may give any law (Kfree, Kmax, the transition's Kp*): KUKA's
+#: Cartesian impedance mode of the iiwa stops at 5000 N/m and 300 N·m/rad; a stiffer spring than
+#: the arm renders is a typo, not a setting.
+STIFFNESS_LIMIT: tuple[float, ...] = (5000.0, 5000.0, 5000.0, 300.0, 300.0, 300.0)
 
 
 @dataclass

@@ -21,6 +21,20 @@ from drake_avic.core.motion.profiles import smooth_step_integral_scalar, smooth_
 #: nominal posture (so the last joint starts near the middle of its range).
 FACING_DOWN_RPY = np.array([np.pi, 0.0, np.pi])
 
+# What a scenario's plan may ask of the arm (checked by `config.validation`):
+#: the shortest segment: 0.1 s is 100 control ticks at 1 kHz, and its blends last 30 ms;
+MIN_SEGMENT_DURATION_S = 0.1
+#: the tool's highest speed and acceleration: the iiwa14's joints (1.3–2.4 rad/s, 0.8 m of reach)
+#: move the tool at about 1 m/s; a contact task's 1 g is far above anything it needs;
+MAX_TOOL_SPEED_M_S = 1.0
+MAX_TOOL_ACCELERATION_M_S2 = 10.0
+#: the largest force target, N (‖force‖; also the impact force target): about the iiwa14's
+#: rated payload of 14 kg as a force;
+MAX_FORCE_TARGET_N = 150.0
+#: a force-controlled axis ignores the plan's motion along it: a segment may travel at most this
+#: far (m) along an axis it force-controls.
+MAX_FORCE_AXIS_TRAVEL_M = 1e-3
+
 
 @dataclass(frozen=True)
 class PlanSample:
@@ -103,6 +117,18 @@ class TaskPlan:
         segs = plan.segments
         return cls(plan.start, [s.to for s in segs], [s.duration for s in segs], [s.force for s in segs],
                    [s.circle_center for s in segs], [s.circle_turns for s in segs])
+
+    def segment_peaks(self, i: int, samples: int = 400) -> tuple[float, float]:
+        """Segment i's highest tool speed (m/s) and acceleration (m/s²), sampled over its duration."""
+        t0, D = self.start_times[i], self.durations[i]
+        points = [self.sample(t) for t in t0 + np.linspace(0.0, D, samples) * (1.0 - 1e-12)]
+        return (max(float(np.linalg.norm(p.velocity)) for p in points),
+                max(float(np.linalg.norm(p.acceleration)) for p in points))
+
+    def segment_travel(self, i: int, samples: int = 101) -> np.ndarray:
+        """How far (m) segment i's path spans along each world axis (max − min)."""
+        points = np.array([self.paths[i].at(s)[0] for s in np.linspace(0.0, 1.0, samples)])
+        return points.max(axis=0) - points.min(axis=0)
 
     def segment_index(self, t: float) -> int:
         """The segment active at time t (the last one after the plan ends)."""
