@@ -62,6 +62,9 @@ def _parser() -> argparse.ArgumentParser:
                      help="continue the trials in DIR from its learned_state.json (writes into DIR)")
     run.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
                      help="override a scenario field, e.g. --set surfaces[1].friction=0.3")
+    run.add_argument("--force", action="store_true",
+                     help="run even when the run is estimated to need more simulation steps than the limit "
+                          "(runner.MAX_RUN_STEPS)")
     run.add_argument("--meshcat", action="store_true",
                      help="show the simulation live in Meshcat; the server stays up after the run until Enter")
     run.add_argument("--meshcat-port", type=int, metavar="PORT",
@@ -233,13 +236,15 @@ def _run(args: argparse.Namespace) -> int:
     if args.controller is not None and args.controller not in CONTROLLER_KINDS:
         return _fail(f"--controller {args.controller}: unknown; {_did_you_mean(args.controller, CONTROLLER_KINDS)}"
                      f"kinds: {', '.join(CONTROLLER_KINDS)}")
-    from drake_avic.runner import RunOptions, run_trials
+    from drake_avic.runner import RunOptions, check_run_size, run_trials
     from drake_avic.config import check_plan_reachable
 
     scenario = load_scenario(path, args.overrides)
     check_plan_reachable(scenario, str(path))
     if args.robot != "lcm" and (args.lcm_url or args.sim_robot or args.dry_run):
         return _fail("--lcm-url, --sim-robot and --dry-run go with --robot lcm")
+    if args.robot == "sim" and not args.force:
+        check_run_size(scenario, args.trials or scenario.trials, str(path))
     if args.resume is None and out.is_dir():
         _clear(out)                 # only now: bad input above leaves the folder as it was
     if args.robot == "lcm":

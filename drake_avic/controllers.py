@@ -140,20 +140,26 @@ def build_controller(scenario: Scenario, controller_plant: MultibodyPlant, nomin
                            contact_learner=learner, systems=roles)
 
 
+def make_contact_learner(scenario: Scenario) -> ContactLearner:
+    """The scenario's contact beliefs (its expected contacts) and approach settings, nothing learned yet."""
+    ch = scenario.contact_handling
+    beliefs = ContactBeliefs.from_expected(
+        scenario.expected_contacts, process_std=ch.process_std_m, R=np.full(3, ch.measurement_std_m**2),
+        region_n_std=ch.region_n_std, discovery_std=ch.discovery_std_m)
+    return ContactLearner(beliefs, ch.approach_settings(scenario.desired_impact_force_N), ch.region_n_std,
+                          ch.blend_time_s)
+
+
 def _add_contact_handling(builder: DiagramBuilder, scenario: Scenario, retimer: TrajectoryRetimer,
                           controller: TaskSpaceController, wrench: Demultiplexer, period: float):
     """The CollisionDetector and ContactAnticipator, wired to the retimer and the blended law: the
     detector's count -> the anticipator, which records the collisions felt -> the retimer, which
     ends the window in force at each."""
     ch = scenario.contact_handling
-    beliefs = ContactBeliefs.from_expected(
-        scenario.expected_contacts, process_std=ch.process_std_m, R=np.full(3, ch.measurement_std_m**2),
-        region_n_std=ch.region_n_std, discovery_std=ch.discovery_std_m)
-    learner = ContactLearner(beliefs, ch.approach_settings(scenario.desired_impact_force_N), ch.region_n_std,
-                             ch.blend_time_s)
+    learner = make_contact_learner(scenario)
     detector = builder.AddNamedSystem("collision_detector", CollisionDetector(ch.collision_params(), period))
     anticipator = builder.AddNamedSystem("contact_anticipator", ContactAnticipator(
-        beliefs, period, ch.region_n_std))
+        learner.beliefs, period, ch.region_n_std))
     for system in (detector, anticipator):
         for name in ("tool_pose", "tool_velocity"):
             builder.Connect(controller.GetOutputPort(name), system.GetInputPort(name))

@@ -29,14 +29,19 @@ from drake_avic.io import metrics, plots, results
 from drake_avic.io.progress import Progress
 from drake_avic.io.replay import frame_task, make_meshcat
 from drake_avic.core.estimators.contact_learning import ImpactlessTransition
-from drake_avic.config import Scenario
+from drake_avic.config import Scenario, ScenarioError
+from drake_avic.core.motion.plan import TaskPlan
 from drake_avic import learned
 from drake_avic.closed_loop import ClosedLoop, build_closed_loop
+from drake_avic.controllers import make_contact_learner
 
 SETTLE_S = 0.5                 # simulated after the plan ends
 CHECK_END_S = 0.5              # with contact handling, how often the re-timed end is looked at
 MAX_TRACKING_ERROR_M = 0.25    # beyond this a trial has diverged
 JOINT_LIMIT_MARGIN_RAD = 1e-3  # SAP holds a joint at its limit: reaching it fails the trial
+# A run estimated to need more simulation steps than this is refused unless forced: with the whole
+# framework a step takes a few ms here, so this is about an hour (nothing is told meanwhile but progress).
+MAX_RUN_STEPS = 500_000
 _MISSING = object()
 _logger = logging.getLogger(__name__)
 
@@ -178,6 +183,27 @@ def _learn_contacts(loop: ClosedLoop, context, decisions: list[dict]) -> dict:
     loop.learned["contact_beliefs"], loop.learned["approach_models"] = learner.belief_array(), learner.approach_array()
     return {"contacts": contacts,
             "time_in_transition_s": schedule.time_in_transition_s(_plan_end_s(loop, context))}
+
+
+def trial_length_estimate_s(scenario: Scenario) -> float:
+    """Simulated time of a first trial: the plan (with contact handling re-timed around the expected
+    contacts, as trial 1 runs it) and SETTLE_S."""
+    plan = TaskPlan.from_scenario(scenario.plan)
+    end_s = plan.duration_s
+    if scenario.contact_handling.enabled:
+        end_s = float(make_contact_learner(scenario).start_trial(plan).time_map.t_of_tau(plan.duration_s))
+    return end_s + SETTLE_S
+
+
+def check_run_size(scenario: Scenario, trials: int, source: str = "<scenario>") -> None:
+    """Raise ScenarioError if `trials` trials need more than MAX_RUN_STEPS simulation steps (each
+    trial estimated as long as the first; the CLI's --force skips this)."""
+    length_s = trial_length_estimate_s(scenario)
+    steps = trials * length_s / scenario.time_step
+    if steps > MAX_RUN_STEPS:
+        raise ScenarioError(source, "time_step", f"{trials} trial(s) of about {length_s:.3g} s at {scenario.time_step:g} s "
+                                                 f"need about {steps:.3g} simulation steps, above {MAX_RUN_STEPS}; "
+                                                 f"give --force to run them anyway")
 
 
 def run_trials(scenario: Scenario, out_dir: Path, options: RunOptions | None = None,
