@@ -273,15 +273,17 @@ def run_trials(scenario: Scenario, out_dir: Path, options: RunOptions | None = N
 
 
 def trial_line(entry: dict) -> str:
-    """A finished trial in one line (two with impacts): status, tracking, forces, speed."""
+    """A finished trial in one line (two with contacts): status, tracking, forces, speed; the
+    impacts and the contacts not felt."""
     status = "ok" if entry["completed"] else f"FAILED: {entry.get('failure', '')}"
     line = (f"trial {entry['trial']}: {status}; tracking rms {1e3 * entry['tracking_error_rms_m']:.2f} mm, "
             f"peak force {entry['peak_force_N']:.1f} N, real-time factor {entry['real_time_factor']:.2f}")
     impacts = [f"{c['name']} {c['impact_force_N']:.1f} N" for c in entry["contacts"]
-               if c["kind"] == "collision" and not c["recontact"]]
-    if impacts:
+               if c["kind"] == "collision" and c["detected"] and not c["recontact"]]
+    missed = [c["name"] for c in entry["contacts"] if not c["detected"]]
+    if impacts or missed:
         line += (f"\n  task {entry['duration_s']:.2f} s ({entry['time_in_transition_s']:.2f} s in transition); "
-                 f"impacts: {', '.join(impacts)}")
+                 f"impacts: {', '.join(impacts) or 'none'}" + (f"; not felt: {', '.join(missed)}" if missed else ""))
     return line
 
 

@@ -103,6 +103,8 @@ def _collisions(out_dir: Path) -> dict:
     other = []
     for trial in summary["trials"]:
         for rec in trial["contacts"]:
+            if not rec["detected"]:            # known but not felt in this trial: "not felt" below
+                continue
             if rec["name"] not in contacts:
                 other.append({"trial": trial["trial"], **rec})
                 continue
@@ -179,7 +181,7 @@ def _impactless(out_dir: Path) -> dict:
     for trial in summary["trials"]:
         log = results.read_log(out_dir / "impactless" / f"trial_{trial['trial']}" / "log.npz")
         acc = _acceleration(log)
-        records = [r for r in trial["contacts"] if r["kind"] == "impactless"]
+        records = [r for r in trial["contacts"] if r["kind"] == "impactless" and r["detected"]]
         crossings = []
         for tr in h2.true_transitions(scenario, log):
             if {tr["from"], tr["to"]} <= patches:

@@ -7,7 +7,8 @@ import pytest
 
 from drake_avic.core.events.collision_detection import CollisionEvent
 from drake_avic.core.estimators.contact_beliefs import ContactBeliefs
-from drake_avic.core.estimators.contact_learning import ContactLearner, ImpactlessTransition
+from drake_avic.core.estimators.contact_learning import (
+    CONTACT_FIELDS, ContactLearner, ImpactlessTransition, contact_record)
 from drake_avic.core.motion.plan import TaskPlan
 
 # down 10 cm in 2 s, then +y 40 cm in 4 s (pressing); contacts: the table (segment 0), a wall (1)
@@ -97,3 +98,24 @@ def test_a_format_1_learned_state_loads_and_an_unknown_format_is_named():
     assert np.array_equal(again.approach_array(), learner.approach_array(), equal_nan=True)
     with pytest.raises(ValueError, match="learned state format 7 is not known"):
         _learner().import_state({**learner.to_dict(), "format": 7})
+
+
+def test_every_record_has_every_field_and_an_expected_contact_missed_is_kept():
+    learner = _learner()
+    learner.start_trial(PLAN)
+    prior_wall = learner.beliefs["wall"].std.tolist()
+    records = learner.learn([_event(1.8, TABLE, 26.0, 0.03)], [ImpactlessTransition(4.0, [0.5, -0.04, 0.22])],
+                            lambda t: t, PLAN.segment_index, learner.belief_array(), learner.approach_array())
+    assert all(list(r) == list(CONTACT_FIELDS) for r in records)
+    table, change, wall = records
+    assert (table["name"], table["detected"], table["moved"]) == ("table", True, False)
+    assert change["kind"] == "impactless" and change["detected"] and change["discovered"]
+    assert change["impact_force_N"] is None and change["approach_velocity_m_s"] is None   # null, not left out
+    assert (wall["name"], wall["detected"], wall["discovered"]) == ("wall", False, False)    # missed, kept
+    assert wall["t"] is None and wall["measured_position"] is None and wall["impact_force_N"] is None
+    assert wall["prior_std"] == prior_wall and wall["estimate_std"][0] > prior_wall[0]   # widened
+
+
+def test_a_record_with_an_unknown_field_is_refused():
+    with pytest.raises(KeyError, match="impact_N"):
+        contact_record("wall", "collision", impact_N=3.0)

@@ -22,7 +22,8 @@ collision (`approach_velocity.ApproachVelocityModel`, `eq:vel_update`). Per tria
   likewise; beliefs not felt are widened. A collision at a contact already felt
   in the trial (the tool bounced back onto it) is reported as a re-contact and
   teaches nothing. Returns the per-contact records
-  of summary.json `contacts[]`.
+  of summary.json `contacts[]` (`contact_record`): every contact felt, then every one known
+  but not felt in the trial (`detected` false: an expected contact missed is kept, not dropped).
 """
 from __future__ import annotations
 
@@ -39,8 +40,8 @@ from drake_avic.core.layout import Layout
 from drake_avic.core.motion.transition_schedule import (
     BLEND_TIME_S, REGION_N_STD, TransitionSchedule, transition_windows)
 
-__all__ = ["ApproachSettings", "ContactLearner", "ImpactlessTransition", "approach_state_layout",
-           "LEARNED_FORMAT"]
+__all__ = ["ApproachSettings", "CONTACT_FIELDS", "ContactLearner", "ImpactlessTransition", "approach_state_layout",
+           "contact_record", "LEARNED_FORMAT"]
 
 #: The commanded/measured speed ratio is learned only from windows planned around a belief this
 #: tight (m): with trial 1's 0.2 m regions the slow-down is scaled at the wrong place on the plan.
@@ -49,6 +50,27 @@ RATIO_TRUSTED_STD_M = 0.01
 COLLISION_MODE_CHANGE_S = 0.6
 #: Version of `ContactLearner.to_dict` (1: the objects' own dicts, before the fixed-size arrays).
 LEARNED_FORMAT = 2
+
+
+#: Every field of a summary.json `contacts[]` entry, in order: the results contract's, then ours
+#: (docs/formats.md). Each entry has them all; one that does not apply is None.
+CONTACT_FIELDS = ("name", "kind", "detected", "discovered", "moved", "t", "measured_position", "estimate_mean",
+                  "estimate_std", "impact_force_N", "approach_velocity_m_s", "recontact", "plan_time", "segment",
+                  "prior_mean", "prior_std", "commanded_approach_velocity_m_s", "normal", "pre_impact_force_N",
+                  "next_approach_velocity_m_s")
+
+
+def contact_record(name: str, kind: str, **fields: Any) -> dict:
+    """A `contacts[]` entry with every CONTACT_FIELDS field: not detected, discovered, moved or a
+    re-contact, and None elsewhere, unless `fields` say otherwise. `moved` stays false until a
+    felt contact can be re-associated with a belief it moved away from."""
+    unknown = set(fields) - set(CONTACT_FIELDS)
+    if unknown:
+        raise KeyError(f"not contact record fields: {sorted(unknown)}")
+    record = dict.fromkeys(CONTACT_FIELDS)
+    record.update(name=name, kind=kind, detected=False, discovered=False, moved=False, recontact=False)
+    record.update(fields)
+    return record
 
 
 @functools.lru_cache(maxsize=None)
@@ -153,9 +175,11 @@ class ContactLearner:
         for e in collisions:
             again = next((b for b in felt if b.mahalanobis(e.position, b.R) <= self.beliefs.gate_n_std), None)
             if again is not None:           # the tool bounced and touched the same contact again
-                records.append({"name": again.name, "kind": "collision", "t": float(e.t), "recontact": True,
-                                "measured_position": e.position.tolist(), "impact_force_N": e.impact_force_N,
-                                "approach_velocity_m_s": e.approach_speed_m_s, "discovered": False})
+                records.append(contact_record(again.name, "collision", detected=True, recontact=True, t=float(e.t),
+                                              measured_position=e.position.tolist(), normal=e.normal.tolist(),
+                                              impact_force_N=e.impact_force_N,
+                                              approach_velocity_m_s=e.approach_speed_m_s,
+                                              pre_impact_force_N=e.pre_impact_force.tolist()))
                 continue
             rec = self._record(e.t, e.position, "collision", plan_time, segment_of)
             felt.append(self.beliefs[rec["name"]])
@@ -174,11 +198,13 @@ class ContactLearner:
             if any(abs(tr.t - e.t) <= COLLISION_MODE_CHANGE_S for e in collisions):
                 continue
             records.append(self._record(tr.t, tr.position, "impactless", plan_time, segment_of))
+        felt_names = {rec["name"] for rec in records}
+        records += [contact_record(b.name, b.kind, segment=b.segment, prior_mean=b.mean.tolist(),
+                                   prior_std=b.std.tolist()) for b in self.beliefs if b.name not in felt_names]
         widened = set(self.beliefs.end_of_trial())
         for rec in records:
             b = self.beliefs[rec["name"]]
             rec.update(estimate_mean=b.mean.tolist(), estimate_std=b.std.tolist())
-            rec.setdefault("recontact", False)
         self.widened_ = sorted(widened)
         return records
 
@@ -187,9 +213,9 @@ class ContactLearner:
         prior = self.beliefs.associate(p, kind, segment=segment_of(tau))
         prior_mean, prior_std = (prior.mean.tolist(), prior.std.tolist()) if prior else (None, None)
         b, new = self.beliefs.record_contact(p, kind, segment=segment_of(tau))
-        return {"name": b.name, "kind": kind, "t": float(t), "plan_time": tau, "segment": segment_of(tau),
-                "measured_position": np.asarray(p, float).tolist(), "discovered": new,
-                "prior_mean": prior_mean, "prior_std": prior_std}
+        return contact_record(b.name, kind, detected=True, discovered=new, t=float(t), plan_time=tau,
+                              segment=segment_of(tau), measured_position=np.asarray(p, float).tolist(),
+                              prior_mean=prior_mean, prior_std=prior_std)
 
     def to_dict(self) -> dict[str, Any]:
         """The named dump of the learned arrays (format LEARNED_FORMAT)."""
