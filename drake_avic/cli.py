@@ -1,7 +1,8 @@
 """The `drake-avic` command: run scenarios, list the built-in diagrams, export logs.
 
 Exit codes (docs/formats.md, "Results"): 0 success, 1 a trial failed (the summary
-still holds every finished trial), 2 bad input (one line, no traceback).
+still holds every finished trial), 2 bad input (one line, no traceback), 3 every trial
+completed but one or more did not succeed (a criterion of the scenario's `success` missed).
 
 Only the standard library, tqdm and the light registries are imported here, so that `--help`
 and bad arguments answer at once; each command imports Drake and the rest when it runs.
@@ -263,7 +264,19 @@ def _run(args: argparse.Namespace) -> int:
     _logger.info(f"results in {out}/ (summary.json, trial_K/log.npz, figures)")
     if args.meshcat:
         _keep_meshcat_alive(meshcat)
-    return 0 if all(t["completed"] for t in summary["trials"]) else 1
+    return _exit_code(summary["trials"])
+
+
+def _exit_code(trials: Sequence[dict]) -> int:
+    """1 if a trial did not complete; 3 (told in one line) if every trial completed but one or more
+    did not succeed; else 0. A trial of a summary written before `succeeded` existed counts as
+    its `completed`."""
+    if not all(t["completed"] for t in trials):
+        return 1
+    missed = [t for t in trials if not t.get("succeeded", True)]
+    for t in missed:
+        _logger.warning(f"trial {t['trial']} completed but did not succeed: {'; '.join(t['failed_criteria'])}")
+    return 3 if missed else 0
 
 
 def _run_lcm(args: argparse.Namespace, scenario, out: Path, path: Path) -> int:
@@ -283,7 +296,7 @@ def _run_lcm(args: argparse.Namespace, scenario, out: Path, path: Path) -> int:
     _logger.info(f"lcm trial: {status}; tracking rms {1e3 * t['tracking_error_rms_m']:.2f} mm, "
               f"peak force {t['peak_force_N']:.1f} N, real-time factor {t['real_time_factor']:.2f}")
     _logger.info(f"results in {out}/ (summary.json, trial_1/log.npz, figures)")
-    return 0 if t["completed"] else 1
+    return _exit_code(summary["trials"])
 
 
 def _workers_problem(args: argparse.Namespace) -> str | None:

@@ -39,7 +39,7 @@ from drake_avic.config import Scenario, check_initial_positions, initial_positio
 from drake_avic.controllers import STATE_PORT, TORQUE_PORT, WRENCH_PORT, ControllerStack, build_controller
 from drake_avic.core.safety import STOP_REASONS, workspace_box
 from drake_avic.io import metrics, plots, results
-from drake_avic.runner import SETTLE_S, _plan_end_s
+from drake_avic.runner import SETTLE_S, _plan_end_s, judge
 from drake_avic.station import Station, build_station
 from drake_avic.systems.force_torque_receiver import ForceTorqueReceiver
 from drake_avic.systems.force_torque_sender import ForceTorqueSender
@@ -352,6 +352,7 @@ def run_lcm(scenario: Scenario, out_dir: Path, *, lcm_url: str | None = None, si
                   "real_time_factor": context.get_time() / wall if wall > 0 else 0.0})
     if failure is not None:
         entry["failure"] = failure
+    judge(entry, scenario, contacts_learned=False)          # over LCM, contacts are not learned
     results.write_log(out_dir / "trial_1" / "log.npz", log)
     plots.plot_trial(log, out_dir / "trial_1" / "overview.png", f"{scenario.name}, {kind}, over LCM")
     summary["trials"].append(entry)

@@ -245,6 +245,7 @@ def run_trials(scenario: Scenario, out_dir: Path, options: RunOptions | None = N
                           min_s=0.0) if options.progress and count > 1 else None
     for trial in range(first, last + 1):
         log, entry = simulate_trial(loop, trial, f"{scenario.name} trial {trial}/{last}", options.progress)
+        judge(entry, scenario, contacts_learned=loop.controls.contact_learner is not None)
         _logger.info(trial_line(entry))
         trial_dir = out_dir / f"trial_{trial}"
         results.write_log(trial_dir / "log.npz", log)
@@ -272,11 +273,23 @@ def run_trials(scenario: Scenario, out_dir: Path, options: RunOptions | None = N
     return summary
 
 
+def judge(entry: dict, scenario: Scenario, contacts_learned: bool = True) -> None:
+    """Set a finished trial's `succeeded` and `failed_criteria` by the scenario's `success` criteria;
+    the expected contacts count only where the trial learned its contacts (contact handling)."""
+    expected = [ec.name for ec in scenario.expected_contacts] if contacts_learned else []
+    failed = metrics.failed_criteria(entry, scenario.success, expected)
+    entry.update(succeeded=not failed, failed_criteria=failed)
+
+
 def trial_line(entry: dict) -> str:
-    """A finished trial in one line (two with contacts): status, tracking, forces, speed; the
-    impacts and the contacts not felt."""
-    status = "ok" if entry["completed"] else f"FAILED: {entry.get('failure', '')}"
-    line = (f"trial {entry['trial']}: {status}; tracking rms {1e3 * entry['tracking_error_rms_m']:.2f} mm, "
+    """A finished trial in one line (two with contacts): status and the criteria it failed,
+    tracking, forces, speed; the impacts and the contacts missed."""
+    if not entry["completed"]:
+        status = f"FAILED: {entry.get('failure', '')}"
+    else:
+        status = "ok" if entry["succeeded"] else f"completed, NOT SUCCEEDED: {'; '.join(entry['failed_criteria'])}"
+    force = "" if entry["force_error_rms_N"] is None else f", force error rms {entry['force_error_rms_N']:.2f} N"
+    line = (f"trial {entry['trial']}: {status}; tracking rms {1e3 * entry['tracking_error_rms_m']:.2f} mm{force}, "
             f"peak force {entry['peak_force_N']:.1f} N, real-time factor {entry['real_time_factor']:.2f}")
     impacts = [f"{c['name']} {c['impact_force_N']:.1f} N" for c in entry["contacts"]
                if c["kind"] == "collision" and c["detected"] and not c["recontact"]]

@@ -7,13 +7,13 @@ from drake_avic.config.reachability import (
     check_initial_positions, check_plan_clear_of_scene, check_plan_reachable, initial_positions)
 from drake_avic.config.schema import (
     CONTROLLER_KINDS, IMPEDANCE_GAINS, ContactHandling, Controller, ExpectedContact, ForceFieldSpec, IGMMParams,
-    ModeDetection, Obstacle, Plan, Robot, Scenario, Segment, Sensor, Spring, Surface, Table, Tool)
+    ModeDetection, Obstacle, Plan, Robot, Scenario, Segment, Sensor, Spring, SuccessCriteria, Surface, Table, Tool)
 from drake_avic.config.validation import combined_friction, validate
 
 __all__ = [
     "CONTROLLER_KINDS", "IMPEDANCE_GAINS", "ContactHandling", "Controller", "ExpectedContact", "ForceFieldSpec",
     "IGMMParams", "ModeDetection", "Obstacle", "Plan", "Robot", "Scenario", "ScenarioError", "Segment",
-    "Sensor", "Spring", "Surface", "Table", "Tool", "apply_override", "check_initial_positions",
+    "Sensor", "Spring", "SuccessCriteria", "Surface", "Table", "Tool", "apply_override", "check_initial_positions",
     "check_plan_clear_of_scene", "check_plan_reachable", "combined_friction", "initial_positions",
     "load_scenario", "parse_scenario", "validate",
 ]

@@ -25,6 +25,7 @@ from drake_avic.core.laws.hybrid import STIFFNESS_FREE, STIFFNESS_MAX, ForceGain
 from drake_avic.core.motion.transition_schedule import BLEND_TIME_S, REGION_N_STD
 from drake_avic.core.safety import SafetyLimits
 from drake_avic.core.sensor_faults import SensorFaults
+from drake_avic.io.metrics import SuccessCriteria
 
 __all__ = [
     "CONTROLLER_KINDS",
@@ -46,6 +47,7 @@ __all__ = [
     "Controller",
     "ModeDetection",
     "ContactHandling",
+    "SuccessCriteria",
     "Scenario",
 ]
 
@@ -235,6 +237,7 @@ class Scenario:
     controller: Controller = field(default_factory=Controller)
     mode_detection: ModeDetection = field(default_factory=ModeDetection)
     contact_handling: ContactHandling = field(default_factory=ContactHandling)
+    success: SuccessCriteria = field(default_factory=SuccessCriteria)   # a trial's task-level criteria
 
     @property
     def nominal_duration_s(self) -> float:

@@ -224,6 +224,9 @@ def _check_fields(c: _Checker, scenario: Scenario) -> None:
     _check_controller(c, scenario.controller)
     _check_mode_detection(c, scenario.mode_detection)
     _check_contact_handling(c, scenario.contact_handling)
+    for name in ("max_tracking_error_rms_m", "max_force_error_rms_N"):
+        if getattr(scenario.success, name) is not None:
+            c.positive(f"success.{name}", getattr(scenario.success, name))
 
 
 def _check_controller(c: _Checker, ctrl: Controller) -> None:

@@ -5,12 +5,31 @@ logged signal (`closed_loop.add_loggers`; docs/formats.md, "Trial logs").
 """
 from __future__ import annotations
 
-from typing import Mapping
+from dataclasses import dataclass
+from typing import Mapping, Optional, Sequence
 
 import numpy as np
 
 #: Window (s) of the moving average applied to the acceleration before the jerk.
 JERK_SMOOTHING_S = 0.005
+#: An axis counts as force-controlled once the plan's blend into force control is complete (its
+#: weight is 1): in a blend the force is shared with motion control, and where a segment leaves
+#: force control the target is held while the tool lifts off (the error there is the blend's).
+FULL_FORCE_WEIGHT = 1.0 - 1e-9
+
+
+@dataclass
+class SuccessCriteria:
+    """A trial's task-level criteria: the scenario's `success` section (docs/formats.md); the summary
+    reports `succeeded` and `failed_criteria`. A threshold of null turns its criterion off."""
+
+    # The built-in plans end their approaches 1–1.5 cm past a contact on purpose (the tool meets it
+    # moving): a trial off its plan by a centimetre on average has not followed it.
+    max_tracking_error_rms_m: Optional[float] = 0.01
+    # A fifth of the 10 N the built-in plans press with.
+    max_force_error_rms_N: Optional[float] = 2.0
+    # With contact handling: every expected contact felt (`detected`) in the trial.
+    expected_contacts_felt: bool = True
 
 
 def motion_axis_tracking_error(log: Mapping[str, np.ndarray]) -> np.ndarray:
@@ -21,6 +40,14 @@ def motion_axis_tracking_error(log: Mapping[str, np.ndarray]) -> np.ndarray:
     err = log["desired_pose"][:, :3] - log["tool_pose"][:, :3]
     motion = log["force_axes"] < 0.5
     return np.linalg.norm(np.where(motion, err, 0.0), axis=1)
+
+
+def force_axis_tracking_error(log: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Per-sample norm of the force error F_target − F_applied (N) on the fully force-controlled
+    axes (FULL_FORCE_WEIGHT), and which samples have such an axis."""
+    full = log["force_axes"] >= FULL_FORCE_WEIGHT
+    err = np.where(full, log["force_target"] + log["measured_force"], 0.0)    # F_applied = −measured
+    return np.linalg.norm(err, axis=1), full.any(axis=1)
 
 
 def finite_difference(t: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -41,7 +68,8 @@ def moving_average(x: np.ndarray, n: int) -> np.ndarray:
 def trial_metrics(log: Mapping[str, np.ndarray], plan_end_s: float) -> dict[str, float]:
     """The per-trial numbers of summary.json that come from the logs.
 
-    Tracking error is over the plan (t <= plan_end_s), motion axes only.
+    Tracking error is over the plan (t <= plan_end_s), motion axes only; the force error over the
+    plan on fully force-controlled axes (None without any).
     Acceleration and jerk are finite differences of the tool's linear velocity
     at the log rate; the jerk uses a JERK_SMOOTHING_S moving average of the
     acceleration so that one contact step does not dominate it.
@@ -54,11 +82,32 @@ def trial_metrics(log: Mapping[str, np.ndarray], plan_end_s: float) -> dict[str,
     smooth = moving_average(acc, max(1, int(round(JERK_SMOOTHING_S / dt))))
     jerk = finite_difference(t, smooth)
     force = np.linalg.norm(log["measured_force"], axis=1)
+    force_err, force_controlled = force_axis_tracking_error(log)
+    force_err = force_err[within & force_controlled]
     return {
         "tracking_error_rms_m": float(np.sqrt(np.mean(err**2))) if err.size else 0.0,
         "tracking_error_max_m": float(np.max(err)) if err.size else 0.0,
+        "force_error_rms_N": float(np.sqrt(np.mean(force_err**2))) if force_err.size else None,
+        "force_error_max_N": float(np.max(force_err)) if force_err.size else None,
         "stiffness_mean_N_m": float(np.mean(log["stiffness"][:, :3])) if len(t) else 0.0,
         "peak_force_N": float(np.max(force)) if len(t) else 0.0,
         "peak_acceleration_m_s2": float(np.max(np.linalg.norm(acc, axis=1))) if len(t) else 0.0,
         "peak_jerk_m_s3": float(np.max(np.linalg.norm(jerk, axis=1))) if len(t) else 0.0,
     }
+
+
+def failed_criteria(entry: Mapping, criteria: SuccessCriteria, expected_contacts: Sequence[str] = ()) -> list[str]:
+    """The criteria a summary trial entry does not meet, each "name: why" (empty: it succeeded):
+    `completed`, then `criteria`'s thresholds, then `expected_contacts` (names) all detected."""
+    failed = [] if entry["completed"] else [f"completed: {entry.get('failure', 'stopped')}"]
+    limit, rms = criteria.max_tracking_error_rms_m, entry["tracking_error_rms_m"]
+    if limit is not None and rms > limit:
+        failed.append(f"tracking_error_rms_m: {1e3 * rms:.2f} mm > {1e3 * limit:g} mm")
+    limit, rms = criteria.max_force_error_rms_N, entry["force_error_rms_N"]
+    if limit is not None and rms is not None and rms > limit:
+        failed.append(f"force_error_rms_N: {rms:.2f} N > {limit:g} N")
+    felt = {c["name"] for c in entry["contacts"] if c["detected"]}
+    missed = [name for name in expected_contacts if name not in felt]
+    if criteria.expected_contacts_felt and missed:
+        failed.append(f"expected_contacts: {', '.join(missed)} not felt")
+    return failed

@@ -75,8 +75,9 @@ def versions() -> dict[str, str]:
 def empty_trial(trial: int) -> dict[str, Any]:
     """A trial entry with every contract field, before anything is measured."""
     return {
-        "trial": trial, "completed": False, "duration_s": 0.0,
-        "tracking_error_rms_m": 0.0, "tracking_error_max_m": 0.0, "stiffness_mean_N_m": 0.0,
+        "trial": trial, "completed": False, "succeeded": False, "failed_criteria": [], "duration_s": 0.0,
+        "tracking_error_rms_m": 0.0, "tracking_error_max_m": 0.0, "force_error_rms_N": None,
+        "force_error_max_N": None, "stiffness_mean_N_m": 0.0,
         "peak_force_N": 0.0, "peak_acceleration_m_s2": 0.0, "peak_jerk_m_s3": 0.0,
         "time_in_transition_s": 0.0, "mode_count": 0, "modes": [], "contacts": [],
         "wall_time_s": 0.0, "real_time_factor": 0.0,
