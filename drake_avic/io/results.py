@@ -6,6 +6,7 @@ Every file is written atomically (a temporary file in the same folder, then
 from __future__ import annotations
 
 import json
+import math
 import os
 import tempfile
 from importlib import metadata
@@ -70,6 +71,77 @@ def versions() -> dict[str, str]:
     except metadata.PackageNotFoundError:
         drake_version = "unknown"
     return {"package_version": drake_avic.__version__, "drake_version": drake_version}
+
+
+# The summary.json contract (docs/formats.md, "Results"): each field and the JSON types it may
+# take (None: null). Every field is present in every entry; more fields may be added.
+NUMBER, VECTOR = (int, float), "vector"          # VECTOR: a list of 3 numbers
+SUMMARY_FIELDS = {"scenario": str, "controller": str, "package_version": str, "drake_version": str,
+                  "nominal_duration_s": NUMBER, "trials": list}
+TRIAL_FIELDS = {
+    "trial": int, "completed": bool, "succeeded": bool, "failed_criteria": list, "duration_s": NUMBER,
+    "tracking_error_rms_m": NUMBER, "tracking_error_max_m": NUMBER, "force_error_rms_N": (*NUMBER, None),
+    "force_error_max_N": (*NUMBER, None), "stiffness_mean_N_m": NUMBER, "peak_force_N": NUMBER,
+    "peak_acceleration_m_s2": NUMBER, "peak_jerk_m_s3": NUMBER, "time_in_transition_s": NUMBER, "mode_count": int,
+    "modes": list, "contacts": list, "wall_time_s": NUMBER, "real_time_factor": NUMBER}
+MODE_FIELDS = {"t": NUMBER, "position": VECTOR, "mode": int, "new": bool, "confidence": NUMBER,
+               "runner_up_confidence": NUMBER}
+CONTACT_FIELDS = {"name": str, "kind": str, "detected": bool, "discovered": bool, "moved": bool,
+                  "t": (*NUMBER, None), "measured_position": (VECTOR, None), "estimate_mean": VECTOR,
+                  "estimate_std": VECTOR, "impact_force_N": (*NUMBER, None),
+                  "approach_velocity_m_s": (*NUMBER, None)}
+CONTACT_KINDS = ("collision", "impactless")
+
+
+def _is(value: Any, kind) -> bool:
+    """Whether a JSON value is of `kind`: a type (bool only for bool, a number only if finite),
+    VECTOR or None (null)."""
+    if kind is None:
+        return value is None
+    if kind == VECTOR:
+        return isinstance(value, list) and len(value) == 3 and all(_is(v, float) or _is(v, int) for v in value)
+    if isinstance(value, bool) or kind is bool:
+        return isinstance(value, bool) and kind is bool
+    return isinstance(value, kind) and not (isinstance(value, float) and not math.isfinite(value))
+
+
+def _type_problem(value: Any, kinds) -> str | None:
+    """Why `value` is none of `kinds` (one kind or a tuple of them), or None."""
+    kinds = kinds if isinstance(kinds, tuple) else (kinds,)
+    if any(_is(value, kind) for kind in kinds):
+        return None
+    names = ["null" if k is None else k if isinstance(k, str) else k.__name__ for k in kinds]
+    return f"{value!r} is not {' or '.join(names)}"
+
+
+def _entry_problems(entry: Any, fields: Mapping[str, Any], where: str) -> list[str]:
+    if not isinstance(entry, dict):
+        return [f"{where}: not an object"]
+    problems = [f"{where}.{name}: missing" for name in fields if name not in entry]
+    problems += [f"{where}.{name}: {why}" for name, kinds in fields.items() if name in entry
+                 if (why := _type_problem(entry[name], kinds))]
+    return problems
+
+
+def contract_problems(summary: Any) -> list[str]:
+    """Every way `summary` (a summary.json's content) breaks the results contract: a field missing
+    or of the wrong type (non-finite numbers included), a contact of unknown kind, a failed
+    criterion that is not a string. Empty: it holds."""
+    problems = _entry_problems(summary, SUMMARY_FIELDS, "summary")
+    for i, trial in enumerate(summary.get("trials", []) if isinstance(summary, dict) else []):
+        where = f"trials[{i}]"
+        problems += _entry_problems(trial, TRIAL_FIELDS, where)
+        if not isinstance(trial, dict):
+            continue
+        for key, fields in (("modes", MODE_FIELDS), ("contacts", CONTACT_FIELDS)):
+            for j, item in enumerate(trial.get(key) or []):
+                problems += _entry_problems(item, fields, f"{where}.{key}[{j}]")
+        problems += [f"{where}.contacts[{j}].kind: {c.get('kind')!r} is not one of {CONTACT_KINDS}"
+                     for j, c in enumerate(trial.get("contacts") or [])
+                     if isinstance(c, dict) and c.get("kind") not in CONTACT_KINDS]
+        problems += [f"{where}.failed_criteria[{j}]: {c!r} is not a string"
+                     for j, c in enumerate(trial.get("failed_criteria") or []) if not isinstance(c, str)]
+    return problems
 
 
 def empty_trial(trial: int) -> dict[str, Any]:

@@ -1,4 +1,5 @@
-"""Every built-in diagram builds offline and runs end to end with the base controller."""
+"""Every built-in diagram builds offline, runs end to end with the base controller and writes a
+summary.json that keeps the whole results contract."""
 import shutil
 import subprocess
 import sys
@@ -7,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import simulate
+from drake_avic.io import results
 from drake_avic.io.resources import builtin_diagrams, models_dir
-from drake_avic.config import load_scenario
-from drake_avic.config import check_plan_reachable
+from drake_avic.config import ExpectedContact, check_plan_reachable, load_scenario
+from drake_avic.runner import RunOptions, run_trials
 from drake_avic.station import build_station
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -33,18 +34,38 @@ def test_no_shipped_file_names_the_remote_drake_models_package():
     assert offenders == []
 
 
+# A contact that is expected but never met: its entry must stay in contacts[], not felt.
+UNFELT = ExpectedContact(name="unfelt", kind="impactless", position=[0.3, -0.4, 0.5], std=[0.01, 0.01, 0.01])
+
+
 @pytest.mark.parametrize("name", BUILTIN)
-def test_builtin_diagram_runs_end_to_end_with_constant_stiffness(name):
-    scenario = load_scenario(builtin_diagrams()[name])
+def test_builtin_diagram_runs_end_to_end_with_constant_stiffness_and_keeps_the_results_contract(name, tmp_path):
+    # Contact handling stays on where the diagram has it, approaching at the plan's own speed: one
+    # trial as long as the plan, whose contacts[] the contract covers (felt, and one missed).
+    scenario = load_scenario(builtin_diagrams()[name], [
+        "controller.kind=impedance", "contact_handling.initial_approach_speed_m_s=0.25"])
     check_plan_reachable(scenario, name)
-    text = builtin_diagrams()[name].read_text()
-    log = simulate(text, scenario.nominal_duration_s + 0.3,
-                   ["controller.kind=impedance", "contact_handling.enabled=false"])
-    assert np.isfinite(log["joint_positions"]).all()
+    handled = scenario.contact_handling.enabled
+    if handled:
+        scenario.expected_contacts.append(UNFELT)
+    summary = run_trials(scenario, tmp_path, RunOptions(trials=1, progress=False), source=name)
+    assert results.contract_problems(results.read_json(tmp_path / results.SUMMARY)) == []
+    (trial,) = summary["trials"]
+    log = results.read_log(tmp_path / "trial_1" / "log.npz")
+    assert trial["completed"] and np.isfinite(log["joint_positions"]).all()
     err = np.linalg.norm(log["desired_pose"][:, :3] - log["tool_pose"][:, :3], axis=1)
     motion = (log["force_axes"] < 0.5).all(axis=1)
     assert err[motion].max() < 0.03
     assert np.abs(log["measured_force"]).max() > 5.0          # it did touch the table
+    # Success is completion and every criterion; the unfelt contact is one that fails. (On constant
+    # stiffness multi_spring's springs pull the tool 10.2 mm RMS off its circle: that fails too.)
+    assert trial["succeeded"] is (trial["failed_criteria"] == [])
+    assert ("expected_contacts: unfelt not felt" in trial["failed_criteria"]) is handled
+    if handled:
+        felt = {c["name"] for c in trial["contacts"] if c["detected"]}
+        assert felt >= {ec.name for ec in scenario.expected_contacts[:-1]}     # every contact of the diagram
+        (unfelt,) = [c for c in trial["contacts"] if not c["detected"]]
+        assert unfelt["name"] == "unfelt" and unfelt["t"] is None and unfelt["impact_force_N"] is None
 
 
 def test_installed_package_finds_models_and_diagrams_from_another_directory(tmp_path):

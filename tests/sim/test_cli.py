@@ -7,14 +7,8 @@ import numpy as np
 import pytest
 
 from drake_avic.cli import main
-from drake_avic.io.results import read_log
+from drake_avic.io.results import contract_problems, read_log
 from conftest import SHORT_PRESS as SHORT
-
-
-TRIAL_FIELDS = {"trial", "completed", "duration_s", "tracking_error_rms_m", "tracking_error_max_m",
-                "stiffness_mean_N_m", "peak_force_N", "peak_acceleration_m_s2", "peak_jerk_m_s3",
-                "time_in_transition_s", "mode_count", "modes", "contacts", "wall_time_s",
-                "real_time_factor"}
 
 
 @pytest.fixture
@@ -32,9 +26,11 @@ def test_run_writes_the_complete_results_contract(scenario_file, tmp_path):
     assert summary["nominal_duration_s"] == pytest.approx(2.0)
     assert summary["package_version"] and summary["drake_version"]
     assert [t["trial"] for t in summary["trials"]] == [1, 2]
+    assert contract_problems(summary) == []
     for t in summary["trials"]:
-        assert TRIAL_FIELDS <= set(t), TRIAL_FIELDS - set(t)
-        assert t["completed"] and t["modes"] == [] and t["contacts"] == []
+        assert t["completed"] and t["succeeded"] and t["failed_criteria"] == []
+        assert t["modes"] == [] and t["contacts"] == []
+        assert 0 < t["force_error_rms_N"] < 2.0                   # the 8 N slide
         assert 0 < t["tracking_error_rms_m"] < 0.01
         assert t["stiffness_mean_N_m"] == pytest.approx(2000.0)
         assert 5.0 < t["peak_force_N"] < 200.0

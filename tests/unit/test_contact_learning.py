@@ -10,6 +10,7 @@ from drake_avic.core.estimators.contact_beliefs import ContactBeliefs
 from drake_avic.core.estimators.contact_learning import (
     CONTACT_FIELDS, ContactLearner, ImpactlessTransition, contact_record)
 from drake_avic.core.motion.plan import TaskPlan
+from drake_avic.io import results
 
 # down 10 cm in 2 s, then +y 40 cm in 4 s (pressing); contacts: the table (segment 0), a wall (1)
 PLAN = TaskPlan([0.5, -0.2, 0.33], [[0.5, -0.2, 0.215], [0.5, 0.175, 0.215]], [2.0, 4.0],
@@ -114,6 +115,14 @@ def test_every_record_has_every_field_and_an_expected_contact_missed_is_kept():
     assert (wall["name"], wall["detected"], wall["discovered"]) == ("wall", False, False)    # missed, kept
     assert wall["t"] is None and wall["measured_position"] is None and wall["impact_force_N"] is None
     assert wall["prior_std"] == prior_wall and wall["estimate_std"][0] > prior_wall[0]   # widened
+    assert not set(results.CONTACT_FIELDS) - set(CONTACT_FIELDS)       # the contract's fields, and ours
+    assert results.contract_problems({**_summary_head(), "trials": [
+        {**results.empty_trial(1), "contacts": json.loads(json.dumps(records))}]}) == []
+
+
+def _summary_head() -> dict:
+    return {"scenario": "s", "controller": "avic", "package_version": "0", "drake_version": "0",
+            "nominal_duration_s": 6.0}
 
 
 def test_a_record_with_an_unknown_field_is_refused():

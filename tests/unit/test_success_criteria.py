@@ -1,5 +1,7 @@
 """A trial's success (issue 15, '"ok" is not success'): the force-tracking metric, the task-level
 criteria, the results contract's checker, the trial line and the exit code (no simulation)."""
+import math
+
 import numpy as np
 import pytest
 
@@ -110,3 +112,18 @@ def test_the_trial_line_says_which_criterion_failed_and_what_was_not_felt():
 def test_the_exit_code_tells_completed_from_succeeded(trials, code):
     assert _exit_code([{"trial": k + 1, **t} for k, t in enumerate(trials)]) == code
 
+
+def test_the_contract_checker_finds_missing_fields_wrong_types_and_non_finite_numbers():
+    head = {"scenario": "s", "controller": "avic", "package_version": "0", "drake_version": "0",
+            "nominal_duration_s": 6.0}
+    good = contact_record("wall", "collision", estimate_mean=[0.5, 0.16, 0.22], estimate_std=[1e-3] * 3)
+    assert results.contract_problems({**head, "trials": [{**results.empty_trial(1), "contacts": [good]}]}) == []
+    trial = {**results.empty_trial(1), "peak_force_N": math.inf, "succeeded": 1, "failed_criteria": [3],
+             "contacts": [{**good, "kind": "bump", "impact_force_N": "8"}]}
+    del trial["force_error_rms_N"]
+    problems = results.contract_problems({**head, "trials": [trial]})
+    assert problems == ["trials[0].force_error_rms_N: missing", "trials[0].succeeded: 1 is not bool",
+                        "trials[0].peak_force_N: inf is not int or float",
+                        "trials[0].contacts[0].impact_force_N: '8' is not int or float or null",
+                        "trials[0].contacts[0].kind: 'bump' is not one of ('collision', 'impactless')",
+                        "trials[0].failed_criteria[0]: 3 is not a string"]
