@@ -39,8 +39,8 @@ SETTLE_S = 0.5                 # simulated after the plan ends
 CHECK_END_S = 0.5              # with contact handling, how often the re-timed end is looked at
 MAX_TRACKING_ERROR_M = 0.25    # beyond this a trial has diverged
 JOINT_LIMIT_MARGIN_RAD = 1e-3  # SAP holds a joint at its limit: reaching it fails the trial
-# A run estimated to need more simulation steps than this is refused unless forced: with the whole
-# framework a step takes a few ms here, so this is about an hour (nothing is told meanwhile but progress).
+# A run estimated to need more simulation steps than this is refused unless forced (`--force`): a
+# step of the whole framework takes a few ms here, so this is about an hour of simulation.
 MAX_RUN_STEPS = 500_000
 _MISSING = object()
 _logger = logging.getLogger(__name__)
@@ -201,9 +201,9 @@ def check_run_size(scenario: Scenario, trials: int, source: str = "<scenario>") 
     length_s = trial_length_estimate_s(scenario)
     steps = trials * length_s / scenario.time_step
     if steps > MAX_RUN_STEPS:
-        raise ScenarioError(source, "time_step", f"{trials} trial(s) of about {length_s:.3g} s at {scenario.time_step:g} s "
-                                                 f"need about {steps:.3g} simulation steps, above {MAX_RUN_STEPS}; "
-                                                 f"give --force to run them anyway")
+        raise ScenarioError(source, "time_step",
+                            f"{trials} trial(s) of about {length_s:.3g} s at {scenario.time_step:g} s need about "
+                            f"{steps:.3g} simulation steps, above {MAX_RUN_STEPS}; give --force to run them anyway")
 
 
 def run_trials(scenario: Scenario, out_dir: Path, options: RunOptions | None = None,

@@ -16,6 +16,7 @@ from typing import Any, Mapping
 import numpy as np
 
 import drake_avic
+from drake_avic.core.estimators.contact_beliefs import CONTACT_KINDS
 
 SUMMARY = "summary.json"
 LEARNED_STATE = "learned_state.json"
@@ -90,7 +91,6 @@ CONTACT_FIELDS = {"name": str, "kind": str, "detected": bool, "discovered": bool
                   "t": (*NUMBER, None), "measured_position": (VECTOR, None), "estimate_mean": VECTOR,
                   "estimate_std": VECTOR, "impact_force_N": (*NUMBER, None),
                   "approach_velocity_m_s": (*NUMBER, None)}
-CONTACT_KINDS = ("collision", "impactless")
 
 
 def _is(value: Any, kind) -> bool:
