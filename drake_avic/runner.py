@@ -29,14 +29,19 @@ from drake_avic.io import metrics, plots, results
 from drake_avic.io.progress import Progress
 from drake_avic.io.replay import frame_task, make_meshcat
 from drake_avic.core.estimators.contact_learning import ImpactlessTransition
-from drake_avic.config import Scenario
+from drake_avic.config import Scenario, ScenarioError
+from drake_avic.core.motion.plan import TaskPlan
 from drake_avic import learned
 from drake_avic.closed_loop import ClosedLoop, build_closed_loop
+from drake_avic.controllers import make_contact_learner
 
 SETTLE_S = 0.5                 # simulated after the plan ends
 CHECK_END_S = 0.5              # with contact handling, how often the re-timed end is looked at
 MAX_TRACKING_ERROR_M = 0.25    # beyond this a trial has diverged
 JOINT_LIMIT_MARGIN_RAD = 1e-3  # SAP holds a joint at its limit: reaching it fails the trial
+# A run estimated to need more simulation steps than this is refused unless forced (`--force`): a
+# step of the whole framework takes a few ms here, so this is about an hour of simulation.
+MAX_RUN_STEPS = 500_000
 _MISSING = object()
 _logger = logging.getLogger(__name__)
 
@@ -180,6 +185,27 @@ def _learn_contacts(loop: ClosedLoop, context, decisions: list[dict]) -> dict:
             "time_in_transition_s": schedule.time_in_transition_s(_plan_end_s(loop, context))}
 
 
+def trial_length_estimate_s(scenario: Scenario) -> float:
+    """Simulated time of a first trial: the plan (with contact handling re-timed around the expected
+    contacts, as trial 1 runs it) and SETTLE_S."""
+    plan = TaskPlan.from_scenario(scenario.plan)
+    end_s = plan.duration_s
+    if scenario.contact_handling.enabled:
+        end_s = float(make_contact_learner(scenario).start_trial(plan).time_map.t_of_tau(plan.duration_s))
+    return end_s + SETTLE_S
+
+
+def check_run_size(scenario: Scenario, trials: int, source: str = "<scenario>") -> None:
+    """Raise ScenarioError if `trials` trials need more than MAX_RUN_STEPS simulation steps (each
+    trial estimated as long as the first; the CLI's --force skips this)."""
+    length_s = trial_length_estimate_s(scenario)
+    steps = trials * length_s / scenario.time_step
+    if steps > MAX_RUN_STEPS:
+        raise ScenarioError(source, "time_step",
+                            f"{trials} trial(s) of about {length_s:.3g} s at {scenario.time_step:g} s need about "
+                            f"{steps:.3g} simulation steps, above {MAX_RUN_STEPS}; give --force to run them anyway")
+
+
 def run_trials(scenario: Scenario, out_dir: Path, options: RunOptions | None = None,
                source: str = "<scenario>") -> dict:
     """Simulate the scenario's trials into out_dir; returns the summary (also on disk)."""
@@ -219,6 +245,7 @@ def run_trials(scenario: Scenario, out_dir: Path, options: RunOptions | None = N
                           min_s=0.0) if options.progress and count > 1 else None
     for trial in range(first, last + 1):
         log, entry = simulate_trial(loop, trial, f"{scenario.name} trial {trial}/{last}", options.progress)
+        judge(entry, scenario, contacts_learned=loop.controls.contact_learner is not None)
         _logger.info(trial_line(entry))
         trial_dir = out_dir / f"trial_{trial}"
         results.write_log(trial_dir / "log.npz", log)
@@ -246,16 +273,30 @@ def run_trials(scenario: Scenario, out_dir: Path, options: RunOptions | None = N
     return summary
 
 
+def judge(entry: dict, scenario: Scenario, contacts_learned: bool = True) -> None:
+    """Set a finished trial's `succeeded` and `failed_criteria` by the scenario's `success` criteria;
+    the expected contacts count only where the trial learned its contacts (contact handling)."""
+    expected = [ec.name for ec in scenario.expected_contacts] if contacts_learned else []
+    failed = metrics.failed_criteria(entry, scenario.success, expected)
+    entry.update(succeeded=not failed, failed_criteria=failed)
+
+
 def trial_line(entry: dict) -> str:
-    """A finished trial in one line (two with impacts): status, tracking, forces, speed."""
-    status = "ok" if entry["completed"] else f"FAILED: {entry.get('failure', '')}"
-    line = (f"trial {entry['trial']}: {status}; tracking rms {1e3 * entry['tracking_error_rms_m']:.2f} mm, "
+    """A finished trial in one line (two with contacts): status and the criteria it failed,
+    tracking, forces, speed; the impacts and the contacts missed."""
+    if not entry["completed"]:
+        status = f"FAILED: {entry.get('failure', '')}"
+    else:
+        status = "ok" if entry["succeeded"] else f"completed, NOT SUCCEEDED: {'; '.join(entry['failed_criteria'])}"
+    force = "" if entry["force_error_rms_N"] is None else f", force error rms {entry['force_error_rms_N']:.2f} N"
+    line = (f"trial {entry['trial']}: {status}; tracking rms {1e3 * entry['tracking_error_rms_m']:.2f} mm{force}, "
             f"peak force {entry['peak_force_N']:.1f} N, real-time factor {entry['real_time_factor']:.2f}")
     impacts = [f"{c['name']} {c['impact_force_N']:.1f} N" for c in entry["contacts"]
-               if c["kind"] == "collision" and not c["recontact"]]
-    if impacts:
+               if c["kind"] == "collision" and c["detected"] and not c["recontact"]]
+    missed = [c["name"] for c in entry["contacts"] if not c["detected"]]
+    if impacts or missed:
         line += (f"\n  task {entry['duration_s']:.2f} s ({entry['time_in_transition_s']:.2f} s in transition); "
-                 f"impacts: {', '.join(impacts)}")
+                 f"impacts: {', '.join(impacts) or 'none'}" + (f"; not felt: {', '.join(missed)}" if missed else ""))
     return line
 
 

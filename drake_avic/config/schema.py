@@ -25,9 +25,12 @@ from drake_avic.core.laws.hybrid import STIFFNESS_FREE, STIFFNESS_MAX, ForceGain
 from drake_avic.core.motion.transition_schedule import BLEND_TIME_S, REGION_N_STD
 from drake_avic.core.safety import SafetyLimits
 from drake_avic.core.sensor_faults import SensorFaults
+from drake_avic.io.metrics import SuccessCriteria
 
 __all__ = [
     "CONTROLLER_KINDS",
+    "CONTROL_RATE_RANGE_HZ",
+    "TIME_STEP_RANGE_S",
     "IMPEDANCE_GAINS",
     "Robot",
     "Tool",
@@ -44,12 +47,20 @@ __all__ = [
     "Controller",
     "ModeDetection",
     "ContactHandling",
+    "SuccessCriteria",
     "Scenario",
 ]
 
 # Known controller kinds; later issues extend this tuple.
 CONTROLLER_KINDS: tuple[str, ...] = ("impedance", "avic", "fixed_gmm", "mrac", "aic", "bac")
 IMPEDANCE_GAINS: tuple[str, ...] = ("max", "free")
+
+#: The plant's time step (s, `time_step`): finer than 0.1 ms only multiplies the steps (hours
+#: per trial here), coarser than 10 ms leaves the 1 kHz contact and control loops unresolved ...
+TIME_STEP_RANGE_S = (1.0e-4, 1.0e-2)
+#: ... and the control rate (Hz, `controller.control_rate_hz`): real torque loops run at 1 kHz
+#: (KUKA FRI, Franka FCI), and the range is a decade either side of that.
+CONTROL_RATE_RANGE_HZ = (100.0, 10000.0)
 
 # yaml_load_typed default-constructs every dataclass, so "required" fields
 # carry a placeholder default (one that fails validation) plus this marker;
@@ -226,6 +237,7 @@ class Scenario:
     controller: Controller = field(default_factory=Controller)
     mode_detection: ModeDetection = field(default_factory=ModeDetection)
     contact_handling: ContactHandling = field(default_factory=ContactHandling)
+    success: SuccessCriteria = field(default_factory=SuccessCriteria)   # a trial's task-level criteria
 
     @property
     def nominal_duration_s(self) -> float:
