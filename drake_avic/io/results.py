@@ -77,17 +77,17 @@ def versions() -> dict[str, str]:
 # The summary.json contract (docs/formats.md, "Results"): each field and the JSON types it may
 # take (None: null). Every field is present in every entry; more fields may be added.
 NUMBER, VECTOR = (int, float), "vector"          # VECTOR: a list of 3 numbers
-SUMMARY_FIELDS = {"scenario": str, "controller": str, "package_version": str, "drake_version": str,
+SUMMARY_CONTRACT = {"scenario": str, "controller": str, "package_version": str, "drake_version": str,
                   "nominal_duration_s": NUMBER, "trials": list}
-TRIAL_FIELDS = {
+TRIAL_CONTRACT = {
     "trial": int, "completed": bool, "succeeded": bool, "failed_criteria": list, "duration_s": NUMBER,
     "tracking_error_rms_m": NUMBER, "tracking_error_max_m": NUMBER, "force_error_rms_N": (*NUMBER, None),
     "force_error_max_N": (*NUMBER, None), "stiffness_mean_N_m": NUMBER, "peak_force_N": NUMBER,
     "peak_acceleration_m_s2": NUMBER, "peak_jerk_m_s3": NUMBER, "time_in_transition_s": NUMBER, "mode_count": int,
     "modes": list, "contacts": list, "wall_time_s": NUMBER, "real_time_factor": NUMBER}
-MODE_FIELDS = {"t": NUMBER, "position": VECTOR, "mode": int, "new": bool, "confidence": NUMBER,
+MODE_CONTRACT = {"t": NUMBER, "position": VECTOR, "mode": int, "new": bool, "confidence": NUMBER,
                "runner_up_confidence": NUMBER}
-CONTACT_FIELDS = {"name": str, "kind": str, "detected": bool, "discovered": bool, "moved": bool,
+CONTACT_CONTRACT = {"name": str, "kind": str, "detected": bool, "discovered": bool, "moved": bool,
                   "t": (*NUMBER, None), "measured_position": (VECTOR, None), "estimate_mean": VECTOR,
                   "estimate_std": VECTOR, "impact_force_N": (*NUMBER, None),
                   "approach_velocity_m_s": (*NUMBER, None)}
@@ -127,13 +127,13 @@ def contract_problems(summary: Any) -> list[str]:
     """Every way `summary` (a summary.json's content) breaks the results contract: a field missing
     or of the wrong type (non-finite numbers included), a contact of unknown kind, a failed
     criterion that is not a string. Empty: it holds."""
-    problems = _entry_problems(summary, SUMMARY_FIELDS, "summary")
+    problems = _entry_problems(summary, SUMMARY_CONTRACT, "summary")
     for i, trial in enumerate(summary.get("trials", []) if isinstance(summary, dict) else []):
         where = f"trials[{i}]"
-        problems += _entry_problems(trial, TRIAL_FIELDS, where)
+        problems += _entry_problems(trial, TRIAL_CONTRACT, where)
         if not isinstance(trial, dict):
             continue
-        for key, fields in (("modes", MODE_FIELDS), ("contacts", CONTACT_FIELDS)):
+        for key, fields in (("modes", MODE_CONTRACT), ("contacts", CONTACT_CONTRACT)):
             for j, item in enumerate(trial.get(key) or []):
                 problems += _entry_problems(item, fields, f"{where}.{key}[{j}]")
         problems += [f"{where}.contacts[{j}].kind: {c.get('kind')!r} is not one of {CONTACT_KINDS}"

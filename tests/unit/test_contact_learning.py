@@ -115,7 +115,7 @@ def test_every_record_has_every_field_and_an_expected_contact_missed_is_kept():
     assert (wall["name"], wall["detected"], wall["discovered"]) == ("wall", False, False)    # missed, kept
     assert wall["t"] is None and wall["measured_position"] is None and wall["impact_force_N"] is None
     assert wall["prior_std"] == prior_wall and wall["estimate_std"][0] > prior_wall[0]   # widened
-    assert not set(results.CONTACT_FIELDS) - set(CONTACT_FIELDS)       # the contract's fields, and ours
+    assert not set(results.CONTACT_CONTRACT) - set(CONTACT_FIELDS)       # the contract's fields, and ours
     assert results.contract_problems({**_summary_head(), "trials": [
         {**results.empty_trial(1), "contacts": json.loads(json.dumps(records))}]}) == []
 
