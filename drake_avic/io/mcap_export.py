@@ -56,11 +56,11 @@ def _schema(name: str, units: list[str]) -> bytes:
             "type": "array", "items": {"type": ["number", "null"]},
             "minItems": len(units), "maxItems": len(units),
             "description": f"{name} ({', '.join(units)})", "x-units": units}},
-        "required": ["data"]}).encode()
+        "required": ["data"]}, allow_nan=False).encode()
 
 
 def _encode(row: np.ndarray) -> bytes:
-    return json.dumps({"data": [v if math.isfinite(v) else None for v in row.tolist()]}).encode()
+    return json.dumps({"data": [v if math.isfinite(v) else None for v in row.tolist()]}, allow_nan=False).encode()
 
 
 def write_mcap(log: Mapping[str, np.ndarray], path: Path) -> Path:

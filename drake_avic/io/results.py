@@ -1,7 +1,8 @@
 """The results contract on disk: summary.json, trial_K/log.npz, learned_state.json.
 
 Every file is written atomically (a temporary file in the same folder, then
-`os.replace`), so a crash never leaves a half-written result behind.
+`os.replace`), so a crash never leaves a half-written result behind. JSON is strict (no NaN
+or Infinity): a non-finite number is written as null and its path listed in "non_finite".
 """
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ from drake_avic.core.estimators.contact_beliefs import CONTACT_KINDS
 
 SUMMARY = "summary.json"
 LEARNED_STATE = "learned_state.json"
+NON_FINITE = "non_finite"
 
 
 def _atomic(path: Path, write) -> Path:
@@ -48,8 +50,32 @@ def write_bytes(path: Path, data: bytes) -> Path:
     return _atomic(path, lambda f: f.write(data))
 
 
+def finite(value: Any, path: str = "") -> tuple[Any, list[str]]:
+    """(`value` with every non-finite float replaced by None, the paths of those, as in
+    'trials[1].peak_force_N')."""
+    if isinstance(value, float):
+        return (value, []) if math.isfinite(value) else (None, [path])
+    if isinstance(value, dict):
+        items = [(k, finite(v, f"{path}.{k}" if path else str(k))) for k, v in value.items()]
+        return {k: v for k, (v, _) in items}, [p for _, (_, paths) in items for p in paths]
+    if isinstance(value, (list, tuple)):
+        items = [finite(v, f"{path}[{i}]") for i, v in enumerate(value)]
+        return [v for v, _ in items], [p for _, paths in items for p in paths]
+    return value, []
+
+
+def flag_non_finite(data: dict) -> dict:
+    """`data` with its non-finite numbers as None, their paths added to its "non_finite" list."""
+    clean, paths = finite(data)
+    if paths:
+        clean[NON_FINITE] = list(clean.get(NON_FINITE) or []) + paths
+    return clean
+
+
 def write_json(path: Path, data: Any) -> Path:
-    return write_text(path, json.dumps(data, indent=2) + "\n")
+    """Strict JSON: a non-finite number is written as null (`flag_non_finite` for an object)."""
+    data = flag_non_finite(data) if isinstance(data, dict) else finite(data)[0]
+    return write_text(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
 
 
 def read_json(path: Path) -> Any:
