@@ -19,6 +19,15 @@ plan:
     - {to: [0.55, 0.03, 0.218], duration: 1.0, force: [0, 0, -8]}
 """
 
+# The shortest run: a 6 cm move in free space (1.1 s with the settling time).
+TINY_MOVE = """
+name: tiny_move
+plan:
+  start: [0.55, -0.03, 0.27]
+  segments:
+    - {to: [0.55, 0.03, 0.27], duration: 0.6}
+"""
+
 
 def simulate(text: str, duration_s: float | None = None, overrides=()) -> dict[str, np.ndarray]:
     """Build the scenario's station, simulate, return the logs (see drake_avic.io.metrics)."""

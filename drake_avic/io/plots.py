@@ -2,7 +2,8 @@
 
 The figures are made with matplotlib's object API (`Figure`, no pyplot figure manager), so
 they need no backend: a script writes them headless, and in a notebook (`%matplotlib inline`)
-a returned figure shows inline, without this module switching the notebook's backend."""
+a returned figure shows inline, without this module switching the notebook's backend. Text
+from the user (names of scenarios, contacts, fields) is drawn literally (`plain`: no mathtext)."""
 from __future__ import annotations
 
 import textwrap
@@ -23,6 +24,12 @@ AXES = "xyz"
 # the environment exerts ON the tool; the figures plot the force the tool APPLIES, its negative.
 APPLIED_FORCE_LABEL = "force applied by the tool\n(\u2212measured_force)"
 _AXIS_STYLES = (("C0", "-", 2.4), ("C1", "--", 1.6), ("C2", ":", 1.6))   # x, y, z: colour, dash, width
+
+
+def plain(text) -> str:
+    """Text from the user (a scenario's name, a contact's, a field's) as matplotlib draws it
+    literally: `$` escaped, so that no pair of them starts mathtext (which can fail to parse)."""
+    return str(text).replace("$", r"\$")
 
 
 def _events(log: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -104,7 +111,7 @@ def trial_figure(log: Mapping[str, np.ndarray], title: str = "",
         extra = handles if i == 0 else []
         ax[i].legend(handles=ax[i].get_legend_handles_labels()[0] + extra, loc="upper left",
                      bbox_to_anchor=(1.01, 1.0), fontsize=8, borderaxespad=0)
-    fig.suptitle(title)
+    fig.suptitle(plain(title))
     return fig
 
 
@@ -134,7 +141,8 @@ def _contact_names(trials) -> list[str]:
 def _contact_label(name: str, trials) -> str:
     found = next(((t["trial"], c["kind"]) for t in trials for c in t["contacts"]
                   if c["name"] == name and c.get("discovered")), None)
-    return name if found is None else f"{name}: {found[1]}, not expected, discovered in trial {found[0]}"
+    label = name if found is None else f"{name}: {found[1]}, not expected, discovered in trial {found[0]}"
+    return plain(label)
 
 
 def plot_contact_learning(summary: Mapping, path: Path) -> Path:
@@ -183,7 +191,7 @@ def contact_learning_figure(summary: Mapping) -> Figure:
         a.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, borderaxespad=0)
     ax[1].set_title("impact force: the peak rise of the force along the contact normal in its impact window\n"
                     "peak force: the largest force of the trial", fontsize=8)
-    fig.suptitle(f"{summary['scenario']}: contact handling from trial to trial")
+    fig.suptitle(plain(f"{summary['scenario']}: contact handling from trial to trial"))
     return fig
 
 
@@ -292,7 +300,7 @@ def diagram_figure(diagram, title: str = "") -> Figure:
     ax.set_xlim(-width - 2.4, right)
     ax.set_ylim(-dy * (n_rows - 1) - 1.4, 1.6)
     ax.set_axis_off()
-    ax.set_title(title or diagram.get_name(), fontsize=10)
+    ax.set_title(plain(title or diagram.get_name()), fontsize=10)
     ax.text(0.0, -0.02, "red: exported inputs; green: exported outputs; grey arrows feed back",
             transform=ax.transAxes, fontsize=7, color="0.4")
     fig.tight_layout()
@@ -352,13 +360,13 @@ def sweep_figure(rows: Sequence[Mapping], axes: Sequence[tuple[str, bool]], metr
                 ax.fill_between(x, q[:, 0], q[:, 2], color=f"C{k}", alpha=0.25, linewidth=0)
                 ax.plot(x, q[:, 1], color=f"C{k}", marker=_MARKERS[k % len(_MARKERS)], label=kind)
             if labels is not None:
-                ax.set_xticks(range(len(labels)), labels, fontsize=7)
-            ax.set_xlabel(name)
+                ax.set_xticks(range(len(labels)), [plain(label) for label in labels], fontsize=7)
+            ax.set_xlabel(plain(name))
             ax.set_ylabel(metric)
             ax.grid(alpha=0.3)
     for ax in grid[len(drawn) * len(axes):]:
         ax.set_visible(False)
     if drawn and controllers:
         grid[0].legend(title="median, IQR band", fontsize=8, title_fontsize=8)
-    fig.suptitle(title or "sweep")
+    fig.suptitle(plain(title or "sweep"))
     return fig

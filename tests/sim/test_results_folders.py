@@ -1,7 +1,8 @@
 """A run into a used results folder with --overwrite, recorded for the replay, then exported
 to MCAP: the old results are gone, the recording server said nothing, and every MCAP channel
-equals the trial's log.npz."""
+equals the trial's log.npz. A trial's figure draws a name as it is written (no mathtext)."""
 import base64
+import json
 import re
 import subprocess
 import sys
@@ -12,7 +13,7 @@ import pytest
 from drake_avic.cli import main
 from drake_avic.io.mcap_export import read_mcap
 from drake_avic.io.results import read_log
-from conftest import SHORT_PRESS as SHORT
+from conftest import SHORT_PRESS as SHORT, TINY_MOVE
 
 
 @pytest.fixture(scope="module")
@@ -55,3 +56,20 @@ def test_export_mcap_equals_the_log_exactly(run, capsys):
     for name in set(log) - {"t"}:
         expected = log[name].astype(np.float64).reshape(len(log["t"]), -1)
         assert np.array_equal(back[name], expected), name
+
+
+@pytest.fixture
+def tiny_file(tmp_path):
+    path = tmp_path / "tiny.yaml"
+    path.write_text(TINY_MOVE)
+    return path
+
+
+def test_a_name_that_is_not_mathtext_is_drawn_as_written(tiny_file, tmp_path):
+    # The audit's repro: mathtext raised on this title after the log, and the trial was lost.
+    out = tmp_path / "out"
+    assert main(["-q", "run", str(tiny_file), "--set", r"name=x$\frac$y", "--out", str(out)]) == 0
+    trial = json.loads((out / "summary.json").read_text())["trials"][0]
+    assert trial["completed"] and "figure_error" not in trial
+    assert json.loads((out / "summary.json").read_text())["scenario"] == r"x$\frac$y"
+    assert (out / "trial_1" / "overview.png").stat().st_size > 10_000
