@@ -7,16 +7,25 @@ ones before it. The controller's learned state carries over from trial to
 trial and, through `learned_state.json`, to `--resume`.
 
 After each trial `learned_state.json` is written first and `summary.json` last:
-the summary is the commit point. `learned_state.json` records the trials it
-has learned from (`trials_completed`), and `--resume` refuses a folder where
-that is not the summary's trial count (a run that stopped between the writes).
+the summary is the commit point (Ctrl-C and SIGTERM wait for both writes). The
+learned state before it stays in `learned_state.prev.json`: each records the
+trials it has learned from (`trials_completed`), and `--resume` takes the one
+that matches the summary's trial count (after a stop between the writes, the
+previous one) and refuses a folder where neither does. Figures come after the
+commit: one that fails is recorded in the trial's entry, the trial is kept.
 """
 from __future__ import annotations
 
 import json
 import logging
+import os
+import shutil
+import signal
 import sys
+import tempfile
+import threading
 import time
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -34,6 +43,7 @@ from drake_avic.core.motion.plan import TaskPlan
 from drake_avic import learned
 from drake_avic.closed_loop import ClosedLoop, build_closed_loop
 from drake_avic.controllers import make_contact_learner
+from drake_avic.law_factory import make_control_law
 
 SETTLE_S = 0.5                 # simulated after the plan ends
 CHECK_END_S = 0.5              # with contact handling, how often the re-timed end is looked at
@@ -43,6 +53,7 @@ JOINT_LIMIT_MARGIN_RAD = 1e-3  # SAP holds a joint at its limit: reaching it fai
 # step of the whole framework takes a few ms here, so this is about an hour of simulation.
 MAX_RUN_STEPS = 500_000
 _MISSING = object()
+_STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _logger = logging.getLogger(__name__)
 
 
@@ -206,14 +217,41 @@ def check_run_size(scenario: Scenario, trials: int, source: str = "<scenario>") 
                             f"{steps:.3g} simulation steps, above {MAX_RUN_STEPS}; give --force to run them anyway")
 
 
+@dataclass
+class _Progress:
+    """How far a run got: for the line an interruption prints, and what to clean up."""
+
+    out_dir: Path
+    created: Path | None        # the outermost folder this run made (None: out_dir was there)
+    committed: int = 0          # trials in summary.json
+    trial: int | None = None    # the trial under way (or just committed, while its figures are drawn)
+
+
 def run_trials(scenario: Scenario, out_dir: Path, options: RunOptions | None = None,
                source: str = "<scenario>") -> dict:
-    """Simulate the scenario's trials into out_dir; returns the summary (also on disk)."""
+    """Simulate the scenario's trials into out_dir; returns the summary (also on disk).
+
+    Ctrl-C or SIGTERM (KeyboardInterrupt) raises `results.Interrupted`, whose message says what
+    was kept; any other exception gets that as a note. Either way the uncommitted trial's folder
+    is removed, and out_dir too when this call made it and no trial was committed."""
     options = options or RunOptions()
     out_dir = Path(out_dir)
     kind = options.controller_kind or scenario.controller.kind
     # A bad --resume folder is told before the slow build, and nothing is created.
-    resumed = _read_resume(out_dir, scenario, kind) if options.resume else None
+    resumed = _read_resume(out_dir, scenario, kind, source) if options.resume else None
+    progress = _Progress(out_dir, None if resumed else _first_missing(out_dir),
+                         committed=len(resumed[0]) if resumed else 0)
+    try:
+        return _run(scenario, out_dir, options, kind, source, resumed, progress)
+    except KeyboardInterrupt:
+        raise results.Interrupted(f"interrupted {_stopped_at(progress)}; {_discard(progress)}") from None
+    except Exception as exc:
+        exc.add_note(f"{_stopped_at(progress)}; {_discard(progress)}")
+        raise
+
+
+def _run(scenario: Scenario, out_dir: Path, options: RunOptions, kind: str, source: str,
+         resumed: tuple[list[dict], dict] | None, progress: _Progress) -> dict:
     summary = {"scenario": scenario.name, "controller": kind, **results.versions(),
                "nominal_duration_s": scenario.nominal_duration_s, "trials": []}
     if scenario.contact_handling.enabled:
@@ -238,35 +276,39 @@ def run_trials(scenario: Scenario, out_dir: Path, options: RunOptions | None = N
     first = len(summary["trials"]) + 1
     count = options.trials or scenario.trials
     last = first + count - 1
+    committed_state = _learned_record(loop, scenario, kind, first - 1)
     # Nominal segment ends: the figure re-times them through the log's plan_time when it has one.
     segment_ends_s = np.cumsum([s.duration for s in scenario.plan.segments])
     trials_bar = Progress(count, scenario.name, bar=sys.stderr.isatty(), logger=_logger, unit="trial",
                           stats="{n_fmt}/{total_fmt} trials [{elapsed}<{remaining}, {rate_fmt}]",
                           min_s=0.0) if options.progress and count > 1 else None
     for trial in range(first, last + 1):
+        progress.trial = trial
         log, entry = simulate_trial(loop, trial, f"{scenario.name} trial {trial}/{last}", options.progress)
+        state = _learned_record(loop, scenario, kind, trial)
+        if (problem := learned.problem(state, loop.controls.controller.law)) is not None:
+            # Never saved: every later trial would start from it and fail at once.
+            entry["completed"] = False
+            entry["failure"] = f"unusable learned state after the trial ({problem}); the one before it kept"
+            state = {**committed_state, "trials_completed": trial}
         judge(entry, scenario, contacts_learned=loop.controls.contact_learner is not None)
         _logger.info(trial_line(entry))
         trial_dir = out_dir / f"trial_{trial}"
         results.write_log(trial_dir / "log.npz", log)
-        plots.plot_trial(log, trial_dir / "overview.png", f"{scenario.name}, {kind}, trial {trial}",
-                         segment_ends_s=segment_ends_s)
         _logger.debug(f"trial {trial}: {len(log['t'])} samples, {entry['wall_time_s']:.2f} s wall; "
                       f"wrote {trial_dir}")
         if options.record_html and meshcat is not None:
             html = meshcat.StaticHtml()
             results.write_text(trial_dir / "replay.html", html)
             results.write_text(out_dir / "replay.html", html)   # the latest trial's
-        summary["trials"].append(entry)
-        results.write_json(out_dir / results.LEARNED_STATE, {
-            "format": learned.FORMAT, "scenario": scenario.name, "controller": kind, "trials_completed": trial,
-            "scenario_fields": _scenario_fields(scenario), **learned.dump(loop.controls, loop.learned)})
-        results.write_json(out_dir / results.SUMMARY, summary)
-        if loop.controls.contact_learner is not None:
-            plots.plot_contact_learning(summary, out_dir / "contact_learning.png")
+        summary["trials"].append(results.flag_non_finite(entry))
+        with _signals_held():
+            _commit(out_dir, summary, state, committed_state)
+            progress.committed, committed_state = trial, state
+        _draw_figures(loop, log, summary, out_dir, f"{scenario.name}, {kind}, trial {trial}", segment_ends_s)
         if trials_bar is not None:
             trials_bar.update_to(trial - first + 1)
-        if not entry["completed"]:
+        if not summary["trials"][-1]["completed"]:
             break
     if trials_bar is not None:
         trials_bar.close()
@@ -279,6 +321,101 @@ def judge(entry: dict, scenario: Scenario, contacts_learned: bool = True) -> Non
     expected = [ec.name for ec in scenario.expected_contacts] if contacts_learned else []
     failed = metrics.failed_criteria(entry, scenario.success, expected)
     entry.update(succeeded=not failed, failed_criteria=failed)
+
+
+def _learned_record(loop: ClosedLoop, scenario: Scenario, kind: str, trials_completed: int) -> dict:
+    """learned_state.json's content after `trials_completed` trials."""
+    return {"format": learned.FORMAT, "scenario": scenario.name, "controller": kind,
+            "trials_completed": trials_completed, "scenario_fields": _scenario_fields(scenario),
+            **learned.dump(loop.controls, loop.learned)}
+
+
+def _commit(out_dir: Path, summary: dict, state: dict, previous: dict) -> None:
+    """A trial's learned state, then summary.json, the commit point. The learned state before it
+    is kept in learned_state.prev.json, so that a stop between the two writes resumes from it."""
+    if previous["trials_completed"] > 0:
+        results.write_json(out_dir / results.LEARNED_STATE_PREV, previous)
+    results.write_json(out_dir / results.LEARNED_STATE, state)
+    results.write_json(out_dir / results.SUMMARY, summary)
+
+
+def _draw_figures(loop: ClosedLoop, log: dict, summary: dict, out_dir: Path, title: str,
+                  segment_ends_s: np.ndarray) -> None:
+    """The latest trial's figures, after its commit: one that fails is told, named in the trial's
+    entry (`figure_error`, summary.json written again), and the trial stays."""
+    entry = summary["trials"][-1]
+    figures = [(out_dir / f"trial_{entry['trial']}" / "overview.png",
+                lambda path: plots.plot_trial(log, path, title, segment_ends_s=segment_ends_s))]
+    if loop.controls.contact_learner is not None:
+        figures.append((out_dir / "contact_learning.png",
+                        lambda path: plots.plot_contact_learning(summary, path)))
+    errors = []
+    for path, draw in figures:
+        try:
+            draw(path)
+        except Exception as exc:        # matplotlib's own, or a value it cannot draw
+            errors.append(f"{path.name}: {type(exc).__name__}: {(str(exc).strip().splitlines() or [''])[-1]}")
+    if errors:
+        entry["figure_error"] = "; ".join(errors)
+        _logger.warning(f"trial {entry['trial']}: figure not drawn ({entry['figure_error']}); the trial is kept")
+        with _signals_held():
+            results.write_json(out_dir / results.SUMMARY, summary)
+
+
+@contextmanager
+def _signals_held():
+    """Ctrl-C and SIGTERM wait until the block has run (a commit's writes are not split by them),
+    then take effect as usual. Outside the main thread (no signal handlers there): nothing held."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+    previous = {s: signal.signal(s, lambda signum, frame: caught.append(signum)) for s in _STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        if caught:
+            signal.raise_signal(caught[0])
+
+
+def _first_missing(folder: Path) -> Path | None:
+    """The outermost of `folder` and its parents that does not exist (None: `folder` exists)."""
+    missing = None
+    for path in (folder, *folder.parents):
+        if path.exists():
+            break
+        missing = path
+    return missing
+
+
+def _stopped_at(progress: _Progress) -> str:
+    if progress.trial is None:
+        return f"before trial {progress.committed + 1}"
+    return f"after trial {progress.trial}" if progress.trial <= progress.committed else f"in trial {progress.trial}"
+
+
+def _discard(progress: _Progress) -> str:
+    """Remove what was not committed: the trial under way's folder, and out_dir (and the empty
+    parents made with it) when this run made it and committed nothing. Says what was kept."""
+    out_dir = progress.out_dir
+    if progress.trial is not None and progress.trial > progress.committed:
+        shutil.rmtree(out_dir / f"trial_{progress.trial}", ignore_errors=True)
+    if progress.committed == 0:
+        if progress.created is None:
+            return "nothing kept"
+        shutil.rmtree(out_dir, ignore_errors=True)
+        for parent in out_dir.parents:          # only those this run made, and only if empty
+            if parent == progress.created.parent:
+                break
+            try:
+                parent.rmdir()
+            except OSError:
+                break
+        return f"nothing kept ({out_dir} removed)"
+    kept = "trial 1" if progress.committed == 1 else f"trials 1-{progress.committed}"
+    return f"{kept} kept; continue with `--resume {out_dir}`"
 
 
 def trial_line(entry: dict) -> str:
@@ -300,17 +437,26 @@ def trial_line(entry: dict) -> str:
     return line
 
 
-def _read_resume(out_dir: Path, scenario: Scenario, kind: str) -> tuple[list[dict], dict]:
-    """(earlier trials, learned state) from out_dir, checked; ResumeError names what is wrong."""
+def _read_resume(out_dir: Path, scenario: Scenario, kind: str,
+                 source: str = "<scenario>") -> tuple[list[dict], dict]:
+    """(earlier trials, learned state) from out_dir, checked whole; ResumeError names what is wrong."""
     summary_path, state_path = out_dir / results.SUMMARY, out_dir / results.LEARNED_STATE
     if not out_dir.is_dir():
         raise ResumeError(f"--resume {out_dir}: no such folder")
     if not summary_path.exists() or not state_path.exists():
         raise ResumeError(f"--resume {out_dir}: no {results.SUMMARY} and {results.LEARNED_STATE} there")
-    previous, state = _read_object(summary_path), _read_object(state_path)
+    if (problem := _unwritable(out_dir)) is not None:
+        raise ResumeError(f"--resume {out_dir}: cannot write in it ({problem})")
+    previous = _read_object(summary_path)
     trials = previous.get("trials")
-    if not isinstance(trials, list) or not all(isinstance(t, dict) for t in trials):
+    if not isinstance(trials, list):
         raise ResumeError(f"--resume: {summary_path}: 'trials' is not a list of trials")
+    if problems := results.contract_problems(previous):
+        more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+        raise ResumeError(f"--resume: {summary_path}: {problems[0]}{more}")
+    if (numbers := [t["trial"] for t in trials]) != list(range(1, len(trials) + 1)):
+        raise ResumeError(f"--resume: {summary_path}: the trials are numbered {numbers}, not from 1 on")
+    state_path, state = _committed_state(out_dir, len(trials))
     if state.get("format") not in learned.READABLE_FORMATS:
         raise ResumeError(f"--resume: {state_path}: format {state.get('format')!r} is not one this version "
                           f"reads ({', '.join(map(str, learned.READABLE_FORMATS))})")
@@ -319,18 +465,60 @@ def _read_resume(out_dir: Path, scenario: Scenario, kind: str) -> tuple[list[dic
         if not isinstance(state.get(key, {}), kinds):
             raise ResumeError(f"--resume: {state_path}: {key!r} is a JSON {type(state[key]).__name__}, "
                               "not an object")
-    for key, expected in (("scenario", scenario.name), ("controller", kind)):
-        if previous.get(key) != expected:
-            raise ResumeError(f"--resume {out_dir}: it holds {key} {previous.get(key)!r}, not {expected!r}")
+    for path, record in ((summary_path, previous), (state_path, state)):
+        for key, expected in (("scenario", scenario.name), ("controller", kind)):
+            if record.get(key) != expected:
+                raise ResumeError(f"--resume {out_dir}: {path.name} holds {key} {record.get(key)!r}, "
+                                  f"not {expected!r}")
     if state.get("trials_completed") != len(trials):
         raise ResumeError(f"--resume: {state_path}: trials_completed is {state.get('trials_completed')!r} "
                           f"but {summary_path} holds {len(trials)} trials (the run stopped between the two)")
+    if (problem := _state_problem(state, scenario, kind, source)) is not None:
+        raise ResumeError(f"--resume: {state_path}: {problem}")
     if "scenario_fields" in state:
         changed = _changed_fields(state["scenario_fields"], _scenario_fields(scenario))
         if changed:
             _logger.warning(f"--resume {out_dir}: the scenario differs from the resumed run's "
                             f"in {', '.join(changed)}")
     return list(trials), state
+
+
+def _unwritable(folder: Path) -> str | None:
+    """Why no file can be made in `folder` (tried: permissions, a read-only disk), or None."""
+    try:
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".write-test")
+    except OSError as exc:
+        return exc.strerror or type(exc).__name__
+    os.close(fd)
+    os.unlink(probe)
+    return None
+
+
+def _committed_state(out_dir: Path, trials: int) -> tuple[Path, dict]:
+    """The learned state that goes with summary.json's `trials`: learned_state.json, or after a
+    stop between a trial's two writes (it holds one trial more) learned_state.prev.json."""
+    path, prev_path = out_dir / results.LEARNED_STATE, out_dir / results.LEARNED_STATE_PREV
+    state = _read_object(path)
+    if state.get("trials_completed") == trials + 1 and prev_path.exists():
+        prev = _read_object(prev_path)
+        if prev.get("trials_completed") == trials:
+            _logger.warning(f"--resume {out_dir}: trial {trials + 1} was not committed (the run stopped "
+                            f"before writing it to {results.SUMMARY}); it runs again, from {prev_path.name}")
+            return prev_path, prev
+    return path, state
+
+
+def _state_problem(state: dict, scenario: Scenario, kind: str, source: str) -> str | None:
+    """Whether the learned state is usable (`learned.problem`, with the law of `kind`) and made
+    for the scenario's expected contacts."""
+    law = make_control_law(kind, scenario.controller, source) if state.get("controller_state") else None
+    if (problem := learned.problem(state, law)) is not None:
+        return problem
+    handling = state.get("contact_handling") or {}
+    names, expected = handling.get("expected_names"), [c.name for c in scenario.expected_contacts]
+    if scenario.contact_handling.enabled and names is not None and list(names) != expected:
+        return f"its expected contacts {names} are not the scenario's {expected}"
+    return None
 
 
 def _read_object(path: Path) -> dict:

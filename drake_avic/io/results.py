@@ -12,7 +12,7 @@ import os
 import tempfile
 from importlib import metadata
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -21,7 +21,12 @@ from drake_avic.core.estimators.contact_beliefs import CONTACT_KINDS
 
 SUMMARY = "summary.json"
 LEARNED_STATE = "learned_state.json"
+LEARNED_STATE_PREV = "learned_state.prev.json"   # the one before, until the next summary.json is written
 NON_FINITE = "non_finite"
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C or SIGTERM during a run; the message says what was kept and how to continue."""
 
 
 def _atomic(path: Path, write) -> Path:
@@ -140,12 +145,13 @@ def _type_problem(value: Any, kinds) -> str | None:
     return f"{value!r} is not {' or '.join(names)}"
 
 
-def _entry_problems(entry: Any, fields: Mapping[str, Any], where: str) -> list[str]:
+def _entry_problems(entry: Any, fields: Mapping[str, Any], where: str, flagged: Sequence[str] = ()) -> list[str]:
+    """`flagged`: the fields that may be null, their number having been non-finite (NON_FINITE)."""
     if not isinstance(entry, dict):
         return [f"{where}: not an object"]
     problems = [f"{where}.{name}: missing" for name in fields if name not in entry]
     problems += [f"{where}.{name}: {why}" for name, kinds in fields.items() if name in entry
-                 if (why := _type_problem(entry[name], kinds))]
+                 if not (entry[name] is None and name in flagged) and (why := _type_problem(entry[name], kinds))]
     return problems
 
 
@@ -156,12 +162,15 @@ def contract_problems(summary: Any) -> list[str]:
     problems = _entry_problems(summary, SUMMARY_FIELDS, "summary")
     for i, trial in enumerate(summary.get("trials", []) if isinstance(summary, dict) else []):
         where = f"trials[{i}]"
-        problems += _entry_problems(trial, TRIAL_FIELDS, where)
+        flagged = trial.get(NON_FINITE) if isinstance(trial, dict) else None
+        flagged = flagged if isinstance(flagged, list) else []
+        problems += _entry_problems(trial, TRIAL_FIELDS, where, flagged)
         if not isinstance(trial, dict):
             continue
         for key, fields in (("modes", MODE_FIELDS), ("contacts", CONTACT_FIELDS)):
             for j, item in enumerate(trial.get(key) or []):
-                problems += _entry_problems(item, fields, f"{where}.{key}[{j}]")
+                inner = [p.removeprefix(f"{key}[{j}].") for p in flagged if p.startswith(f"{key}[{j}].")]
+                problems += _entry_problems(item, fields, f"{where}.{key}[{j}]", inner)
         problems += [f"{where}.contacts[{j}].kind: {c.get('kind')!r} is not one of {CONTACT_KINDS}"
                      for j, c in enumerate(trial.get("contacts") or [])
                      if isinstance(c, dict) and c.get("kind") not in CONTACT_KINDS]

@@ -1,6 +1,7 @@
 """A run into a used results folder with --overwrite, recorded for the replay, then exported
 to MCAP: the old results are gone, the recording server said nothing, and every MCAP channel
-equals the trial's log.npz. A trial's figure draws a name as it is written (no mathtext)."""
+equals the trial's log.npz. A trial's figures come after its commit, their text plain: one
+that cannot be drawn is recorded in the trial's entry, and the trial kept."""
 import base64
 import json
 import re
@@ -11,6 +12,7 @@ import numpy as np
 import pytest
 
 from drake_avic.cli import main
+from drake_avic.io import plots
 from drake_avic.io.mcap_export import read_mcap
 from drake_avic.io.results import read_log
 from conftest import SHORT_PRESS as SHORT, TINY_MOVE
@@ -73,3 +75,19 @@ def test_a_name_that_is_not_mathtext_is_drawn_as_written(tiny_file, tmp_path):
     assert trial["completed"] and "figure_error" not in trial
     assert json.loads((out / "summary.json").read_text())["scenario"] == r"x$\frac$y"
     assert (out / "trial_1" / "overview.png").stat().st_size > 10_000
+
+
+def test_a_figure_that_fails_is_recorded_and_the_trial_kept(tiny_file, tmp_path, monkeypatch, capsys):
+    def fail(*args, **kwargs):
+        raise ValueError("cannot draw this")
+    monkeypatch.setattr(plots, "trial_figure", fail)
+    out = tmp_path / "out"
+    assert main(["-q", "run", str(tiny_file), "--trials", "2", "--out", str(out)]) == 0
+    trials = json.loads((out / "summary.json").read_text())["trials"]
+    assert [(t["trial"], t["completed"], t["figure_error"]) for t in trials] == [
+        (k, True, "overview.png: ValueError: cannot draw this") for k in (1, 2)]
+    assert capsys.readouterr().err.splitlines() == [
+        f"drake-avic: warning: trial {k}: figure not drawn (overview.png: ValueError: cannot draw this); "
+        "the trial is kept" for k in (1, 2)]
+    assert not (out / "trial_1" / "overview.png").exists() and (out / "trial_2" / "log.npz").exists()
+    assert main(["-q", "run", str(tiny_file), "--trials", "1", "--resume", str(out)]) == 0
