@@ -19,8 +19,14 @@ import logging
 import os
 import re
 import shutil
+import signal
 import sys
+import tempfile
 import textwrap
+import threading
+import time
+import traceback
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Sequence
 
@@ -36,6 +42,11 @@ _RESULTS_MARKERS = ("summary.json", "learned_state.json")
 _TRIAL_DIR = re.compile(r"trial_\d+")
 # LaTeX labels the diagrams' comments cite, as in "(fig:collision_task_setup)".
 _LATEX_LABEL = re.compile(r"\s*\((?:(?:fig|tab|sec|eq|alg):[\w-]+(?:,\s*)?)+\)")
+
+
+def _folder(text: str) -> Path | str:
+    """A folder argument: a Path, or '' kept as '' for `main` to refuse (Path('') is the current folder)."""
+    return Path(text) if text.strip() else ""
 
 
 def _add_verbosity(parser: argparse.ArgumentParser, default) -> None:
@@ -56,10 +67,10 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("scenario", help="a scenario YAML file, or the name of a built-in diagram (drake-avic list)")
     run.add_argument("--trials", type=int, help="number of trials (default: the scenario's)")
     run.add_argument("--controller", help="controller kind (default: the scenario's; drake-avic list shows them)")
-    run.add_argument("--out", help="output folder, new or empty (default: results; not with --resume)")
+    run.add_argument("--out", type=_folder, help="output folder, new or empty (default: results; not with --resume)")
     run.add_argument("--overwrite", action="store_true",
                      help="clear the --out folder first (only a results folder: summary.json or trial_K/ in it)")
-    run.add_argument("--resume", type=Path, metavar="DIR",
+    run.add_argument("--resume", type=_folder, metavar="DIR",
                      help="continue the trials in DIR from its learned_state.json (writes into DIR)")
     run.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
                      help="override a scenario field, e.g. --set surfaces[1].friction=0.3")
@@ -82,7 +93,7 @@ def _parser() -> argparse.ArgumentParser:
                      help="with --robot lcm: run the whole stack against the incoming status, publish zero torques")
     listing = sub.add_parser("list", help="list the built-in diagrams and the controller kinds")
     exp = sub.add_parser("export", help="convert a run's trial logs (trial_K/log.npz) for other tools")
-    exp.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="a run's output folder")
+    exp.add_argument("run_dir", type=_folder, metavar="RUN_DIR", help="a run's output folder")
     exp.add_argument("--mcap", action="store_true",
                      help="write trial_K/log.mcap (JSON-schema channels, one per signal) for Foxglove")
     sw = sub.add_parser("sweep", help="run a scenario over a grid of fields, controllers and seeds on Ray")
@@ -99,15 +110,15 @@ def _parser() -> argparse.ArgumentParser:
                     help="override a scenario field in every cell")
     sw.add_argument("--workers", type=int, metavar="N", help="CPUs of the local Ray cluster (default: the cores)")
     sw.add_argument("--address", metavar="ADDR", help="run on an existing Ray cluster (e.g. 127.0.0.1:6379)")
-    sw.add_argument("--out", type=Path, help="output folder, new or empty (default: results/sweep)")
-    sw.add_argument("--resume", type=Path, metavar="DIR", help="run the cells of the sweep in DIR not complete yet")
+    sw.add_argument("--out", type=_folder, help="output folder, new or empty (default: results/sweep)")
+    sw.add_argument("--resume", type=_folder, metavar="DIR", help="run the cells of the sweep in DIR not complete yet")
     sw.add_argument("--plot", action="store_true", help="draw DIR/sweep.png at the end")
     plot = sub.add_parser("plot", help="draw a sweep's figure (SWEEP_DIR/sweep.png)")
-    plot.add_argument("sweep_dir", type=Path, metavar="SWEEP_DIR", help="a sweep's output folder")
+    plot.add_argument("sweep_dir", type=_folder, metavar="SWEEP_DIR", help="a sweep's output folder")
     rep = sub.add_parser("reproduce", help="reproduce an experiment of the paper (figures, tables)")
     rep.add_argument("experiment", choices=EXPERIMENTS + ("all",),
                      help="which hypothesis; all: every one and report.md / report.html")
-    rep.add_argument("--out", type=Path, help="output folder (default: results/EXPERIMENT; all: results)")
+    rep.add_argument("--out", type=_folder, help="output folder (default: results/EXPERIMENT; all: results)")
     rep.add_argument("--quick", action="store_true", help="a shortened run (minutes, for CI)")
     rep.add_argument("--workers", type=int, metavar="N", help="CPUs of the local Ray cluster (default: the cores)")
     rep.add_argument("--address", metavar="ADDR", help="run on an existing Ray cluster (e.g. 127.0.0.1:6379)")
@@ -218,13 +229,11 @@ def _keep_meshcat_alive(meshcat) -> None:
 def _run(args: argparse.Namespace) -> int:
     if args.trials is not None and args.trials < 1:
         return _fail(f"--trials: must be >= 1, got {args.trials}")
-    if args.out == "":
-        return _fail("--out: empty; give a folder")
     if args.resume is not None and args.out is not None:
         return _fail(f"--out and --resume: give one (--resume {args.resume} writes into {args.resume})")
     if args.resume is not None and args.overwrite:
         return _fail(f"--overwrite and --resume: give one (--resume {args.resume} adds trials to it)")
-    out = args.resume or Path(args.out or "results")
+    out = args.resume or args.out or Path("results")
     if args.resume is None and (problem := _out_problem(out, args.overwrite)):
         return _fail(problem)
     path = resolve_scenario_path(args.scenario)
@@ -356,10 +365,7 @@ def _sweep(args: argparse.Namespace) -> int:
         kinds = [k.strip() for k in args.controller.split(",")] if args.controller else []
         spec = sweep.plan_sweep(path.read_text(encoding="utf-8"), str(path), args.grid, args.random, args.samples,
                                 args.seeds, kinds, args.trials, args.overrides)
-    try:
-        rows = sweep.run_sweep(out, spec, args.workers, args.address, resume=args.resume is not None)
-    except KeyboardInterrupt:
-        return 130
+    rows = sweep.run_sweep(out, spec, args.workers, args.address, resume=args.resume is not None)
     counts = sweep.status_counts(rows)
     print(f"{len(spec.cells)} cells: {counts['ok']} ok, {counts['failed']} failed, {counts['error']} error; "
           f"table {out / sweep.TABLE}")
@@ -375,30 +381,111 @@ def _plot(args: argparse.Namespace) -> int:
     return 0
 
 
+# The folder options, which an empty argument must not turn into the current folder.
+_FOLDER_OPTIONS = {"out": "--out", "resume": "--resume", "run_dir": "RUN_DIR", "sweep_dir": "SWEEP_DIR"}
+ERROR_LOG = "error.log"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """The command; never a traceback: bad input exits 2, Ctrl-C 130 and SIGTERM 143 (one line
+    saying what was kept), any other error 1 (one line; the traceback in an error.log)."""
     args = _parser().parse_args(argv)
     configure_logging(args.verbosity)
+    for name, option in _FOLDER_OPTIONS.items():
+        if getattr(args, name, None) == "":
+            return _fail(f"{option}: empty; give a folder")
     if args.command == "list":
         return _list()
+    with _sigterm_interrupts() as stopped_by:
+        try:
+            return _command(args)
+        except KeyboardInterrupt as exc:       # Ctrl-C, or SIGTERM (_sigterm_interrupts)
+            _logger.error(str(exc) or f"{args.command}: interrupted; {_interrupted_kept(args)}")
+            return 128 + stopped_by[0]
+        except Exception as exc:
+            # Imported only now (Drake with them): bad input is told in one line, exit 2.
+            from drake_avic.runner import ResumeError
+            from drake_avic.config import ScenarioError
+            from drake_avic.experiments.sweep import SweepError
+
+            if isinstance(exc, (ScenarioError, ResumeError, SweepError)):
+                return _fail(str(exc))
+            return _unexpected(exc, _results_folder(args))
+
+
+def _command(args: argparse.Namespace) -> int:
     if args.command == "export":
         return _export(args)
-    try:
-        if args.command == "reproduce":
-            return _reproduce(args)
-        if args.command == "sweep":
-            return _sweep(args)
-        if args.command == "plot":
-            return _plot(args)
-        return _run(args)
-    except Exception as exc:
-        # Imported only now (Drake with them): bad input is told in one line, anything else raises.
-        from drake_avic.runner import ResumeError
-        from drake_avic.config import ScenarioError
-        from drake_avic.experiments.sweep import SweepError
+    if args.command == "reproduce":
+        return _reproduce(args)
+    if args.command == "sweep":
+        return _sweep(args)
+    if args.command == "plot":
+        return _plot(args)
+    return _run(args)
 
-        if isinstance(exc, (ScenarioError, ResumeError, SweepError)):
-            return _fail(str(exc))
-        raise
+
+@contextmanager
+def _sigterm_interrupts():
+    """SIGTERM raises KeyboardInterrupt, as Ctrl-C does, so that a stop by `kill` keeps and says
+    what Ctrl-C does; yields [the signal that stopped the command] (SIGINT until one does)."""
+    stopped_by = [signal.SIGINT]
+    if threading.current_thread() is not threading.main_thread():     # signals reach only that one
+        yield stopped_by
+        return
+
+    def terminate(signum, frame):
+        stopped_by[0] = signum
+        raise KeyboardInterrupt
+    previous = signal.signal(signal.SIGTERM, terminate)
+    try:
+        yield stopped_by
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _interrupted_kept(args: argparse.Namespace) -> str:
+    """What an interruption outside the runner's and the sweep's trials leaves (they say it themselves)."""
+    if args.command == "run":
+        return f"{args.resume} unchanged" if args.resume else "no trial started, nothing written"
+    if args.command == "reproduce":
+        return "its results are incomplete; run it again"
+    return "nothing kept"
+
+
+def _results_folder(args: argparse.Namespace) -> Path | None:
+    """The command's results folder, when it holds something: what the command wrote (an empty or
+    a new --out is all `run` and `sweep` accept), or the folder it reads."""
+    folder = {"run": lambda: args.resume or args.out or Path("results"),
+              "sweep": lambda: args.resume or args.out or Path("results") / "sweep",
+              "reproduce": lambda: args.out or Path("results", "" if args.experiment == "all" else args.experiment),
+              "export": lambda: args.run_dir, "plot": lambda: args.sweep_dir}[args.command]()
+    return folder if folder.is_dir() and any(folder.iterdir()) else None
+
+
+def _unexpected(exc: Exception, folder: Path | None) -> int:
+    """An error no check foresaw: one line naming it, the traceback appended to folder/error.log
+    (a temporary file when there is no results folder, or it cannot be written); exit 1."""
+    text = f"--- drake-avic {' '.join(sys.argv[1:])} ({time.strftime('%Y-%m-%d %H:%M:%S')})\n" + \
+        "".join(traceback.format_exception(exc))
+    log = None
+    if folder is not None:
+        try:
+            with open(folder / ERROR_LOG, "a", encoding="utf-8") as f:
+                f.write(text)
+            log = folder / ERROR_LOG
+        except OSError:
+            pass
+    if log is None:
+        fd, name = tempfile.mkstemp(prefix="drake-avic-error-", suffix=".log", text=True)
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+        log = Path(name)
+    lines = str(exc).strip().splitlines()
+    notes = "; ".join(getattr(exc, "__notes__", ()))
+    _logger.error(f"unexpected error: {type(exc).__name__}{': ' + lines[-1] if lines else ''}"
+                  f"{f' ({notes})' if notes else ''}; traceback in {log}")
+    return 1
 
 
 if __name__ == "__main__":

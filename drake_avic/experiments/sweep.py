@@ -318,10 +318,9 @@ def run_sweep(out_dir: Path, spec: SweepSpec, workers: int | None = None, addres
                 _logger.info("sweep: cell %s %s%s (%.1f s)", cell["id"], record["status"], note,
                              record["wall_time_s"])
                 progress.update_to(progress.n + 1)
-        except KeyboardInterrupt:
-            _logger.warning("sweep: interrupted; %d of %d cells in %s (--resume %s runs the rest)",
-                            len(records), len(spec.cells), out_dir / TABLE, out_dir)
-            raise
+        except KeyboardInterrupt:       # Ctrl-C or SIGTERM: `drake-avic` prints this one line
+            raise results.Interrupted(f"sweep: interrupted; {len(records)} of {len(spec.cells)} cells in "
+                                      f"{out_dir / TABLE} (--resume {out_dir} runs the rest)") from None
         finally:
             progress.close()
     return table_rows(spec, records)

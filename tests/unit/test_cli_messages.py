@@ -68,9 +68,17 @@ def test_a_non_empty_out_is_refused_without_overwrite(capsys, tmp_path):
     assert sorted(p.name for p in out.iterdir()) == ["summary.json", "trial_1"]
 
 
-def test_an_empty_out_is_refused(capsys):
-    assert main(["run", SCENARIO, "--out", ""]) == 2
-    assert "--out: empty" in _one_line_error(capsys)
+@pytest.mark.parametrize("argv, option", [
+    (["run", SCENARIO, "--out", ""], "--out"), (["run", SCENARIO, "--resume", " "], "--resume"),
+    (["sweep", SCENARIO, "--out", ""], "--out"), (["sweep", "--resume", ""], "--resume"),
+    (["reproduce", "h1", "--out", ""], "--out"), (["export", "", "--mcap"], "RUN_DIR"), (["plot", ""], "SWEEP_DIR"),
+])
+def test_an_empty_folder_argument_is_refused_not_read_as_the_current_folder(capsys, tmp_path, monkeypatch,
+                                                                            argv, option):
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    assert f"{option}: empty; give a folder" in _one_line_error(capsys)
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_overwrite_refuses_a_folder_that_is_not_ours(capsys, tmp_path):
