@@ -1,7 +1,8 @@
 """The results contract on disk: summary.json, trial_K/log.npz, learned_state.json.
 
 Every file is written atomically (a temporary file in the same folder, then
-`os.replace`), so a crash never leaves a half-written result behind.
+`os.replace`), so a crash never leaves a half-written result behind. JSON is strict (no NaN
+or Infinity): a non-finite number is written as null and its path listed in "non_finite".
 """
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import os
 import tempfile
 from importlib import metadata
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -20,6 +21,12 @@ from drake_avic.core.estimators.contact_beliefs import CONTACT_KINDS
 
 SUMMARY = "summary.json"
 LEARNED_STATE = "learned_state.json"
+LEARNED_STATE_PREV = "learned_state.prev.json"   # the one before, until the next summary.json is written
+NON_FINITE = "non_finite"
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C or SIGTERM during a run; the message says what was kept and how to continue."""
 
 
 def _atomic(path: Path, write) -> Path:
@@ -48,8 +55,32 @@ def write_bytes(path: Path, data: bytes) -> Path:
     return _atomic(path, lambda f: f.write(data))
 
 
+def finite(value: Any, path: str = "") -> tuple[Any, list[str]]:
+    """(`value` with every non-finite float replaced by None, the paths of those, as in
+    'trials[1].peak_force_N')."""
+    if isinstance(value, float):
+        return (value, []) if math.isfinite(value) else (None, [path])
+    if isinstance(value, dict):
+        items = [(k, finite(v, f"{path}.{k}" if path else str(k))) for k, v in value.items()]
+        return {k: v for k, (v, _) in items}, [p for _, (_, paths) in items for p in paths]
+    if isinstance(value, (list, tuple)):
+        items = [finite(v, f"{path}[{i}]") for i, v in enumerate(value)]
+        return [v for v, _ in items], [p for _, paths in items for p in paths]
+    return value, []
+
+
+def flag_non_finite(data: dict) -> dict:
+    """`data` with its non-finite numbers as None, their paths added to its "non_finite" list."""
+    clean, paths = finite(data)
+    if paths:
+        clean[NON_FINITE] = list(clean.get(NON_FINITE) or []) + paths
+    return clean
+
+
 def write_json(path: Path, data: Any) -> Path:
-    return write_text(path, json.dumps(data, indent=2) + "\n")
+    """Strict JSON: a non-finite number is written as null (`flag_non_finite` for an object)."""
+    data = flag_non_finite(data) if isinstance(data, dict) else finite(data)[0]
+    return write_text(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
 
 
 def read_json(path: Path) -> Any:
@@ -114,12 +145,13 @@ def _type_problem(value: Any, kinds) -> str | None:
     return f"{value!r} is not {' or '.join(names)}"
 
 
-def _entry_problems(entry: Any, fields: Mapping[str, Any], where: str) -> list[str]:
+def _entry_problems(entry: Any, fields: Mapping[str, Any], where: str, flagged: Sequence[str] = ()) -> list[str]:
+    """`flagged`: the fields that may be null, their number having been non-finite (NON_FINITE)."""
     if not isinstance(entry, dict):
         return [f"{where}: not an object"]
     problems = [f"{where}.{name}: missing" for name in fields if name not in entry]
     problems += [f"{where}.{name}: {why}" for name, kinds in fields.items() if name in entry
-                 if (why := _type_problem(entry[name], kinds))]
+                 if not (entry[name] is None and name in flagged) and (why := _type_problem(entry[name], kinds))]
     return problems
 
 
@@ -130,12 +162,15 @@ def contract_problems(summary: Any) -> list[str]:
     problems = _entry_problems(summary, SUMMARY_CONTRACT, "summary")
     for i, trial in enumerate(summary.get("trials", []) if isinstance(summary, dict) else []):
         where = f"trials[{i}]"
-        problems += _entry_problems(trial, TRIAL_CONTRACT, where)
+        flagged = trial.get(NON_FINITE) if isinstance(trial, dict) else None
+        flagged = flagged if isinstance(flagged, list) else []
+        problems += _entry_problems(trial, TRIAL_CONTRACT, where, flagged)
         if not isinstance(trial, dict):
             continue
         for key, fields in (("modes", MODE_CONTRACT), ("contacts", CONTACT_CONTRACT)):
             for j, item in enumerate(trial.get(key) or []):
-                problems += _entry_problems(item, fields, f"{where}.{key}[{j}]")
+                inner = [p.removeprefix(f"{key}[{j}].") for p in flagged if p.startswith(f"{key}[{j}].")]
+                problems += _entry_problems(item, fields, f"{where}.{key}[{j}]", inner)
         problems += [f"{where}.contacts[{j}].kind: {c.get('kind')!r} is not one of {CONTACT_KINDS}"
                      for j, c in enumerate(trial.get("contacts") or [])
                      if isinstance(c, dict) and c.get("kind") not in CONTACT_KINDS]
