@@ -155,10 +155,15 @@ def simulate_trial(loop: ClosedLoop, trial: int, label: str = "",
     return log, entry
 
 
+def _last_line(exc: Exception) -> str:
+    """The last line of an exception's message (Drake's put the gist there), or ''."""
+    lines = str(exc).strip().splitlines()
+    return lines[-1] if lines else ""
+
+
 def _failure_message(exc: Exception, t: float) -> str:
     """One line: a RuntimeError's last (Drake's and the monitor's say when); else type, message, t."""
-    lines = str(exc).strip().splitlines()
-    message = lines[-1] if lines else ""
+    message = _last_line(exc)
     if isinstance(exc, RuntimeError) and message:
         return message
     return f"{type(exc).__name__}: {message} (at t = {t:.3f} s)"
@@ -354,7 +359,7 @@ def _draw_figures(loop: ClosedLoop, log: dict, summary: dict, out_dir: Path, tit
         try:
             draw(path)
         except Exception as exc:        # matplotlib's own, or a value it cannot draw
-            errors.append(f"{path.name}: {type(exc).__name__}: {(str(exc).strip().splitlines() or [''])[-1]}")
+            errors.append(f"{path.name}: {type(exc).__name__}: {_last_line(exc)}")
     if errors:
         entry["figure_error"] = "; ".join(errors)
         _logger.warning(f"trial {entry['trial']}: figure not drawn ({entry['figure_error']}); the trial is kept")

@@ -50,6 +50,20 @@ def window(log: dict, start: float, end: float) -> np.ndarray:
     return (log["t"] >= start) & (log["t"] <= end)
 
 
+def one_line_error(capsys) -> str:
+    """What a command said on stderr, which must be one line and no traceback (stripped)."""
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    return err.strip()
+
+
+def strict_json(path):
+    """A JSON file as a strict reader takes it: NaN, Infinity and -Infinity refused."""
+    def refuse(token):
+        raise AssertionError(f"{path}: non-standard JSON token {token}")
+    return json.loads(open(path).read(), parse_constant=refuse)
+
+
 
 def pytest_collection_modifyitems(items):
     """Every test of the shared quick reproduction runs in one xdist worker (`--dist loadgroup`):

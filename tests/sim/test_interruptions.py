@@ -1,7 +1,6 @@
 """A run stopped part-way, by Ctrl-C, SIGTERM or an error nobody foresaw: one line saying what
 was kept, no traceback, the committed trials intact, nothing half-made left, and `--resume`
 continuing from there. The real command, as a subprocess for the signals."""
-import json
 import signal
 import subprocess
 import sys
@@ -12,7 +11,7 @@ import pytest
 
 from drake_avic.cli import main
 from drake_avic.io import results
-from conftest import TINY_MOVE as TINY
+from conftest import TINY_MOVE as TINY, one_line_error, strict_json
 
 
 
@@ -21,12 +20,6 @@ def scenario_file(tmp_path):
     path = tmp_path / "tiny.yaml"
     path.write_text(TINY)
     return path
-
-
-def _strict_json(path: Path):
-    def refuse(token):
-        raise AssertionError(f"{path}: non-standard JSON token {token}")
-    return json.loads(path.read_text(), parse_constant=refuse)
 
 
 # Long enough (5.5 s simulated, near real time here) for a signal sent a second in to land mid-trial.
@@ -63,13 +56,13 @@ def test_a_signal_mid_trial_keeps_the_trials_before_and_resume_continues(scenari
     assert proc.returncode == code, err
     assert err.splitlines() == [
         f"drake-avic: error: interrupted in trial 2; trial 1 kept; continue with `--resume {out}`"]
-    summary = _strict_json(out / "summary.json")
+    summary = strict_json(out / "summary.json")
     assert [t["trial"] for t in summary["trials"]] == [1]
-    assert _strict_json(out / "learned_state.json")["trials_completed"] == 1
+    assert strict_json(out / "learned_state.json")["trials_completed"] == 1
     assert not (out / "trial_2").exists()             # the uncommitted trial leaves nothing
     assert main(["run", str(scenario_file), "--trials", "1", "--resume", str(out), *SLOW]) == 0
     assert "warning" not in capsys.readouterr().err
-    summary = _strict_json(out / "summary.json")
+    summary = strict_json(out / "summary.json")
     assert [(t["trial"], t["completed"]) for t in summary["trials"]] == [(1, True), (2, True)]
     assert (out / "trial_2" / "log.npz").exists()
 
@@ -98,23 +91,17 @@ def _failing_second_write(monkeypatch):
     monkeypatch.setattr(results, "write_log", write)
 
 
-def _one_line(capsys) -> str:
-    err = capsys.readouterr().err
-    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
-    return err.strip()
-
-
 def test_an_unexpected_error_is_one_line_and_its_traceback_in_error_log(scenario_file, tmp_path, monkeypatch,
                                                                         capsys):
     _failing_second_write(monkeypatch)
     out = tmp_path / "out"
     assert main(["-q", "run", str(scenario_file), "--trials", "3", "--out", str(out)]) == 1
-    assert _one_line(capsys) == (
+    assert one_line_error(capsys) == (
         f"drake-avic: error: unexpected error: OSError: [Errno 28] No space left on device (in trial 2; trial 1 "
         f"kept; continue with `--resume {out}`); traceback in {out / 'error.log'}")
     log = (out / "error.log").read_text()
     assert "Traceback (most recent call last)" in log and "write_log" in log
-    assert [t["trial"] for t in _strict_json(out / "summary.json")["trials"]] == [1]
+    assert [t["trial"] for t in strict_json(out / "summary.json")["trials"]] == [1]
     assert not (out / "trial_2").exists()
 
 
@@ -122,7 +109,7 @@ def test_an_unexpected_error_in_the_first_trial_leaves_no_folder(scenario_file, 
     monkeypatch.setattr(results, "write_log", lambda path, log: (_ for _ in ()).throw(OSError(28, "disk full")))
     out = tmp_path / "out"
     assert main(["-q", "run", str(scenario_file), "--out", str(out)]) == 1
-    line = _one_line(capsys)
+    line = one_line_error(capsys)
     assert f"OSError: [Errno 28] disk full (in trial 1; nothing kept ({out} removed)); traceback in " in line
     assert not out.exists()
     log = Path(line.rsplit("traceback in ", 1)[1])      # no results folder: a temporary file

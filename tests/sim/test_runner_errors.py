@@ -15,7 +15,7 @@ from drake_avic.runner import RunOptions, run_trials
 from drake_avic.config import parse_scenario
 from drake_avic.station import Station
 from drake_avic.systems.wrench_sensor import WrenchSensor
-from conftest import TINY_MOVE as TINY
+from conftest import TINY_MOVE as TINY, one_line_error
 
 # The audit's repro: the AVIC law's IGMM raised ValueError on a NaN wrench and the run died.
 MULTI_SPRING = ["multi_spring", "--set", "plan.segments[0].duration=1.5"]
@@ -108,8 +108,7 @@ def test_a_corrupt_resume_folder_is_one_line_exit_2(scenario_file, run_copy, no_
     (run_copy / name).write_text(content)
     before = {p: p.read_bytes() for p in run_copy.rglob("*") if p.is_file()}
     assert main(["run", str(scenario_file), "--resume", str(run_copy)]) == 2
-    err = capsys.readouterr().err
-    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    err = one_line_error(capsys)
     assert str(run_copy / name) in err and problem in err
     assert {p: p.read_bytes() for p in run_copy.rglob("*") if p.is_file()} == before
 
@@ -158,7 +157,8 @@ def _set(path, edit):
 @pytest.mark.parametrize("edit, problem", [
     (lambda s: s["trials"].__setitem__(1, {}), "trials[1].trial: missing (and 18 more)"),
     (lambda s: s["trials"][1].pop("completed"), "trials[1].completed: missing"),
-    (lambda s: s["trials"][1].__setitem__("peak_force_N", "high"), "trials[1].peak_force_N: 'high' is not int or float"),
+    (lambda s: s["trials"][1].__setitem__("peak_force_N", "high"),
+     "trials[1].peak_force_N: 'high' is not int or float"),
     (lambda s: s["trials"][0].__setitem__("completed", 1), "trials[0].completed: 1 is not bool"),
     (lambda s: s["trials"][0].__setitem__("tracking_error_rms_m", None),
      "trials[0].tracking_error_rms_m: None is not int or float"),
@@ -170,8 +170,7 @@ def test_resume_checks_every_summary_entry_before_the_build(scenario_file, run_c
                                                             edit, problem):
     _set(run_copy / "summary.json", edit)
     assert main(["run", str(scenario_file), "--resume", str(run_copy)]) == 2
-    err = capsys.readouterr().err
-    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    err = one_line_error(capsys)
     assert f"--resume: {run_copy / 'summary.json'}: {problem}" in err
 
 
@@ -219,8 +218,7 @@ def test_resume_refuses_a_poisoned_learned_state_before_the_build(avic_run, tmp_
     folder = shutil.copytree(avic_run, tmp_path / "copy")
     _set(folder / "learned_state.json", edit)
     assert main(["run", str(scenario_file), "--controller", "avic", "--resume", str(folder)]) == 2
-    err = capsys.readouterr().err
-    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    err = one_line_error(capsys)
     assert problem in err
 
 

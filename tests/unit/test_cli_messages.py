@@ -8,14 +8,9 @@ import pytest
 
 from drake_avic.cli import _description, main
 from drake_avic.io.resources import builtin_diagrams
+from conftest import one_line_error
 
 SCENARIO = "sliding_surfaces"
-
-
-def _one_line_error(capsys) -> str:
-    err = capsys.readouterr().err
-    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
-    return err
 
 
 def test_help_loads_no_drake():
@@ -29,14 +24,14 @@ def test_help_loads_no_drake():
 
 def test_a_misspelled_diagram_gets_did_you_mean_and_the_builtins(capsys):
     assert main(["run", "sliding_surface"]) == 2
-    err = _one_line_error(capsys)
+    err = one_line_error(capsys)
     assert "sliding_surface: no such file or built-in diagram; did you mean sliding_surfaces?" in err
     assert all(name in err for name in builtin_diagrams())
 
 
 def test_a_misspelled_controller_gets_did_you_mean_and_the_kinds(capsys, tmp_path):
     assert main(["run", SCENARIO, "--controller", "avc", "--out", str(tmp_path / "o")]) == 2
-    err = _one_line_error(capsys)
+    err = one_line_error(capsys)
     assert "--controller avc: unknown; did you mean avic? kinds: impedance, avic," in err
     assert not (tmp_path / "o").exists()
 
@@ -64,7 +59,7 @@ def _results_folder(path: Path) -> Path:
 def test_a_non_empty_out_is_refused_without_overwrite(capsys, tmp_path):
     out = _results_folder(tmp_path / "res")
     assert main(["run", SCENARIO, "--out", str(out)]) == 2
-    assert f"--out {out}: not empty; give --overwrite to replace it, or --resume {out}" in _one_line_error(capsys)
+    assert f"--out {out}: not empty; give --overwrite to replace it, or --resume {out}" in one_line_error(capsys)
     assert sorted(p.name for p in out.iterdir()) == ["summary.json", "trial_1"]
 
 
@@ -77,7 +72,7 @@ def test_an_empty_folder_argument_is_refused_not_read_as_the_current_folder(caps
                                                                             argv, option):
     monkeypatch.chdir(tmp_path)
     assert main(argv) == 2
-    assert f"{option}: empty; give a folder" in _one_line_error(capsys)
+    assert f"{option}: empty; give a folder" in one_line_error(capsys)
     assert list(tmp_path.iterdir()) == []
 
 
@@ -86,7 +81,7 @@ def test_overwrite_refuses_a_folder_that_is_not_ours(capsys, tmp_path):
     out.mkdir()
     (out / "chapter1.tex").write_text("keep me")
     assert main(["run", SCENARIO, "--out", str(out), "--overwrite"]) == 2
-    assert "--overwrite clears only a results folder" in _one_line_error(capsys)
+    assert "--overwrite clears only a results folder" in one_line_error(capsys)
     assert (out / "chapter1.tex").read_text() == "keep me"
 
 
@@ -97,26 +92,26 @@ def test_overwrite_refuses_the_current_folder_its_parents_and_home(capsys, tmp_p
     monkeypatch.setenv("HOME", str(tmp_path / "a"))
     out = str(Path(where).expanduser())
     assert main(["run", SCENARIO, "--out", out, "--overwrite"]) == 2
-    assert "--overwrite will not clear" in _one_line_error(capsys)
+    assert "--overwrite will not clear" in one_line_error(capsys)
     assert (work / "summary.json").exists()
 
 
 def test_overwrite_with_resume_is_bad_input(capsys, tmp_path):
     assert main(["run", SCENARIO, "--resume", str(tmp_path), "--overwrite"]) == 2
-    assert "--overwrite and --resume: give one" in _one_line_error(capsys)
+    assert "--overwrite and --resume: give one" in one_line_error(capsys)
 
 
 def test_bad_input_after_overwrite_leaves_the_folder_as_it_was(capsys, tmp_path):
     out = _results_folder(tmp_path / "res")
     assert main(["run", SCENARIO, "--out", str(out), "--overwrite", "--set", "plan.segments[1].duration=0"]) == 2
-    assert "plan.segments[1].duration" in _one_line_error(capsys)
+    assert "plan.segments[1].duration" in one_line_error(capsys)
     assert sorted(p.name for p in out.iterdir()) == ["summary.json", "trial_1"]
 
 
 def test_export_needs_a_format_and_a_run_folder(capsys, tmp_path):
     assert main(["export", str(tmp_path)]) == 2
-    assert "give the format to write (--mcap)" in _one_line_error(capsys)
+    assert "give the format to write (--mcap)" in one_line_error(capsys)
     assert main(["export", str(tmp_path / "none"), "--mcap"]) == 2
-    assert "no such folder" in _one_line_error(capsys)
+    assert "no such folder" in one_line_error(capsys)
     assert main(["export", str(tmp_path), "--mcap"]) == 2
-    assert "no trial_K/log.npz there" in _one_line_error(capsys)
+    assert "no trial_K/log.npz there" in one_line_error(capsys)

@@ -1,23 +1,16 @@
 """Strict JSON in every results file (`results.write_json`): no NaN or Infinity, which strict
 readers refuse; a non-finite number is written as null and its path flagged in "non_finite"."""
-import json
 import math
 
 from drake_avic.io import results
-
-
-def _strict(text: str):
-    """JSON as a strict reader takes it: NaN, Infinity and -Infinity refused."""
-    def refuse(token):
-        raise ValueError(f"non-standard JSON token {token}")
-    return json.loads(text, parse_constant=refuse)
+from conftest import strict_json
 
 
 def test_write_json_is_strict_and_flags_what_was_not_finite(tmp_path):
     path = results.write_json(tmp_path / "s.json", {
         "scenario": "x", "trials": [{"trial": 1, "peak_force_N": math.inf, "modes": [{"t": math.nan}]}],
         "nominal_duration_s": -math.inf})
-    data = _strict(path.read_text())
+    data = strict_json(path)
     assert data["trials"][0]["peak_force_N"] is None and data["trials"][0]["modes"][0]["t"] is None
     assert data["nominal_duration_s"] is None
     assert data["non_finite"] == ["trials[0].peak_force_N", "trials[0].modes[0].t", "nominal_duration_s"]
