@@ -64,10 +64,9 @@ def test_resume_of_another_scenario_is_bad_input(scenario_file, tmp_path, capsys
 
 
 def test_a_failing_trial_is_recorded_and_earlier_results_stay(tmp_path):
-    # A plan far beyond what the arm can follow in time: the tool falls behind by
-    # more than the divergence bound, and the trial stops as failed.
-    text = SHORT.replace("duration: 1.0, force: [0, 0, -8]", "duration: 0.05, force: [0, 0, -8]")
-    text = text.replace("[0.55, 0.03, 0.218]", "[0.55, 0.35, 0.218]")
+    # A force target with nothing to push against (100 N along x, no surface there): force
+    # control drives the tool away until it is beyond the divergence bound, and the trial fails.
+    text = SHORT.replace("duration: 1.0, force: [0, 0, -8]", "duration: 3.0, force: [100, 0, -8]")
     path = tmp_path / "fast.yaml"
     path.write_text(text)
     out = tmp_path / "out"
@@ -95,7 +94,8 @@ def test_bad_input_is_one_line_exit_2(scenario_file, tmp_path, capsys, override,
 
 def test_unreachable_start_names_the_file_and_field(tmp_path, capsys):
     path = tmp_path / "far.yaml"
-    path.write_text(SHORT.replace("start: [0.55, -0.03, 0.27]", "start: [0.1, 0.0, 1.4]"))
+    path.write_text(SHORT.replace("start: [0.55, -0.03, 0.27]", "start: [0.1, 0.0, 1.1]")
+                    .replace("0.218], duration: 1.0}", "0.218], duration: 4.0}"))
     assert main(["run", str(path), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert "far.yaml" in err and "plan.start" in err
