@@ -58,6 +58,8 @@ class ContactAnticipator(LeafSystem):
         self.max_contacts = int(max_contacts)
         self.belief_layout = belief_layout(self.max_contacts)
         self.memory_layout = Layout(direction=3, felt=self.max_contacts, count=1, collision_times=MAX_EVENTS)
+        self._memory_slices = self.memory_layout.slices
+        self._belief_mean, self._belief_kind = (self.belief_layout.slices[name] for name in ("mean", "kind"))
         memory = self.memory_layout.zeros()
         self.memory_layout.set(memory, "collision_times", np.full(MAX_EVENTS, np.nan))
         self._pose_port = self.DeclareVectorInputPort("tool_pose", 6)
@@ -86,40 +88,46 @@ class ContactAnticipator(LeafSystem):
     def anticipate(self, beliefs: np.ndarray, memory: np.ndarray, p: np.ndarray, v: np.ndarray,
                    collision_count: float, t: float) -> tuple[np.ndarray, np.ndarray]:
         """(outputs, next memory) for a tool at p moving with v at time t (pure)."""
-        M = self.memory_layout
         memory = np.array(memory, dtype=float)
-        direction, felt = M.view(memory, "direction"), M.view(memory, "felt")
-        speed = math.sqrt(v @ v)
+        out = np.empty(_NOTHING_AHEAD.size + MAX_EVENTS)
+        self._anticipate_in_place(beliefs, memory, out, p, v, collision_count, t)
+        return out, memory
+
+    def _anticipate_in_place(self, beliefs: np.ndarray, memory: np.ndarray, out: np.ndarray, p: np.ndarray,
+                             v: np.ndarray, collision_count: float, t: float) -> None:
+        """`anticipate` writing the next memory over `memory` and the outputs into `out`."""
+        M = self._memory_slices
+        vx, vy, vz = v.tolist()
+        speed = math.sqrt(0.0 + vx * vx + vy * vy + vz * vz)     # = sqrt(v @ v), bit-for-bit
         if speed > _MIN_SPEED:
-            direction[:] = v / speed
-        if collision_count > M.view(memory, "count")[0]:   # felt: the contact we were in (or nearest) is done
-            M.set(memory, "count", collision_count)
-            times = M.view(memory, "collision_times")
+            memory[M["direction"]] = vx / speed, vy / speed, vz / speed
+        direction, felt, times = memory[M["direction"]], memory[M["felt"]], memory[M["collision_times"]]
+        moving = any(direction.tolist())
+        if collision_count > memory[M["count"].start]:   # felt: the contact we were in (or nearest) is done
+            memory[M["count"].start] = collision_count
             k = int(np.count_nonzero(~np.isnan(times)))
             if k >= len(times):
                 raise RuntimeError(f"contact anticipation: more than {len(times)} collisions in one trial "
                                    f"(at t = {t:.3f} s)")
             times[k] = t
-            hit = first_ahead(beliefs, p, direction, self.region_n_std, felt > 0, _COLLISION) \
-                if direction.any() else None
+            hit = first_ahead(beliefs, p, direction, self.region_n_std, felt > 0, _COLLISION) if moving else None
             if hit is not None:
                 felt[hit[0]] = 1.0
-        hit = first_ahead(beliefs, p, direction, self.region_n_std, felt > 0) if direction.any() else None
-        times = M.view(memory, "collision_times")
+        hit = first_ahead(beliefs, p, direction, self.region_n_std, felt > 0) if moving else None
+        out[_NOTHING_AHEAD.size:] = times
         if hit is None:
-            return np.concatenate([_NOTHING_AHEAD, times]), memory
+            out[:_NOTHING_AHEAD.size] = _NOTHING_AHEAD
+            return
         i, distance = hit
-        B = self.belief_layout
-        return np.concatenate([B.view(beliefs, "mean")[i], [B.view(beliefs, "kind")[i], distance,
-                                                           1.0 if distance == 0.0 else 0.0], times]), memory
+        out[:3] = beliefs[self._belief_mean][3 * i:3 * i + 3]
+        out[3:6] = beliefs[self._belief_kind][i], distance, 1.0 if distance == 0.0 else 0.0
 
     def CalcAnticipation(self, context, discrete_state) -> EventStatus:
-        p = self._pose_port.Eval(context)[:3]
-        v = self._velocity_port.Eval(context)[:3]
+        """One tick, in place (`discrete_state` starts as the current state; the beliefs are constant)."""
         count = self._count_port.Eval(context)[0] if self._count_port.HasValue(context) else 0.0
-        out, memory = self.anticipate(context.get_discrete_state(self._beliefs).value(),
-                                      context.get_discrete_state(self._memory).value(), p, v, count,
-                                      context.get_time())
-        discrete_state.get_mutable_vector(self._memory).SetFromVector(memory)
-        discrete_state.get_mutable_vector(self._outputs).SetFromVector(out)
+        self._anticipate_in_place(context.get_discrete_state(self._beliefs).value(),
+                                  discrete_state.get_mutable_vector(self._memory).get_mutable_value(),
+                                  discrete_state.get_mutable_vector(self._outputs).get_mutable_value(),
+                                  self._pose_port.Eval(context)[:3], self._velocity_port.Eval(context)[:3],
+                                  count, context.get_time())
         return EventStatus.Succeeded()

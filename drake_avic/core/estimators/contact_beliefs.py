@@ -38,6 +38,11 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 
 from drake_avic.core.motion.transition_schedule import REGION_N_STD
+
+try:        # the gufunc behind np.linalg.solve(a, b) for a vector b (private: used with a fallback)
+    from numpy.linalg._umath_linalg import solve1 as _solve1
+except ImportError:                                     # pragma: no cover
+    _solve1 = None
 from drake_avic.core.layout import Layout
 
 __all__ = [
@@ -102,9 +107,38 @@ def _as_R(R: Any) -> np.ndarray:
 
 def _vec3(p: ArrayLike, what: str) -> np.ndarray:
     v = np.asarray(p, dtype=float).reshape(-1)
-    if v.shape != (3,) or not np.all(np.isfinite(v)):
+    if v.shape != (3,) or not all(map(math.isfinite, v.tolist())):     # (np.isfinite costs µs per tick)
         raise ValueError(f"{what} must be 3 finite numbers, got {p!r}")
     return v
+
+
+def _dot3(x: Sequence[float], y: Sequence[float]) -> float:
+    """x · y of two 3-vectors of floats, summed as BLAS ddot sums `x @ y` (from 0.0, in order):
+    bit-for-bit the same, without a numpy call."""
+    return 0.0 + x[0] * y[0] + x[1] * y[1] + x[2] * y[2]
+
+
+def _solve_each(P: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """P^-1 b for stacks of 3 x 3 matrices P (..., 3, 3) and vectors b (..., 3), broadcast: one LAPACK
+    solve per vector, so each is bit-for-bit `np.linalg.solve(P_i, b_i)` (a solve with several vectors
+    as the columns of one right-hand side rounds differently)."""
+    if _solve1 is None:
+        return np.linalg.solve(P, b[..., None])[..., 0]
+    x = _solve1(P, b, signature="dd->d")   # np.linalg.solve's own gufunc, without its ~10 µs of checks
+    if not np.isfinite(x).all():           # a singular P (a RuntimeWarning): raise as np.linalg.solve does
+        return np.linalg.solve(P, b[..., None])[..., 0]
+    return x
+
+
+def _entry_root(g: float, a: float, b: float) -> Optional[float]:
+    """The entry root s >= 0 of a s^2 + 2 b s + g = 0 (`entry_distance`); 0 when g <= 0 (inside)."""
+    if g <= 0.0:
+        return 0.0
+    disc = b * b - a * g
+    if a <= 0.0 or disc < 0.0:
+        return None
+    s = (-b - math.sqrt(disc)) / a  # the entry root (the smaller one)
+    return s if s >= 0.0 else None  # both roots < 0: the region is behind
 
 
 def _get(obj: Any, key: str, default: Any = None) -> Any:
@@ -125,16 +159,7 @@ def entry_distance(mean: np.ndarray, P: np.ndarray, p: ArrayLike, direction: Arr
     e = _vec3(p, "p") - mean
     Me = np.linalg.solve(P, e)
     Md = np.linalg.solve(P, d)
-    g = float(e @ Me) - n_std**2
-    if g <= 0.0:
-        return 0.0
-    a = float(d @ Md)
-    b = float(d @ Me)
-    disc = b * b - a * g
-    if a <= 0.0 or disc < 0.0:
-        return None
-    s = (-b - math.sqrt(disc)) / a  # the entry root (the smaller one)
-    return s if s >= 0.0 else None  # both roots < 0: the region is behind
+    return _entry_root(float(e @ Me) - n_std**2, float(d @ Md), float(d @ Me))
 
 
 @dataclass(frozen=True)
@@ -644,15 +669,29 @@ def first_ahead(x: np.ndarray, p: ArrayLike, direction: ArrayLike, n_std: float,
                 skip: np.ndarray, kind: Optional[int] = None) -> Optional[tuple[int, float]]:
     """(index, entry distance s in m) of the belief of array x whose n_std region the ray p + s d,
     s >= 0, enters first (the lowest index among equals, as `ContactBeliefs.ahead` orders them),
-    or None. Beliefs with `skip[i]` and, given `kind`, of another kind are left out."""
+    or None. Beliefs with `skip[i]` and, given `kind`, of another kind are left out.
+
+    Per control tick: the same numbers as `entry_distance` belief by belief (bit-for-bit), with
+    one stacked solve for all candidates and the rest in float arithmetic."""
     L = belief_layout(len(skip))
-    active, kinds = L.view(x, "active"), L.view(x, "kind")
-    means, covs = L.view(x, "mean"), L.view(x, "covariance")
+    candidates = [i for i, (on, k, skipped) in
+                  enumerate(zip(L.view(x, "active").tolist(), L.view(x, "kind").tolist(), np.asarray(skip).tolist()))
+                  if on and not skipped and (kind is None or int(k) == kind)]
+    if not candidates:
+        return None
+    d = _vec3(direction, "direction").tolist()
+    nd = math.sqrt(_dot3(d, d))                         # = np.linalg.norm(d)
+    if nd == 0.0:
+        raise ValueError("direction must be non-zero")
+    d = [c / nd for c in d]
+    e = _vec3(p, "p") - L.view(x, "mean").take(candidates, axis=0)      # (k, 3)
+    rhs = np.empty((len(candidates), 2, 3))
+    rhs[:, 0], rhs[:, 1] = e, d
+    M = _solve_each(L.view(x, "covariance").take(candidates, axis=0)[:, None], rhs).tolist()
+    n2 = n_std**2
     best = None
-    for i in range(len(skip)):
-        if not active[i] or skip[i] or (kind is not None and int(kinds[i]) != kind):
-            continue
-        s = entry_distance(means[i], covs[i], p, direction, n_std)
+    for i, e_i, (Me, Md) in zip(candidates, e.tolist(), M):
+        s = _entry_root(_dot3(e_i, Me) - n2, _dot3(d, Md), _dot3(d, Me))
         if s is not None and (best is None or s < best[1]):
             best = (i, s)
     return best
