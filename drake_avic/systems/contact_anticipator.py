@@ -26,7 +26,6 @@ Discrete state (all of it in the Context):
 """
 from __future__ import annotations
 
-import math
 from typing import Sequence
 
 import numpy as np
@@ -38,6 +37,7 @@ from drake_avic.core.estimators.contact_beliefs import (
 from drake_avic.core.estimators.contact_learning import approach_state_layout
 from drake_avic.core.layout import Layout
 from drake_avic.core.motion.transition_schedule import REGION_N_STD
+from drake_avic.core.vec3 import norm3
 from drake_avic.systems.state_outputs import declare_state_outputs
 
 _MIN_SPEED = 1e-3     # m/s: slower than this, the last direction of motion is kept
@@ -97,10 +97,10 @@ class ContactAnticipator(LeafSystem):
                              v: np.ndarray, collision_count: float, t: float) -> None:
         """`anticipate` writing the next memory over `memory` and the outputs into `out`."""
         M = self._memory_slices
-        vx, vy, vz = v.tolist()
-        speed = math.sqrt(0.0 + vx * vx + vy * vy + vz * vz)     # = sqrt(v @ v), bit-for-bit
+        v = v.tolist()
+        speed = norm3(v)
         if speed > _MIN_SPEED:
-            memory[M["direction"]] = vx / speed, vy / speed, vz / speed
+            memory[M["direction"]] = [c / speed for c in v]
         direction, felt, times = memory[M["direction"]], memory[M["felt"]], memory[M["collision_times"]]
         moving = any(direction.tolist())
         if collision_count > memory[M["count"].start]:   # felt: the contact we were in (or nearest) is done

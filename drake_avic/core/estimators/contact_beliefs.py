@@ -44,6 +44,7 @@ try:        # the gufunc behind np.linalg.solve(a, b) for a vector b (private: u
 except ImportError:                                     # pragma: no cover
     _solve1 = None
 from drake_avic.core.layout import Layout
+from drake_avic.core.vec3 import dot3, norm3
 
 __all__ = [
     "CONTACT_KINDS",
@@ -110,12 +111,6 @@ def _vec3(p: ArrayLike, what: str) -> np.ndarray:
     if v.shape != (3,) or not all(map(math.isfinite, v.tolist())):     # (np.isfinite costs µs per tick)
         raise ValueError(f"{what} must be 3 finite numbers, got {p!r}")
     return v
-
-
-def _dot3(x: Sequence[float], y: Sequence[float]) -> float:
-    """x · y of two 3-vectors of floats, summed as BLAS ddot sums `x @ y` (from 0.0, in order):
-    bit-for-bit the same, without a numpy call."""
-    return 0.0 + x[0] * y[0] + x[1] * y[1] + x[2] * y[2]
 
 
 def _solve_each(P: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -680,7 +675,7 @@ def first_ahead(x: np.ndarray, p: ArrayLike, direction: ArrayLike, n_std: float,
     if not candidates:
         return None
     d = _vec3(direction, "direction").tolist()
-    nd = math.sqrt(_dot3(d, d))                         # = np.linalg.norm(d)
+    nd = norm3(d)
     if nd == 0.0:
         raise ValueError("direction must be non-zero")
     d = [c / nd for c in d]
@@ -691,7 +686,7 @@ def first_ahead(x: np.ndarray, p: ArrayLike, direction: ArrayLike, n_std: float,
     n2 = n_std**2
     best = None
     for i, e_i, (Me, Md) in zip(candidates, e.tolist(), M):
-        s = _entry_root(_dot3(e_i, Me) - n2, _dot3(d, Md), _dot3(d, Me))
+        s = _entry_root(dot3(e_i, Me) - n2, dot3(d, Md), dot3(d, Me))
         if s is not None and (best is None or s < best[1]):
             best = (i, s)
     return best
