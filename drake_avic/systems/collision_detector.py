@@ -36,12 +36,12 @@ class CollisionDetector(LeafSystem):
         return self.detector.events_of(context.get_discrete_state(self._memory).value())
 
     def CalcDetection(self, context, discrete_state) -> EventStatus:
+        """One tick, in place (`discrete_state` starts as the current state)."""
         d = self.detector
-        memory = d.update(context.get_discrete_state(self._memory).value(), context.get_time(),
-                          self._pose_port.Eval(context)[:3], self._velocity_port.Eval(context)[:3],
-                          self._force_port.Eval(context))
+        memory = discrete_state.get_mutable_vector(self._memory).get_mutable_value()
+        d.update_in_place(memory, context.get_time(), self._pose_port.Eval(context)[:3],
+                          self._velocity_port.Eval(context)[:3], self._force_port.Eval(context))
         phase = d.phase(memory)
         confirmed = d.n_events(memory) + (1 if phase == MEASURING else 0)
-        discrete_state.get_mutable_vector(self._memory).SetFromVector(memory)
-        discrete_state.get_mutable_vector(self._outputs).SetFromVector([float(confirmed), float(phase)])
+        discrete_state.get_mutable_vector(self._outputs).get_mutable_value()[:] = confirmed, phase
         return EventStatus.Succeeded()

@@ -37,6 +37,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from drake_avic.core.layout import Layout
+from drake_avic.core.vec3 import dot3, norm3
 
 __all__ = ["CollisionEvent", "CollisionParams", "CollisionDetector", "MAX_EVENTS"]
 
@@ -122,6 +123,11 @@ class CollisionDetector:
         self.layout = Layout(history_v=(n, 3), history_F=(n, 3), n_history=1, phase=1, onset_t=1,
                              onset_p=3, d=3, speed0=1, F0=3, detected_t=1, forces=(self._impact_n, 3),
                              n_forces=1, quiet_until=1, events=(self.max_events, _EVENT.size), n_events=1)
+        S = self.layout.slices              # read per tick: the scalars' indices, the two adjacent windows
+        self._at = {name: S[name].start for name in ("n_history", "phase", "onset_t", "speed0", "detected_t",
+                                                     "n_forces", "quiet_until")}
+        self._history = slice(S["history_v"].start, S["history_F"].stop)
+        self._forces_slice = S["forces"]
         self.reset()
 
     def initial_memory(self) -> np.ndarray:
@@ -172,57 +178,66 @@ class CollisionDetector:
 
     def update(self, memory: np.ndarray, t: float, p: np.ndarray, v: np.ndarray, F: np.ndarray) -> np.ndarray:
         """The memory after one tick at time t (tool position p, velocity v, external force F)."""
-        p, v, F = (np.asarray(x, dtype=float)[:3] for x in (p, v, F))
         x = np.array(memory, dtype=float)
-        L, prm = self.layout, self.params
-        phase = self.phase(x)
+        self.update_in_place(x, t, p, v, F)
+        return x
+
+    def update_in_place(self, x: np.ndarray, t: float, p: np.ndarray, v: np.ndarray, F: np.ndarray) -> None:
+        """`update` over `x` itself (a Drake system's next discrete state)."""
+        p, v, F = (np.asarray(a, dtype=float)[:3] for a in (p, v, F))
+        i, prm = self._at, self.params
+        phase = x[i["phase"]]
         if phase != IDLE:
-            n = int(L.view(x, "n_forces")[0])
+            n = int(x[i["n_forces"]])
             if n < self._impact_n:
-                L.view(x, "forces")[n] = F
-            L.set(x, "n_forces", n + 1)
+                self._forces(x)[n] = F
+            x[i["n_forces"]] = n + 1
             if phase == CONFIRMING:
                 self._confirm(x, t, v, F)
             else:
                 self._measure(x, t)
-            return x
-        hv, hF = L.view(x, "history_v"), L.view(x, "history_F")
-        n, full = int(L.view(x, "n_history")[0]), len(hv)
+            return
+        history = x[self._history].reshape(2, -1, 3)     # the velocity and the force windows, oldest first
+        n, full = int(x[i["n_history"]]), history.shape[1]
         if n < full:
-            hv[n], hF[n] = v, F
-            L.set(x, "n_history", n + 1)
+            history[:, n] = v, F
+            x[i["n_history"]] = n + 1
         else:                                   # drop the oldest
-            hv[:-1], hF[:-1] = hv[1:].copy(), hF[1:].copy()
-            hv[-1], hF[-1] = v, F
-        if t < L.view(x, "quiet_until")[0] or n + 1 < full:
-            return x
-        v_ref = np.mean(hv[: self._w], axis=0)
-        speed0 = float(np.linalg.norm(v_ref))
+            history[:, :-1] = history[:, 1:].copy()
+            history[:, -1] = v, F
+        if t < x[i["quiet_until"]] or n + 1 < full:
+            return
+        # the window means as np.mean(window, axis=0) computes them (a running sum would round differently)
+        v_ref = (np.add.reduce(history[0, :self._w], axis=0) / self._w).tolist()
+        speed0 = norm3(v_ref)
         if speed0 < prm.min_speed_m_s:
-            return x
-        d = v_ref / speed0
-        F0 = np.mean(hF[: self._w], axis=0)
-        if -(F - F0) @ d > prm.onset_force_N:
-            for name, value in (("phase", CONFIRMING), ("onset_t", t), ("onset_p", p), ("d", d),
-                                ("speed0", speed0), ("F0", F0), ("detected_t", math.nan), ("n_forces", 1)):
-                L.set(x, name, value)
-            L.view(x, "forces")[0] = F
-        return x
+            return
+        d = [c / speed0 for c in v_ref]
+        F0 = (np.add.reduce(history[1, :self._w], axis=0) / self._w).tolist()
+        if _against(F.tolist(), F0, d) > prm.onset_force_N:
+            x[i["phase"]], x[i["onset_t"]], x[i["speed0"]] = CONFIRMING, t, speed0
+            x[i["detected_t"]], x[i["n_forces"]] = math.nan, 1
+            for name, value in (("onset_p", p), ("d", d), ("F0", F0)):
+                x[self.layout.slices[name]] = value
+            self._forces(x)[0] = F
+
+    def _forces(self, x: np.ndarray) -> np.ndarray:
+        """The view of the forces since the onset."""
+        return x[self._forces_slice].reshape(self._impact_n, 3)
 
     def _confirm(self, x: np.ndarray, t: float, v: np.ndarray, F: np.ndarray) -> None:
-        L, prm = self.layout, self.params
-        d, F0, speed0 = L.view(x, "d"), L.view(x, "F0"), L.view(x, "speed0")[0]
-        against = -(F - F0) @ d
-        if against > prm.force_threshold_N and v @ d < (1 - prm.velocity_loss) * speed0:
-            L.set(x, "phase", MEASURING)
-            L.set(x, "detected_t", t)
-        elif against < prm.onset_force_N or L.view(x, "n_forces")[0] > self._confirm_n:
+        S, i, prm = self.layout.slices, self._at, self.params
+        d = x[S["d"]].tolist()
+        against = _against(F.tolist(), x[S["F0"]].tolist(), d)
+        if against > prm.force_threshold_N and dot3(v.tolist(), d) < (1 - prm.velocity_loss) * x[i["speed0"]]:
+            x[i["phase"]], x[i["detected_t"]] = MEASURING, t
+        elif against < prm.onset_force_N or x[i["n_forces"]] > self._confirm_n:
             self._back_to_watching(x)       # no collision
 
     def _measure(self, x: np.ndarray, t: float) -> None:
-        L = self.layout
-        if L.view(x, "n_forces")[0] < self._impact_n:
+        if x[self._at["n_forces"]] < self._impact_n:
             return
+        L = self.layout
         k = self.n_events(x)
         if k >= self.max_events:
             raise RuntimeError(f"collision detection: more than {self.max_events} collisions in one trial "
@@ -243,5 +258,10 @@ class CollisionDetector:
 
     def _back_to_watching(self, x: np.ndarray) -> None:
         """Idle with an empty reference window (the candidate's parts are left as they were: unread)."""
-        self.layout.set(x, "phase", IDLE)
-        self.layout.set(x, "n_history", 0)
+        x[self._at["phase"]] = IDLE
+        x[self._at["n_history"]] = 0
+
+
+def _against(F: list[float], F0: list[float], d: list[float]) -> float:
+    """−(F − F0)·d: the force change against the motion d, bit-for-bit `-(F - F0) @ d`."""
+    return dot3([-(F[0] - F0[0]), -(F[1] - F0[1]), -(F[2] - F0[2])], d)
