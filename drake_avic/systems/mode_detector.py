@@ -39,6 +39,8 @@ class ModeDetector(LeafSystem):
         self.library = library
         self._detector = TransitionDetector(library, params, period_s)
         self._normal = np.asarray(contact_normal, dtype=float) / np.linalg.norm(contact_normal)
+        self._output_rows = np.array([self._detector.MEMORY[name].start      # the outputs' rows of the memory
+                                      for name in ("mode", "confidence", "runner_up", "in_detection")])
         self._force_port = self.DeclareVectorInputPort("measured_force", 3)
         self._velocity_port = self.DeclareVectorInputPort("tool_velocity", 6)
         self._position_port = self.DeclareVectorInputPort("tool_pose", 6)
@@ -60,9 +62,7 @@ class ModeDetector(LeafSystem):
             self._velocity_port.Eval(context)[:3], self._force_port.Eval(context), self._normal, float(error))
         if decision is not None:
             record_decision(discrete_state.get_mutable_vector(self._decisions).get_mutable_value(), decision)
-        part = self._detector.MEMORY
-        discrete_state.get_mutable_vector(self._outputs).SetFromVector(
-            [memory[part[name]][0] for name in ("mode", "confidence", "runner_up", "in_detection")])
+        discrete_state.get_mutable_vector(self._outputs).get_mutable_value()[:] = memory[self._output_rows]
         return EventStatus.Succeeded()
 
     # ------------------------------------------------------------------ accessors (this system's context)

@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from drake_avic.core.estimators.modes import FREE_SPACE_FEATURE, ModeDecision, ModeLibrary, friction_feature
+from drake_avic.core.vec3 import dot3, norm3
 
 TRIGGERS = ("start", "force jump", "prediction error", "drift")
 """Trigger names; a decision's `trigger` is stored as its index here."""
@@ -140,6 +141,11 @@ def decisions_from_buffer(buffer: np.ndarray) -> list[dict]:
     return out
 
 
+def _floats3(x) -> list[float]:
+    """A 3-vector as Python floats (the per-tick arithmetic is done on floats, `core.vec3`)."""
+    return x.tolist() if isinstance(x, np.ndarray) else [float(c) for c in x]
+
+
 class TransitionDetector:
     """Feeds a mode library with settled batches; see the module docstring.
 
@@ -183,17 +189,20 @@ class TransitionDetector:
     # ------------------------------------------------------------------------------------------
     def feature(self, force: np.ndarray, normal: np.ndarray) -> float:
         """μ̂ of one sample, R the force along the contact normal (the environment pushes the tool)."""
-        R = float(force @ normal)
-        tangential = force - R * normal
-        return float(friction_feature(math.sqrt(tangential @ tangential), R, self.params.min_normal_force_N))
+        force, normal = _floats3(force), _floats3(normal)
+        R = dot3(force, normal)
+        tangential = [fk - R * nk for fk, nk in zip(force, normal)]
+        return float(friction_feature(norm3(tangential), R, self.params.min_normal_force_N))
 
     def step(self, memory: np.ndarray, library_state: np.ndarray, t: float, position: np.ndarray,
              velocity: np.ndarray, force: np.ndarray, normal: np.ndarray,
              prediction_error: float) -> Decision | None:
-        """One control tick; updates `memory` (and `library_state` on a decision) in place."""
+        """One control tick (position, velocity, force and normal: 3-vectors); updates `memory` (and
+        `library_state` on a decision) in place."""
         p, i, m = self.params, self._i, memory
+        force = _floats3(force)
         mu = self.feature(force, normal)
-        f = math.sqrt(force @ force)
+        f = norm3(force)
         a = min(1.0, self.dt / p.smoothing_s)
         force_avg = m[i["force_avg"]]
         jump = not math.isnan(force_avg) and abs(f - force_avg) > p.jump_threshold_N
@@ -204,7 +213,7 @@ class TransitionDetector:
             m[i["feature_avg"]] = mu
         else:
             m[i["feature_avg"]] = feature_avg + a * (mu - feature_avg)
-        m[i["travel"]] += math.sqrt(velocity @ velocity) * self.dt
+        m[i["travel"]] += norm3(_floats3(velocity)) * self.dt
 
         if not m[i["in_detection"]]:
             trigger = ""
@@ -261,11 +270,11 @@ class TransitionDetector:
             settled = abs(np.polyfit(s, recent, 1)[0]) * (s[-1] - s[0]) < p.settle_range
         else:
             settled = np.ptp(recent) < p.settle_range
-        library = self.bound_library(library_state)
         if settled or m[self._i["travel"]] > p.max_travel_m:
-            return self._decide(m, library, t, position, recent, early=False)
+            return self._decide(m, self.bound_library(library_state), t, position, recent, early=False)
         early = self._early_batch(m, s_all, mu_all)
         if early is not None:
+            library = self.bound_library(library_state)     # (only here: it costs ~20 µs)
             shares = library.peek(early)
             best = max(shares, key=shares.get) if shares else None
             if best is not None and best != m[self._i["mode"]] and shares[best] >= library.confidence_threshold:
