@@ -18,6 +18,8 @@ from drake_avic.core.events.collision_detection import (
     MAX_EVENTS, MEASURING, CollisionDetector as _Detector, CollisionEvent, CollisionParams)
 from drake_avic.systems.state_outputs import declare_state_outputs
 
+_SUCCEEDED = EventStatus.Succeeded()      # (built once: it costs ~1 µs per tick)
+
 
 class CollisionDetector(LeafSystem):
     def __init__(self, params: CollisionParams | None = None, period_s: float = 1e-3,
@@ -38,10 +40,10 @@ class CollisionDetector(LeafSystem):
     def CalcDetection(self, context, discrete_state) -> EventStatus:
         """One tick, in place (`discrete_state` starts as the current state)."""
         d = self.detector
-        memory = discrete_state.get_mutable_vector(self._memory).get_mutable_value()
+        memory = discrete_state.get_mutable_value(self._memory)
         d.update_in_place(memory, context.get_time(), self._pose_port.Eval(context)[:3],
                           self._velocity_port.Eval(context)[:3], self._force_port.Eval(context))
         phase = d.phase(memory)
         confirmed = d.n_events(memory) + (1 if phase == MEASURING else 0)
-        discrete_state.get_mutable_vector(self._outputs).get_mutable_value()[:] = confirmed, phase
-        return EventStatus.Succeeded()
+        discrete_state.get_mutable_value(self._outputs)[:] = confirmed, phase
+        return _SUCCEEDED

@@ -40,6 +40,7 @@ from drake_avic.core.motion.transition_schedule import REGION_N_STD
 from drake_avic.core.vec3 import norm3
 from drake_avic.systems.state_outputs import declare_state_outputs
 
+_SUCCEEDED = EventStatus.Succeeded()      # (built once: it costs ~1 µs per tick)
 _MIN_SPEED = 1e-3     # m/s: slower than this, the last direction of motion is kept
 _OUTPUTS = {"next_contact_position": 3, "next_contact_kind": 1, "distance_to_region": 1, "in_region": 1,
             "collision_times": MAX_EVENTS}
@@ -125,9 +126,9 @@ class ContactAnticipator(LeafSystem):
     def CalcAnticipation(self, context, discrete_state) -> EventStatus:
         """One tick, in place (`discrete_state` starts as the current state; the beliefs are constant)."""
         count = self._count_port.Eval(context)[0] if self._count_port.HasValue(context) else 0.0
-        self._anticipate_in_place(context.get_discrete_state(self._beliefs).value(),
-                                  discrete_state.get_mutable_vector(self._memory).get_mutable_value(),
-                                  discrete_state.get_mutable_vector(self._outputs).get_mutable_value(),
+        self._anticipate_in_place(context.get_discrete_state(self._beliefs).get_value(),
+                                  discrete_state.get_mutable_value(self._memory),
+                                  discrete_state.get_mutable_value(self._outputs),
                                   self._pose_port.Eval(context)[:3], self._velocity_port.Eval(context)[:3],
                                   count, context.get_time())
-        return EventStatus.Succeeded()
+        return _SUCCEEDED

@@ -28,6 +28,7 @@ from drake_avic.core.events.mode_detection import (DetectorParams, TransitionDet
                                                    decisions_from_buffer, record_decision)
 from drake_avic.systems.state_outputs import declare_state_outputs
 
+_SUCCEEDED = EventStatus.Succeeded()      # (built once: it costs ~1 µs per tick)
 _OUTPUTS = ("mode", "confidence", "runner_up_confidence", "in_detection")
 
 
@@ -54,16 +55,16 @@ class ModeDetector(LeafSystem):
 
     def CalcDetection(self, context: Context, discrete_state) -> EventStatus:
         """One tick of the detector on the state groups, in place (they start as the current state)."""
-        memory = discrete_state.get_mutable_vector(self._memory).get_mutable_value()
-        library = discrete_state.get_mutable_vector(self._library).get_mutable_value()
+        memory = discrete_state.get_mutable_value(self._memory)
+        library = discrete_state.get_mutable_value(self._library)
         error = self._error_port.Eval(context)[0] if self._error_port.HasValue(context) else 0.0
         decision = self._detector.step(
             memory, library, context.get_time(), self._position_port.Eval(context)[:3],
             self._velocity_port.Eval(context)[:3], self._force_port.Eval(context), self._normal, float(error))
         if decision is not None:
-            record_decision(discrete_state.get_mutable_vector(self._decisions).get_mutable_value(), decision)
-        discrete_state.get_mutable_vector(self._outputs).get_mutable_value()[:] = memory[self._output_rows]
-        return EventStatus.Succeeded()
+            record_decision(discrete_state.get_mutable_value(self._decisions), decision)
+        discrete_state.get_mutable_value(self._outputs)[:] = memory[self._output_rows]
+        return _SUCCEEDED
 
     # ------------------------------------------------------------------ accessors (this system's context)
     def decisions(self, context: Context) -> list[dict]:

@@ -120,8 +120,8 @@ def _solve_each(P: np.ndarray, b: np.ndarray) -> np.ndarray:
     if _solve1 is None:
         return np.linalg.solve(P, b[..., None])[..., 0]
     x = _solve1(P, b, signature="dd->d")   # np.linalg.solve's own gufunc, without its ~10 µs of checks
-    if not np.isfinite(x).all():           # a singular P (a RuntimeWarning): raise as np.linalg.solve does
-        return np.linalg.solve(P, b[..., None])[..., 0]
+    if not math.isfinite(x.sum()):         # a singular P gives NaN (and a RuntimeWarning): let
+        return np.linalg.solve(P, b[..., None])[..., 0]     # np.linalg.solve raise its LinAlgError
     return x
 
 
@@ -679,13 +679,16 @@ def first_ahead(x: np.ndarray, p: ArrayLike, direction: ArrayLike, n_std: float,
     if nd == 0.0:
         raise ValueError("direction must be non-zero")
     d = [c / nd for c in d]
-    e = _vec3(p, "p") - L.view(x, "mean").take(candidates, axis=0)      # (k, 3)
-    rhs = np.empty((len(candidates), 2, 3))
-    rhs[:, 0], rhs[:, 1] = e, d
-    M = _solve_each(L.view(x, "covariance").take(candidates, axis=0)[:, None], rhs).tolist()
+    first, last = candidates[0], candidates[-1]
+    rows = slice(first, last + 1) if last - first + 1 == len(candidates) else candidates   # a slice: no copies
+    means, covs = L.view(x, "mean")[rows], L.view(x, "covariance")[rows]
+    rhs = np.empty((len(candidates), 2, 3))          # [e = p - mean, d] per candidate
+    np.subtract(_vec3(p, "p"), means, out=rhs[:, 0])
+    rhs[:, 1] = d
+    M = _solve_each(covs[:, None], rhs).tolist()
     n2 = n_std**2
     best = None
-    for i, e_i, (Me, Md) in zip(candidates, e.tolist(), M):
+    for i, (e_i, _), (Me, Md) in zip(candidates, rhs.tolist(), M):
         s = _entry_root(dot3(e_i, Me) - n2, dot3(d, Md), dot3(d, Me))
         if s is not None and (best is None or s < best[1]):
             best = (i, s)

@@ -184,7 +184,7 @@ class CollisionDetector:
 
     def update_in_place(self, x: np.ndarray, t: float, p: np.ndarray, v: np.ndarray, F: np.ndarray) -> None:
         """`update` over `x` itself (a Drake system's next discrete state)."""
-        p, v, F = (np.asarray(a, dtype=float)[:3] for a in (p, v, F))
+        p, v, F = np.asarray(p, dtype=float)[:3], np.asarray(v, dtype=float)[:3], np.asarray(F, dtype=float)[:3]
         i, prm = self._at, self.params
         phase = x[i["phase"]]
         if phase != IDLE:
@@ -200,20 +200,20 @@ class CollisionDetector:
         history = x[self._history].reshape(2, -1, 3)     # the velocity and the force windows, oldest first
         n, full = int(x[i["n_history"]]), history.shape[1]
         if n < full:
-            history[:, n] = v, F
             x[i["n_history"]] = n + 1
         else:                                   # drop the oldest
             history[:, :-1] = history[:, 1:].copy()
-            history[:, -1] = v, F
+            n = full - 1
+        history[0, n], history[1, n] = v, F
         if t < x[i["quiet_until"]] or n + 1 < full:
             return
-        # the window means as np.mean(window, axis=0) computes them (a running sum would round differently)
-        v_ref = (np.add.reduce(history[0, :self._w], axis=0) / self._w).tolist()
+        # both window means, summed in np.mean(window, axis=0)'s order (checked; a running sum would
+        # round differently)
+        v_ref, F0 = (np.add.reduce(history[:, :self._w], axis=1) / self._w).tolist()
         speed0 = norm3(v_ref)
         if speed0 < prm.min_speed_m_s:
             return
         d = [c / speed0 for c in v_ref]
-        F0 = (np.add.reduce(history[1, :self._w], axis=0) / self._w).tolist()
         if _against(F.tolist(), F0, d) > prm.onset_force_N:
             x[i["phase"]], x[i["onset_t"]], x[i["speed0"]] = CONFIRMING, t, speed0
             x[i["detected_t"]], x[i["n_forces"]] = math.nan, 1

@@ -143,6 +143,8 @@ def decisions_from_buffer(buffer: np.ndarray) -> list[dict]:
 
 def _floats3(x) -> list[float]:
     """A 3-vector as Python floats (the per-tick arithmetic is done on floats, `core.vec3`)."""
+    if type(x) is list:
+        return x
     return x.tolist() if isinstance(x, np.ndarray) else [float(c) for c in x]
 
 
@@ -200,7 +202,7 @@ class TransitionDetector:
         """One control tick (position, velocity, force and normal: 3-vectors); updates `memory` (and
         `library_state` on a decision) in place."""
         p, i, m = self.params, self._i, memory
-        force = _floats3(force)
+        force, normal = _floats3(force), _floats3(normal)
         mu = self.feature(force, normal)
         f = norm3(force)
         a = min(1.0, self.dt / p.smoothing_s)
