@@ -261,17 +261,18 @@ class TransitionDetector:
         travel_now = s_all[-1]
         # the batch spans settle_travel_m when the tool moves: the fewest latest samples (at
         # least batch_size) that do, else all
-        far = np.flatnonzero(travel_now - s_all[::-1][p.batch_size - 1:] >= p.settle_travel_m)
-        n = p.batch_size + int(far[0]) if far.size else s_all.size
+        far = travel_now - s_all[::-1][p.batch_size - 1:] >= p.settle_travel_m
+        k = int(far.argmax())              # the first True (the method forms: fewer µs per tick)
+        n = p.batch_size + k if far[k] else s_all.size
         s, recent = s_all[-n:], mu_all[-n:]
         moving = travel_now - s[0] > 0.5 * p.settle_travel_m
         if moving and travel_now - s[0] < p.settle_travel_m:
             return None                    # not yet a full window of travel
-        if moving and not np.any(recent == FREE_SPACE_FEATURE):
+        if moving and not (recent == FREE_SPACE_FEATURE).any():
             # settled: the trend over the window changes the feature by less than settle_range
             settled = abs(np.polyfit(s, recent, 1)[0]) * (s[-1] - s[0]) < p.settle_range
         else:
-            settled = np.ptp(recent) < p.settle_range
+            settled = recent.max() - recent.min() < p.settle_range      # np.ptp
         if settled or m[self._i["travel"]] > p.max_travel_m:
             return self._decide(m, self.bound_library(library_state), t, position, recent, early=False)
         early = self._early_batch(m, s_all, mu_all)
