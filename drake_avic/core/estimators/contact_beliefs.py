@@ -38,13 +38,13 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 
 from drake_avic.core.motion.transition_schedule import REGION_N_STD
+from drake_avic.core.layout import Layout
+from drake_avic.core.vec3 import dot3, norm3
 
 try:        # the gufunc behind np.linalg.solve(a, b) for a vector b (private: used with a fallback)
     from numpy.linalg._umath_linalg import solve1 as _solve1
 except ImportError:                                     # pragma: no cover
     _solve1 = None
-from drake_avic.core.layout import Layout
-from drake_avic.core.vec3 import dot3, norm3
 
 __all__ = [
     "CONTACT_KINDS",
