@@ -10,7 +10,8 @@ from drake_avic.cli import main
 from conftest import SHORT_PRESS as SHORT
 
 PROGRESS = re.compile(r"short_press trial (\d)/\d: +(\d+)% ([\d.]+)/2\.50 s \[")
-TRIAL = re.compile(r"trial (\d): ok; tracking rms [\d.]+ mm, peak force [\d.]+ N, real-time factor [\d.]+")
+TRIAL = re.compile(r"trial (\d): ok; tracking rms [\d.]+ mm, (force error rms [\d.]+ N, )?peak force [\d.]+ N, "
+                   r"real-time factor [\d.]+")
 
 
 @pytest.fixture

@@ -73,7 +73,7 @@ def test_the_fast_readme_commands_do_what_it_says(command, comment, tmp_path):
 def test_the_readme_links_nothing_outside_the_repository():
     links = re.findall(r"\]\(([^)]+)\)", README)
     local = [link for link in links if not re.match(r"https?://", link)]
-    assert local, links
+    assert local and local == links, [link for link in links if link not in local]
     for link in local:
         target = (ROOT / link.split("#")[0]).resolve()
         assert ROOT in target.parents and target.exists(), link
