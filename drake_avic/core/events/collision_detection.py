@@ -35,9 +35,10 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from numba import njit
 
 from drake_avic.core.layout import Layout
-from drake_avic.core.vec3 import dot3, norm3
+from drake_avic.core.vec3 import dot3
 
 __all__ = ["CollisionEvent", "CollisionParams", "CollisionDetector", "MAX_EVENTS"]
 
@@ -126,8 +127,9 @@ class CollisionDetector:
         S = self.layout.slices              # read per tick: the scalars' indices, the two adjacent windows
         self._at = {name: S[name].start for name in ("n_history", "phase", "onset_t", "speed0", "detected_t",
                                                      "n_forces", "quiet_until")}
-        self._history = slice(S["history_v"].start, S["history_F"].stop)
         self._forces_slice = S["forces"]
+        self._parts = np.array([S[name].start for name in _WATCHED], dtype=np.int64)
+        assert S["history_v"].start == 0 and S["history_F"].start == 3 * n     # where _watch reads them
         self.reset()
 
     def initial_memory(self) -> np.ndarray:
@@ -197,29 +199,7 @@ class CollisionDetector:
             else:
                 self._measure(x, t)
             return
-        history = x[self._history].reshape(2, -1, 3)     # the velocity and the force windows, oldest first
-        n, full = int(x[i["n_history"]]), history.shape[1]
-        if n < full:
-            x[i["n_history"]] = n + 1
-        else:                                   # drop the oldest
-            history[:, :-1] = history[:, 1:].copy()
-            n = full - 1
-        history[0, n], history[1, n] = v, F
-        if t < x[i["quiet_until"]] or n + 1 < full:
-            return
-        # both window means, summed in np.mean(window, axis=0)'s order (checked; a running sum would
-        # round differently)
-        v_ref, F0 = (np.add.reduce(history[:, :self._w], axis=1) / self._w).tolist()
-        speed0 = norm3(v_ref)
-        if speed0 < prm.min_speed_m_s:
-            return
-        d = [c / speed0 for c in v_ref]
-        if _against(F.tolist(), F0, d) > prm.onset_force_N:
-            x[i["phase"]], x[i["onset_t"]], x[i["speed0"]] = CONFIRMING, t, speed0
-            x[i["detected_t"]], x[i["n_forces"]] = math.nan, 1
-            for name, value in (("onset_p", p), ("d", d), ("F0", F0)):
-                x[self.layout.slices[name]] = value
-            self._forces(x)[0] = F
+        _watch(x, self._parts, self._w + self._gap, self._w, t, p, v, F, prm.min_speed_m_s, prm.onset_force_N)
 
     def _forces(self, x: np.ndarray) -> np.ndarray:
         """The view of the forces since the onset."""
@@ -260,6 +240,51 @@ class CollisionDetector:
         """Idle with an empty reference window (the candidate's parts are left as they were: unread)."""
         x[self._at["phase"]] = IDLE
         x[self._at["n_history"]] = 0
+
+
+_WATCHED = ("n_history", "quiet_until", "phase", "onset_t", "onset_p", "d", "speed0", "F0", "detected_t",
+            "forces", "n_forces")
+"""The memory parts `_watch` reads and writes, by the first index of each (the windows start at 0)."""
+
+
+@njit(cache=True)
+def _watch(x: np.ndarray, at: np.ndarray, full: int, w: int, t: float, p: np.ndarray, v: np.ndarray,
+           F: np.ndarray, min_speed: float, onset_force: float) -> None:
+    """An IDLE tick on memory x: (v, F) enters the reference windows (`full` rows each, oldest
+    first, the velocity's at 0 and the force's after it); with `w` rows of reference, an onset
+    freezes the candidate and turns CONFIRMING. `at` holds the first index of each `_WATCHED` part.
+    Rounds as numpy would: the window means as np.mean(window, axis=0) sums (from the oldest row),
+    the dots as BLAS ddot (from 0.0, in order); checked bit for bit against numpy."""
+    n_history, quiet_until, phase, onset_t, onset_p, d_at, speed0_at, F0_at, detected_t, forces, n_forces = at
+    n = int(x[n_history])
+    if n < full:
+        x[n_history] = n + 1
+    else:                                       # drop the oldest row of both windows
+        for k in range(3 * (full - 1)):
+            x[k] = x[k + 3]
+            x[3 * full + k] = x[3 * full + k + 3]
+        n = full - 1
+    for c in range(3):
+        x[3 * n + c] = v[c]
+        x[3 * (full + n) + c] = F[c]
+    if t < x[quiet_until] or n + 1 < full:
+        return
+    v_ref, F0 = np.empty(3), np.empty(3)
+    for c in range(3):
+        sv, sF = x[c], x[3 * full + c]
+        for k in range(1, w):
+            sv += x[3 * k + c]
+            sF += x[3 * (full + k) + c]
+        v_ref[c], F0[c] = sv / w, sF / w
+    speed0 = math.sqrt(0.0 + v_ref[0] * v_ref[0] + v_ref[1] * v_ref[1] + v_ref[2] * v_ref[2])
+    if speed0 < min_speed:
+        return
+    d = v_ref / speed0
+    against = 0.0 + -(F[0] - F0[0]) * d[0] + -(F[1] - F0[1]) * d[1] + -(F[2] - F0[2]) * d[2]
+    if against > onset_force:
+        x[phase], x[onset_t], x[speed0_at], x[detected_t], x[n_forces] = CONFIRMING, t, speed0, math.nan, 1.0
+        for c in range(3):
+            x[onset_p + c], x[d_at + c], x[F0_at + c], x[forces + c] = p[c], d[c], F0[c], F[c]
 
 
 def _against(F: list[float], F0: list[float], d: list[float]) -> float:
