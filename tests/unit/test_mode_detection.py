@@ -109,3 +109,22 @@ def test_the_decision_buffer_gives_back_the_decisions_and_refuses_an_overflow():
     assert back[1]["trigger"] == "drift" and len(back[1]["trigger_position"]) == 3
     with pytest.raises(RuntimeError, match="max_decisions=2"):
         record_decision(buffer, decisions[0])
+
+
+def test_the_closed_form_trend_agrees_with_polyfit_far_inside_its_margin():
+    """_maybe_decide leaves the settle test to np.polyfit only within _TREND_MARGIN of the threshold."""
+    from drake_avic.core.events import mode_detection as md
+    rng, worst = np.random.default_rng(0), 0.0
+    for _ in range(300):
+        n, cap = int(rng.integers(60, 3000)), 3000
+        speed = rng.uniform(0.01, 0.3)
+        s = np.cumsum(np.abs(rng.normal(speed, 0.2 * speed, n)) * 1e-3)
+        mu = rng.uniform(0.1, 0.8) + rng.normal(0, rng.uniform(1e-4, 0.01), n) + rng.normal(0, 0.5) * s
+        m = np.zeros(md._SAMPLES + 2 * cap)
+        m[md._SAMPLE_COUNT] = n
+        m[md._SAMPLES:md._SAMPLES + 2 * n:2], m[md._SAMPLES + 1:md._SAMPLES + 2 * n:2] = s, mu
+        k, moving, short, _, _, trend = md._batch_window(m, cap, 60, 0.02)
+        if moving and not short:
+            reference = abs(np.polyfit(s[-k:], mu[-k:], 1)[0]) * (s[-1] - s[-k])
+            worst = max(worst, abs(trend - reference))
+    assert worst < 1e-6 * md._TREND_MARGIN

@@ -78,10 +78,6 @@ def friction_feature(tangential_force_N: np.ndarray | float, normal_force_N: np.
     """
     if not min_normal_force_N > 0:
         raise ValueError(f"min_normal_force_N must be > 0, got {min_normal_force_N}")
-    if axis is None and type(tangential_force_N) is float and type(normal_force_N) is float:
-        # one sample (a control tick): the same division without arrays
-        r = normal_force_N
-        return abs(tangential_force_N) / r if r >= min_normal_force_N else FREE_SPACE_FEATURE
     ft = np.asarray(tangential_force_N, dtype=float)
     ft = np.abs(ft) if axis is None else np.linalg.norm(ft, axis=axis)
     ft, r = np.broadcast_arrays(ft, np.asarray(normal_force_N, dtype=float))

@@ -38,9 +38,9 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
-from drake_avic.core.estimators.modes import FREE_SPACE_FEATURE, ModeDecision, ModeLibrary, friction_feature
-from drake_avic.core.vec3 import dot3, norm3
+from drake_avic.core.estimators.modes import FREE_SPACE_FEATURE, ModeDecision, ModeLibrary
 
 TRIGGERS = ("start", "force jump", "prediction error", "drift")
 """Trigger names; a decision's `trigger` is stored as its index here."""
@@ -141,11 +141,109 @@ def decisions_from_buffer(buffer: np.ndarray) -> list[dict]:
     return out
 
 
-def _floats3(x) -> list[float]:
-    """A 3-vector as Python floats (the per-tick arithmetic is done on floats, `core.vec3`)."""
-    if type(x) is list:
-        return x
-    return x.tolist() if isinstance(x, np.ndarray) else [float(c) for c in x]
+def _vector(x) -> np.ndarray:
+    return np.ascontiguousarray(x, dtype=float)
+
+
+# The memory's scalars sit first, in _SCALARS order, then trigger_position (3) and the samples.
+(_MODE_FEATURE, _IN_DETECTION, _TRIGGER, _TRIGGER_T, _LAST_DECISION_T, _FORCE_AVG, _FEATURE_AVG, _TRAVEL,
+ _QUIET_UNTIL, _SAMPLE_COUNT) = (_SCALARS.index(name) for name in (
+    "mode_feature", "in_detection", "trigger", "trigger_t", "last_decision_t", "force_avg", "feature_avg",
+    "travel", "quiet_until", "sample_count"))
+_TRIGGER_POSITION = len(_SCALARS)
+_SAMPLES = _TRIGGER_POSITION + 3
+
+
+@njit(cache=True)
+def _feature(force: np.ndarray, normal: np.ndarray, min_normal_force: float) -> float:
+    """μ̂ = ‖F_t‖/R of one sample (`friction_feature`, eq:mu_f_R), R the force along the normal. The
+    dots are summed as numpy's (from 0.0, in order; `core.vec3`), so the feature is numpy's bit for bit."""
+    R = 0.0 + force[0] * normal[0] + force[1] * normal[1] + force[2] * normal[2]
+    t0, t1, t2 = force[0] - R * normal[0], force[1] - R * normal[1], force[2] - R * normal[2]
+    ft = math.sqrt(0.0 + t0 * t0 + t1 * t1 + t2 * t2)
+    return abs(ft) / R if R >= min_normal_force else FREE_SPACE_FEATURE
+
+
+@njit(cache=True)
+def _observe(m: np.ndarray, t: float, position: np.ndarray, velocity: np.ndarray, force: np.ndarray,
+             normal: np.ndarray, prediction_error: float, dt: float, a: float, jump_threshold: float,
+             error_threshold: float, holdoff: float, drift_threshold: float, min_normal_force: float,
+             capacity: int) -> bool:
+    """One sample on memory m (in place): the smoothed force and feature (rate a), the travel, the
+    triggers (a)-(c) of the module docstring opening a detection, and in a detection the (travel, μ̂)
+    sample into the ring. True when in a detection (the batch is to be judged)."""
+    mu = _feature(force, normal, min_normal_force)
+    f = math.sqrt(0.0 + force[0] * force[0] + force[1] * force[1] + force[2] * force[2])
+    force_avg = m[_FORCE_AVG]
+    jump = not math.isnan(force_avg) and abs(f - force_avg) > jump_threshold
+    m[_FORCE_AVG] = f if math.isnan(force_avg) else force_avg + a * (f - force_avg)
+    feature_avg = m[_FEATURE_AVG]
+    if mu == FREE_SPACE_FEATURE or math.isnan(feature_avg) or feature_avg == FREE_SPACE_FEATURE:
+        m[_FEATURE_AVG] = mu
+    else:
+        m[_FEATURE_AVG] = feature_avg + a * (mu - feature_avg)
+    m[_TRAVEL] += math.sqrt(0.0 + velocity[0] * velocity[0] + velocity[1] * velocity[1]
+                            + velocity[2] * velocity[2]) * dt
+    if m[_IN_DETECTION] == 0.0:
+        now, ref = m[_FEATURE_AVG], m[_MODE_FEATURE]
+        if jump:
+            trigger = 1                                             # TRIGGERS[1]: "force jump"
+        elif error_threshold < prediction_error < _NO_PREDICTION and t - m[_LAST_DECISION_T] > holdoff:
+            trigger = 2                                             # "prediction error"
+        elif not math.isnan(ref) and m[_TRAVEL] >= m[_QUIET_UNTIL] and (
+                (now == FREE_SPACE_FEATURE) != (ref == FREE_SPACE_FEATURE) or abs(now - ref) > drift_threshold):
+            trigger = 3                                             # "drift"
+        else:
+            return False
+        m[_IN_DETECTION], m[_TRIGGER], m[_TRIGGER_T] = 1.0, trigger, t
+        for c in range(3):
+            m[_TRIGGER_POSITION + c] = position[c]
+        m[_SAMPLE_COUNT] = m[_TRAVEL] = m[_QUIET_UNTIL] = 0.0
+    n = int(m[_SAMPLE_COUNT])
+    row = _SAMPLES + 2 * (n % capacity)
+    m[row], m[row + 1] = m[_TRAVEL], mu
+    m[_SAMPLE_COUNT] = n + 1
+    return True
+
+
+_TREND_MARGIN = 1e-9
+"""How near settle_range a closed-form trend is left to np.polyfit: the two agree to ~1e-13 (both
+least squares on a window of >= 1 cm of travel), so beyond this the closed form decides alike."""
+
+
+@njit(cache=True)
+def _batch_window(m: np.ndarray, capacity: int, batch_size: int, settle_travel: float):
+    """The latest window of the batch in memory m (>= batch_size samples): (n samples, moving, too
+    short a travel yet, any free-space sample, the feature's range max - min, the closed-form trend
+    |slope| (s_last - s_first) of the feature against travel). The comparisons and the range are
+    computed as _maybe_decide did on the samples' arrays, value for value."""
+    count = int(m[_SAMPLE_COUNT])
+    start = 0 if count <= capacity else count % capacity       # the oldest held, in the ring
+    count = min(count, capacity)
+    travel_now = m[_SAMPLES + 2 * ((start + count - 1) % capacity)]
+    n = count
+    for k in range(count - batch_size + 1):                   # the fewest latest spanning settle_travel
+        if travel_now - m[_SAMPLES + 2 * ((start + count - batch_size - k) % capacity)] >= settle_travel:
+            n = batch_size + k
+            break
+    first = count - n                                          # the window, chronologically
+    s0 = m[_SAMPLES + 2 * ((start + first) % capacity)]
+    moving = travel_now - s0 > 0.5 * settle_travel
+    short = moving and travel_now - s0 < settle_travel
+    free, lo, hi, s_sum, mu_sum = False, math.inf, -math.inf, 0.0, 0.0
+    for j in range(first, count):
+        s, mu = m[_SAMPLES + 2 * ((start + j) % capacity)], m[_SAMPLES + 2 * ((start + j) % capacity) + 1]
+        free = free or mu == FREE_SPACE_FEATURE
+        lo, hi = (math.nan, math.nan) if math.isnan(mu) or math.isnan(lo) else (min(lo, mu), max(hi, mu))
+        s_sum += s
+        mu_sum += mu
+    s_mean, mu_mean, sxy, sxx = s_sum / n, mu_sum / n, 0.0, 0.0
+    for j in range(first, count):
+        ds = m[_SAMPLES + 2 * ((start + j) % capacity)] - s_mean
+        sxy += ds * (m[_SAMPLES + 2 * ((start + j) % capacity) + 1] - mu_mean)
+        sxx += ds * ds
+    trend = abs(sxy / sxx) * (travel_now - s0) if sxx > 0.0 else math.nan
+    return n, moving, short, free, hi - lo, trend
 
 
 class TransitionDetector:
@@ -170,6 +268,7 @@ class TransitionDetector:
         self.MEMORY, self.memory_size = _layout(tuple((n, 1) for n in _SCALARS)
                                                 + (("trigger_position", 3), ("samples", 2 * self.capacity)))
         self._i = {name: self.MEMORY[name].start for name in _SCALARS}
+        assert self.MEMORY["samples"].start == _SAMPLES and self._i["travel"] == _TRAVEL     # (_observe's)
         self._library_params = library.get_params()
 
     def initial_memory(self, mode: int | None = None) -> np.ndarray:
@@ -191,59 +290,25 @@ class TransitionDetector:
     # ------------------------------------------------------------------------------------------
     def feature(self, force: np.ndarray, normal: np.ndarray) -> float:
         """μ̂ of one sample, R the force along the contact normal (the environment pushes the tool)."""
-        force, normal = _floats3(force), _floats3(normal)
-        R = dot3(force, normal)
-        tangential = [fk - R * nk for fk, nk in zip(force, normal)]
-        return float(friction_feature(norm3(tangential), R, self.params.min_normal_force_N))
+        self._check_min_normal_force()
+        return _feature(_vector(force), _vector(normal), self.params.min_normal_force_N)
 
     def step(self, memory: np.ndarray, library_state: np.ndarray, t: float, position: np.ndarray,
              velocity: np.ndarray, force: np.ndarray, normal: np.ndarray,
              prediction_error: float) -> Decision | None:
         """One control tick (position, velocity, force and normal: 3-vectors); updates `memory` (and
         `library_state` on a decision) in place."""
-        p, i, m = self.params, self._i, memory
-        force, normal = _floats3(force), _floats3(normal)
-        mu = self.feature(force, normal)
-        f = norm3(force)
-        a = min(1.0, self.dt / p.smoothing_s)
-        force_avg = m[i["force_avg"]]
-        jump = not math.isnan(force_avg) and abs(f - force_avg) > p.jump_threshold_N
-        m[i["force_avg"]] = f if math.isnan(force_avg) else force_avg + a * (f - force_avg)
-        feature_avg = m[i["feature_avg"]]
-        free = mu == FREE_SPACE_FEATURE
-        if free or math.isnan(feature_avg) or feature_avg == FREE_SPACE_FEATURE:
-            m[i["feature_avg"]] = mu
-        else:
-            m[i["feature_avg"]] = feature_avg + a * (mu - feature_avg)
-        m[i["travel"]] += norm3(_floats3(velocity)) * self.dt
+        p = self.params
+        self._check_min_normal_force()
+        if not _observe(memory, float(t), _vector(position), _vector(velocity), _vector(force), _vector(normal),
+                        float(prediction_error), self.dt, min(1.0, self.dt / p.smoothing_s), p.jump_threshold_N,
+                        p.error_threshold_N, p.holdoff_s, p.drift_threshold, p.min_normal_force_N, self.capacity):
+            return None
+        return self._maybe_decide(memory, library_state, t, position)
 
-        if not m[i["in_detection"]]:
-            trigger = ""
-            if jump:
-                trigger = "force jump"
-            elif (p.error_threshold_N < prediction_error < _NO_PREDICTION
-                  and t - m[i["last_decision_t"]] > p.holdoff_s):
-                trigger = "prediction error"
-            elif (not math.isnan(m[i["mode_feature"]]) and m[i["travel"]] >= m[i["quiet_until"]]
-                  and self._drifted(m)):
-                trigger = "drift"
-            if not trigger:
-                return None
-            m[i["in_detection"]], m[i["trigger"]] = 1.0, TRIGGERS.index(trigger)
-            m[i["trigger_t"]] = t
-            m[self.MEMORY["trigger_position"]] = position[:3]
-            m[i["sample_count"]] = m[i["travel"]] = m[i["quiet_until"]] = 0.0
-        n = int(m[i["sample_count"]])
-        row = self.MEMORY["samples"].start + 2 * (n % self.capacity)
-        m[row], m[row + 1] = m[i["travel"]], mu
-        m[i["sample_count"]] = n + 1
-        return self._maybe_decide(m, library_state, t, position)
-
-    def _drifted(self, m: np.ndarray) -> bool:
-        now, ref = m[self._i["feature_avg"]], m[self._i["mode_feature"]]
-        if (now == FREE_SPACE_FEATURE) != (ref == FREE_SPACE_FEATURE):
-            return True
-        return abs(now - ref) > self.params.drift_threshold
+    def _check_min_normal_force(self) -> None:
+        if not self.params.min_normal_force_N > 0:        # as friction_feature refuses it
+            raise ValueError(f"min_normal_force_N must be > 0, got {self.params.min_normal_force_N}")
 
     def _samples(self, m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(travel, μ̂) of the batch's samples held, oldest first."""
@@ -257,25 +322,26 @@ class TransitionDetector:
         p = self.params
         if m[self._i["sample_count"]] < p.batch_size:
             return None
-        s_all, mu_all = self._samples(m)
-        travel_now = s_all[-1]
         # the batch spans settle_travel_m when the tool moves: the fewest latest samples (at
         # least batch_size) that do, else all
-        far = travel_now - s_all[::-1][p.batch_size - 1:] >= p.settle_travel_m
-        k = int(far.argmax())              # the first True (the method forms: fewer µs per tick)
-        n = p.batch_size + k if far[k] else s_all.size
-        s, recent = s_all[-n:], mu_all[-n:]
-        moving = travel_now - s[0] > 0.5 * p.settle_travel_m
-        if moving and travel_now - s[0] < p.settle_travel_m:
+        n, moving, short, free, spread, trend = _batch_window(m, self.capacity, p.batch_size, p.settle_travel_m)
+        if short:
             return None                    # not yet a full window of travel
-        if moving and not (recent == FREE_SPACE_FEATURE).any():
-            # settled: the trend over the window changes the feature by less than settle_range
-            settled = abs(np.polyfit(s, recent, 1)[0]) * (s[-1] - s[0]) < p.settle_range
+        if moving and not free:
+            # settled: the trend over the window changes the feature by less than settle_range.
+            # The closed-form trend decides unless it is within _TREND_MARGIN of the threshold:
+            # then np.polyfit's (an SVD, ~100 µs), as ever.
+            if abs(trend - p.settle_range) > _TREND_MARGIN:
+                settled = trend < p.settle_range
+            else:
+                s, recent = (x[-n:] for x in self._samples(m))
+                settled = abs(np.polyfit(s, recent, 1)[0]) * (s[-1] - s[0]) < p.settle_range
         else:
-            settled = recent.max() - recent.min() < p.settle_range      # np.ptp
+            settled = spread < p.settle_range
         if settled or m[self._i["travel"]] > p.max_travel_m:
+            recent = self._samples(m)[1][-n:]
             return self._decide(m, self.bound_library(library_state), t, position, recent, early=False)
-        early = self._early_batch(m, s_all, mu_all)
+        early = self._early_batch(m)
         if early is not None:
             library = self.bound_library(library_state)     # (only here: it costs ~20 µs)
             shares = library.peek(early)
@@ -284,12 +350,13 @@ class TransitionDetector:
                 return self._decide(m, library, t, position, early, early=True)
         return None
 
-    def _early_batch(self, m: np.ndarray, s: np.ndarray, mu: np.ndarray) -> np.ndarray | None:
+    def _early_batch(self, m: np.ndarray) -> np.ndarray | None:
         """The settled feature predicted from a crossing still under way, as a batch."""
         p, ref = self.params, m[self._i["mode_feature"]]
         if (p.early_travel_m <= 0 or math.isnan(ref) or ref == FREE_SPACE_FEATURE
                 or m[self._i["travel"]] < p.early_travel_m):
             return None
+        s, mu = self._samples(m)
         if np.any(mu == FREE_SPACE_FEATURE):
             return None
         slope, intercept = np.polyfit(s, mu, 1)
