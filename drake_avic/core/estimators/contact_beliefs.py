@@ -36,10 +36,10 @@ from typing import Any, Iterable, Iterator, Mapping, Optional, Sequence, Union
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
+from numba import njit
 
 from drake_avic.core.motion.transition_schedule import REGION_N_STD
 from drake_avic.core.layout import Layout
-from drake_avic.core.vec3 import dot3, norm3
 
 try:        # the gufunc behind np.linalg.solve(a, b) for a vector b (private: used with a fallback)
     from numpy.linalg._umath_linalg import solve1 as _solve1
@@ -125,15 +125,17 @@ def _solve_each(P: np.ndarray, b: np.ndarray) -> np.ndarray:
     return x
 
 
-def _entry_root(g: float, a: float, b: float) -> Optional[float]:
-    """The entry root s >= 0 of a s^2 + 2 b s + g = 0 (`entry_distance`); 0 when g <= 0 (inside)."""
+@njit(cache=True)
+def _entry_root(g: float, a: float, b: float) -> float:
+    """The entry root s >= 0 of a s^2 + 2 b s + g = 0 (`entry_distance`); 0 when g <= 0 (inside);
+    NaN when the ray misses the region or it is behind (no NaN otherwise)."""
     if g <= 0.0:
         return 0.0
     disc = b * b - a * g
     if a <= 0.0 or disc < 0.0:
-        return None
+        return math.nan
     s = (-b - math.sqrt(disc)) / a  # the entry root (the smaller one)
-    return s if s >= 0.0 else None  # both roots < 0: the region is behind
+    return s if s >= 0.0 else math.nan  # both roots < 0: the region is behind
 
 
 def _get(obj: Any, key: str, default: Any = None) -> Any:
@@ -154,7 +156,8 @@ def entry_distance(mean: np.ndarray, P: np.ndarray, p: ArrayLike, direction: Arr
     e = _vec3(p, "p") - mean
     Me = np.linalg.solve(P, e)
     Md = np.linalg.solve(P, d)
-    return _entry_root(float(e @ Me) - n_std**2, float(d @ Md), float(d @ Me))
+    s = _entry_root(float(e @ Me) - n_std**2, float(d @ Md), float(d @ Me))
+    return None if math.isnan(s) else s
 
 
 @dataclass(frozen=True)
@@ -666,30 +669,69 @@ def first_ahead(x: np.ndarray, p: ArrayLike, direction: ArrayLike, n_std: float,
     s >= 0, enters first (the lowest index among equals, as `ContactBeliefs.ahead` orders them),
     or None. Beliefs with `skip[i]` and, given `kind`, of another kind are left out.
 
-    Per control tick: the same numbers as `entry_distance` belief by belief (bit-for-bit), with
-    one stacked solve for all candidates and the rest in float arithmetic."""
+    Per control tick: the numbers of `entry_distance` belief by belief, bit for bit, with numpy's
+    solve for all candidates at once between two compiled kernels."""
     L = belief_layout(len(skip))
-    candidates = [i for i, (on, k, skipped) in
-                  enumerate(zip(L.view(x, "active").tolist(), L.view(x, "kind").tolist(), np.asarray(skip).tolist()))
-                  if on and not skipped and (kind is None or int(k) == kind)]
-    if not candidates:
+    S = L.slices
+    candidates, covs, rhs, problem = _rays(x, S["active"].start, S["kind"].start, S["mean"].start,
+                                           S["covariance"].start, _as3(p, "p"), _as3(direction, "direction"),
+                                           np.asarray(skip, dtype=bool), -1 if kind is None else int(kind))
+    if problem:
+        raise ValueError((f"direction must be 3 finite numbers, got {direction!r}", "direction must be non-zero",
+                          f"p must be 3 finite numbers, got {p!r}")[problem - 1])
+    if candidates.size == 0:
         return None
-    d = _vec3(direction, "direction").tolist()
-    nd = norm3(d)
+    i, s = _nearest_entry(candidates, rhs, _solve_each(covs[:, None], rhs), n_std**2)
+    return None if i < 0 else (int(i), float(s))
+
+
+def _as3(x: ArrayLike, what: str) -> np.ndarray:
+    v = np.asarray(x, dtype=float).reshape(-1)
+    if v.shape != (3,):
+        raise ValueError(f"{what} must be 3 finite numbers, got {x!r}")
+    return v
+
+
+@njit(cache=True)
+def _rays(x, active_at, kind_at, mean_at, cov_at, p, direction, skip, kind):
+    """first_ahead's candidates (active, not skipped, of `kind` unless it is -1: indices), their
+    covariances (k, 3, 3) and right-hand sides [e = p - mean, d] (k, 2, 3), d the unit direction
+    (normalised as np.linalg.norm does), and a problem code (0: none; 1 direction not finite, 2 zero,
+    3 p not finite: checked only when there are candidates, as entry_distance checks)."""
+    n = len(skip)
+    candidates = np.array([i for i in range(n) if x[active_at + i] != 0.0 and not skip[i]
+                           and (kind < 0 or int(x[kind_at + i]) == kind)], dtype=np.int64)
+    k = candidates.size
+    covs, rhs = np.empty((k, 3, 3)), np.empty((k, 2, 3))
+    if k == 0:
+        return candidates, covs, rhs, 0
+    if not (math.isfinite(direction[0]) and math.isfinite(direction[1]) and math.isfinite(direction[2])):
+        return candidates, covs, rhs, 1
+    nd = math.sqrt(0.0 + direction[0] * direction[0] + direction[1] * direction[1] + direction[2] * direction[2])
     if nd == 0.0:
-        raise ValueError("direction must be non-zero")
-    d = [c / nd for c in d]
-    first, last = candidates[0], candidates[-1]
-    rows = slice(first, last + 1) if last - first + 1 == len(candidates) else candidates   # a slice: no copies
-    means, covs = L.view(x, "mean")[rows], L.view(x, "covariance")[rows]
-    rhs = np.empty((len(candidates), 2, 3))          # [e = p - mean, d] per candidate
-    np.subtract(_vec3(p, "p"), means, out=rhs[:, 0])
-    rhs[:, 1] = d
-    M = _solve_each(covs[:, None], rhs).tolist()
-    n2 = n_std**2
-    best = None
-    for i, (e_i, _), (Me, Md) in zip(candidates, rhs.tolist(), M):
-        s = _entry_root(dot3(e_i, Me) - n2, dot3(d, Md), dot3(d, Me))
-        if s is not None and (best is None or s < best[1]):
-            best = (i, s)
-    return best
+        return candidates, covs, rhs, 2
+    if not (math.isfinite(p[0]) and math.isfinite(p[1]) and math.isfinite(p[2])):
+        return candidates, covs, rhs, 3
+    for r in range(k):
+        i = candidates[r]
+        for a in range(3):
+            rhs[r, 0, a] = p[a] - x[mean_at + 3 * i + a]
+            rhs[r, 1, a] = direction[a] / nd
+            for b in range(3):
+                covs[r, a, b] = x[cov_at + 9 * i + 3 * a + b]
+    return candidates, covs, rhs, 0
+
+
+@njit(cache=True)
+def _nearest_entry(candidates, rhs, M, n2):
+    """(index, s) of the nearest entry (the first among equals), or (-1, NaN): the roots of
+    `entry_distance` from its solves M = [P^-1 e, P^-1 d], the dots summed as numpy's (from 0.0)."""
+    best_i, best_s = -1, math.nan
+    for r in range(candidates.size):
+        e, d, Me, Md = rhs[r, 0], rhs[r, 1], M[r, 0], M[r, 1]
+        s = _entry_root(0.0 + e[0] * Me[0] + e[1] * Me[1] + e[2] * Me[2] - n2,
+                        0.0 + d[0] * Md[0] + d[1] * Md[1] + d[2] * Md[2],
+                        0.0 + d[0] * Me[0] + d[1] * Me[1] + d[2] * Me[2])
+        if not math.isnan(s) and (best_i < 0 or s < best_s):
+            best_i, best_s = candidates[r], s
+    return best_i, best_s
