@@ -19,9 +19,9 @@ import pytest
 from drake_avic.cli import main
 
 # sliding_surfaces in 2 simulated seconds (+0.5 s settling): touch down, slide, turn, back, lift.
-SHORT = [f"--set=plan.segments[{i}].duration={d}" for i, d in enumerate((0.6, 1.2, 0.3, 1.2, 0.3))]  # <= 1 m/s
+SHORT = [f"--set=plan.segments[{i}].duration={d}" for i, d in enumerate((0.6, 1.2, 0.3, 1.2, 1.0))]  # <= 1 m/s
 RAY = str(Path(sys.executable).with_name("ray"))
-UNREACHABLE = "[1.6,-0.38,0.30]"   # the lift-off point 1.6 m out: beyond the arm, found in the worker
+UNREACHABLE = "[1.3,-0.38,0.30]"   # the lift-off point 1.3 m out: beyond the arm, found in the worker
 
 
 def _table(out: Path) -> list[dict]:
