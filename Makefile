@@ -31,7 +31,7 @@ test: $(STAMP)
 
 # The fast unit tier: numpy cores and scenario checks, no simulation.
 check: $(STAMP)
-	$(BIN)/python -m pytest -q tests/unit
+	$(BIN)/python -m pytest -q -n auto tests/unit
 
 reproduce: $(STAMP)
 	$(BIN)/drake-avic reproduce all --out results
