@@ -117,7 +117,7 @@ def test_a_law_is_a_function_of_its_memory(name):
 
 def _parameters(law) -> dict:
     return copy.deepcopy({k: _parameters(v) if hasattr(v, "__dict__") and not isinstance(v, type) else v
-                          for k, v in vars(law).items() if k != "_bound"})
+                          for k, v in vars(law).items()})
 
 
 def _same(a, b) -> bool:

@@ -19,6 +19,7 @@ from drake_avic.core.estimators.igmm import IGMMParams, IncrementalGMM, state_si
 FEATURE_SCALE = np.array([0.05, 0.05, 2.0, 0.2, 2.0, 0.2])
 N_INPUTS = 4
 _INV_SCALE = 1.0 / FEATURE_SCALE
+_DEFAULT_PARAMS = {"n_inputs": N_INPUTS, **asdict(IGMMParams())}   # asdict costs 15 µs a tick
 
 
 def state_features(linear_velocity: np.ndarray, angular_velocity: np.ndarray, force: np.ndarray,
@@ -45,7 +46,7 @@ class IncrementalForwardModel:
     """
 
     def __init__(self, buffer: np.ndarray | None = None, **igmm_params) -> None:
-        params = {"n_inputs": N_INPUTS, **asdict(IGMMParams()), **igmm_params}
+        params = {**_DEFAULT_PARAMS, **igmm_params}
         if buffer is None:
             self.gmm = IncrementalGMM(**params)
         else:
@@ -54,7 +55,7 @@ class IncrementalForwardModel:
     @classmethod
     def state_size(cls, **igmm_params) -> int:
         """Doubles in the state of a model with these IGMM parameters."""
-        params = {**asdict(IGMMParams()), **igmm_params}
+        params = {**_DEFAULT_PARAMS, **igmm_params}
         return state_size(N_INPUTS + 2, N_INPUTS, params["max_components"])
 
     def update(self, S_prev: np.ndarray, D: np.ndarray) -> None:

@@ -89,7 +89,7 @@ from scipy.stats import chi2
 from sklearn.base import BaseEstimator
 from sklearn.exceptions import NotFittedError
 
-from drake_avic.core.estimators.igmm_kernels import learn_row, regress_row
+from drake_avic.core.estimators.igmm_kernels import FLAT_PARTS, learn_row_flat, regress_row_flat
 from drake_avic.core.layout import Layout
 
 _LOG_2PI = float(np.log(2.0 * np.pi))
@@ -114,6 +114,15 @@ def state_layout(n_features: int, n_inputs: int, max_components: int) -> Layout:
         "sp": k, "v": k, "weights": k, "log_weights": k, "logdet": k, "logdet_ss": k, "lam_lb": k,
         "means": (k, d), "covariances": (k, d, d), "precisions": (k, d, d), "prec_ss": (k, ns, ns),
         "reg": (k, d - ns, ns)})
+
+
+@functools.lru_cache(maxsize=None)
+def _flat_starts(n_features: int, n_inputs: int, max_components: int) -> np.ndarray:
+    """Where each of the kernels' `FLAT_PARTS` begins in the state vector."""
+    slices = state_layout(n_features, n_inputs, max_components).slices
+    starts = np.array([slices[name].start for name in FLAT_PARTS], dtype=np.int64)
+    starts.flags.writeable = False
+    return starts
 
 
 def state_size(n_features: int, n_inputs: int, max_components: int) -> int:
@@ -195,14 +204,23 @@ class IncrementalGMM(BaseEstimator):
         layout = state_layout(n_features, self.n_inputs, self.max_components)
         if buffer.shape != (layout.size,) or buffer.dtype != np.float64:
             raise ValueError(f"IncrementalGMM state: expected {layout.size} doubles, got {buffer.shape}")
-        self._buf, self._d = buffer, n_features
+        if "_layout" in vars(self):                       # forget the views of the buffer bound before
+            for name in [key for key in vars(self) if key.startswith("_all_")]:
+                del vars(self)[name]
+        self._buf, self._d, self._layout = buffer, n_features, layout
+        self._starts = _flat_starts(n_features, self.n_inputs, self.max_components)
         self._hdr = buffer[:7]              # initialized .. init_logdet_ss, in the layout's order
-        views = vars(self)
-        for name in _BOUND_PARTS:
-            views["_all_" + name] = layout.view(buffer, name)
         if self._hdr[0]:
             self.n_features_in_ = n_features
             self.n_outputs_ = n_features - int(self.n_inputs)
+
+    def __getattr__(self, name: str) -> np.ndarray:
+        # `_all_<part>`: the whole part of the bound buffer, made on first use (a model is
+        # bound once per control tick, whose hot path reads the buffer in the kernels).
+        if name.startswith("_all_") and "_layout" in vars(self) and name[5:] in _BOUND_PARTS:
+            view = vars(self)[name] = self._layout.view(self._buf, name[5:])
+            return view
+        raise AttributeError(name)
 
     def _fitted(self) -> bool:
         return "_buf" in vars(self) and bool(self._hdr[0])
@@ -324,11 +342,9 @@ class IncrementalGMM(BaseEstimator):
             self._create(x)
             return
         bad = np.zeros(k, dtype=np.bool_)
-        novel = learn_row(x, k, self.n_inputs, hdr[4], self.covariance_update == "exact",
-                          float(self.covariance_floor), _GAMMA_MIN, self._all_means, self._all_covariances,
-                          self._all_precisions, self._all_prec_ss, self._all_reg, self._all_logdet,
-                          self._all_logdet_ss, self._all_log_weights, self._all_weights, self._all_sp,
-                          self._all_v, self._all_lam_lb, self._all_inv_std, bad)
+        novel = learn_row_flat(self._buf, self._starts, int(self.max_components), x, k, self.n_inputs,
+                               hdr[4], self.covariance_update == "exact", float(self.covariance_floor),
+                               _GAMMA_MIN, bad)
         if novel:
             self._create(x)
         else:
@@ -418,8 +434,7 @@ class IncrementalGMM(BaseEstimator):
         ns, k = self.n_inputs, int(self._hdr[1])
         if single:                                       # the control tick's query: compiled
             out = np.empty(self._d - ns)
-            regress_row(S[0], k, self._all_means, self._all_prec_ss, self._all_logdet_ss,
-                        self._all_log_weights, self._all_reg, out)
+            regress_row_flat(self._buf, self._starts, int(self.max_components), self._d, S[0], k, out)
             return out
         means = self._all_means[:k]
         diff = S[:, None, :] - means[None, :, :ns]                             # (n, K, ns)

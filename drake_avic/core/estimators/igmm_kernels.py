@@ -146,3 +146,36 @@ def regress_row(s, k, means, prec_ss, logdet_ss, log_weights, reg, out):
             for m in range(ns):
                 acc += reg[j, i, m] * diff[j, m]
             out[i] += h * acc
+
+
+# The flat entry points take the whole state vector and the start of each part (in
+# `FLAT_PARTS` order): slicing inside the compiled code costs nothing, where a Python caller
+# would make some twenty array views per tick.
+FLAT_PARTS = ("means", "covariances", "precisions", "prec_ss", "reg", "logdet", "logdet_ss",
+              "log_weights", "weights", "sp", "v", "lam_lb", "inv_std")
+
+
+@njit(cache=True)
+def _flat_parts(buf, start, K, d, ns):
+    sizes = (K * d, K * d * d, K * d * d, K * ns * ns, K * (d - ns) * ns, K, K, K, K, K, K, K, d)
+    p = [buf[start[i]:start[i] + sizes[i]] for i in range(13)]
+    return (p[0].reshape((K, d)), p[1].reshape((K, d, d)), p[2].reshape((K, d, d)),
+            p[3].reshape((K, ns, ns)), p[4].reshape((K, d - ns, ns)), p[5], p[6], p[7], p[8], p[9],
+            p[10], p[11], p[12])
+
+
+@njit(cache=True)
+def learn_row_flat(buf, start, K, x, k, ns, threshold, exact, floor, gamma_min, bad):
+    """`learn_row` on the state vector `buf` whose parts begin at `start`."""
+    (means, covariances, precisions, prec_ss, reg, logdet, logdet_ss, log_weights, weights, sp, v,
+     lam_lb, inv_std) = _flat_parts(buf, start, K, x.shape[0], ns)
+    return learn_row(x, k, ns, threshold, exact, floor, gamma_min, means, covariances, precisions,
+                     prec_ss, reg, logdet, logdet_ss, log_weights, weights, sp, v, lam_lb, inv_std, bad)
+
+
+@njit(cache=True)
+def regress_row_flat(buf, start, K, d, s, k, out):
+    """`regress_row` on the state vector `buf` whose parts begin at `start`."""
+    means, _, _, prec_ss, reg, _, logdet_ss, log_weights, _, _, _, _, _ = _flat_parts(buf, start, K, d,
+                                                                                       s.shape[0])
+    regress_row(s, k, means, prec_ss, logdet_ss, log_weights, reg, out)

@@ -88,7 +88,6 @@ class AVICLaw(HybridForceImpedanceLaw):
         self.model_params = dict(model_params or {})
         self.max_modes = int(max_modes)
         self.LEARNED = self._learned_layout()
-        self._bound: dict[tuple[int, int], IncrementalForwardModel] = {}
 
     def _memory_parts(self) -> dict:
         return {**super()._memory_parts(), "lambda": 1, "S_prev": 4, "D_pred": 2, "has_D_pred": 1,
@@ -114,17 +113,7 @@ class AVICLaw(HybridForceImpedanceLaw):
         """The forward model of `mode`, over its part of `learned` (created empty on first use)."""
         slot = self._slot(mode)
         self.LEARNED.view(learned, "mode_present")[slot] = 1.0
-        # Binding a model to its part of `learned` makes some twenty views, and the host passes
-        # the same next-state buffer every tick: bindings are kept by buffer address and slot.
-        # They hold no state (that is the buffer); equal addresses of a fixed-size buffer are
-        # the same views.
-        key = (learned.__array_interface__["data"][0], slot)
-        model = self._bound.get(key)
-        if model is None:
-            if len(self._bound) >= 4 * (self.max_modes + 1):
-                self._bound.clear()
-            model = self._bound[key] = IncrementalForwardModel(self.LEARNED.view(learned, "models")[slot],
-                                                               **self.model_params)
+        return IncrementalForwardModel(self.LEARNED.view(learned, "models")[slot], **self.model_params)
         return model
 
     def models(self, learned: np.ndarray) -> dict[int, IncrementalForwardModel | FixedForwardModel]:
