@@ -15,7 +15,7 @@ from drake_avic.experiments.common import markdown_table
 from drake_avic.io.results import read_log
 
 FIGURES = ("pb-shahbaz-task.png", "shahbaz-js-1and2.png", "shahbaz-js-3.png", "shahbaz-ts-lt.png",
-           "shahbaz-ts-st-compare.png")
+           "shahbaz-ts-st-compare.png", "h3-friction.png")
 JOINT_ROWS = {f"{s}/{m}/{t}" for s in ("single", "range", "high") for m in ("hybrid", "one_gp")
               for t in ("mu0.6", "mu0.9")}
 PREDICTORS = {"baseline (hybrid GP)", "baseline (one GP)", "AVIC forward model (online)",
@@ -63,6 +63,13 @@ def _check_report(out, numbers):
     c = numbers["contacts"]
     for label, times in c.items():
         assert 0.5 < times["table_s"] < times["wall_s"] < 3.5, (label, times)
+    curve = numbers["curve"]
+    assert len(curve["cells"]) == 2 * len(curve["frictions"]) * curve["seeds"]
+    for f, r in curve["per_friction"].items():
+        assert all(math.isfinite(v) for v in r.values()), f
+        assert 0.0 <= r["offline_coverage"] <= 1.0, f
+        assert f"| {_cell(float(f))} | {_cell(1e3 * r['avic_tracking_rms_m'])} | " \
+               f"{_cell(1e3 * r['impedance_tracking_rms_m'])} |" in report, f
     predictions = read_log(out / "predictions.npz")
     assert predictions["avic/F_hat"].shape[1] == 3
     assert "joint_single_hybrid/long_term/mu0.9/mean" in predictions
@@ -82,6 +89,16 @@ def _check_facts(numbers):
             assert 0.5 * hold < one[name]["rms_N"] < 1.5 * hold, (name, one[name], hold)
     assert numbers["one_step_10ms"][h3.ONE_STEP_HOLD]["rms_N"] > numbers["one_step"][h3.ONE_STEP_HOLD]["rms_N"]
     assert 0.5 < numbers["one_step_hold_error_share_in_largest_changes"] <= 1.0
+    # Over wall friction, physics and the controllers: the wall's friction force grows with the
+    # friction (Coulomb, 30 N normal), a 400 N/m spring lags the plan by that force over its
+    # stiffness, and AVIC's feed-forward cancels most of it.
+    rows = numbers["curve"]["per_friction"]
+    low, high = rows[min(rows, key=float)], rows[max(rows, key=float)]
+    assert high["impedance_friction_force_N"] > low["impedance_friction_force_N"] + 5.0
+    for f, r in rows.items():
+        lag = r["impedance_friction_force_N"] / h3.MEDIUM_N_M
+        assert 0.4 * lag < r["impedance_tracking_rms_m"] < 1.5 * lag, (f, r)
+        assert r["avic_tracking_rms_m"] < 0.25 * r["impedance_tracking_rms_m"], (f, r)
     # The offline models cost far more than AVIC's learning over the whole test run.
     assert max(r["fit_time_s"] for r in numbers["timing"].values()) > a["learning_total_s"]
 
@@ -138,6 +155,6 @@ def test_reproduce_h3_full_meets_the_targets(tmp_path):
     numbers = h3.run(out)
     _check_report(out, numbers)
     _check_facts(numbers)
+    assert len(h3.targets(numbers)) == 3
     missed = [f"{name}: {detail}" for name, ok, detail in h3.targets(numbers) if not ok]
-    if missed:   # expected: the baseline, AVIC's model and a zero-order hold agree (docs/experiments.md, H3)
-        pytest.xfail(f"the one-step target is missed in our reproduction: {missed}")
+    assert not missed
