@@ -622,8 +622,7 @@ def run(out_dir: Path, quick: bool = False, workers: int = 2) -> dict:
     frictions = numbers["settings"]["frictions"]
     numbers["curve"] = h3_curve.numbers(out_dir / "curve", curve_spec, fits["task_range_hybrid"]["curve"],
                                         (min(frictions), max(frictions)))
-    save_figure(h3_curve.figure(numbers["curve"], "H3 over wall friction: online adaptation against offline "
-                                                  "prediction"), out_dir / "h3-friction.png")
+    save_figure(h3_curve.figure(numbers["curve"], "H3 over wall friction"), out_dir / "h3-friction.png")
     reference = {name: fits[f"joint_{name}_hybrid"]["long_term"]["mu0.6"] for name in ("single", "range", "high")}
     c = numbers["contacts"]
     _plot_joint(fits, [("joint_single", "(a) trained with wall friction 0.6, tested with 0.9 (fig:shahbaz-js-1)"),

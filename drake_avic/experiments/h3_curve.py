@@ -99,7 +99,8 @@ def numbers(curve_dir: Path, spec: sweep.SweepSpec, offline: Mapping[str, Mappin
                "seed": cell["seed"], **wall_slide_metrics(results.read_log(log_path(curve_dir, cell)))}
         if cell["controller"] == "impedance":
             p = offline[label(cell)]
-            row.update(offline_rms_N=p["rms_after_wall"], offline_coverage=p["inside_band_after_wall"])
+            row.update(offline_rms_N=p["rms_after_wall"], offline_coverage=p["inside_band_after_wall"],
+                       offline_band_N=p["mean_band_2sd"])
         cells.append(row)
     frictions = sorted({c["friction"] for c in cells})
 
@@ -110,6 +111,7 @@ def numbers(curve_dir: Path, spec: sweep.SweepSpec, offline: Mapping[str, Mappin
         **{f"{kind}_{key}": median(kind, key, f) for kind in CONTROLLERS
            for key in ("tracking_rms_m", "force_error_rms_N", "friction_force_N")},
         "offline_rms_N": median("impedance", "offline_rms_N", f),
+        "offline_band_N": median("impedance", "offline_band_N", f),
         "offline_coverage": median("impedance", "offline_coverage", f)} for f in frictions}
     low, high = training_range
 
@@ -175,7 +177,7 @@ def markdown(curve: Mapping) -> list[str]:
     """The curve's table and figure, for h3.md."""
     rows = [[f, 1e3 * r["avic_tracking_rms_m"], 1e3 * r["impedance_tracking_rms_m"], r["avic_force_error_rms_N"],
              r["impedance_force_error_rms_N"], r["impedance_friction_force_N"], r["offline_rms_N"],
-             f"{100 * r['offline_coverage']:.0f} %"] for f, r in curve["per_friction"].items()]
+             r["offline_band_N"], f"{100 * r['offline_coverage']:.0f} %"] for f, r in curve["per_friction"].items()]
     low, high = curve["training_range"]
     inside, beyond = curve["offline_coverage_inside"], curve["offline_coverage_beyond"]
     lines = [
@@ -183,7 +185,7 @@ def markdown(curve: Mapping) -> list[str]:
         "seed(s); along the wall: the slide with x and z force-controlled):", "",
         markdown_table(["wall friction", "AVIC tracking (mm)", "constant-stiffness tracking (mm)",
                         "AVIC force error (N)", "constant-stiffness force error (N)", "friction force F_y (N)",
-                        "offline F_y RMS (N)", "offline inside ±2σ"], rows), ""]
+                        "offline F_y RMS (N)", "offline mean ±2σ (N)", "offline inside ±2σ"], rows), ""]
     if inside is not None and beyond is not None:
         lines += [f"Offline coverage: {100 * inside:.0f} % inside the training range, {100 * beyond:.0f} % beyond it.", ""]
     return lines + ["![](h3-friction.png)", ""]
