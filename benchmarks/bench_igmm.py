@@ -19,7 +19,6 @@ component count at the end. Timings are reported, never asserted on.
 from __future__ import annotations
 
 import argparse
-import copy
 import os
 import platform
 import time
@@ -73,7 +72,10 @@ def main() -> None:
     k0 = model.n_components_
 
     w, s = args.warmup, args.steps
-    m_fit, m_pred, m_both = copy.deepcopy(model), copy.deepcopy(model), copy.deepcopy(model)
+    # copies over copies of the state vector (IncrementalGMM's views of its buffer do not survive
+    # copy.deepcopy before igmm-accuracy's __getstate__)
+    m_fit, m_pred, m_both = (IncrementalGMM.from_state(model.get_params(), model.state_.copy(), X.shape[1])
+                             for _ in range(3))
     m_pred.partial_fit(X[w: w + s])                   # predict pass sees the same model state as (a)'s end
     fit_us = timed(m_fit.partial_fit, X[w: w + s])
     pred_us = timed(lambda r: m_pred.predict(r[:4]), X[w + s: w + 2 * s])

@@ -269,18 +269,18 @@ def test_a_model_bound_to_a_buffer_learns_in_place_like_one_that_owns_its_state(
 
     rng = np.random.default_rng(11)
     X = three_cluster_data(rng, 1500)
-    params = dict(n_inputs=2, initial_std=0.3, novelty_p=0.05, max_components=4)
+    params = dict(n_inputs=2, initial_std=0.3, novelty_p=0.05, max_components=2)   # 3 clusters > cap
     own = IncrementalGMM(**params)
-    buffer = np.zeros(state_size(3, 2, 4))
+    buffer = np.zeros(state_size(3, 2, 2))
     bound = IncrementalGMM.from_state(params, buffer, 3)
     assert not hasattr(bound, "n_components_")                      # zeros: nothing learned yet
     for x in X:
         own.partial_fit(x)
         bound.partial_fit(x)
-    assert own.n_components_ == bound.n_components_ == 4
+    assert own.n_components_ == bound.n_components_ == 2
     np.testing.assert_array_equal(bound.state_, own.state_)
     assert bound.state_ is buffer
-    np.testing.assert_array_equal(bound.means_, state_layout(3, 2, 4).view(buffer, "means")[:4])
+    np.testing.assert_array_equal(bound.means_, state_layout(3, 2, 2).view(buffer, "means")[:2])
     S = rng.normal(0.0, 4.0, (20, 2))
     np.testing.assert_array_equal(IncrementalGMM.from_state(params, buffer.copy(), 3).predict(S), own.predict(S))
     with pytest.raises(ValueError, match="expected"):

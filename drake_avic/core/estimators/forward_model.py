@@ -13,7 +13,7 @@ from dataclasses import asdict
 import numpy as np
 from sklearn.mixture import GaussianMixture
 
-from drake_avic.core.estimators.igmm import IGMMParams, IncrementalGMM, state_size
+from drake_avic.core.estimators.igmm import IGMMParams, IncrementalGMM, state_size, upgrade_state
 
 #: Typical magnitudes: m/s, rad/s, N, N·m (S), then N, N·m (D).
 FEATURE_SCALE = np.array([0.05, 0.05, 2.0, 0.2, 2.0, 0.2])
@@ -57,6 +57,12 @@ class IncrementalForwardModel:
         """Doubles in the state of a model with these IGMM parameters."""
         params = {**_DEFAULT_PARAMS, **igmm_params}
         return state_size(N_INPUTS + 2, N_INPUTS, params["max_components"])
+
+    @classmethod
+    def upgrade_state(cls, vector: np.ndarray, **igmm_params) -> np.ndarray:
+        """A state saved before the IGMM kept its running spread, at today's size (`igmm.upgrade_state`)."""
+        params = {**_DEFAULT_PARAMS, **igmm_params}
+        return upgrade_state(vector, N_INPUTS + 2, N_INPUTS, params["max_components"])
 
     def update(self, S_prev: np.ndarray, D: np.ndarray) -> None:
         x = np.empty(6)
@@ -116,6 +122,12 @@ class FixedForwardModel:
         gm = GaussianMixture(n_components=n_components, covariance_type="full", reg_covar=1e-4,
                              random_state=seed).fit(X / FEATURE_SCALE)
         return cls(gm.weights_, gm.means_, gm.covariances_)
+
+    @classmethod
+    def upgrade_state(cls, vector: np.ndarray, **igmm_params) -> np.ndarray:
+        """A state saved before the IGMM kept its running spread, at today's size (`igmm.upgrade_state`)."""
+        params = {**_DEFAULT_PARAMS, **igmm_params}
+        return upgrade_state(vector, N_INPUTS + 2, N_INPUTS, params["max_components"])
 
     def update(self, S_prev: np.ndarray, D: np.ndarray) -> None:
         """Fixed: learns nothing online."""

@@ -89,18 +89,20 @@ from scipy.stats import chi2
 from sklearn.base import BaseEstimator
 from sklearn.exceptions import NotFittedError
 
-from drake_avic.core.estimators.igmm_kernels import FLAT_PARTS, learn_row_flat, regress_row_flat
+from drake_avic.core.estimators.igmm_kernels import FLAT_PARTS, learn_row_flat, regress_row_flat, track_spread
 from drake_avic.core.layout import Layout
 
 _LOG_2PI = float(np.log(2.0 * np.pi))
 _GAMMA_MIN = 1e-8          # smallest acceptable Sherman-Morrison denominator 1 + a d2
 _FLOOR_HYSTERESIS = 2.0    # eigenvalues below the floor are reset to this x floor
 _REFRESH_EVERY = 2000      # updates between full cache rebuilds (round-off control)
+SPREAD_FRACTION = 0.3      # a new component's std: at least this x the data's running std
 
 #: Per-component arrays of the state, in the order `_remove` compacts them.
 _COMPONENT_PARTS = ("sp", "v", "weights", "log_weights", "logdet", "logdet_ss", "lam_lb",
                     "means", "covariances", "precisions", "prec_ss", "reg")
-_BOUND_PARTS = ("initial_std", "inv_std", "std_outer") + _COMPONENT_PARTS
+_BOUND_PARTS = ("initial_std", "inv_std", "std_outer", "data_mean", "data_m2") + _COMPONENT_PARTS
+_SPREAD_PARTS = 2          # data_mean and data_m2 (n_features each): the end of the state
 
 
 @functools.lru_cache(maxsize=None)
@@ -113,7 +115,7 @@ def state_layout(n_features: int, n_inputs: int, max_components: int) -> Layout:
         "initial_std": d, "inv_std": d, "std_outer": (d, d),
         "sp": k, "v": k, "weights": k, "log_weights": k, "logdet": k, "logdet_ss": k, "lam_lb": k,
         "means": (k, d), "covariances": (k, d, d), "precisions": (k, d, d), "prec_ss": (k, ns, ns),
-        "reg": (k, d - ns, ns)})
+        "reg": (k, d - ns, ns), "data_mean": d, "data_m2": d})
 
 
 @functools.lru_cache(maxsize=None)
@@ -213,6 +215,20 @@ class IncrementalGMM(BaseEstimator):
         if self._hdr[0]:
             self.n_features_in_ = n_features
             self.n_outputs_ = n_features - int(self.n_inputs)
+
+    def __getstate__(self) -> dict:
+        # pickle / deepcopy: the buffer, without the views of it (they would become copies)
+        state = dict(super().__getstate__())
+        for name in [key for key in state if key.startswith("_all_") or key in ("_hdr", "_layout", "_starts")]:
+            del state[name]
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        state = dict(state)
+        buf, d = state.pop("_buf", None), state.pop("_d", None)
+        super().__setstate__(state)
+        if buf is not None:
+            self._bind(buf, d)
 
     def __getattr__(self, name: str) -> np.ndarray:
         # `_all_<part>`: the whole part of the bound buffer, made on first use (a model is
@@ -339,11 +355,12 @@ class IncrementalGMM(BaseEstimator):
         hdr[2] += 1.0
         k = int(hdr[1])
         if k == 0:
+            track_spread(x, hdr[2], self._all_data_mean, self._all_data_m2)
             self._create(x)
             return
         bad = np.zeros(k, dtype=np.bool_)
-        novel = learn_row_flat(self._buf, self._starts, int(self.max_components), x, k, self.n_inputs,
-                               hdr[4], self.covariance_update == "exact", float(self.covariance_floor),
+        novel = learn_row_flat(self._buf, self._starts, int(self.max_components), x, hdr[2], k,
+                               self.n_inputs, hdr[4], self.covariance_update == "exact", float(self.covariance_floor),
                                _GAMMA_MIN, bad)
         if novel:
             self._create(x)
@@ -364,20 +381,28 @@ class IncrementalGMM(BaseEstimator):
         if self._hdr[1] >= int(self.max_components):
             self._remove(np.array([int(np.argmin(self.sp_))]))
         k, ns = int(self._hdr[1]), self.n_inputs
-        inv_std = self._all_inv_std
+        std = self._creation_std()
+        var = std * std
         self._all_means[k] = x
-        self._all_covariances[k] = np.diag(self._all_initial_std ** 2)
-        self._all_precisions[k] = np.diag(inv_std ** 2)
-        self._all_logdet[k] = self._hdr[5]
-        self._all_prec_ss[k] = np.diag(inv_std[:ns] ** 2)
-        self._all_logdet_ss[k] = self._hdr[6]
+        self._all_covariances[k] = np.diag(var)
+        self._all_precisions[k] = np.diag(1.0 / var)
+        self._all_logdet[k] = np.log(var).sum()
+        self._all_prec_ss[k] = np.diag(1.0 / var[:ns])
+        self._all_logdet_ss[k] = np.log(var[:ns]).sum()
         self._all_reg[k] = 0.0
-        self._all_lam_lb[k] = 1.0
+        self._all_lam_lb[k] = (var * self._all_inv_std ** 2).min()
         self._all_sp[k] = 1.0
         self._all_v[k] = 1.0
         self._hdr[1] = k + 1
         self.weights_[:] = self.sp_ / self.sp_.sum()
         self._log_weights[:] = np.log(self.weights_)
+
+    def _creation_std(self) -> np.ndarray:
+        """A new component's std per feature: initial_std_, or SPREAD_FRACTION x the running std of
+        the rows seen so far where that is larger (scale-aware; the first rows: initial_std_)."""
+        n = self._hdr[2]
+        spread = np.sqrt(np.maximum(self._all_data_m2, 0.0) / max(n, 1.0))
+        return np.maximum(self._all_initial_std, SPREAD_FRACTION * spread)
 
     def _remove(self, idx: np.ndarray) -> None:
         """Drop components `idx`; the others move up in order, the freed slots are zeroed."""
@@ -495,6 +520,8 @@ class IncrementalGMM(BaseEstimator):
                 "sp_": self.sp_.tolist(),
                 "v_": self.v_.tolist(),
                 "n_samples_seen_": int(self.n_samples_seen_),
+                "data_mean_": self._all_data_mean.tolist(),
+                "data_m2_": self._all_data_m2.tolist(),
             }
         return d
 
@@ -524,5 +551,41 @@ class IncrementalGMM(BaseEstimator):
         if k:
             model.weights_[:] = model.sp_ / model.sp_.sum()
             model._log_weights[:] = np.log(model.weights_)
+        if "data_mean_" in state:
+            model._all_data_mean[:] = np.asarray(state["data_mean_"], dtype=float).reshape(n)
+            model._all_data_m2[:] = np.asarray(state["data_m2_"], dtype=float).reshape(n)
+        else:                        # a dump from before the running spread: the mixture's moments
+            model._spread_from_mixture()
         model._recompute(np.arange(k))
         return model
+
+    def _spread_from_mixture(self) -> None:
+        """The running spread of a state that has none (saved before it was kept): the mixture's
+        mean and variance per feature, times the samples seen."""
+        k, n = int(self._hdr[1]), self._hdr[2]
+        if k == 0:
+            return
+        w, mu = self.weights_, self.means_
+        mean = w @ mu
+        var = w @ (np.diagonal(self.covariances_, axis1=1, axis2=2) + (mu - mean) ** 2)
+        self._all_data_mean[:] = mean
+        self._all_data_m2[:] = var * n
+
+
+def upgrade_state(vector: np.ndarray, n_features: int, n_inputs: int, max_components: int) -> np.ndarray:
+    """A state vector of `state_size(...)` doubles from one saved before the running spread was
+    part of it (2 x n_features doubles shorter, otherwise the same layout); one of today's size is
+    returned as is. The spread is the mixture's (see `_spread_from_mixture`)."""
+    vector = np.asarray(vector, dtype=float)
+    size = state_size(n_features, n_inputs, max_components)
+    if vector.shape == (size,):
+        return vector
+    if vector.shape != (size - _SPREAD_PARTS * n_features,):
+        raise ValueError(f"IncrementalGMM state: expected {size} doubles, got {vector.shape}")
+    out = np.zeros(size)
+    out[: vector.size] = vector
+    if out[0]:
+        model = IncrementalGMM(n_inputs=n_inputs, max_components=max_components)
+        model._bind(out, n_features)
+        model._spread_from_mixture()
+    return out

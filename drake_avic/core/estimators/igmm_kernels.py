@@ -152,23 +152,34 @@ def regress_row(s, k, means, prec_ss, logdet_ss, log_weights, reg, out):
 # `FLAT_PARTS` order): slicing inside the compiled code costs nothing, where a Python caller
 # would make some twenty array views per tick.
 FLAT_PARTS = ("means", "covariances", "precisions", "prec_ss", "reg", "logdet", "logdet_ss",
-              "log_weights", "weights", "sp", "v", "lam_lb", "inv_std")
+              "log_weights", "weights", "sp", "v", "lam_lb", "inv_std", "data_mean", "data_m2")
 
 
 @njit(cache=True)
 def _flat_parts(buf, start, K, d, ns):
-    sizes = (K * d, K * d * d, K * d * d, K * ns * ns, K * (d - ns) * ns, K, K, K, K, K, K, K, d)
-    p = [buf[start[i]:start[i] + sizes[i]] for i in range(13)]
+    sizes = (K * d, K * d * d, K * d * d, K * ns * ns, K * (d - ns) * ns, K, K, K, K, K, K, K, d, d, d)
+    p = [buf[start[i]:start[i] + sizes[i]] for i in range(15)]
     return (p[0].reshape((K, d)), p[1].reshape((K, d, d)), p[2].reshape((K, d, d)),
             p[3].reshape((K, ns, ns)), p[4].reshape((K, d - ns, ns)), p[5], p[6], p[7], p[8], p[9],
-            p[10], p[11], p[12])
+            p[10], p[11], p[12], p[13], p[14])
 
 
 @njit(cache=True)
-def learn_row_flat(buf, start, K, x, k, ns, threshold, exact, floor, gamma_min, bad):
-    """`learn_row` on the state vector `buf` whose parts begin at `start`."""
+def track_spread(x, n, data_mean, data_m2):
+    """Welford's running mean and sum of squared deviations of the rows, x being the n-th."""
+    for i in range(x.shape[0]):
+        delta = x[i] - data_mean[i]
+        data_mean[i] += delta / n
+        data_m2[i] += delta * (x[i] - data_mean[i])
+
+
+@njit(cache=True)
+def learn_row_flat(buf, start, K, x, n, k, ns, threshold, exact, floor, gamma_min, bad):
+    """`track_spread` (x the n-th row), then `learn_row`, on the state vector `buf` whose parts
+    begin at `start`."""
     (means, covariances, precisions, prec_ss, reg, logdet, logdet_ss, log_weights, weights, sp, v,
-     lam_lb, inv_std) = _flat_parts(buf, start, K, x.shape[0], ns)
+     lam_lb, inv_std, data_mean, data_m2) = _flat_parts(buf, start, K, x.shape[0], ns)
+    track_spread(x, n, data_mean, data_m2)
     return learn_row(x, k, ns, threshold, exact, floor, gamma_min, means, covariances, precisions,
                      prec_ss, reg, logdet, logdet_ss, log_weights, weights, sp, v, lam_lb, inv_std, bad)
 
@@ -176,6 +187,6 @@ def learn_row_flat(buf, start, K, x, k, ns, threshold, exact, floor, gamma_min, 
 @njit(cache=True)
 def regress_row_flat(buf, start, K, d, s, k, out):
     """`regress_row` on the state vector `buf` whose parts begin at `start`."""
-    means, _, _, prec_ss, reg, _, logdet_ss, log_weights, _, _, _, _, _ = _flat_parts(buf, start, K, d,
-                                                                                       s.shape[0])
+    means, _, _, prec_ss, reg, _, logdet_ss, log_weights, _, _, _, _, _, _, _ = _flat_parts(
+        buf, start, K, d, s.shape[0])
     regress_row(s, k, means, prec_ss, logdet_ss, log_weights, reg, out)

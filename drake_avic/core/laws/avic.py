@@ -134,6 +134,13 @@ class AVICLaw(HybridForceImpedanceLaw):
                 IncrementalForwardModel.from_dict(d, self.LEARNED.view(learned, "models")[self._slot(mode)],
                                                   **self.model_params)
             return learned
+        models = state.get("models")
+        if models is not None:        # forward models saved before the IGMM kept its running spread
+            rows = np.asarray(models, dtype=float)
+            size = self.LEARNED.parts["models"][1]
+            if rows.ndim == 2 and rows.shape[0] == self.max_modes + 1 and rows.shape[1] != size:
+                upgrade = IncrementalForwardModel.upgrade_state
+                state = {**state, "models": np.array([upgrade(row, **self.model_params) for row in rows])}
         return super().import_learned_state(state)
 
     # --- the law --------------------------------------------------------------------------
