@@ -11,8 +11,11 @@ Algorithm, per row x (D = n_features):
 
 * Novelty. d2_j = (x - mu_j)^T C_j^-1 (x - mu_j). x is novel for component j
   when d2_j > chi2.ppf(1 - novelty_p, D). If x is novel for every component
-  (or there is none), a component is created: mu = x, C = diag(initial_std^2),
-  sp = 1, v = 1; priors are p(j) = sp_j / sum(sp).
+  (or there is none), a component is created: mu = x, C = diag(s^2) with
+  s = max(initial_std, SPREAD_FRACTION x sigma) per feature, sigma the running
+  standard deviation of all the rows seen (Welford, updated on every row), so
+  that a new component is scale-aware once the data's spread exceeds what
+  initial_std assumed; sp = 1, v = 1; priors are p(j) = sp_j / sum(sp).
 * Otherwise every component is updated: p(j|x) ∝ N(x; mu_j, C_j) p(j)
   (log space, real log-determinant), v_j += 1, sp_j += p(j|x),
   e_j = x - mu_j, w_j = p(j|x) / sp_j, dmu_j = w_j e_j, mu_j += dmu_j,
@@ -67,13 +70,27 @@ Default `initial_std` (None): 0.1 x max(max_n |X[n, i]| over the first batch
 passed to `fit`/`partial_fit`, 1) per feature i -- a tenth of the feature's
 magnitude, at least 0.1. With one-row `partial_fit` calls that is the first
 row. It is stored as `initial_std_`. Pass `initial_std` explicitly whenever the
-feature scales are known (they usually are: N, N m, m/s, rad/s).
+feature scales are known (they usually are: N, N m, m/s, rad/s). Either way it
+is a lower bound of a new component's std (above) and the unit of the floor.
+
+Accuracy (benchmarks/bench_igmm_accuracy.py, tests/unit/test_igmm_accuracy.py).
+Against scikit-learn's batch EM on the same 6000 rows (BIC's component count),
+scored on fresh rows: on the forward model's features the log-likelihood is
+0.13-0.25 nats/sample below EM's and the GMR RMSE 1.01-1.02 x EM's; on a stream of
+three nonlinear regimes with features of different magnitudes, 0.7-1.5 nats and
+1.05-1.6 x (12.8-14.5 nats and 2.3-2.5 x with initial_std alone setting the new
+components' size, as before the running spread). What is left there is the model
+order: EM restricted to IGMM's own count (4-8 against BIC's 10-12) is as far
+from BIC's EM, and three passes over the rows do not close it; merging close
+components lowers the count further and is worse.
 
 State. Everything the model learns and caches is one flat float vector of
 `state_size(n_features, n_inputs, max_components)` doubles (layout
 `state_layout`): a header (counts, the novelty threshold, initial_std_ and its
-derived constants) and `max_components` slots per component array, the active
-components first. `IncrementalGMM.from_state(params, buffer, n_features)` binds
+derived constants), `max_components` slots per component array, the active
+components first, and last the running mean and sum of squared deviations of the
+rows (`data_mean`, `data_m2`; a state saved before they were kept is the rest of
+the vector, and `upgrade_state` completes it with the mixture's moments). `IncrementalGMM.from_state(params, buffer, n_features)` binds
 a model to an external buffer (a Drake discrete state group): `partial_fit`
 then updates it in place and the trailing-underscore attributes are views of
 its active rows. A model that is not bound owns its buffer.
