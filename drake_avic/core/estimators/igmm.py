@@ -106,7 +106,8 @@ from scipy.stats import chi2
 from sklearn.base import BaseEstimator
 from sklearn.exceptions import NotFittedError
 
-from drake_avic.core.estimators.igmm_kernels import FLAT_PARTS, learn_row_flat, regress_row_flat, track_spread
+from drake_avic.core.estimators.igmm_kernels import (FLAT_PARTS, learn_row_flat, regress_row_flat,
+                                                     track_spread)
 from drake_avic.core.layout import Layout
 
 _LOG_2PI = float(np.log(2.0 * np.pi))
