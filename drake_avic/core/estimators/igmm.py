@@ -90,7 +90,8 @@ State. Everything the model learns and caches is one flat float vector of
 derived constants), `max_components` slots per component array, the active
 components first, and last the running mean and sum of squared deviations of the
 rows (`data_mean`, `data_m2`; a state saved before they were kept is the rest of
-the vector, and `upgrade_state` completes it with the mixture's moments). `IncrementalGMM.from_state(params, buffer, n_features)` binds
+the vector, and `upgrade_state` completes it with the mixture's moments).
+`IncrementalGMM.from_state(params, buffer, n_features)` binds
 a model to an external buffer (a Drake discrete state group): `partial_fit`
 then updates it in place and the trailing-underscore attributes are views of
 its active rows. A model that is not bound owns its buffer.
