@@ -95,3 +95,21 @@ def test_pickle_and_deepcopy_keep_the_views_of_the_buffer():
         model_copy = IncrementalGMM.from_state(model.get_params(), model.state_.copy(), 6).partial_fit(x)
         np.testing.assert_array_equal(clone.state_, model_copy.state_)
         assert clone._hdr.base is not None and np.shares_memory(clone._hdr, clone.state_)
+
+
+def test_avic_reads_a_learned_state_of_the_old_size():
+    """A learned_state.json's controller_state from before the running spread (models 17 x 1363)
+    is read by AVICLaw at today's size, predicting as the model that wrote it."""
+    from drake_avic.core.laws.avic import AVICLaw
+
+    law = AVICLaw(np.full(6, 100.0), np.full(6, 1000.0))
+    learned = law.initial_learned()
+    model = law.model(0, learned)
+    for x in bench.contact(1000, 7) * bench.FEATURE_SCALE:
+        model.update(x[:4], x[4:])
+    dump = law.export_learned_state(learned)
+    old = {**dump, "models": [row[: state_size(6, 4, 12) - 12] for row in dump["models"]]}
+    back = law.import_learned_state(old)
+    S = np.array([0.05, 0.08, 3.0, 0.2])
+    np.testing.assert_array_equal(law.models(back)[0].predict(S), law.models(learned)[0].predict(S))
+    np.testing.assert_array_equal(law.import_learned_state(dump), learned)
