@@ -11,8 +11,11 @@ Algorithm, per row x (D = n_features):
 
 * Novelty. d2_j = (x - mu_j)^T C_j^-1 (x - mu_j). x is novel for component j
   when d2_j > chi2.ppf(1 - novelty_p, D). If x is novel for every component
-  (or there is none), a component is created: mu = x, C = diag(initial_std^2),
-  sp = 1, v = 1; priors are p(j) = sp_j / sum(sp).
+  (or there is none), a component is created: mu = x, C = diag(s^2) with
+  s = max(initial_std, SPREAD_FRACTION x sigma) per feature, sigma the running
+  standard deviation of all the rows seen (Welford, updated on every row), so
+  that a new component is scale-aware once the data's spread exceeds what
+  initial_std assumed; sp = 1, v = 1; priors are p(j) = sp_j / sum(sp).
 * Otherwise every component is updated: p(j|x) ∝ N(x; mu_j, C_j) p(j)
   (log space, real log-determinant), v_j += 1, sp_j += p(j|x),
   e_j = x - mu_j, w_j = p(j|x) / sp_j, dmu_j = w_j e_j, mu_j += dmu_j,
@@ -67,13 +70,28 @@ Default `initial_std` (None): 0.1 x max(max_n |X[n, i]| over the first batch
 passed to `fit`/`partial_fit`, 1) per feature i -- a tenth of the feature's
 magnitude, at least 0.1. With one-row `partial_fit` calls that is the first
 row. It is stored as `initial_std_`. Pass `initial_std` explicitly whenever the
-feature scales are known (they usually are: N, N m, m/s, rad/s).
+feature scales are known (they usually are: N, N m, m/s, rad/s). Either way it
+is a lower bound of a new component's std (above) and the unit of the floor.
+
+Accuracy (benchmarks/bench_igmm_accuracy.py, tests/unit/test_igmm_accuracy.py).
+Against scikit-learn's batch EM on the same 6000 rows (BIC's component count),
+scored on fresh rows: on the forward model's features the log-likelihood is
+0.13-0.25 nats/sample below EM's and the GMR RMSE 1.01-1.02 x EM's; on a stream of
+three nonlinear regimes with features of different magnitudes, 0.7-1.5 nats and
+1.05-1.6 x (12.8-14.5 nats and 2.3-2.5 x with initial_std alone setting the new
+components' size, as before the running spread). What is left there is the model
+order: EM restricted to IGMM's own count (4-8 against BIC's 10-12) is as far
+from BIC's EM, and three passes over the rows do not close it; merging close
+components lowers the count further and is worse.
 
 State. Everything the model learns and caches is one flat float vector of
 `state_size(n_features, n_inputs, max_components)` doubles (layout
 `state_layout`): a header (counts, the novelty threshold, initial_std_ and its
-derived constants) and `max_components` slots per component array, the active
-components first. `IncrementalGMM.from_state(params, buffer, n_features)` binds
+derived constants), `max_components` slots per component array, the active
+components first, and last the running mean and sum of squared deviations of the
+rows (`data_mean`, `data_m2`; a state saved before they were kept is the rest of
+the vector, and `upgrade_state` completes it with the mixture's moments).
+`IncrementalGMM.from_state(params, buffer, n_features)` binds
 a model to an external buffer (a Drake discrete state group): `partial_fit`
 then updates it in place and the trailing-underscore attributes are views of
 its active rows. A model that is not bound owns its buffer.
@@ -89,18 +107,21 @@ from scipy.stats import chi2
 from sklearn.base import BaseEstimator
 from sklearn.exceptions import NotFittedError
 
-from drake_avic.core.estimators.igmm_kernels import FLAT_PARTS, learn_row_flat, regress_row_flat
+from drake_avic.core.estimators.igmm_kernels import (FLAT_PARTS, learn_row_flat, regress_row_flat,
+                                                     track_spread)
 from drake_avic.core.layout import Layout
 
 _LOG_2PI = float(np.log(2.0 * np.pi))
 _GAMMA_MIN = 1e-8          # smallest acceptable Sherman-Morrison denominator 1 + a d2
 _FLOOR_HYSTERESIS = 2.0    # eigenvalues below the floor are reset to this x floor
 _REFRESH_EVERY = 2000      # updates between full cache rebuilds (round-off control)
+SPREAD_FRACTION = 0.3      # a new component's std: at least this x the data's running std
 
 #: Per-component arrays of the state, in the order `_remove` compacts them.
 _COMPONENT_PARTS = ("sp", "v", "weights", "log_weights", "logdet", "logdet_ss", "lam_lb",
                     "means", "covariances", "precisions", "prec_ss", "reg")
-_BOUND_PARTS = ("initial_std", "inv_std", "std_outer") + _COMPONENT_PARTS
+_BOUND_PARTS = ("initial_std", "inv_std", "std_outer", "data_mean", "data_m2") + _COMPONENT_PARTS
+_SPREAD_PARTS = 2          # data_mean and data_m2 (n_features each): the end of the state
 
 
 @functools.lru_cache(maxsize=None)
@@ -113,7 +134,7 @@ def state_layout(n_features: int, n_inputs: int, max_components: int) -> Layout:
         "initial_std": d, "inv_std": d, "std_outer": (d, d),
         "sp": k, "v": k, "weights": k, "log_weights": k, "logdet": k, "logdet_ss": k, "lam_lb": k,
         "means": (k, d), "covariances": (k, d, d), "precisions": (k, d, d), "prec_ss": (k, ns, ns),
-        "reg": (k, d - ns, ns)})
+        "reg": (k, d - ns, ns), "data_mean": d, "data_m2": d})
 
 
 @functools.lru_cache(maxsize=None)
@@ -213,6 +234,20 @@ class IncrementalGMM(BaseEstimator):
         if self._hdr[0]:
             self.n_features_in_ = n_features
             self.n_outputs_ = n_features - int(self.n_inputs)
+
+    def __getstate__(self) -> dict:
+        # pickle / deepcopy: the buffer, without the views of it (they would become copies)
+        state = dict(super().__getstate__())
+        for name in [key for key in state if key.startswith("_all_") or key in ("_hdr", "_layout", "_starts")]:
+            del state[name]
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        state = dict(state)
+        buf, d = state.pop("_buf", None), state.pop("_d", None)
+        super().__setstate__(state)
+        if buf is not None:
+            self._bind(buf, d)
 
     def __getattr__(self, name: str) -> np.ndarray:
         # `_all_<part>`: the whole part of the bound buffer, made on first use (a model is
@@ -339,11 +374,12 @@ class IncrementalGMM(BaseEstimator):
         hdr[2] += 1.0
         k = int(hdr[1])
         if k == 0:
+            track_spread(x, hdr[2], self._all_data_mean, self._all_data_m2)
             self._create(x)
             return
         bad = np.zeros(k, dtype=np.bool_)
-        novel = learn_row_flat(self._buf, self._starts, int(self.max_components), x, k, self.n_inputs,
-                               hdr[4], self.covariance_update == "exact", float(self.covariance_floor),
+        novel = learn_row_flat(self._buf, self._starts, int(self.max_components), x, hdr[2], k,
+                               self.n_inputs, hdr[4], self.covariance_update == "exact", float(self.covariance_floor),
                                _GAMMA_MIN, bad)
         if novel:
             self._create(x)
@@ -364,20 +400,28 @@ class IncrementalGMM(BaseEstimator):
         if self._hdr[1] >= int(self.max_components):
             self._remove(np.array([int(np.argmin(self.sp_))]))
         k, ns = int(self._hdr[1]), self.n_inputs
-        inv_std = self._all_inv_std
+        std = self._creation_std()
+        var = std * std
         self._all_means[k] = x
-        self._all_covariances[k] = np.diag(self._all_initial_std ** 2)
-        self._all_precisions[k] = np.diag(inv_std ** 2)
-        self._all_logdet[k] = self._hdr[5]
-        self._all_prec_ss[k] = np.diag(inv_std[:ns] ** 2)
-        self._all_logdet_ss[k] = self._hdr[6]
+        self._all_covariances[k] = np.diag(var)
+        self._all_precisions[k] = np.diag(1.0 / var)
+        self._all_logdet[k] = np.log(var).sum()
+        self._all_prec_ss[k] = np.diag(1.0 / var[:ns])
+        self._all_logdet_ss[k] = np.log(var[:ns]).sum()
         self._all_reg[k] = 0.0
-        self._all_lam_lb[k] = 1.0
+        self._all_lam_lb[k] = (var * self._all_inv_std ** 2).min()
         self._all_sp[k] = 1.0
         self._all_v[k] = 1.0
         self._hdr[1] = k + 1
         self.weights_[:] = self.sp_ / self.sp_.sum()
         self._log_weights[:] = np.log(self.weights_)
+
+    def _creation_std(self) -> np.ndarray:
+        """A new component's std per feature: initial_std_, or SPREAD_FRACTION x the running std of
+        the rows seen so far where that is larger (scale-aware; the first rows: initial_std_)."""
+        n = self._hdr[2]
+        spread = np.sqrt(np.maximum(self._all_data_m2, 0.0) / max(n, 1.0))
+        return np.maximum(self._all_initial_std, SPREAD_FRACTION * spread)
 
     def _remove(self, idx: np.ndarray) -> None:
         """Drop components `idx`; the others move up in order, the freed slots are zeroed."""
@@ -495,6 +539,8 @@ class IncrementalGMM(BaseEstimator):
                 "sp_": self.sp_.tolist(),
                 "v_": self.v_.tolist(),
                 "n_samples_seen_": int(self.n_samples_seen_),
+                "data_mean_": self._all_data_mean.tolist(),
+                "data_m2_": self._all_data_m2.tolist(),
             }
         return d
 
@@ -524,5 +570,41 @@ class IncrementalGMM(BaseEstimator):
         if k:
             model.weights_[:] = model.sp_ / model.sp_.sum()
             model._log_weights[:] = np.log(model.weights_)
+        if "data_mean_" in state:
+            model._all_data_mean[:] = np.asarray(state["data_mean_"], dtype=float).reshape(n)
+            model._all_data_m2[:] = np.asarray(state["data_m2_"], dtype=float).reshape(n)
+        else:                        # a dump from before the running spread: the mixture's moments
+            model._spread_from_mixture()
         model._recompute(np.arange(k))
         return model
+
+    def _spread_from_mixture(self) -> None:
+        """The running spread of a state that has none (saved before it was kept): the mixture's
+        mean and variance per feature, times the samples seen."""
+        k, n = int(self._hdr[1]), self._hdr[2]
+        if k == 0:
+            return
+        w, mu = self.weights_, self.means_
+        mean = w @ mu
+        var = w @ (np.diagonal(self.covariances_, axis1=1, axis2=2) + (mu - mean) ** 2)
+        self._all_data_mean[:] = mean
+        self._all_data_m2[:] = var * n
+
+
+def upgrade_state(vector: np.ndarray, n_features: int, n_inputs: int, max_components: int) -> np.ndarray:
+    """A state vector of `state_size(...)` doubles from one saved before the running spread was
+    part of it (2 x n_features doubles shorter, otherwise the same layout); one of today's size is
+    returned as is. The spread is the mixture's (see `_spread_from_mixture`)."""
+    vector = np.asarray(vector, dtype=float)
+    size = state_size(n_features, n_inputs, max_components)
+    if vector.shape == (size,):
+        return vector
+    if vector.shape != (size - _SPREAD_PARTS * n_features,):
+        raise ValueError(f"IncrementalGMM state: expected {size} doubles, got {vector.shape}")
+    out = np.zeros(size)
+    out[: vector.size] = vector
+    if out[0]:
+        model = IncrementalGMM(n_inputs=n_inputs, max_components=max_components)
+        model._bind(out, n_features)
+        model._spread_from_mixture()
+    return out
