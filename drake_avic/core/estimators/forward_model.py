@@ -123,12 +123,6 @@ class FixedForwardModel:
                              random_state=seed).fit(X / FEATURE_SCALE)
         return cls(gm.weights_, gm.means_, gm.covariances_)
 
-    @classmethod
-    def upgrade_state(cls, vector: np.ndarray, **igmm_params) -> np.ndarray:
-        """A state saved before the IGMM kept its running spread, at today's size (`igmm.upgrade_state`)."""
-        params = {**_DEFAULT_PARAMS, **igmm_params}
-        return upgrade_state(vector, N_INPUTS + 2, N_INPUTS, params["max_components"])
-
     def update(self, S_prev: np.ndarray, D: np.ndarray) -> None:
         """Fixed: learns nothing online."""
 
