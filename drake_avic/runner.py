@@ -118,16 +118,20 @@ def simulate_trial(loop: ClosedLoop, trial: int, label: str = "",
         loop.station.visualizer.StartRecording()
     wall = time.perf_counter()
     failure = None
+    stops: list[int] = []
     try:
-        simulator.Initialize()
-        # A collision felt ends its slow window (the retimer's schedule shortens): the trial
-        # ends SETTLE_S after the re-timed plan does, so advance in pieces and look again.
-        while context.get_time() < end_s - 1e-9:
-            simulator.AdvanceTo(min(end_s, context.get_time() + CHECK_END_S))
-            end_s = min(end_s, _plan_end_s(loop, context) + SETTLE_S)
-            if bar is not None:
-                bar.set_total(end_s)
+        with _stops_noted(stops):
+            simulator.Initialize()
+            # A collision felt ends its slow window (the retimer's schedule shortens): the trial
+            # ends SETTLE_S after the re-timed plan does, so advance in pieces and look again.
+            while context.get_time() < end_s - 1e-9:
+                simulator.AdvanceTo(min(end_s, context.get_time() + CHECK_END_S))
+                end_s = min(end_s, _plan_end_s(loop, context) + SETTLE_S)
+                if bar is not None:
+                    bar.set_total(end_s)
     except Exception as exc:           # the monitor's failure, a solver's, or any system's
+        if stops:                      # a stop raised inside a callback, reported as another error
+            raise KeyboardInterrupt from exc
         failure = _failure_message(exc, context.get_time())
     finally:
         if bar is not None:
@@ -365,6 +369,34 @@ def _draw_figures(loop: ClosedLoop, log: dict, summary: dict, out_dir: Path, tit
         _logger.warning(f"trial {entry['trial']}: figure not drawn ({entry['figure_error']}); the trial is kept")
         with _signals_held():
             results.write_json(out_dir / results.SUMMARY, summary)
+
+
+@contextmanager
+def _stops_noted(stops: list[int]):
+    """Ctrl-C and SIGTERM act as before, and are noted in `stops`: the KeyboardInterrupt one of them
+    raises inside a Drake callback can reach the simulator's caller as another exception (pybind11
+    turns an error while converting a callback's arguments into a TypeError), and is still a stop.
+    Outside the main thread (no signal handlers there): nothing noted."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {s: signal.getsignal(s) for s in _STOP_SIGNALS}
+
+    def note(signum, frame):
+        stops.append(signum)
+        handler = previous[signum]
+        if callable(handler):
+            handler(signum, frame)
+        else:                          # the default action (SIGTERM's: end the process)
+            signal.signal(signum, handler)
+            signal.raise_signal(signum)
+    for s in _STOP_SIGNALS:
+        signal.signal(s, note)
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
 
 
 @contextmanager

@@ -115,3 +115,27 @@ def test_an_unexpected_error_in_the_first_trial_leaves_no_folder(scenario_file, 
     log = Path(line.rsplit("traceback in ", 1)[1])      # no results folder: a temporary file
     assert "Traceback (most recent call last)" in log.read_text()
     log.unlink()
+
+
+def test_a_stop_that_pybind11_reports_as_another_error_is_still_noted_as_a_stop():
+    """A signal's KeyboardInterrupt raised while pybind11 converts a callback's arguments comes
+    out as a TypeError (a SIGTERM under load once gave a silent exit 1, the trial recorded as
+    failed); the runner notes the stop, so `simulate_trial` raises KeyboardInterrupt instead."""
+    from pydrake.math import RotationMatrix
+
+    from drake_avic.runner import _stops_noted
+
+    class Angle:
+        def __float__(self):
+            signal.raise_signal(signal.SIGINT)
+            return 0.0
+
+    stops: list[int] = []
+    with pytest.raises(TypeError, match="incompatible function arguments"):
+        with _stops_noted(stops):
+            RotationMatrix.MakeXRotation(Angle())
+    assert stops and set(stops) == {signal.SIGINT}     # pybind11 tries the conversion twice
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler      # restored
+    with pytest.raises(KeyboardInterrupt):                                     # and still a stop
+        with _stops_noted([]):
+            signal.raise_signal(signal.SIGINT)
