@@ -372,26 +372,15 @@ def _draw_figures(loop: ClosedLoop, log: dict, summary: dict, out_dir: Path, tit
 
 
 @contextmanager
-def _stops_noted(stops: list[int]):
-    """Ctrl-C and SIGTERM act as before, and are noted in `stops`: the KeyboardInterrupt one of them
-    raises inside a Drake callback can reach the simulator's caller as another exception (pybind11
-    turns an error while converting a callback's arguments into a TypeError), and is still a stop.
-    Outside the main thread (no signal handlers there): nothing noted."""
+def _on_stop(handle):
+    """In the block Ctrl-C and SIGTERM call `handle(signum, frame, the handler before)`; after it
+    the handlers before are back. Outside the main thread (no signal handlers there): nothing."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     previous = {s: signal.getsignal(s) for s in _STOP_SIGNALS}
-
-    def note(signum, frame):
-        stops.append(signum)
-        handler = previous[signum]
-        if callable(handler):
-            handler(signum, frame)
-        else:                          # the default action (SIGTERM's: end the process)
-            signal.signal(signum, handler)
-            signal.raise_signal(signum)
     for s in _STOP_SIGNALS:
-        signal.signal(s, note)
+        signal.signal(s, lambda signum, frame: handle(signum, frame, previous[signum]))
     try:
         yield
     finally:
@@ -400,19 +389,30 @@ def _stops_noted(stops: list[int]):
 
 
 @contextmanager
+def _stops_noted(stops: list[int]):
+    """Ctrl-C and SIGTERM act as before, and are noted in `stops`: the KeyboardInterrupt one of them
+    raises inside a Drake callback can reach the simulator's caller as another exception (pybind11
+    turns an error while converting a callback's arguments into a TypeError), and is still a stop."""
+    def note(signum, frame, previous):
+        stops.append(signum)
+        if callable(previous):
+            previous(signum, frame)
+        else:                          # the default action (SIGTERM's: end the process)
+            signal.signal(signum, previous)
+            signal.raise_signal(signum)
+    with _on_stop(note):
+        yield
+
+
+@contextmanager
 def _signals_held():
     """Ctrl-C and SIGTERM wait until the block has run (a commit's writes are not split by them),
-    then take effect as usual. Outside the main thread (no signal handlers there): nothing held."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
+    then take effect as usual."""
     caught: list[int] = []
-    previous = {s: signal.signal(s, lambda signum, frame: caught.append(signum)) for s in _STOP_SIGNALS}
     try:
-        yield
+        with _on_stop(lambda signum, frame, previous: caught.append(signum)):
+            yield
     finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
         if caught:
             signal.raise_signal(caught[0])
 

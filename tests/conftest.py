@@ -29,6 +29,22 @@ plan:
 """
 
 
+@pytest.fixture
+def tiny_file(tmp_path):
+    """TINY_MOVE as a scenario file."""
+    path = tmp_path / "tiny.yaml"
+    path.write_text(TINY_MOVE)
+    return path
+
+
+@pytest.fixture
+def short_file(tmp_path):
+    """SHORT_PRESS as a scenario file."""
+    path = tmp_path / "short.yaml"
+    path.write_text(SHORT_PRESS)
+    return path
+
+
 def simulate(text: str, duration_s: float | None = None, overrides=()) -> dict[str, np.ndarray]:
     """Build the scenario's station, simulate, return the logs (see drake_avic.io.metrics)."""
     from pydrake.systems.analysis import Simulator         # here: the learning tests load no Drake

@@ -16,9 +16,8 @@ from pydrake.systems.framework import Context, EventStatus, LeafSystem
 
 from drake_avic.core.events.collision_detection import (
     MAX_EVENTS, MEASURING, CollisionDetector as _Detector, CollisionEvent, CollisionParams)
-from drake_avic.systems.state_outputs import declare_state_outputs
+from drake_avic.systems.state_outputs import SUCCEEDED, declare_state_outputs
 
-_SUCCEEDED = EventStatus.Succeeded()      # (built once: it costs ~1 µs per tick)
 
 
 class CollisionDetector(LeafSystem):
@@ -46,4 +45,4 @@ class CollisionDetector(LeafSystem):
         phase = d.phase(memory)
         confirmed = d.n_events(memory) + (1 if phase == MEASURING else 0)
         discrete_state.get_mutable_value(self._outputs)[:] = confirmed, phase
-        return _SUCCEEDED
+        return SUCCEEDED

@@ -38,9 +38,8 @@ from drake_avic.core.estimators.contact_learning import approach_state_layout
 from drake_avic.core.layout import Layout
 from drake_avic.core.motion.transition_schedule import REGION_N_STD
 from drake_avic.core.vec3 import norm3
-from drake_avic.systems.state_outputs import declare_state_outputs
+from drake_avic.systems.state_outputs import SUCCEEDED, declare_state_outputs
 
-_SUCCEEDED = EventStatus.Succeeded()      # (built once: it costs ~1 µs per tick)
 _MIN_SPEED = 1e-3     # m/s: slower than this, the last direction of motion is kept
 _OUTPUTS = {"next_contact_position": 3, "next_contact_kind": 1, "distance_to_region": 1, "in_region": 1,
             "collision_times": MAX_EVENTS}
@@ -131,4 +130,4 @@ class ContactAnticipator(LeafSystem):
                                   discrete_state.get_mutable_value(self._outputs),
                                   self._pose_port.Eval(context)[:3], self._velocity_port.Eval(context)[:3],
                                   count, context.get_time())
-        return _SUCCEEDED
+        return SUCCEEDED

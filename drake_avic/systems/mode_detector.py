@@ -26,9 +26,8 @@ from pydrake.systems.framework import Context, EventStatus, LeafSystem
 from drake_avic.core.estimators.modes import ModeLibrary
 from drake_avic.core.events.mode_detection import (DetectorParams, TransitionDetector, decision_buffer,
                                                    decisions_from_buffer, record_decision)
-from drake_avic.systems.state_outputs import declare_state_outputs
+from drake_avic.systems.state_outputs import SUCCEEDED, declare_state_outputs
 
-_SUCCEEDED = EventStatus.Succeeded()      # (built once: it costs ~1 µs per tick)
 _OUTPUTS = ("mode", "confidence", "runner_up_confidence", "in_detection")
 
 
@@ -64,7 +63,7 @@ class ModeDetector(LeafSystem):
         if decision is not None:
             record_decision(discrete_state.get_mutable_value(self._decisions), decision)
         discrete_state.get_mutable_value(self._outputs)[:] = memory[self._output_rows]
-        return _SUCCEEDED
+        return SUCCEEDED
 
     # ------------------------------------------------------------------ accessors (this system's context)
     def decisions(self, context: Context) -> list[dict]:

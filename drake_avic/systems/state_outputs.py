@@ -9,9 +9,11 @@ from __future__ import annotations
 from typing import Mapping
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
 SIGNALS_PORT = "signals"
+#: What an update returns when it succeeded, built once (a new one costs about 1 µs a tick).
+SUCCEEDED = EventStatus.Succeeded()
 
 
 def layout_slices(layout: Mapping[str, int], start: int = 0) -> dict[str, slice]:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
+from drake_avic.systems.state_outputs import SUCCEEDED
 
 
 class StatusFreeze(LeafSystem):
@@ -32,4 +33,4 @@ class StatusFreeze(LeafSystem):
     def CalcSample(self, context, discrete_state) -> EventStatus:
         if context.get_time() < self._cut_s:
             discrete_state.get_mutable_vector(self._state_index).SetFromVector(self._live(context))
-        return EventStatus.Succeeded()
+        return SUCCEEDED

@@ -30,7 +30,7 @@ from drake_avic.arm import TOOL_FRAME
 from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, TaskSpaceState
 from drake_avic.core.laws.transition import TransitionBlendLaw
 from drake_avic.core.task_space import joint_torques, operational_space, pose_error as task_space_pose_error
-from drake_avic.systems.state_outputs import declare_state_outputs
+from drake_avic.systems.state_outputs import SUCCEEDED, declare_state_outputs
 
 # The outputs every law has, in the discrete state: name -> size. The law's own
 # OUTPUTS follow them; each is also an output port.
@@ -149,4 +149,4 @@ class TaskSpaceController(LeafSystem):
         published = discrete_state.get_mutable_value(self._state_index)
         for name, sl in self.signal_slices.items():
             published[sl] = values[name]
-        return EventStatus.Succeeded()
+        return SUCCEEDED

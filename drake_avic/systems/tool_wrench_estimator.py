@@ -25,6 +25,7 @@ from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
 from drake_avic.systems.wrench_sensor import low_pass_alpha
+from drake_avic.systems.state_outputs import SUCCEEDED
 
 SOURCES = ("external_torque", "ft_sensor")
 _WRENCH, _BIAS, _COUNT = slice(0, 6), slice(6, 12), 12
@@ -76,7 +77,7 @@ class ToolWrenchEstimator(LeafSystem):
             bias = x[_BIAS] / x[_COUNT] if x[_COUNT] > 0 else np.zeros(6)
             x[_WRENCH] += self._alpha * (raw - bias - x[_WRENCH])
         discrete_state.get_mutable_vector(self._state_index).SetFromVector(x)
-        return EventStatus.Succeeded()
+        return SUCCEEDED
 
     def CalcWrench(self, context, output: BasicVector) -> None:
         output.SetFromVector(context.get_discrete_state(self._state_index).value()[_WRENCH])

@@ -20,6 +20,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
 from drake_avic.core.safety import WATCHDOG, SafetyLimits, guard, rate_limited
+from drake_avic.systems.state_outputs import SUCCEEDED
 
 _TORQUE, _STATUS_T, _FRESH_T, _REASON, _STOP_T = slice(0, 7), 7, 8, 9, 10
 
@@ -86,7 +87,7 @@ class TorqueSafety(LeafSystem):
 
     def CalcUpdate(self, context, discrete_state) -> EventStatus:
         discrete_state.get_mutable_vector(self._state_index).SetFromVector(self._decide(context))
-        return EventStatus.Succeeded()
+        return SUCCEEDED
 
     def stopped(self, context) -> tuple[int, float]:
         """(stop reason code, when it stopped) from this system's Context; (0, nan) while running."""

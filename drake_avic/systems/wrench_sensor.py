@@ -25,7 +25,7 @@ from pydrake.systems.primitives import RandomSource
 
 from drake_avic.core.sensor_faults import SensorFaults
 from drake_avic.core.tool_load import environment_wrench
-from drake_avic.systems.state_outputs import declare_state_outputs
+from drake_avic.systems.state_outputs import SUCCEEDED, declare_state_outputs
 
 
 def low_pass_alpha(cutoff_hz: float, period_s: float) -> float:
@@ -99,7 +99,7 @@ class WrenchSensor(LeafSystem):
         faults = self._faults
         if faults is not None:
             if faults.held(t, int(round(t / self.period_s))):
-                return EventStatus.Succeeded()          # lost: the state (and output) held
+                return SUCCEEDED          # lost: the state (and output) held
             raw = raw + faults.offset(t)
         if self._noise_port is not None:
             std = self._noise_std if faults is None else self._noise_std + faults.burst_std(t)
@@ -109,13 +109,13 @@ class WrenchSensor(LeafSystem):
         output = discrete_state.get_mutable_value(self._state_index)
         if self._pipeline is None:
             output[:] = output + self._alpha * (raw - output)
-            return EventStatus.Succeeded()
+            return SUCCEEDED
         line = discrete_state.get_mutable_value(self._pipeline)   # the last delay + 1 samples, oldest first
         filtered = line[-6:] + self._alpha * (raw - line[-6:])
         line[:-6] = line[6:]
         line[-6:] = filtered
         output[:] = line[:6]
-        return EventStatus.Succeeded()
+        return SUCCEEDED
 
 
 def add_noise_source(builder: DiagramBuilder, sensor: WrenchSensor) -> RandomSource:

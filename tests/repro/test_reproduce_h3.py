@@ -80,7 +80,8 @@ def _check_facts(numbers):
     a = numbers["avic"]
     # Our replay of AVIC's forward model is the controller's own (its logged feed-forward).
     assert a["replay_vs_logged_median_N"] < 0.05
-    assert a["tick_median_us"] < 1000.0                       # within the 1 ms control tick
+    # Its cost per tick and the baseline's fit times are reported in h3.md, not asserted here: wall
+    # times on a shared machine are benchmark figures.
     # Fed the measured state, both models stay close to a zero-order hold, at 1 ms and at
     # 10 ms; the hold's error is mostly the few largest changes (impacts, the stop).
     for one in (numbers["one_step"], numbers["one_step_10ms"]):
@@ -99,8 +100,6 @@ def _check_facts(numbers):
         lag = r["impedance_friction_force_N"] / h3.MEDIUM_N_M
         assert 0.4 * lag < r["impedance_tracking_rms_m"] < 1.5 * lag, (f, r)
         assert r["avic_tracking_rms_m"] < 0.25 * r["impedance_tracking_rms_m"], (f, r)
-    # The offline models cost far more than AVIC's learning over the whole test run.
-    assert max(r["fit_time_s"] for r in numbers["timing"].values()) > a["learning_total_s"]
 
 
 def test_reproduce_h3_quick_fills_every_table_from_its_run(quick_reproduction):

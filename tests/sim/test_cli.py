@@ -11,16 +11,9 @@ from drake_avic.io.results import contract_problems, read_log
 from conftest import SHORT_PRESS as SHORT
 
 
-@pytest.fixture
-def scenario_file(tmp_path):
-    path = tmp_path / "short.yaml"
-    path.write_text(SHORT)
-    return path
-
-
-def test_run_writes_the_complete_results_contract(scenario_file, tmp_path):
+def test_run_writes_the_complete_results_contract(short_file, tmp_path):
     out = tmp_path / "out"
-    assert main(["run", str(scenario_file), "--trials", "2", "--out", str(out)]) == 0
+    assert main(["run", str(short_file), "--trials", "2", "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["scenario"] == "short_press" and summary["controller"] == "impedance"
     assert summary["nominal_duration_s"] == pytest.approx(2.0)
@@ -46,17 +39,17 @@ def test_run_writes_the_complete_results_contract(scenario_file, tmp_path):
     assert summary["trials"][0]["peak_force_N"] == pytest.approx(summary["trials"][1]["peak_force_N"])
 
 
-def test_resume_continues_the_trial_numbering(scenario_file, tmp_path):
+def test_resume_continues_the_trial_numbering(short_file, tmp_path):
     out = tmp_path / "out"
-    assert main(["run", str(scenario_file), "--trials", "1", "--out", str(out)]) == 0
-    assert main(["run", str(scenario_file), "--trials", "1", "--resume", str(out)]) == 0
+    assert main(["run", str(short_file), "--trials", "1", "--out", str(out)]) == 0
+    assert main(["run", str(short_file), "--trials", "1", "--resume", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert [t["trial"] for t in summary["trials"]] == [1, 2]
 
 
-def test_resume_of_another_scenario_is_bad_input(scenario_file, tmp_path, capsys):
+def test_resume_of_another_scenario_is_bad_input(short_file, tmp_path, capsys):
     out = tmp_path / "out"
-    assert main(["run", str(scenario_file), "--trials", "1", "--out", str(out)]) == 0
+    assert main(["run", str(short_file), "--trials", "1", "--out", str(out)]) == 0
     other = tmp_path / "other.yaml"
     other.write_text(SHORT.replace("short_press", "other"))
     assert main(["run", str(other), "--resume", str(out)]) == 2
@@ -84,8 +77,8 @@ def test_a_failing_trial_is_recorded_and_earlier_results_stay(tmp_path):
     ("plan.segments[1].to=[1.6, 0, 0.22]", "plan.segments[1].to"),
     ("tool.sise=[0.1, 0.1, 0.1]", "tool.sise"),
 ])
-def test_bad_input_is_one_line_exit_2(scenario_file, tmp_path, capsys, override, field):
-    code = main(["run", str(scenario_file), "--set", override, "--out", str(tmp_path / "o")])
+def test_bad_input_is_one_line_exit_2(short_file, tmp_path, capsys, override, field):
+    code = main(["run", str(short_file), "--set", override, "--out", str(tmp_path / "o")])
     err = capsys.readouterr().err
     assert code == 2
     assert len(err.strip().splitlines()) == 1 and field in err and "Traceback" not in err
@@ -109,26 +102,26 @@ def test_console_script_lists_the_builtin_diagrams():
 
 
 @pytest.mark.parametrize("where", ["afile", "afile/sub/deeper"])
-def test_a_bad_out_folder_is_one_line_exit_2(scenario_file, tmp_path, capsys, where):
+def test_a_bad_out_folder_is_one_line_exit_2(short_file, tmp_path, capsys, where):
     (tmp_path / "afile").write_text("not a folder")
     out = tmp_path / where
-    assert main(["run", str(scenario_file), "--out", str(out)]) == 2
+    assert main(["run", str(short_file), "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
     assert f"--out {out}: {tmp_path / 'afile'} exists and is not a folder" in err
 
 
-def test_bad_input_leaves_no_out_folder(scenario_file, tmp_path, capsys):
+def test_bad_input_leaves_no_out_folder(short_file, tmp_path, capsys):
     out = tmp_path / "new" / "results"
-    code = main(["run", str(scenario_file), "--out", str(out), "--controller", "fixed_gmm",
-                 "--set", f"controller.fixed_gmm_log={scenario_file}"])       # a YAML file, not a log
+    code = main(["run", str(short_file), "--out", str(out), "--controller", "fixed_gmm",
+                 "--set", f"controller.fixed_gmm_log={short_file}"])       # a YAML file, not a log
     assert code == 2
     assert "controller.fixed_gmm_log" in capsys.readouterr().err
     assert not (tmp_path / "new").exists()
 
 
-def test_out_together_with_resume_is_bad_input(scenario_file, tmp_path, capsys):
+def test_out_together_with_resume_is_bad_input(short_file, tmp_path, capsys):
     other = tmp_path / "other"
-    assert main(["run", str(scenario_file), "--resume", str(tmp_path), "--out", str(other)]) == 2
+    assert main(["run", str(short_file), "--resume", str(tmp_path), "--out", str(other)]) == 2
     assert "--out and --resume" in capsys.readouterr().err
     assert not other.exists()

@@ -11,26 +11,19 @@ import pytest
 
 from drake_avic.cli import main
 from drake_avic.io import results
-from conftest import TINY_MOVE as TINY, one_line_error, strict_json
+from conftest import one_line_error, strict_json
 
-
-
-@pytest.fixture
-def scenario_file(tmp_path):
-    path = tmp_path / "tiny.yaml"
-    path.write_text(TINY)
-    return path
 
 
 # Long enough (5.5 s simulated, near real time here) for a signal sent a second in to land mid-trial.
 SLOW = ["--set", "plan.segments[0].duration=5"]
 
 
-def _start(scenario_file: Path, out: Path, trials: int) -> subprocess.Popen:
+def _start(tiny_file: Path, out: Path, trials: int) -> subprocess.Popen:
     """`drake-avic -q run` in its own process; Ctrl-C's SIGINT not ignored even if this shell's
     background jobs ignore it (a shell does that for `cmd &`)."""
     return subprocess.Popen(
-        [sys.executable, "-m", "drake_avic.cli", "-q", "run", str(scenario_file), "--trials", str(trials),
+        [sys.executable, "-m", "drake_avic.cli", "-q", "run", str(tiny_file), "--trials", str(trials),
          "--out", str(out), *SLOW], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
@@ -44,10 +37,10 @@ def _wait_for(condition, proc: subprocess.Popen, timeout_s: float = 300.0) -> No
 
 
 @pytest.mark.parametrize("stop, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
-def test_a_signal_mid_trial_keeps_the_trials_before_and_resume_continues(scenario_file, tmp_path, capsys,
+def test_a_signal_mid_trial_keeps_the_trials_before_and_resume_continues(tiny_file, tmp_path, capsys,
                                                                          stop, code):
     out = tmp_path / "out"
-    proc = _start(scenario_file, out, trials=3)
+    proc = _start(tiny_file, out, trials=3)
     # Trial 1 committed and its figure drawn: trial 2 is being simulated (a few seconds).
     _wait_for(lambda: (out / "trial_1" / "overview.png").exists(), proc)
     time.sleep(1.0)
@@ -60,16 +53,16 @@ def test_a_signal_mid_trial_keeps_the_trials_before_and_resume_continues(scenari
     assert [t["trial"] for t in summary["trials"]] == [1]
     assert strict_json(out / "learned_state.json")["trials_completed"] == 1
     assert not (out / "trial_2").exists()             # the uncommitted trial leaves nothing
-    assert main(["run", str(scenario_file), "--trials", "1", "--resume", str(out), *SLOW]) == 0
+    assert main(["run", str(tiny_file), "--trials", "1", "--resume", str(out), *SLOW]) == 0
     assert "warning" not in capsys.readouterr().err
     summary = strict_json(out / "summary.json")
     assert [(t["trial"], t["completed"]) for t in summary["trials"]] == [(1, True), (2, True)]
     assert (out / "trial_2" / "log.npz").exists()
 
 
-def test_a_signal_in_the_first_trial_leaves_no_folder(scenario_file, tmp_path):
+def test_a_signal_in_the_first_trial_leaves_no_folder(tiny_file, tmp_path):
     out = tmp_path / "new" / "out"
-    proc = _start(scenario_file, out, trials=1)
+    proc = _start(tiny_file, out, trials=1)
     _wait_for(out.exists, proc)           # made after the build, as the trial starts
     time.sleep(1.0)
     proc.send_signal(signal.SIGTERM)
@@ -91,11 +84,11 @@ def _failing_second_write(monkeypatch):
     monkeypatch.setattr(results, "write_log", write)
 
 
-def test_an_unexpected_error_is_one_line_and_its_traceback_in_error_log(scenario_file, tmp_path, monkeypatch,
+def test_an_unexpected_error_is_one_line_and_its_traceback_in_error_log(tiny_file, tmp_path, monkeypatch,
                                                                         capsys):
     _failing_second_write(monkeypatch)
     out = tmp_path / "out"
-    assert main(["-q", "run", str(scenario_file), "--trials", "3", "--out", str(out)]) == 1
+    assert main(["-q", "run", str(tiny_file), "--trials", "3", "--out", str(out)]) == 1
     assert one_line_error(capsys) == (
         f"drake-avic: error: unexpected error: OSError: [Errno 28] No space left on device (in trial 2; trial 1 "
         f"kept; continue with `--resume {out}`); traceback in {out / 'error.log'}")
@@ -105,10 +98,10 @@ def test_an_unexpected_error_is_one_line_and_its_traceback_in_error_log(scenario
     assert not (out / "trial_2").exists()
 
 
-def test_an_unexpected_error_in_the_first_trial_leaves_no_folder(scenario_file, tmp_path, monkeypatch, capsys):
+def test_an_unexpected_error_in_the_first_trial_leaves_no_folder(tiny_file, tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(results, "write_log", lambda path, log: (_ for _ in ()).throw(OSError(28, "disk full")))
     out = tmp_path / "out"
-    assert main(["-q", "run", str(scenario_file), "--out", str(out)]) == 1
+    assert main(["-q", "run", str(tiny_file), "--out", str(out)]) == 1
     line = one_line_error(capsys)
     assert f"OSError: [Errno 28] disk full (in trial 1; nothing kept ({out} removed)); traceback in " in line
     assert not out.exists()

@@ -7,24 +7,16 @@ import sys
 import pytest
 
 from drake_avic.cli import main
-from conftest import SHORT_PRESS as SHORT
 
 PROGRESS = re.compile(r"short_press trial (\d)/\d: +(\d+)% ([\d.]+)/2\.50 s \[")
 TRIAL = re.compile(r"trial (\d): ok; tracking rms [\d.]+ mm, (force error rms [\d.]+ N, )?peak force [\d.]+ N, "
                    r"real-time factor [\d.]+")
 
 
-@pytest.fixture
-def scenario_file(tmp_path):
-    path = tmp_path / "short.yaml"
-    path.write_text(SHORT)
-    return path
-
-
-def test_a_piped_run_shows_progress_lines_and_each_trial_as_it_finishes(scenario_file, tmp_path):
+def test_a_piped_run_shows_progress_lines_and_each_trial_as_it_finishes(short_file, tmp_path):
     """stderr not a terminal: plain lines, read while the process still runs."""
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "drake_avic.cli", "run", str(scenario_file), "--trials", "2",
+    proc = subprocess.Popen([sys.executable, "-m", "drake_avic.cli", "run", str(short_file), "--trials", "2",
                              "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     lines, running = [], []
     for line in proc.stderr:                   # as they come
@@ -48,10 +40,10 @@ def test_a_piped_run_shows_progress_lines_and_each_trial_as_it_finishes(scenario
     assert lines[-1] == f"results in {out}/ (summary.json, trial_K/log.npz, figures)"
 
 
-def test_quiet_silences_the_info_lines_and_verbose_adds_debug(scenario_file, tmp_path, capsys):
-    assert main(["run", str(scenario_file), "--trials", "1", "--out", str(tmp_path / "quiet"), "-q"]) == 0
+def test_quiet_silences_the_info_lines_and_verbose_adds_debug(short_file, tmp_path, capsys):
+    assert main(["run", str(short_file), "--trials", "1", "--out", str(tmp_path / "quiet"), "-q"]) == 0
     assert capsys.readouterr().err == ""
-    assert main(["-v", "run", str(scenario_file), "--trials", "1", "--out", str(tmp_path / "verbose")]) == 0
+    assert main(["-v", "run", str(short_file), "--trials", "1", "--out", str(tmp_path / "verbose")]) == 0
     err = capsys.readouterr().err.splitlines()
     assert any(l.startswith("built the impedance closed loop of short_press in ") for l in err), err
     assert any(l.startswith("trial 1: ") and l.endswith(f"wrote {tmp_path / 'verbose' / 'trial_1'}")

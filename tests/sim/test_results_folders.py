@@ -15,7 +15,7 @@ from drake_avic.cli import main
 from drake_avic.io import plots
 from drake_avic.io.mcap_export import read_mcap
 from drake_avic.io.results import read_log
-from conftest import SHORT_PRESS as SHORT, TINY_MOVE
+from conftest import SHORT_PRESS as SHORT
 
 
 @pytest.fixture(scope="module")
@@ -58,13 +58,6 @@ def test_export_mcap_equals_the_log_exactly(run, capsys):
     for name in set(log) - {"t"}:
         expected = log[name].astype(np.float64).reshape(len(log["t"]), -1)
         assert np.array_equal(back[name], expected), name
-
-
-@pytest.fixture
-def tiny_file(tmp_path):
-    path = tmp_path / "tiny.yaml"
-    path.write_text(TINY_MOVE)
-    return path
 
 
 def test_a_name_that_is_not_mathtext_is_drawn_as_written(tiny_file, tmp_path):

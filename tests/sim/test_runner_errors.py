@@ -21,13 +21,6 @@ from conftest import TINY_MOVE as TINY, one_line_error
 MULTI_SPRING = ["multi_spring", "--set", "plan.segments[0].duration=1.5"]
 
 
-@pytest.fixture
-def scenario_file(tmp_path):
-    path = tmp_path / "tiny.yaml"
-    path.write_text(TINY)
-    return path
-
-
 @pytest.fixture(scope="module")
 def finished_run(tmp_path_factory):
     """A real two-trial run of TINY."""
@@ -103,19 +96,19 @@ def test_a_nan_wrench_fails_the_trial_naming_the_sensor_and_time(monkeypatch, tm
     ("learned_state.json", '{"format": 9, "controller_state": {}}', "format 9 is not one this version reads (1, 2)"),
     ("summary.json", "{oops", "not readable JSON"),
 ])
-def test_a_corrupt_resume_folder_is_one_line_exit_2(scenario_file, run_copy, no_build, capsys,
+def test_a_corrupt_resume_folder_is_one_line_exit_2(tiny_file, run_copy, no_build, capsys,
                                                     name, content, problem):
     (run_copy / name).write_text(content)
     before = {p: p.read_bytes() for p in run_copy.rglob("*") if p.is_file()}
-    assert main(["run", str(scenario_file), "--resume", str(run_copy)]) == 2
+    assert main(["run", str(tiny_file), "--resume", str(run_copy)]) == 2
     err = one_line_error(capsys)
     assert str(run_copy / name) in err and problem in err
     assert {p: p.read_bytes() for p in run_copy.rglob("*") if p.is_file()} == before
 
 
-def test_resume_of_a_missing_folder_creates_nothing(scenario_file, tmp_path, no_build, capsys):
+def test_resume_of_a_missing_folder_creates_nothing(tiny_file, tmp_path, no_build, capsys):
     missing = tmp_path / "nope"
-    assert main(["run", str(scenario_file), "--resume", str(missing)]) == 2
+    assert main(["run", str(tiny_file), "--resume", str(missing)]) == 2
     assert f"--resume {missing}: no such folder" in capsys.readouterr().err
     assert not missing.exists()
 
@@ -127,11 +120,11 @@ def _stopped_between_the_writes(run_copy):
     (run_copy / "summary.json").write_text(json.dumps(summary))
 
 
-def test_resume_after_a_stop_between_the_two_writes_continues_from_the_previous_state(scenario_file, run_copy,
+def test_resume_after_a_stop_between_the_two_writes_continues_from_the_previous_state(tiny_file, run_copy,
                                                                                         capsys):
     _stopped_between_the_writes(run_copy)
     assert json.loads((run_copy / "learned_state.prev.json").read_text())["trials_completed"] == 1
-    assert main(["run", str(scenario_file), "--trials", "1", "--resume", str(run_copy)]) == 0
+    assert main(["run", str(tiny_file), "--trials", "1", "--resume", str(run_copy)]) == 0
     assert (f"--resume {run_copy}: trial 2 was not committed (the run stopped before writing it to "
             "summary.json); it runs again, from learned_state.prev.json") in capsys.readouterr().err
     assert [t["trial"] for t in json.loads((run_copy / "summary.json").read_text())["trials"]] == [1, 2]
@@ -140,10 +133,10 @@ def test_resume_after_a_stop_between_the_two_writes_continues_from_the_previous_
 
 
 def test_resume_after_a_stop_between_the_two_writes_without_the_previous_state_is_refused(
-        scenario_file, run_copy, no_build, capsys):
+        tiny_file, run_copy, no_build, capsys):
     _stopped_between_the_writes(run_copy)
     (run_copy / "learned_state.prev.json").unlink()
-    assert main(["run", str(scenario_file), "--resume", str(run_copy)]) == 2
+    assert main(["run", str(tiny_file), "--resume", str(run_copy)]) == 2
     err = capsys.readouterr().err
     assert "trials_completed is 2" in err and "holds 1 trials" in err
 
@@ -166,26 +159,26 @@ def _set(path, edit):
     (lambda s: s["trials"][1].__setitem__("trial", 3), "the trials are numbered [1, 3], not from 1 on"),
     (lambda s: s["trials"].__setitem__(0, "trial 1"), "trials[0]: not an object"),
 ])
-def test_resume_checks_every_summary_entry_before_the_build(scenario_file, run_copy, no_build, capsys,
+def test_resume_checks_every_summary_entry_before_the_build(tiny_file, run_copy, no_build, capsys,
                                                             edit, problem):
     _set(run_copy / "summary.json", edit)
-    assert main(["run", str(scenario_file), "--resume", str(run_copy)]) == 2
+    assert main(["run", str(tiny_file), "--resume", str(run_copy)]) == 2
     err = one_line_error(capsys)
     assert f"--resume: {run_copy / 'summary.json'}: {problem}" in err
 
 
-def test_resume_accepts_null_where_the_entry_flags_it_non_finite(scenario_file, run_copy, capsys):
+def test_resume_accepts_null_where_the_entry_flags_it_non_finite(tiny_file, run_copy, capsys):
     def flagged(s):
         s["trials"][1].update(peak_jerk_m_s3=None, non_finite=["peak_jerk_m_s3"])
     _set(run_copy / "summary.json", flagged)
-    assert main(["run", str(scenario_file), "--trials", "1", "--resume", str(run_copy)]) == 0
+    assert main(["run", str(tiny_file), "--trials", "1", "--resume", str(run_copy)]) == 0
 
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root writes into a read-only folder")
-def test_resume_into_a_read_only_folder_is_refused_before_the_build(scenario_file, run_copy, no_build, capsys):
+def test_resume_into_a_read_only_folder_is_refused_before_the_build(tiny_file, run_copy, no_build, capsys):
     run_copy.chmod(0o555)
     try:
-        assert main(["run", str(scenario_file), "--resume", str(run_copy)]) == 2
+        assert main(["run", str(tiny_file), "--resume", str(run_copy)]) == 2
     finally:
         run_copy.chmod(0o755)
     assert f"--resume {run_copy}: cannot write in it (Permission denied)" in capsys.readouterr().err
@@ -214,15 +207,15 @@ def _model_0(state, part: str, offset: int, value):
      "learned_state.json holds scenario 'multi_collision', not 'tiny_move'"),
 ])
 def test_resume_refuses_a_poisoned_learned_state_before_the_build(avic_run, tmp_path, no_build, capsys,
-                                                                  edit, problem, scenario_file):
+                                                                  edit, problem, tiny_file):
     folder = shutil.copytree(avic_run, tmp_path / "copy")
     _set(folder / "learned_state.json", edit)
-    assert main(["run", str(scenario_file), "--controller", "avic", "--resume", str(folder)]) == 2
+    assert main(["run", str(tiny_file), "--controller", "avic", "--resume", str(folder)]) == 2
     err = one_line_error(capsys)
     assert problem in err
 
 
-def test_a_non_finite_learned_state_is_never_written(avic_run, tmp_path, monkeypatch, scenario_file):
+def test_a_non_finite_learned_state_is_never_written(avic_run, tmp_path, monkeypatch, tiny_file):
     read, calls = learned.read, []
 
     def poisoned(controls, context):           # trial 2's forward model learns a NaN
@@ -234,7 +227,7 @@ def test_a_non_finite_learned_state_is_never_written(avic_run, tmp_path, monkeyp
         return out
     monkeypatch.setattr(learned, "read", poisoned)
     out = tmp_path / "out"
-    assert main(["run", str(scenario_file), "--controller", "avic", "--trials", "3", "--out", str(out)]) == 1
+    assert main(["run", str(tiny_file), "--controller", "avic", "--trials", "3", "--out", str(out)]) == 1
     trials = json.loads((out / "summary.json").read_text())["trials"]
     assert [(t["trial"], t["completed"]) for t in trials] == [(1, True), (2, False)]
     assert trials[1]["failure"].startswith("unusable learned state after the trial (controller_state.models[1][")
@@ -243,14 +236,14 @@ def test_a_non_finite_learned_state_is_never_written(avic_run, tmp_path, monkeyp
     assert state["trials_completed"] == 2 and prev["trials_completed"] == 1
     assert state["controller_state"] == prev["controller_state"]        # trial 1's, kept
     monkeypatch.undo()          # the next trial starts from trial 1's state, and completes
-    assert main(["run", str(scenario_file), "--controller", "avic", "--trials", "1", "--resume", str(out)]) == 1
+    assert main(["run", str(tiny_file), "--controller", "avic", "--trials", "1", "--resume", str(out)]) == 1
     assert [t["completed"] for t in json.loads((out / "summary.json").read_text())["trials"]] == [True, False, True]
 
 
-def test_resume_warns_about_changed_scenario_fields(scenario_file, run_copy, capsys):
-    assert main(["run", str(scenario_file), "--trials", "1", "--resume", str(run_copy)]) == 0
+def test_resume_warns_about_changed_scenario_fields(tiny_file, run_copy, capsys):
+    assert main(["run", str(tiny_file), "--trials", "1", "--resume", str(run_copy)]) == 0
     assert "warning" not in capsys.readouterr().err
-    assert main(["run", str(scenario_file), "--trials", "1", "--resume", str(run_copy),
+    assert main(["run", str(tiny_file), "--trials", "1", "--resume", str(run_copy),
                  "--set", "seed=7", "--set", "plan.segments[0].duration=0.5"]) == 0
     err = capsys.readouterr().err
     assert "the scenario differs from the resumed run's in plan.segments[0].duration, seed\n" in err

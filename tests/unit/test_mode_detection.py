@@ -5,7 +5,7 @@ import pytest
 
 from drake_avic.core.events.mode_detection import (Decision, DetectorParams, TransitionDetector, decision_buffer,
                                                    decisions_from_buffer, record_decision)
-from drake_avic.core.estimators.modes import ModeLibrary
+from drake_avic.core.estimators.modes import FREE_SPACE_FEATURE, ModeLibrary, friction_feature
 
 UP = np.array([0.0, 0.0, 1.0])
 
@@ -128,3 +128,20 @@ def test_the_closed_form_trend_agrees_with_polyfit_far_inside_its_margin():
             reference = abs(np.polyfit(s[-k:], mu[-k:], 1)[0]) * (s[-1] - s[-k])
             worst = max(worst, abs(trend - reference))
     assert worst < 1e-6 * md._TREND_MARGIN
+
+
+def test_the_compiled_feature_is_friction_feature_bit_for_bit():
+    """The detector's per-tick μ̂ (compiled) and modes.friction_feature (eq:mu_f_R, vectorised) are
+    one formula: equal on random forces and normals, free space below the minimum normal force."""
+    det = TransitionDetector(ModeLibrary(), DetectorParams(min_normal_force_N=1.0))
+    rng = np.random.default_rng(3)
+    free = 0
+    for _ in range(500):
+        normal = rng.normal(size=3)
+        normal /= np.linalg.norm(normal)
+        force = rng.normal(0.0, 5.0, 3)
+        R = float(force @ normal)
+        expected = friction_feature(np.linalg.norm(force - R * normal), R, 1.0)
+        assert det.feature(force, normal) == expected
+        free += expected == FREE_SPACE_FEATURE
+    assert 100 < free < 400                       # both branches were taken
