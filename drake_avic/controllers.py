@@ -29,6 +29,7 @@ from drake_avic.config import Scenario
 from drake_avic.law_factory import make_control_law
 from drake_avic.systems.avic_controller import AVICController
 from drake_avic.systems.collision_detector import CollisionDetector
+from drake_avic.systems.force_conditioner import ForceConditioner
 from drake_avic.systems.contact_anticipator import ContactAnticipator
 from drake_avic.systems.mode_detector import ModeDetector
 from drake_avic.systems.state_outputs import SIGNALS_PORT
@@ -105,14 +106,21 @@ def build_controller(scenario: Scenario, controller_plant: MultibodyPlant, nomin
     exported = [(name, "plan") for name in _PLAN_SIGNALS] + [(name, "controller") for name in _CONTROLLER_SIGNALS]
     exported += [(name, "controller") for name in law.OUTPUTS]          # λ, predictions, ...
 
-    mode_detector = None
+    mode_detector = conditioner = None
     md = scenario.mode_detection
-    if md.enabled and isinstance(base_law, AVICLaw):
+    with_modes = md.enabled and isinstance(base_law, AVICLaw)
+    if with_modes or ch.enabled:            # the event detectors see the force low-passed, with its noise floor
+        conditioner = builder.AddNamedSystem("force_conditioner", ForceConditioner(period, scenario.sensor.cutoff_hz))
+        builder.Connect(wrench.get_output_port(0), conditioner.GetInputPort("measured_force"))
+        roles["force_conditioner"] = conditioner
+        exported.append(("force_noise_std", "force_conditioner"))
+    if with_modes:
         library = ModeLibrary(threshold=md.threshold, confidence_threshold=md.confidence_threshold)
         mode_detector = builder.AddNamedSystem("mode_detector", ModeDetector(library, md, period))  # md IS-A DetectorParams
-        builder.Connect(wrench.get_output_port(0), mode_detector.GetInputPort("measured_force"))
+        _connect_conditioned(builder, conditioner, mode_detector)
         for name in ("tool_velocity", "tool_pose", "prediction_error"):
             builder.Connect(controller.GetOutputPort(name), mode_detector.GetInputPort(name))
+        builder.Connect(plan_source.GetOutputPort("force_axes"), mode_detector.GetInputPort("force_axes"))
         builder.Connect(mode_detector.GetOutputPort("mode"), controller.GetInputPort("mode"))
         builder.Connect(mode_detector.GetOutputPort("in_detection"), controller.GetInputPort("force_max_stiffness"))
         roles["mode_detector"] = mode_detector
@@ -121,7 +129,7 @@ def build_controller(scenario: Scenario, controller_plant: MultibodyPlant, nomin
     collision_detector = anticipator = learner = None
     if ch.enabled:
         collision_detector, anticipator, learner = _add_contact_handling(
-            builder, scenario, plan_source, controller, wrench, period)
+            builder, scenario, plan_source, controller, conditioner, period)
         roles.update(collision_detector=collision_detector, anticipator=anticipator)
         exported += [(name, role) for role, names in _CONTACT_SIGNALS.items() for name in names]
 
@@ -145,16 +153,24 @@ def make_contact_learner(scenario: Scenario) -> ContactLearner:
     ch = scenario.contact_handling
     beliefs = ContactBeliefs.from_expected(
         scenario.expected_contacts, process_std=ch.process_std_m, R=np.full(3, ch.measurement_std_m**2),
-        region_n_std=ch.region_n_std, discovery_std=ch.discovery_std_m)
+        region_n_std=ch.region_n_std, discovery_std=ch.discovery_std_m,
+        moved_gate_m=ch.moved_gate_m)
     return ContactLearner(beliefs, ch.approach_settings(scenario.desired_impact_force_N), ch.region_n_std,
                           ch.blend_time_s)
 
 
+def _connect_conditioned(builder: DiagramBuilder, conditioner: ForceConditioner, detector: LeafSystem) -> None:
+    """The conditioned force and its noise floor into an event detector."""
+    builder.Connect(conditioner.GetOutputPort("filtered_force"), detector.GetInputPort("measured_force"))
+    builder.Connect(conditioner.GetOutputPort("force_noise_std"), detector.GetInputPort("force_noise_std"))
+
+
 def _add_contact_handling(builder: DiagramBuilder, scenario: Scenario, retimer: TrajectoryRetimer,
-                          controller: TaskSpaceController, wrench: Demultiplexer, period: float):
+                          controller: TaskSpaceController, conditioner: ForceConditioner, period: float):
     """The CollisionDetector and ContactAnticipator, wired to the retimer and the blended law: the
     detector's count -> the anticipator, which records the collisions felt -> the retimer, which
-    ends the window in force at each."""
+    ends the window in force at each; the detector's holds -> the retimer, which stops the plan
+    at each contact felt."""
     ch = scenario.contact_handling
     learner = make_contact_learner(scenario)
     detector = builder.AddNamedSystem("collision_detector", CollisionDetector(ch.collision_params(), period))
@@ -163,9 +179,10 @@ def _add_contact_handling(builder: DiagramBuilder, scenario: Scenario, retimer: 
     for system in (detector, anticipator):
         for name in ("tool_pose", "tool_velocity"):
             builder.Connect(controller.GetOutputPort(name), system.GetInputPort(name))
-    builder.Connect(wrench.get_output_port(0), detector.GetInputPort("measured_force"))
+    _connect_conditioned(builder, conditioner, detector)
     builder.Connect(detector.GetOutputPort("collision_count"), anticipator.GetInputPort("collision_count"))
     builder.Connect(anticipator.GetOutputPort("collision_times"), retimer.GetInputPort("collision_times"))
+    builder.Connect(detector.GetOutputPort("contact_holds"), retimer.GetInputPort("contact_holds"))
     for name in ("transition_alpha", "transition_stiffness", "transition_kind"):
         builder.Connect(retimer.GetOutputPort(name), controller.GetInputPort(name))
     return detector, anticipator, learner

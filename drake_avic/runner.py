@@ -37,7 +37,7 @@ from pydrake.systems.framework import EventStatus
 from drake_avic.io import metrics, plots, results
 from drake_avic.io.progress import Progress
 from drake_avic.io.replay import frame_task, make_meshcat
-from drake_avic.core.estimators.contact_learning import ImpactlessTransition
+from drake_avic.core.estimators.contact_learning import impactless_transitions
 from drake_avic.config import Scenario, ScenarioError
 from drake_avic.core.motion.plan import TaskPlan
 from drake_avic import learned
@@ -190,10 +190,7 @@ def _learn_contacts(loop: ClosedLoop, context, decisions: list[dict]) -> dict:
     """Between trials: beliefs and approach speeds learn from the contacts felt (contacts[]) and
     the mode decisions (summary `modes`), read from the finished trial's root `context`."""
     schedule = _schedule(loop, context)
-    free = decisions[0]["mode"] if decisions and decisions[0]["trigger"] == "start" else None
-    # mode changes between contact modes; not the start, nor lift-off into free space
-    transitions = [ImpactlessTransition(d["trigger_t"], np.asarray(d["trigger_position"] or d["position"]))
-                   for d in decisions if d["transition"] and d["trigger"] != "start" and d["mode"] != free]
+    transitions = impactless_transitions(decisions)
     detector, anticipator = loop.controls.collision_detector, loop.controls.anticipator
     learner = loop.controls.contact_learner
     contacts = learner.learn(

@@ -14,7 +14,7 @@ from typing import Any, Optional
 
 from drake_avic.arm import Tool
 from drake_avic.core.estimators.contact_beliefs import (
-    DEFAULT_DISCOVERY_STD, DEFAULT_MEASUREMENT_STD, DEFAULT_PROCESS_STD)
+    DEFAULT_DISCOVERY_STD, DEFAULT_MEASUREMENT_STD, DEFAULT_MOVED_GATE_M, DEFAULT_PROCESS_STD)
 from drake_avic.core.estimators.contact_learning import ApproachSettings
 from drake_avic.core.estimators.igmm import IGMMParams
 from drake_avic.core.estimators.modes import LibraryParams
@@ -201,6 +201,7 @@ class ContactHandling:
     process_std_m: float = DEFAULT_PROCESS_STD  # Kalman process noise per trial
     measurement_std_m: float = DEFAULT_MEASUREMENT_STD  # sensor model: tool position from the joint encoders
     discovery_std_m: float = DEFAULT_DISCOVERY_STD  # std of a belief discovered from an unexpected contact change
+    moved_gate_m: float = DEFAULT_MOVED_GATE_M  # a contact felt this close to a known one it does not fit is it, moved
     collision_force_threshold_N: float = CollisionParams.force_threshold_N
     collision_velocity_loss: float = CollisionParams.velocity_loss
 

@@ -285,6 +285,7 @@ def _check_contact_handling(c: _Checker, ch: ContactHandling) -> None:
                  "velocity_learning_rate", "measurement_std_m", "discovery_std_m", "collision_force_threshold_N"):
         c.positive(f"contact_handling.{name}", getattr(ch, name))
     c.nonnegative("contact_handling.process_std_m", ch.process_std_m)
+    c.nonnegative("contact_handling.moved_gate_m", ch.moved_gate_m)
     c.stiffness("contact_handling.collision_stiffness", ch.collision_stiffness)
     if not 0.0 < ch.collision_velocity_loss < 1.0:
         c.fail("contact_handling.collision_velocity_loss", f"must be in (0, 1), got {ch.collision_velocity_loss}")

@@ -5,9 +5,11 @@ A thin Drake wrapper around `core.events.mode_detection.TransitionDetector` and 
 the control rate; the outputs are its discrete state (zero-order hold).
 
 Inputs: `measured_force` (3, the external force on the tool), `tool_velocity` (6),
-`tool_pose` (6), `prediction_error` (1, the AVIC forward model's). The normal
-force R is the measured force along `contact_normal` (the table's +z), the
-tangential force the rest. Outputs: `mode`, `confidence`,
+`tool_pose` (6), `prediction_error` (1, the AVIC forward model's), `force_axes`
+(3, the plan's; optional), `force_noise_std` (1, the ForceConditioner's, whose
+low-passed force is then `measured_force`; optional: 0). The normal force R is the measured force along
+`contact_normal` (the table's +z), the tangential force the rest less the force
+the plan commands on its force-controlled axes (a press into a wall is not friction). Outputs: `mode`, `confidence`,
 `runner_up_confidence`, `in_detection` (1 each; mode −1 before the first decision, all 0
 before the first tick).
 
@@ -28,6 +30,7 @@ from drake_avic.core.events.mode_detection import (DetectorParams, TransitionDet
                                                    decisions_from_buffer, record_decision)
 from drake_avic.systems.state_outputs import SUCCEEDED, declare_state_outputs
 
+_NOT_PRESSED = np.zeros(3)
 _OUTPUTS = ("mode", "confidence", "runner_up_confidence", "in_detection")
 
 
@@ -45,6 +48,8 @@ class ModeDetector(LeafSystem):
         self._velocity_port = self.DeclareVectorInputPort("tool_velocity", 6)
         self._position_port = self.DeclareVectorInputPort("tool_pose", 6)
         self._error_port = self.DeclareVectorInputPort("prediction_error", 1)
+        self._axes_port = self.DeclareVectorInputPort("force_axes", 3)
+        self._noise_port = self.DeclareVectorInputPort("force_noise_std", 1)
         self._outputs, self.signal_slices = declare_state_outputs(self, {name: 1 for name in _OUTPUTS})
         self._memory = self.DeclareDiscreteState(self._detector.initial_memory())
         self._decisions = self.DeclareDiscreteState(decision_buffer(self._detector.params.max_decisions))
@@ -57,9 +62,12 @@ class ModeDetector(LeafSystem):
         memory = discrete_state.get_mutable_value(self._memory)
         library = discrete_state.get_mutable_value(self._library)
         error = self._error_port.Eval(context)[0] if self._error_port.HasValue(context) else 0.0
+        pressed = self._axes_port.Eval(context) if self._axes_port.HasValue(context) else _NOT_PRESSED
+        noise = self._noise_port.Eval(context)[0] if self._noise_port.HasValue(context) else 0.0
         decision = self._detector.step(
             memory, library, context.get_time(), self._position_port.Eval(context)[:3],
-            self._velocity_port.Eval(context)[:3], self._force_port.Eval(context), self._normal, float(error))
+            self._velocity_port.Eval(context)[:3], self._force_port.Eval(context), self._normal, float(error),
+            pressed, noise)
         if decision is not None:
             record_decision(discrete_state.get_mutable_value(self._decisions), decision)
         discrete_state.get_mutable_value(self._outputs)[:] = memory[self._output_rows]

@@ -15,9 +15,12 @@ The input `collision_times` (from the ContactAnticipator, which records when
 the CollisionDetector's count grows; NaN padded; optional) ends the window in
 force at each (`TransitionSchedule.after_contact`): the speed blends back to
 the plan's at once, α stays on the transition-phase controller until the
-window's planned end (`tau_release`) and then blends back. The effective
-schedule, a pure function of (parameter, collision times), is a cache entry
-(`schedule(context)`); the outputs share one retimed sample per time (another).
+window's planned end (`tau_release`) and then blends back. The input
+`contact_holds` (the CollisionDetector's; optional) holds the reference at each
+collision felt (`contact_hold`: the plan no longer goes on into the contact).
+The effective schedule and the holds, a pure function of (parameter, collision
+times, holds), are a cache entry (`schedule(context)`, `holds(context)`); the
+outputs share one retimed sample per time (another).
 """
 from __future__ import annotations
 
@@ -28,6 +31,7 @@ from pydrake.systems.framework import AbstractParameterIndex, BasicVector, Conte
 from drake_avic.core.estimators.contact_beliefs import CONTACT_KINDS
 from drake_avic.core.events.collision_detection import MAX_EVENTS
 from drake_avic.core.layout import Layout
+from drake_avic.core.motion.contact_hold import HOLD_ROW, ContactHold, holds_from_rows
 from drake_avic.core.motion.plan import PlanSample, TaskPlan
 from drake_avic.core.motion.retiming import retime_sample
 from drake_avic.core.motion.transition_schedule import TransitionSchedule
@@ -37,6 +41,7 @@ from drake_avic.systems.task_plan_source import SAMPLE, declare_plan_outputs, de
 #: The retimed sample: the plan sample, then the transition's signals.
 _EXTRA = Layout(plan_time=1, transition_alpha=1, transition_stiffness=6, transition_kind=1)
 _NO_TIMES = np.full(MAX_EVENTS, np.nan)
+_NO_HOLDS = np.full(MAX_EVENTS * HOLD_ROW.size, np.nan)
 
 
 class TrajectoryRetimer(LeafSystem):
@@ -49,9 +54,11 @@ class TrajectoryRetimer(LeafSystem):
                            "impactless": np.asarray(impactless_stiffness, dtype=float)}
         self._schedule_param = self.DeclareAbstractParameter(AbstractValue.Make(schedule or TransitionSchedule()))
         self._times_port = self.DeclareVectorInputPort("collision_times", MAX_EVENTS)
+        self._holds_port = self.DeclareVectorInputPort("contact_holds", _NO_HOLDS.size)
         self._schedule_cache = self.DeclareCacheEntry("effective schedule", ValueProducer(
-            allocate=lambda: AbstractValue.Make((None, b"", None)), calc=self.CalcSchedule),
-            {self.abstract_parameter_ticket(AbstractParameterIndex(self._schedule_param)), self._times_port.ticket()})
+            allocate=lambda: AbstractValue.Make((None, b"", None, ())), calc=self.CalcSchedule),
+            {self.abstract_parameter_ticket(AbstractParameterIndex(self._schedule_param)), self._times_port.ticket(),
+             self._holds_port.ticket()})
         self._sample_cache = declare_sample_cache(self, SAMPLE.size + _EXTRA.size, self.CalcSample,
                                                   {self.time_ticket(), self._schedule_cache.ticket()})
         self.signal_slices = {**SAMPLE.slices, **layout_slices(
@@ -68,23 +75,43 @@ class TrajectoryRetimer(LeafSystem):
         """The effective schedule: the parameter's, each window ended where a collision was felt."""
         return self._schedule_cache.Eval(context)[2]
 
+    def holds(self, context: Context) -> tuple[ContactHold, ...]:
+        """The holds at the collisions felt so far."""
+        return self._schedule_cache.Eval(context)[3]
+
     def CalcSchedule(self, context, value) -> None:
         base = context.get_abstract_parameter(self._schedule_param).get_value()
         times = self._times_port.Eval(context) if self._times_port.HasValue(context) else _NO_TIMES
-        held_base, held_times, _ = value.get_value()
-        key = times.tobytes()                 # NaN-padded: compared as bytes
-        if held_base is base and held_times == key:
+        rows = self._holds_port.Eval(context) if self._holds_port.HasValue(context) else _NO_HOLDS
+        held_base, held_key, _, _ = value.get_value()
+        key = times.tobytes() + rows.tobytes()          # NaN-padded: compared as bytes
+        if held_base is base and held_key == key:
             return                          # the same inputs: the value held is this one
         schedule = base
         for t in times[~np.isnan(times)]:
             schedule = schedule.after_contact(float(t))
-        value.set_value((base, key, schedule))
+        holds = holds_from_rows(rows, lambda t: self._reference_at(schedule, t), self._motion_at,
+                                self.plan.duration_s)
+        value.set_value((base, key, schedule, tuple(holds)))
+
+    def _reference_at(self, schedule: TransitionSchedule, t: float):
+        """(plan time, position, velocity) of the re-timed reference at time t, without holds."""
+        r = retime_sample(self.plan.sample, schedule.time_map, t, jerk_step=None)
+        return r.tau, r.position, r.velocity
+
+    def _motion_at(self, tau: float):
+        """(position, velocity) of the plan at plan time tau."""
+        s = self.plan.sample(tau)
+        return s.position, s.velocity
 
     def CalcSample(self, context, out: np.ndarray) -> None:
         schedule, t = self.schedule(context), context.get_time()
         r = retime_sample(self.plan.sample, schedule.time_map, t, jerk_step=None)
         alpha, active = schedule.blend_at(t)
-        write_sample(out, PlanSample(position=r.position, velocity=r.velocity, acceleration=r.acceleration,
+        p, v, a = r.position, r.velocity, r.acceleration
+        for hold in self.holds(context):
+            p, v, a = hold.apply(t, r.tau, p, v, a)
+        write_sample(out, PlanSample(position=p, velocity=v, acceleration=a,
                                      force=r.source.force, force_axes=r.source.force_axes))
         extra, at = out[SAMPLE.size:], _EXTRA.slices
         extra[at["plan_time"]] = r.tau
@@ -93,6 +120,7 @@ class TrajectoryRetimer(LeafSystem):
         extra[at["transition_kind"]] = float(CONTACT_KINDS.index(active.window.kind)) if active else -1.0
 
     def CalcJerk(self, context, output: BasicVector) -> None:
-        """The jerk (on demand: it costs two more plan samples, and the controller does not use it)."""
+        """The jerk of the re-timed plan, without the holds (on demand: it costs two more plan
+        samples, and the controller does not use it)."""
         r = retime_sample(self.plan.sample, self.schedule(context).time_map, context.get_time())
         output.SetFromVector(np.concatenate([r.jerk, np.zeros(3)]))

@@ -259,6 +259,30 @@ def test_association_gating_and_discovery():
         beliefs.discover("table", "collision", far)
 
 
+def test_a_contact_moved_a_few_cm_is_the_same_contact_and_its_estimate_follows():
+    beliefs = ContactBeliefs.from_expected(
+        [{"name": "wall", "kind": "collision", "position": [0.5, 0.16, 0.22], "std": 0.001, "segment": 1}],
+        R=R_1MM)
+    moved_to = np.array([0.5, 0.19, 0.22])                       # the wall moved 3 cm: 21 sigma off
+    assert beliefs.associate(moved_to, "collision") is None
+    beliefs.start_trial()
+    b, new, moved = beliefs.record_contact(moved_to, "collision", segment=1)
+    assert (b.name, new, moved) == ("wall", False, True)
+    assert np.linalg.norm(b.mean - moved_to) < 1 * MM             # one trial: within 1 mm
+    assert b.std[1] < 1.5 * MM                                    # as sure as the one measurement
+    beliefs.start_trial()                                         # felt again there: a plain update
+    assert beliefs.record_contact(moved_to + [0, 0.002, 0], "collision", segment=1)[1:] == (False, False)
+    # beyond moved_gate_m, of another kind or segment, or already felt in the trial: not it
+    beliefs.start_trial()
+    assert beliefs.associate_moved(moved_to + [0, 0.06, 0], "collision", 1) is None
+    assert beliefs.associate_moved(moved_to + [0, 0.03, 0], "impactless", 1) is None
+    assert beliefs.associate_moved(moved_to + [0, 0.03, 0], "collision", 2) is None
+    beliefs.record_contact(moved_to, "collision", segment=1)
+    assert beliefs.associate_moved(moved_to + [0, 0.03, 0], "collision", 1) is None
+    with pytest.raises(ValueError, match="moved_gate_m"):
+        ContactBeliefs(moved_gate_m=-0.01)
+
+
 def test_end_of_trial_widens_unfelt():
     beliefs = ContactBeliefs.from_expected(EXPECTED, R=R_1MM, process_std=0.0)
     before = {b.name: b.std.copy() for b in beliefs}
@@ -284,10 +308,10 @@ def test_trials_protocol_h4_and_impactless_discovery():
         beliefs.start_trial()
         news = []
         for name in ("table", "wall", "obstacle"):
-            b, new = beliefs.record_contact(_measure(rng, name), "collision")
+            b, new, _ = beliefs.record_contact(_measure(rng, name), "collision")
             assert b.name == name and not new
             if name == "table":
-                _, new = beliefs.record_contact(change + rng.normal(0, MM, 3), "impactless")
+                _, new, _ = beliefs.record_contact(change + rng.normal(0, MM, 3), "impactless")
                 news.append(new)
         assert news == [trial == 0]  # discovered once, then associated
         assert beliefs.end_of_trial() == []  # everything was felt

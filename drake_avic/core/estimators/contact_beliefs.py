@@ -18,8 +18,12 @@ Trial protocol (`ContactBeliefs`):
 
 * `start_trial()`  -> every belief `predict()`s once (one trial of process noise);
 * `record_contact(p, kind)` when a contact change is felt at p -> the belief
-  that explains it (`associate`, Mahalanobis gate) is `update()`d, otherwise a
-  new belief is `discover()`ed for the next trials;
+  that explains it (`associate`, Mahalanobis gate) is `update()`d; failing that,
+  a belief of the same kind and segment within `moved_gate_m` of p (Euclidean)
+  is that contact, moved (`associate_moved`): it is `relocate()`d, its
+  covariance grown by the squared displacement before the update, so that the
+  estimate follows the measurement at once; otherwise a new belief is
+  `discover()`ed for the next trials;
 * `end_of_trial()` -> every belief whose contact was *not* felt is widened,
   P <- factor P ("a belief whose contact is not felt is widened, not silently
   kept"): the true contact lies outside the anticipated region or the plan
@@ -70,6 +74,9 @@ DEFAULT_MEASUREMENT_STD = 1e-3  # m, isotropic, when no R is given
 DEFAULT_WIDEN_FACTOR = 4.0  # P <- 4 P, i.e. std x 2
 DEFAULT_GATE_N_STD = 3.0
 DEFAULT_DISCOVERY_STD = 0.01  # m
+#: A contact felt this close (m) to a belief of its kind that the Mahalanobis gate refuses is
+#: that contact, moved (an obstacle shifted by a few cm), not a new one.
+DEFAULT_MOVED_GATE_M = 0.05
 #: Contacts (expected and discovered) the fixed-size belief array holds.
 MAX_CONTACTS = 8
 
@@ -261,6 +268,13 @@ class ContactBelief:
         self.n_updates_ += 1
         return self
 
+    def relocate(self, measured_position: ArrayLike, R: Any = None) -> "ContactBelief":
+        """The contact moved: P <- P + diag(e^2), e the innovation, then `update`: the estimate
+        goes almost all the way to the measurement, its covariance to about the measurement's."""
+        e = _vec3(measured_position, "measured_position") - self.mean
+        self.filter_.P = self.filter_.P + np.diag(e * e)
+        return self.update(measured_position, R)
+
     def widen(self, factor: Optional[float] = None) -> "ContactBelief":
         """P <- factor P (factor > 1, default `widen_factor` = 4, i.e. std x 2) for a contact not felt."""
         factor = self.widen_factor if factor is None else float(factor)
@@ -374,6 +388,7 @@ class ContactBeliefs:
     gate_n_std : association gate (Mahalanobis, on the innovation covariance P + R).
     region_n_std : n of the anticipated regions used by `nearest_ahead` / `next_along`.
     discovery_std : initial std (m) of a belief `discover`ed from an unexplained contact.
+    moved_gate_m : distance (m) within which a contact the gate refuses is a known one, moved.
 
     Learned attributes: `beliefs_` (name -> ContactBelief), `felt_` (names felt
     in the current trial), `n_trials_` (completed trials).
@@ -388,9 +403,12 @@ class ContactBeliefs:
         gate_n_std: float = DEFAULT_GATE_N_STD,
         region_n_std: float = REGION_N_STD,
         discovery_std: float = DEFAULT_DISCOVERY_STD,
+        moved_gate_m: float = DEFAULT_MOVED_GATE_M,
     ) -> None:
         if not gate_n_std > 0 or not region_n_std > 0 or not discovery_std > 0:
             raise ValueError("gate_n_std, region_n_std and discovery_std must be > 0")
+        if not (moved_gate_m >= 0 and math.isfinite(moved_gate_m)):
+            raise ValueError(f"moved_gate_m must be finite and >= 0, got {moved_gate_m}")
         if not widen_factor > 1:
             raise ValueError(f"widen_factor must be > 1, got {widen_factor}")
         if not (process_std >= 0 and math.isfinite(process_std)):
@@ -401,6 +419,7 @@ class ContactBeliefs:
         self.gate_n_std = float(gate_n_std)
         self.region_n_std = float(region_n_std)
         self.discovery_std = float(discovery_std)
+        self.moved_gate_m = float(moved_gate_m)
         self.beliefs_: dict[str, ContactBelief] = {}
         self.felt_: set[str] = set()
         self.n_trials_ = 0
@@ -524,6 +543,19 @@ class ContactBeliefs:
                 best, best_d = b, d
         return best
 
+    def associate_moved(self, p: ArrayLike, kind: str, segment: Optional[int] = None) -> Optional[ContactBelief]:
+        """The belief a contact felt at p is, moved: the nearest of `kind` (and of `segment`, as
+        in `associate`) not yet felt in this trial, within `moved_gate_m` of p; else None."""
+        p = _vec3(p, "p")
+        best, best_d = None, self.moved_gate_m
+        for b in self._candidates([kind], self.felt_):
+            if segment is not None and b.segment is not None and b.segment != segment:
+                continue
+            d = float(np.linalg.norm(p - b.mean))
+            if d <= best_d:
+                best, best_d = b, d
+        return best
+
     def discover(self, name: Optional[str], kind: str, p: ArrayLike,
                  std: Union[float, ArrayLike, None] = None, segment: Optional[int] = None) -> ContactBelief:
         """A new belief centred on an unexplained felt contact at p (std default `discovery_std`),
@@ -542,18 +574,22 @@ class ContactBeliefs:
         self.felt_ = set()
 
     def record_contact(self, p: ArrayLike, kind: str, R: Any = None, name: Optional[str] = None,
-                       segment: Optional[int] = None) -> tuple[ContactBelief, bool]:
-        """A contact change of `kind` felt at p: update the belief that explains it, or discover
-        one. Returns (belief, is_new) and marks it felt in this trial."""
+                       segment: Optional[int] = None) -> tuple[ContactBelief, bool, bool]:
+        """A contact change of `kind` felt at p: update the belief that explains it, relocate the
+        one it is if it moved, or discover one. Returns (belief, is_new, moved) and marks it felt
+        in this trial."""
+        new = moved = False
         b = self.associate(p, kind, R=R, segment=segment)
         if b is not None:
             b.update(p, R)
-            new = False
+        elif (b := self.associate_moved(p, kind, segment)) is not None:
+            b.relocate(p, R)
+            moved = True
         else:
             b = self.discover(name, kind, p, segment=segment)
             new = True
         self.felt_.add(b.name)
-        return b, new
+        return b, new, moved
 
     def end_of_trial(self, felt_names: Optional[Iterable[str]] = None,
                      factor: Optional[float] = None) -> list[str]:
@@ -576,7 +612,7 @@ class ContactBeliefs:
         """The constructor's parameters (to build the same set from an array)."""
         return {"process_std": self.process_std, "R": self.R, "widen_factor": self.widen_factor,
                 "gate_n_std": self.gate_n_std, "region_n_std": self.region_n_std,
-                "discovery_std": self.discovery_std}
+                "discovery_std": self.discovery_std, "moved_gate_m": self.moved_gate_m}
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able state."""
@@ -587,6 +623,7 @@ class ContactBeliefs:
             "gate_n_std": self.gate_n_std,
             "region_n_std": self.region_n_std,
             "discovery_std": self.discovery_std,
+            "moved_gate_m": self.moved_gate_m,
             "n_trials": self.n_trials_,
             "beliefs": [b.to_dict() for b in self.beliefs_.values()],
         }
@@ -594,7 +631,7 @@ class ContactBeliefs:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "ContactBeliefs":
         """Inverse of `to_dict`."""
-        keys = ("process_std", "R", "widen_factor", "gate_n_std", "region_n_std", "discovery_std")
+        keys = ("process_std", "R", "widen_factor", "gate_n_std", "region_n_std", "discovery_std", "moved_gate_m")
         beliefs = cls(**{k: data[k] for k in keys if k in data})
         for b in data.get("beliefs", []):
             beliefs.add(ContactBelief.from_dict(b))

@@ -18,8 +18,9 @@ collision (`approach_velocity.ApproachVelocityModel`, `eq:vel_update`). Per tria
   measured of the last trial whose belief was already tight (the tool lags
   the plan, which decelerates towards the segment's end, so it meets the
   contact a little slower); each impact-less transition
-  (a mode change the ModeDetector confirmed that no collision explains)
-  likewise; beliefs not felt are widened. A collision at a contact already felt
+  (a mode change the ModeDetector confirmed that no collision explains: none within
+  COLLISION_MODE_CHANGE_S of it, nor of the start of its episode of back-to-back
+  detections, `impactless_transitions`) likewise; beliefs not felt are widened. A collision at a contact already felt
   in the trial (the tool bounced back onto it) is reported as a re-contact and
   teaches nothing. Returns the per-contact records
   of summary.json `contacts[]` (`contact_record`): every contact felt, then every one known
@@ -28,6 +29,7 @@ collision (`approach_velocity.ApproachVelocityModel`, `eq:vel_update`). Per tria
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
@@ -41,7 +43,7 @@ from drake_avic.core.motion.transition_schedule import (
     BLEND_TIME_S, REGION_N_STD, TransitionSchedule, transition_windows)
 
 __all__ = ["ApproachSettings", "CONTACT_FIELDS", "ContactLearner", "ImpactlessTransition", "approach_state_layout",
-           "contact_record", "LEARNED_FORMAT"]
+           "contact_record", "impactless_transitions", "LEARNED_FORMAT"]
 
 #: The commanded/measured speed ratio is learned only from windows planned around a belief this
 #: tight (m): with trial 1's 0.2 m regions the slow-down is scaled at the wrong place on the plan.
@@ -62,8 +64,8 @@ CONTACT_FIELDS = ("name", "kind", "detected", "discovered", "moved", "t", "measu
 
 def contact_record(name: str, kind: str, **fields: Any) -> dict:
     """A `contacts[]` entry with every CONTACT_FIELDS field: not detected, discovered, moved or a
-    re-contact, and None elsewhere, unless `fields` say otherwise. `moved` stays false until a
-    felt contact can be re-associated with a belief it moved away from."""
+    re-contact, and None elsewhere, unless `fields` say otherwise. `moved`: felt away from its
+    belief's gate but within `ContactBeliefs.moved_gate_m` of it (the belief followed it)."""
     unknown = set(fields) - set(CONTACT_FIELDS)
     if unknown:
         raise KeyError(f"not contact record fields: {sorted(unknown)}")
@@ -94,10 +96,37 @@ class ApproachSettings:
 
 @dataclass(frozen=True)
 class ImpactlessTransition:
-    """A confirmed mode change: when and where it was first felt."""
+    """A confirmed mode change: when and where it was first felt, and when the run of back-to-back
+    detections it ends began (`episode_t`; its own trigger when it began one)."""
 
     t: float
     position: np.ndarray
+    episode_t: float = math.nan
+
+    def __post_init__(self) -> None:
+        if math.isnan(self.episode_t):
+            object.__setattr__(self, "episode_t", self.t)
+
+
+#: A detection triggered this soon after the previous decision continues its episode (s): the
+#: detector's `holdoff_s`, within which a decision's new mode has not been felt steadily yet.
+EPISODE_GAP_S = 0.1
+
+
+def impactless_transitions(decisions: Sequence[Mapping[str, Any]]) -> list[ImpactlessTransition]:
+    """The mode changes between contact modes among a trial's decisions (summary.json `modes`, in
+    time order): not the start, nor lift-off into free space (the start's mode). Each carries the
+    trigger time of its episode: the detections that follow each other within EPISODE_GAP_S."""
+    free = decisions[0]["mode"] if decisions and decisions[0]["trigger"] == "start" else None
+    out, episode_t, last_t = [], math.nan, -math.inf
+    for d in decisions:
+        if d["trigger_t"] - last_t > EPISODE_GAP_S:
+            episode_t = d["trigger_t"]
+        last_t = d["t"]
+        if d["transition"] and d["trigger"] != "start" and d["mode"] != free:
+            out.append(ImpactlessTransition(d["trigger_t"], np.asarray(d["trigger_position"] or d["position"]),
+                                            episode_t))
+    return out
 
 
 class ContactLearner:
@@ -190,12 +219,12 @@ class ContactLearner:
                        normal=e.normal.tolist(), pre_impact_force_N=e.pre_impact_force.tolist())
             if model is not None:
                 model.update(e.approach_speed_m_s, e.impact_force_N)
-                if rec["prior_std"] is not None and max(rec["prior_std"]) <= RATIO_TRUSTED_STD_M:
+                if not rec["moved"] and rec["prior_std"] is not None and max(rec["prior_std"]) <= RATIO_TRUSTED_STD_M:
                     self.command_ratio_[rec["name"]] = commanded / max(e.approach_speed_m_s, 1e-6)
                 rec["next_approach_velocity_m_s"] = self.commanded_speed(rec["name"], model.v_nominal)
             records.append(rec)
-        for tr in transitions:
-            if any(abs(tr.t - e.t) <= COLLISION_MODE_CHANGE_S for e in collisions):
+        for tr in transitions:      # a collision's mode change, or one of the detections that followed it
+            if any(min(abs(tr.t - e.t), abs(tr.episode_t - e.t)) <= COLLISION_MODE_CHANGE_S for e in collisions):
                 continue
             records.append(self._record(tr.t, tr.position, "impactless", plan_time, segment_of))
         felt_names = {rec["name"] for rec in records}
@@ -210,11 +239,12 @@ class ContactLearner:
 
     def _record(self, t, p, kind, plan_time, segment_of) -> dict:
         tau = float(plan_time(t))
-        prior = self.beliefs.associate(p, kind, segment=segment_of(tau))
+        segment = segment_of(tau)
+        prior = self.beliefs.associate(p, kind, segment=segment) or self.beliefs.associate_moved(p, kind, segment)
         prior_mean, prior_std = (prior.mean.tolist(), prior.std.tolist()) if prior else (None, None)
-        b, new = self.beliefs.record_contact(p, kind, segment=segment_of(tau))
-        return contact_record(b.name, kind, detected=True, discovered=new, t=float(t), plan_time=tau,
-                              segment=segment_of(tau), measured_position=np.asarray(p, float).tolist(),
+        b, new, moved = self.beliefs.record_contact(p, kind, segment=segment)
+        return contact_record(b.name, kind, detected=True, discovered=new, moved=moved, t=float(t), plan_time=tau,
+                              segment=segment, measured_position=np.asarray(p, float).tolist(),
                               prior_mean=prior_mean, prior_std=prior_std)
 
     def to_dict(self) -> dict[str, Any]:

@@ -28,6 +28,13 @@ d and the pre-impact load F0 (friction, the pressing force: the mean force).
   its peak along n, max (F − F0)·n, with the pre-impact load taken out.
 
 After an event the detector is quiet for `refractory_s`.
+
+Under sensor noise the detector is fed the low-passed force and its noise
+floor σ (`force_conditioning`): the onset level is at least `ONSET_N_SIGMA` σ
+and the confirmation force at least `CONFIRM_N_SIGMA` σ. A candidate whose
+force falls back below the onset level (noise, a touch) leaves the reference
+window as it was, so that a false onset does not blind the detector for a
+window's length; one that times out starts a new window (the load changed).
 """
 from __future__ import annotations
 
@@ -38,6 +45,7 @@ import numpy as np
 from numba import njit
 
 from drake_avic.core.layout import Layout
+from drake_avic.core.motion.contact_hold import HOLD_ROW
 from drake_avic.core.vec3 import dot3
 
 __all__ = ["CollisionEvent", "CollisionParams", "CollisionDetector", "MAX_EVENTS"]
@@ -87,6 +95,11 @@ class CollisionEvent:
                 "impact_force_N": self.impact_force_N, "detected_t": self.detected_t}
 
 
+#: Under noise of std σ (the filtered force's), the onset and confirmation levels are at least these
+#: multiples of σ: false onsets then come seconds apart, and 2 N of noise on the raw samples
+#: (σ ≈ 0.63 N) still confirms at 3.8 N, half the 8 N impacts the approach learner aims for.
+ONSET_N_SIGMA = 4.0
+CONFIRM_N_SIGMA = 6.0
 #: Collisions one trial can hold (the events are fixed-size memory); more is an error.
 MAX_EVENTS = 16
 _EVENT = Layout(t=1, position=3, normal=3, direction=3, approach_speed_m_s=1, pre_impact_force=3,
@@ -149,6 +162,18 @@ class CollisionDetector:
     def n_events(self, memory: np.ndarray) -> int:
         return int(memory[self.layout.slices["n_events"]][0])
 
+    def holds_of(self, memory: np.ndarray) -> np.ndarray:
+        """The confirmed collisions as `contact_hold.HOLD_ROW` rows (confirmation time, direction
+        of motion; `max_events` of them, NaN after the last): the measured events, then the one
+        being measured."""
+        L, out = self.layout, np.full((self.max_events, HOLD_ROW.size), np.nan)
+        k = self.n_events(memory)
+        for i, row in enumerate(L.view(np.asarray(memory, float), "events")[:k]):
+            out[i] = np.concatenate([_EVENT.view(row, "detected_t"), _EVENT.view(row, "direction")])
+        if self.phase(memory) == MEASURING and k < self.max_events:
+            out[k] = np.concatenate([L.view(memory, "detected_t"), L.view(memory, "d")])
+        return out
+
     def events_of(self, memory: np.ndarray) -> list[CollisionEvent]:
         """The events measured so far in the trial whose memory this is."""
         rows = self.layout.view(np.asarray(memory, float), "events")[: self.n_events(memory)]
@@ -178,16 +203,25 @@ class CollisionDetector:
         self.memory_ = self.update(self.memory_, t, p, v, F)
         return self.events[-1] if self.n_events(self.memory_) > before else None
 
-    def update(self, memory: np.ndarray, t: float, p: np.ndarray, v: np.ndarray, F: np.ndarray) -> np.ndarray:
-        """The memory after one tick at time t (tool position p, velocity v, external force F)."""
+    def update(self, memory: np.ndarray, t: float, p: np.ndarray, v: np.ndarray, F: np.ndarray,
+               noise_std: float = 0.0) -> np.ndarray:
+        """The memory after one tick at time t (tool position p, velocity v, external force F, its
+        noise floor `noise_std`)."""
         x = np.array(memory, dtype=float)
-        self.update_in_place(x, t, p, v, F)
+        self.update_in_place(x, t, p, v, F, noise_std)
         return x
 
-    def update_in_place(self, x: np.ndarray, t: float, p: np.ndarray, v: np.ndarray, F: np.ndarray) -> None:
+    def levels(self, noise_std: float = 0.0) -> tuple[float, float]:
+        """(onset, confirmation) force levels under noise of std `noise_std` (module docstring)."""
+        prm = self.params
+        return max(prm.onset_force_N, ONSET_N_SIGMA * noise_std), max(prm.force_threshold_N, CONFIRM_N_SIGMA * noise_std)
+
+    def update_in_place(self, x: np.ndarray, t: float, p: np.ndarray, v: np.ndarray, F: np.ndarray,
+                        noise_std: float = 0.0) -> None:
         """`update` over `x` itself (a Drake system's next discrete state)."""
         p, v, F = np.asarray(p, dtype=float)[:3], np.asarray(v, dtype=float)[:3], np.asarray(F, dtype=float)[:3]
         i, prm = self._at, self.params
+        onset, threshold = self.levels(noise_std)
         phase = x[i["phase"]]
         if phase != IDLE:
             n = int(x[i["n_forces"]])
@@ -195,24 +229,27 @@ class CollisionDetector:
                 self._forces(x)[n] = F
             x[i["n_forces"]] = n + 1
             if phase == CONFIRMING:
-                self._confirm(x, t, v, F)
+                self._confirm(x, t, v, F, onset, threshold)
             else:
                 self._measure(x, t)
             return
-        _watch(x, self._parts, self._w + self._gap, self._w, t, p, v, F, prm.min_speed_m_s, prm.onset_force_N)
+        _watch(x, self._parts, self._w + self._gap, self._w, t, p, v, F, prm.min_speed_m_s, onset)
 
     def _forces(self, x: np.ndarray) -> np.ndarray:
         """The view of the forces since the onset."""
         return x[self._forces_slice].reshape(self._impact_n, 3)
 
-    def _confirm(self, x: np.ndarray, t: float, v: np.ndarray, F: np.ndarray) -> None:
+    def _confirm(self, x: np.ndarray, t: float, v: np.ndarray, F: np.ndarray, onset: float,
+                 threshold: float) -> None:
         S, i, prm = self.layout.slices, self._at, self.params
         d = x[S["d"]].tolist()
         against = _against(F.tolist(), x[S["F0"]].tolist(), d)
-        if against > prm.force_threshold_N and dot3(v.tolist(), d) < (1 - prm.velocity_loss) * x[i["speed0"]]:
+        if against > threshold and dot3(v.tolist(), d) < (1 - prm.velocity_loss) * x[i["speed0"]]:
             x[i["phase"]], x[i["detected_t"]] = MEASURING, t
-        elif against < prm.onset_force_N or x[i["n_forces"]] > self._confirm_n:
-            self._back_to_watching(x)       # no collision
+        elif against < onset:
+            x[i["phase"]] = IDLE            # no collision (noise, a touch): the reference before it holds
+        elif x[i["n_forces"]] > self._confirm_n:
+            self._back_to_watching(x)       # no collision, and the load changed: a new reference
 
     def _measure(self, x: np.ndarray, t: float) -> None:
         if x[self._at["n_forces"]] < self._impact_n:

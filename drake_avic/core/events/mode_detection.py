@@ -41,6 +41,7 @@ import numpy as np
 from numba import njit
 
 from drake_avic.core.estimators.modes import FREE_SPACE_FEATURE, ModeDecision, ModeLibrary
+from drake_avic.core.events.force_conditioning import FILTER_TIME_S
 
 TRIGGERS = ("start", "force jump", "prediction error", "drift")
 """Trigger names; a decision's `trigger` is stored as its index here."""
@@ -154,25 +155,68 @@ _TRIGGER_POSITION = len(_SCALARS)
 _SAMPLES = _TRIGGER_POSITION + 3
 
 
+_NOT_PRESSED = np.zeros(3)      # no force-controlled axis: F_t is all of F off the normal
+#: Under noise of std σ (the low-passed force's, `force_conditioning`): a force jump is at least
+#: JUMP_N_SIGMA σ, contact needs a normal force of NORMAL_N_SIGMA σ, the prediction error (of the
+#: law's raw force) at least ERROR_N_SIGMA times the raw samples' noise, a drift DRIFT_N_SIGMA
+#: times the smoothed feature's own noise σ_μ (`feature_noise`), and a settled batch's trend
+#: may be SETTLE_N_SIGMA σ_μ.
+JUMP_N_SIGMA = 4.0
+NORMAL_N_SIGMA = 3.0
+ERROR_N_SIGMA = 4.0
+DRIFT_N_SIGMA = 4.0
+SETTLE_N_SIGMA = 1.0
+
+
+def smoothing_gains(dt: float, smoothing_s: float) -> tuple[float, float]:
+    """(the smoothed feature's noise std over the low-passed force's σ (per newton of R), the raw
+    samples' noise std over σ): white noise through the conditioner's filter (AR(1), p = 1 − a)
+    and the feature's average (q = 1 − b) has variance b² (1 + pq) / ((1 − q²)(1 − pq)) times
+    the filtered one's, which is a / (2 − a) times the raw one's."""
+    a = 1.0 - math.exp(-dt / FILTER_TIME_S)
+    b = min(1.0, dt / smoothing_s)
+    p, q = 1.0 - a, 1.0 - b
+    smoothed = math.sqrt(b * b * (1.0 + p * q) / ((1.0 - q * q) * (1.0 - p * q))) if q < 1.0 else 1.0
+    return smoothed, math.sqrt((2.0 - a) / a)
+
+
+def feature_noise(noise_std: float, force: np.ndarray, normal: np.ndarray, smoothed_gain: float,
+                  min_normal_force: float) -> float:
+    """σ_μ: the smoothed μ̂'s noise std, at the normal force of `force` (N; at least the contact level)."""
+    R = max(float(np.dot(force, normal)), min_normal_force, NORMAL_N_SIGMA * noise_std)
+    return noise_std * smoothed_gain / R
+
+
 @njit(cache=True)
-def _feature(force: np.ndarray, normal: np.ndarray, min_normal_force: float) -> float:
-    """μ̂ = ‖F_t‖/R of one sample (`friction_feature`, eq:mu_f_R), R the force along the normal. The
-    dots are summed as numpy's (from 0.0, in order; `core.vec3`), so the feature is numpy's bit for bit."""
+def _feature(force: np.ndarray, normal: np.ndarray, pressed: np.ndarray, min_normal_force: float) -> float:
+    """μ̂ = ‖F_t‖/R of one sample (`friction_feature`, eq:mu_f_R), R the force along the normal. F_t
+    leaves out the force the plan commands on each world axis, by its weight `pressed` (the plan's
+    `force_axes`, 0 to 1): pressed into a wall while sliding, the wall's normal force is the press
+    the plan asks for, not friction. The dots are summed as numpy's (from 0.0, in order;
+    `core.vec3`), so the feature is numpy's bit for bit."""
     R = 0.0 + force[0] * normal[0] + force[1] * normal[1] + force[2] * normal[2]
-    t0, t1, t2 = force[0] - R * normal[0], force[1] - R * normal[1], force[2] - R * normal[2]
+    t0, t1, t2 = ((force[0] - R * normal[0]) * (1.0 - pressed[0]), (force[1] - R * normal[1]) * (1.0 - pressed[1]),
+                  (force[2] - R * normal[2]) * (1.0 - pressed[2]))
     ft = math.sqrt(0.0 + t0 * t0 + t1 * t1 + t2 * t2)
     return abs(ft) / R if R >= min_normal_force else FREE_SPACE_FEATURE
 
 
 @njit(cache=True)
 def _observe(m: np.ndarray, t: float, position: np.ndarray, velocity: np.ndarray, force: np.ndarray,
-             normal: np.ndarray, prediction_error: float, dt: float, a: float, jump_threshold: float,
-             error_threshold: float, holdoff: float, drift_threshold: float, min_normal_force: float,
-             capacity: int) -> bool:
+             normal: np.ndarray, pressed: np.ndarray, noise_std: float, smoothed_gain: float, raw_gain: float,
+             prediction_error: float, dt: float, a: float, jump_threshold: float, error_threshold: float, holdoff: float, drift_threshold: float,
+             min_normal_force: float, capacity: int) -> bool:
     """One sample on memory m (in place): the smoothed force and feature (rate a), the travel, the
-    triggers (a)-(c) of the module docstring opening a detection, and in a detection the (travel, μ̂)
-    sample into the ring. True when in a detection (the batch is to be judged)."""
-    mu = _feature(force, normal, min_normal_force)
+    triggers (a)-(c) of the module docstring opening a detection, and in a detection the (travel,
+    smoothed μ̂) sample into the ring. True when in a detection (the batch is to be judged). Under noise of std
+    `noise_std` the jump, normal-force and drift levels rise to their multiples of it (_N_SIGMA)."""
+    if noise_std > 0.0:
+        jump_threshold = max(jump_threshold, JUMP_N_SIGMA * noise_std)
+        error_threshold = max(error_threshold, ERROR_N_SIGMA * noise_std * raw_gain)
+        min_normal_force = max(min_normal_force, NORMAL_N_SIGMA * noise_std)
+        R = max(0.0 + force[0] * normal[0] + force[1] * normal[1] + force[2] * normal[2], min_normal_force)
+        drift_threshold = max(drift_threshold, DRIFT_N_SIGMA * noise_std * smoothed_gain / R)
+    mu = _feature(force, normal, pressed, min_normal_force)
     f = math.sqrt(0.0 + force[0] * force[0] + force[1] * force[1] + force[2] * force[2])
     force_avg = m[_FORCE_AVG]
     jump = not math.isnan(force_avg) and abs(f - force_avg) > jump_threshold
@@ -201,7 +245,7 @@ def _observe(m: np.ndarray, t: float, position: np.ndarray, velocity: np.ndarray
         m[_SAMPLE_COUNT] = m[_TRAVEL] = m[_QUIET_UNTIL] = 0.0
     n = int(m[_SAMPLE_COUNT])
     row = _SAMPLES + 2 * (n % capacity)
-    m[row], m[row + 1] = m[_TRAVEL], mu
+    m[row], m[row + 1] = m[_TRAVEL], m[_FEATURE_AVG]        # smoothed: a sample's own noise is σ/R
     m[_SAMPLE_COUNT] = n + 1
     return True
 
@@ -270,6 +314,7 @@ class TransitionDetector:
         self._i = {name: self.MEMORY[name].start for name in _SCALARS}
         assert self.MEMORY["samples"].start == _SAMPLES and self._i["travel"] == _TRAVEL     # (_observe's)
         self._library_params = library.get_params()
+        self._smoothed_gain, self._raw_gain = smoothing_gains(dt, self.params.smoothing_s)
 
     def initial_memory(self, mode: int | None = None) -> np.ndarray:
         """A new trial: no current mode until the first decision, detecting from the start."""
@@ -288,23 +333,30 @@ class TransitionDetector:
         return ModeLibrary(**self._library_params).set_state(library_state, copy=False)
 
     # ------------------------------------------------------------------------------------------
-    def feature(self, force: np.ndarray, normal: np.ndarray) -> float:
-        """μ̂ of one sample, R the force along the contact normal (the environment pushes the tool)."""
+    def feature(self, force: np.ndarray, normal: np.ndarray, pressed: np.ndarray = _NOT_PRESSED) -> float:
+        """μ̂ of one sample, R the force along the contact normal (the environment pushes the tool),
+        the plan's commanded force left out of F_t by its weights `pressed` (`_feature`)."""
         self._check_min_normal_force()
-        return _feature(_vector(force), _vector(normal), self.params.min_normal_force_N)
+        return _feature(_vector(force), _vector(normal), _vector(pressed), self.params.min_normal_force_N)
 
     def step(self, memory: np.ndarray, library_state: np.ndarray, t: float, position: np.ndarray,
              velocity: np.ndarray, force: np.ndarray, normal: np.ndarray,
-             prediction_error: float) -> Decision | None:
-        """One control tick (position, velocity, force and normal: 3-vectors); updates `memory` (and
-        `library_state` on a decision) in place."""
+             prediction_error: float, pressed: np.ndarray = _NOT_PRESSED,
+             noise_std: float = 0.0) -> Decision | None:
+        """One control tick (position, velocity, force, normal and the plan's force axes `pressed`:
+        3-vectors; the force's noise floor `noise_std`); updates `memory` (and `library_state` on a
+        decision) in place."""
         p = self.params
         self._check_min_normal_force()
         if not _observe(memory, float(t), _vector(position), _vector(velocity), _vector(force), _vector(normal),
-                        float(prediction_error), self.dt, min(1.0, self.dt / p.smoothing_s), p.jump_threshold_N,
+                        _vector(pressed), float(noise_std), self._smoothed_gain, self._raw_gain, float(prediction_error), self.dt, min(1.0, self.dt / p.smoothing_s), p.jump_threshold_N,
                         p.error_threshold_N, p.holdoff_s, p.drift_threshold, p.min_normal_force_N, self.capacity):
             return None
-        return self._maybe_decide(memory, library_state, t, position)
+        settle = p.settle_range
+        if noise_std > 0.0:
+            settle = max(settle, SETTLE_N_SIGMA * feature_noise(
+                noise_std, _vector(force), _vector(normal), self._smoothed_gain, p.min_normal_force_N))
+        return self._maybe_decide(memory, library_state, t, position, settle)
 
     def _check_min_normal_force(self) -> None:
         if not self.params.min_normal_force_N > 0:        # as friction_feature refuses it
@@ -318,7 +370,7 @@ class TransitionDetector:
         return held[:, 0], held[:, 1]
 
     def _maybe_decide(self, m: np.ndarray, library_state: np.ndarray, t: float,
-                      position: np.ndarray) -> Decision | None:
+                      position: np.ndarray, settle_range: float) -> Decision | None:
         p = self.params
         if m[self._i["sample_count"]] < p.batch_size:
             return None
@@ -331,13 +383,13 @@ class TransitionDetector:
             # settled: the trend over the window changes the feature by less than settle_range.
             # The closed-form trend decides unless it is within _TREND_MARGIN of the threshold:
             # then np.polyfit's (an SVD, ~100 µs), as ever.
-            if abs(trend - p.settle_range) > _TREND_MARGIN:
-                settled = trend < p.settle_range
+            if abs(trend - settle_range) > _TREND_MARGIN:
+                settled = trend < settle_range
             else:
                 s, recent = (x[-n:] for x in self._samples(m))
-                settled = abs(np.polyfit(s, recent, 1)[0]) * (s[-1] - s[0]) < p.settle_range
+                settled = abs(np.polyfit(s, recent, 1)[0]) * (s[-1] - s[0]) < settle_range
         else:
-            settled = spread < p.settle_range
+            settled = spread < settle_range
         if settled or m[self._i["travel"]] > p.max_travel_m:
             recent = self._samples(m)[1][-n:]
             return self._decide(m, self.bound_library(library_state), t, position, recent, early=False)

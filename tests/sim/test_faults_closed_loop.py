@@ -1,0 +1,101 @@
+"""Learning that survives faults (issue 15's targets), on the real station over trials: no
+phantom contacts, the press stopped at a felt contact, a moved wall recognised, impacts read
+through a sensor's low-pass filter, and sensor noise (the noise runs are `slow`)."""
+import json
+
+import numpy as np
+import pytest
+
+from drake_avic.config import load_scenario, parse_scenario
+from drake_avic.io.resources import builtin_diagrams
+from drake_avic.runner import RunOptions, run_trials
+
+COLLISIONS = ("table", "wall", "block")
+
+
+def _multi_collision(out, trials: int, *overrides: str) -> dict:
+    scenario = load_scenario(builtin_diagrams()["multi_collision"], list(overrides))
+    return run_trials(scenario, out, RunOptions(trials=trials, progress=False))
+
+
+def _felt(trial: dict) -> dict[str, dict]:
+    """The first (not re-contact) entry of each contact felt in a trial, by name."""
+    out = {}
+    for c in trial["contacts"]:
+        if c["detected"] and not c["recontact"]:
+            out.setdefault(c["name"], c)
+    return out
+
+
+@pytest.fixture(scope="module")
+def clean_run(tmp_path_factory):
+    """multi_collision, 5 trials, no sensor fault."""
+    return _multi_collision(tmp_path_factory.mktemp("multi_collision"), 5)["trials"]
+
+
+def test_multi_collision_discovers_no_phantom_contact_and_feels_every_collision(clean_run):
+    for trial in clean_run:
+        assert not any(c["discovered"] for c in trial["contacts"]), trial["contacts"]
+        felt = _felt(trial)
+        assert set(COLLISIONS) <= set(felt) and all(felt[n]["kind"] == "collision" for n in COLLISIONS)
+        assert trial["mode_count"] == clean_run[0]["mode_count"]            # the same modes every trial
+
+
+def test_the_press_stops_at_a_felt_contact_and_impacts_reach_8_N(clean_run):
+    peaks = [t["peak_force_N"] for t in clean_run]
+    # trials 1-2 meet the contacts at the first, safe approach speed; from trial 3 on at the learned one
+    assert max(peaks[2:]) <= 25.0, peaks
+    assert max(peaks) < 35.0, peaks          # before the hold: 31.6, 53.2, 56.3 N over trials 1-3
+    impacts = [_felt(clean_run[-1])[n]["impact_force_N"] for n in COLLISIONS]
+    assert all(abs(f - 8.0) <= 0.8 for f in impacts), impacts
+
+
+ONE_WALL = """
+name: one_wall
+table: {center: [0.6, 0.0, 0.1], size: [0.8, 1.2, 0.2], friction: 0.3}
+obstacles:
+  - {name: wall, center: [0.5, 0.22, 0.215], size: [0.3, 0.04, 0.03], friction: 0.3}   # face at y = 0.20
+plan:
+  start: [0.5, 0.0, 0.228]
+  segments:
+    - {to: [0.5, 0.175, 0.228], duration: 2.0}
+expected_contacts:                     # true: y = 0.16
+  - {name: wall, kind: collision, position: [0.5, 0.12, 0.228], std: [0.05, 0.05, 0.05], segment: 0}
+controller: {kind: avic}
+contact_handling: {enabled: true}
+"""
+
+
+def test_a_wall_moved_3_cm_between_trials_is_the_same_wall_flagged_moved(tmp_path):
+    # the plan aims 5 cm past the wall's face (the hold stops it at the wall), so that the wall
+    # moved 3 cm away is still reached
+    deep = ONE_WALL.replace("to: [0.5, 0.175, 0.228]", "to: [0.5, 0.21, 0.228]")
+    run_trials(parse_scenario(deep, "<test>"), tmp_path, RunOptions(trials=2, progress=False))
+    before = json.loads((tmp_path / "summary.json").read_text())["trials"][-1]
+    assert abs(_felt(before)["wall"]["estimate_mean"][1] - 0.16) < 0.003
+    moved = parse_scenario(deep.replace("center: [0.5, 0.22,", "center: [0.5, 0.25,"), "<test>")
+    summary = run_trials(moved, tmp_path, RunOptions(trials=2, progress=False, resume=True))
+    t3, t4 = summary["trials"][2:]
+    for trial in (t3, t4):
+        assert not any(c["discovered"] for c in trial["contacts"]), trial["contacts"]
+    assert _felt(t3)["wall"]["moved"] and not _felt(t4)["wall"]["moved"]
+    assert abs(_felt(t3)["wall"]["estimate_mean"][1] - 0.19) < 0.005     # face 0.23 − half tool 0.04
+    assert abs(_felt(t4)["wall"]["estimate_mean"][1] - 0.19) < 0.003
+
+
+def test_a_sensor_low_pass_at_5_Hz_reads_the_impact_within_20_percent(tmp_path):
+    clean = run_trials(parse_scenario(ONE_WALL, "<test>"), tmp_path / "clean", RunOptions(trials=1, progress=False))
+    filtered = run_trials(parse_scenario(ONE_WALL, "<test>", ["sensor.cutoff_hz=5"]), tmp_path / "filtered",
+                          RunOptions(trials=1, progress=False))
+    f_clean, f_filtered = (_felt(s["trials"][0])["wall"]["impact_force_N"] for s in (clean, filtered))
+    assert abs(f_filtered - f_clean) <= 0.2 * f_clean, (f_clean, f_filtered)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("noise_N", [1.0, 2.0])
+def test_multi_collision_under_force_noise_feels_every_collision(tmp_path, noise_N):
+    trials = _multi_collision(tmp_path, 5, f"sensor.force_noise_std={noise_N}")["trials"]
+    discovered = sum(c["discovered"] for t in trials for c in t["contacts"])
+    for trial in trials:
+        assert set(COLLISIONS) <= set(_felt(trial)), (noise_N, trial["contacts"])
+    assert discovered <= (0 if noise_N <= 1.0 else 1), [t["contacts"] for t in trials]
