@@ -37,6 +37,7 @@ from pydrake.systems.framework import EventStatus
 from drake_avic.io import metrics, plots, results
 from drake_avic.io.progress import Progress
 from drake_avic.io.replay import frame_task, make_meshcat
+from drake_avic.config.scene_moves import scene_change_trials, scene_for_trial
 from drake_avic.core.estimators.contact_learning import impactless_transitions
 from drake_avic.config import Scenario, ScenarioError
 from drake_avic.core.motion.plan import TaskPlan
@@ -267,7 +268,8 @@ def _run(scenario: Scenario, out_dir: Path, options: RunOptions, kind: str, sour
         meshcat = make_meshcat(quiet=True)       # only records the replay: no server message
         frame_task(meshcat, scenario.plan)
     built = time.perf_counter()
-    loop = build_closed_loop(scenario, meshcat, controller_kind=kind, source=source)
+    first = (len(resumed[0]) if resumed is not None else 0) + 1
+    loop = build_closed_loop(scene_for_trial(scenario, first), meshcat, controller_kind=kind, source=source)
     _logger.debug(f"built the {kind} closed loop of {scenario.name} in {time.perf_counter() - built:.2f} s")
     out_dir.mkdir(parents=True, exist_ok=True)      # after the build: bad input leaves no folder
     if options.learned_state is not None:
@@ -279,7 +281,6 @@ def _run(scenario: Scenario, out_dir: Path, options: RunOptions, kind: str, sour
         except (AttributeError, KeyError, TypeError, ValueError, IndexError) as exc:
             raise ResumeError(f"--resume: {out_dir / results.LEARNED_STATE}: its learned state does not "
                               f"fit this controller ({type(exc).__name__}: {exc})") from None
-    first = len(summary["trials"]) + 1
     count = options.trials or scenario.trials
     last = first + count - 1
     committed_state = _learned_record(loop, scenario, kind, first - 1)
@@ -288,9 +289,15 @@ def _run(scenario: Scenario, out_dir: Path, options: RunOptions, kind: str, sour
     trials_bar = Progress(count, scenario.name, bar=sys.stderr.isatty(), logger=_logger, unit="trial",
                           stats="{n_fmt}/{total_fmt} trials [{elapsed}<{remaining}, {rate_fmt}]",
                           min_s=0.0) if options.progress and count > 1 else None
+    moves = scene_change_trials(scenario)
     for trial in range(first, last + 1):
         progress.trial = trial
+        if trial > first and trial in moves:        # the world moved under what was learned
+            loop = build_closed_loop(scene_for_trial(scenario, trial), meshcat, controller_kind=kind, source=source)
+            _import_learned_state(loop, committed_state)
         log, entry = simulate_trial(loop, trial, f"{scenario.name} trial {trial}/{last}", options.progress)
+        if scenario.faults.scene_moves:
+            entry["scene_moves"] = [asdict(m) for m in scenario.faults.scene_moves if m.trial <= trial]
         state = _learned_record(loop, scenario, kind, trial)
         if (problem := learned.problem(state, loop.controls.controller.law)) is not None:
             # Never saved: every later trial would start from it and fail at once.

@@ -102,6 +102,20 @@ class Sensor:
 
 
 @dataclass
+class SceneMove:
+    """An obstacle or a surface moved between trials (a fault of the world, `faults.scene_moves`)."""
+    name: str = _required("")  # an obstacle's or a surface's
+    trial: int = _required(0)  # from this trial on (1-based); moves add up
+    offset: list[float] = _required(factory=list)  # m: [x, y, z] for an obstacle, [x, y] for a surface
+
+
+@dataclass
+class Faults(SensorFaults):
+    """The sensor's faults (`SensorFaults`) and the world's: obstacles and surfaces moved per trial."""
+    scene_moves: list[SceneMove] = field(default_factory=list)
+
+
+@dataclass
 class Table:
     center: list[float] = _vec(0.6, 0.0, 0.1)  # centre of the box, m
     size: list[float] = _vec(0.8, 1.2, 0.2)  # m
@@ -229,7 +243,7 @@ class Scenario:
     robot: Robot = field(default_factory=Robot)
     tool: Tool = field(default_factory=Tool)
     sensor: Sensor = field(default_factory=Sensor)
-    faults: SensorFaults = field(default_factory=SensorFaults)
+    faults: Faults = field(default_factory=Faults)
     table: Table = field(default_factory=Table)
     surfaces: list[Surface] = field(default_factory=list)
     obstacles: list[Obstacle] = field(default_factory=list)

@@ -14,6 +14,7 @@ import numpy as np
 
 from drake_avic.arm import HYDROELASTIC_MODULUS_RANGE_PA, TOOL_MASS_RANGE_KG
 from drake_avic.config.errors import ScenarioError, join_path as _join
+from drake_avic.config.scene_moves import scene_for_trial
 from drake_avic.config.schema import (
     CONTROL_RATE_RANGE_HZ, CONTROLLER_KINDS, IMPEDANCE_GAINS, TIME_STEP_RANGE_S, ContactHandling, Controller,
     ModeDetection, Scenario, Segment)
@@ -136,6 +137,25 @@ def validate(scenario: Scenario, source: str = "<scenario>") -> None:
     c.finite(scenario)
     _check_fields(c, scenario)
     _check_across_fields(c, scenario)
+    _check_scene_moves(c, scenario)
+
+
+def _check_scene_moves(c: _Checker, scenario: Scenario) -> None:
+    """Each move names an obstacle (offset x, y, z) or a surface (x, y), from a trial >= 1, and
+    every trial's moved world passes the rules above."""
+    sizes = {**{s.name: 2 for s in scenario.surfaces}, **{o.name: 3 for o in scenario.obstacles}}
+    for i, move in enumerate(scenario.faults.scene_moves):
+        p = f"faults.scene_moves[{i}]"
+        if move.name not in sizes:
+            c.fail(f"{p}.name", f"no obstacle or surface is named {move.name!r} (known: {sorted(sizes)})")
+        c.length(f"{p}.offset", move.offset, sizes[move.name])
+        if move.trial < 1:
+            c.fail(f"{p}.trial", f"must be >= 1 (the first trial it applies to), got {move.trial}")
+    for trial in sorted({m.trial for m in scenario.faults.scene_moves}):
+        try:
+            validate(scene_for_trial(scenario, trial), c.source)
+        except ScenarioError as exc:
+            c.fail("faults.scene_moves", f"the world of trial {trial}, moved: {exc.field}: {exc.message}")
 
 
 # --------------------------------------------------------------------------

@@ -12,7 +12,7 @@ What a real sensor and its driver do wrong, injected between the physics and the
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import MISSING, dataclass, field, fields
 
 import numpy as np
 
@@ -50,7 +50,9 @@ class SensorFaults:
 
     @property
     def any(self) -> bool:
-        return self != SensorFaults()
+        """Whether any sensor fault is on (the fields of this class only: a subclass may add others)."""
+        return any(getattr(self, f.name) != f.default_factory() if f.default is MISSING else
+                   getattr(self, f.name) != f.default for f in fields(SensorFaults))
 
     @property
     def noisy(self) -> bool:

@@ -67,20 +67,22 @@ contact_handling: {enabled: true}
 
 
 def test_a_wall_moved_3_cm_between_trials_is_the_same_wall_flagged_moved(tmp_path):
-    # the plan aims 5 cm past the wall's face (the hold stops it at the wall), so that the wall
-    # moved 3 cm away is still reached
-    deep = ONE_WALL.replace("to: [0.5, 0.175, 0.228]", "to: [0.5, 0.21, 0.228]")
-    run_trials(parse_scenario(deep, "<test>"), tmp_path, RunOptions(trials=2, progress=False))
-    before = json.loads((tmp_path / "summary.json").read_text())["trials"][-1]
-    assert abs(_felt(before)["wall"]["estimate_mean"][1] - 0.16) < 0.003
-    moved = parse_scenario(deep.replace("center: [0.5, 0.22,", "center: [0.5, 0.25,"), "<test>")
-    summary = run_trials(moved, tmp_path, RunOptions(trials=2, progress=False, resume=True))
-    t3, t4 = summary["trials"][2:]
-    for trial in (t3, t4):
+    """faults.scene_moves brings the wall 3 cm closer from trial 3 on: the tool, still at the
+    plan's speed there, pushes into it without slowing down (detected by the push-through force)."""
+    thick = ONE_WALL.replace("center: [0.5, 0.22, 0.215], size: [0.3, 0.04, 0.03]",
+                             "center: [0.5, 0.25, 0.215], size: [0.3, 0.1, 0.03]")       # face still 0.20
+    moved = parse_scenario(thick + "faults: {scene_moves: [{name: wall, trial: 3, offset: [0, -0.03, 0]}]}\n",
+                           "<test>")
+    trials = run_trials(moved, tmp_path, RunOptions(trials=4, progress=False))["trials"]
+    assert abs(_felt(trials[1])["wall"]["estimate_mean"][1] - 0.16) < 0.003
+    assert trials[1]["scene_moves"] == [] and trials[2]["scene_moves"][0]["offset"] == [0.0, -0.03, 0.0]
+    for trial in trials:
         assert not any(c["discovered"] for c in trial["contacts"]), trial["contacts"]
-    assert _felt(t3)["wall"]["moved"] and not _felt(t4)["wall"]["moved"]
-    assert abs(_felt(t3)["wall"]["estimate_mean"][1] - 0.19) < 0.005     # face 0.23 − half tool 0.04
-    assert abs(_felt(t4)["wall"]["estimate_mean"][1] - 0.19) < 0.003
+    t3, t4 = _felt(trials[2])["wall"], _felt(trials[3])["wall"]
+    assert t3["moved"] and not t4["moved"]
+    assert abs(t3["estimate_mean"][1] - 0.13) < 0.005                 # face 0.17 − half tool 0.04
+    assert abs(t4["estimate_mean"][1] - 0.13) < 0.003
+    assert t4["impact_force_N"] < 0.5 * t3["impact_force_N"]           # slowed down where it is now
 
 
 def test_a_sensor_low_pass_at_5_Hz_reads_the_impact_within_20_percent(tmp_path):

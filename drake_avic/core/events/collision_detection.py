@@ -18,7 +18,11 @@ d and the pre-impact load F0 (friction, the pressing force: the mean force).
   position (the sensor model of the contact beliefs).
 * Confirmation, within `confirm_window_s` of the onset: the force against
   the motion exceeds `force_threshold_N` and the speed along d has fallen
-  below `(1 − velocity_loss)·v0`. If the force drops back below the onset
+  below `(1 − velocity_loss)·v0`, or the force against the motion exceeds
+  `push_through_force_N` whatever the speed: a fast tool that meets an
+  obstacle can push into it or ride over it without slowing down (the
+  one_wall wall moved 3 cm closer: 49 N at an unchanged 0.12 m/s), and no
+  friction change resists that much. If the force drops back below the onset
   level first, or the window passes, it was no collision: an impact builds
   its force within tens of ms, whereas the tool sticking as it starts to
   slide (the controller's spring stretching against static friction) takes
@@ -64,6 +68,7 @@ class CollisionParams:
     confirm_window_s: float = 0.1
     impact_window_s: float = 0.08
     refractory_s: float = 0.5
+    push_through_force_N: float = 15.0     # (at least the confirmation force)
 
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():
@@ -244,7 +249,8 @@ class CollisionDetector:
         S, i, prm = self.layout.slices, self._at, self.params
         d = x[S["d"]].tolist()
         against = _against(F.tolist(), x[S["F0"]].tolist(), d)
-        if against > threshold and dot3(v.tolist(), d) < (1 - prm.velocity_loss) * x[i["speed0"]]:
+        if against > threshold and (dot3(v.tolist(), d) < (1 - prm.velocity_loss) * x[i["speed0"]]
+                                    or against > max(prm.push_through_force_N, threshold)):
             x[i["phase"]], x[i["detected_t"]] = MEASURING, t
         elif against < onset:
             x[i["phase"]] = IDLE            # no collision (noise, a touch): the reference before it holds

@@ -10,11 +10,14 @@ raised to a multiple of the noise floor σ, the per-axis standard deviation of
 the filtered force's noise, where that is larger than its clean value.
 
 σ is estimated online from the raw samples' first differences: for white
-noise of per-axis std σ_raw, E‖ΔF‖² = 6 σ_raw², and the filter passes
+noise of per-axis std σ_raw, each axis's difference has std √2 σ_raw, so
+E(|ΔFx| + |ΔFy| + |ΔFz|) = (6/√π) σ_raw, and the filter passes
 σ = σ_raw √(a / (2 − a)). The contact dynamics change the force by far less
-than the noise from one tick to the next, and an impact's few tens of large
+than the noise from one tick to the next. An impact's few tens of large
 differences are brief against the estimate's window (`NOISE_WINDOW_S`, an
-exponential average): they raise σ by hundredths of a newton.
+exponential average), and an average of absolute values, not of squares,
+keeps them from dominating: a noise-free 84 N impact raised the squares'
+estimate to σ = 0.35 N.
 
 A sensor with its own first-order low-pass filter (`sensor.cutoff_hz`, gain
 a_s: y_k = y_{k−1} + a_s (x_k − y_{k−1})) reads an impact low, 3× at 1 Hz: the
@@ -42,7 +45,7 @@ NOISE_WINDOW_S = 0.5
 class ForceConditioner:
     """The filter and the noise floor over a fixed-size memory (`layout`: `filtered` (3),
     `measured` (3, the last sample as read), `previous` (3, the last sample with the sensor's
-    filter undone), `diff_power` (the average ‖ΔF‖²), `started` (0/1)). `update_in_place(x, F)`
+    filter undone), `diff_size` (the average Σ|ΔF|), `started` (0/1)). `update_in_place(x, F)`
     takes one sample; `noise_std(x)` is σ. `sensor_gain` is a_s (1: the sensor has no filter)."""
 
     def __init__(self, dt: float, filter_time_s: float = FILTER_TIME_S,
@@ -56,7 +59,7 @@ class ForceConditioner:
         self.noise_gain = min(1.0, dt / noise_window_s)
         self.sensor_gain = float(sensor_gain)
         self._passed = math.sqrt(self.gain / (2.0 - self.gain))     # std of filtered white noise / its input's
-        self.layout = Layout(filtered=3, measured=3, previous=3, diff_power=1, started=1)
+        self.layout = Layout(filtered=3, measured=3, previous=3, diff_size=1, started=1)
 
     def initial_memory(self) -> np.ndarray:
         return self.layout.zeros()
@@ -70,12 +73,12 @@ class ForceConditioner:
 
     def noise_std(self, x: np.ndarray) -> float:
         """σ: the per-axis noise std of the filtered force (N)."""
-        return math.sqrt(max(x[9], 0.0) / 6.0) * self._passed
+        return x[9] * (math.sqrt(math.pi) / 6.0) * self._passed
 
 
 @njit(cache=True)
 def _condition(x: np.ndarray, F: np.ndarray, gain: float, noise_gain: float, sensor_gain: float) -> None:
-    """One sample into x = [filtered (3), measured (3), previous (3), diff_power, started]."""
+    """One sample into x = [filtered (3), measured (3), previous (3), diff_size, started]."""
     for c in range(3):
         if not math.isfinite(F[c]):
             return
@@ -84,11 +87,10 @@ def _condition(x: np.ndarray, F: np.ndarray, gain: float, noise_gain: float, sen
             x[c] = x[3 + c] = x[6 + c] = F[c]
         x[10] = 1.0
         return
-    power = 0.0
+    size = 0.0
     for c in range(3):
         raw = x[3 + c] + (F[c] - x[3 + c]) / sensor_gain          # the sensor's filter undone
-        delta = raw - x[6 + c]
-        power += delta * delta
+        size += abs(raw - x[6 + c])
         x[c] += gain * (raw - x[c])
         x[3 + c], x[6 + c] = F[c], raw
-    x[9] += noise_gain * (power - x[9])
+    x[9] += noise_gain * (size - x[9])

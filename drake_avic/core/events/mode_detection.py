@@ -160,7 +160,7 @@ _NOT_PRESSED = np.zeros(3)      # no force-controlled axis: F_t is all of F off 
 #: JUMP_N_SIGMA σ, contact needs a normal force of NORMAL_N_SIGMA σ, the prediction error (of the
 #: law's raw force) at least ERROR_N_SIGMA times the raw samples' noise, a drift DRIFT_N_SIGMA
 #: times the smoothed feature's own noise σ_μ (`feature_noise`), and a settled batch's trend
-#: may be SETTLE_N_SIGMA σ_μ.
+#: may be SETTLE_N_SIGMA σ_μ (but is not trusted before a tool length of travel).
 JUMP_N_SIGMA = 4.0
 NORMAL_N_SIGMA = 3.0
 ERROR_N_SIGMA = 4.0
@@ -390,6 +390,10 @@ class TransitionDetector:
                 settled = abs(np.polyfit(s, recent, 1)[0]) * (s[-1] - s[0]) < settle_range
         else:
             settled = spread < settle_range
+        if settled and moving and settle_range > p.settle_range and m[self._i["travel"]] < p.tool_length_m:
+            # Under noise a flat-looking trend cannot tell a plateau from a crossing still under way
+            # (8 cm long for an 8 cm tool): no settled decision before a crossing could have ended.
+            settled = False
         if settled or m[self._i["travel"]] > p.max_travel_m:
             recent = self._samples(m)[1][-n:]
             return self._decide(m, self.bound_library(library_state), t, position, recent, early=False)
