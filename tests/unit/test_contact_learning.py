@@ -8,7 +8,7 @@ import pytest
 from drake_avic.core.events.collision_detection import CollisionEvent
 from drake_avic.core.estimators.contact_beliefs import ContactBeliefs
 from drake_avic.core.estimators.contact_learning import (
-    CONTACT_FIELDS, ContactLearner, ImpactlessTransition, contact_record)
+    CONTACT_FIELDS, ContactLearner, ImpactlessTransition, contact_record, impactless_transitions)
 from drake_avic.core.motion.plan import TaskPlan
 from drake_avic.io import results
 
@@ -128,3 +128,22 @@ def _summary_head() -> dict:
 def test_a_record_with_an_unknown_field_is_refused():
     with pytest.raises(KeyError, match="impact_N"):
         contact_record("wall", "collision", impact_N=3.0)
+
+
+def _decision(t, trigger_t, mode, transition=True, trigger="drift"):
+    return {"t": t, "trigger_t": trigger_t, "mode": mode, "transition": transition, "trigger": trigger,
+            "position": [0.5, 0.0, 0.22], "trigger_position": [0.5, 0.0, 0.22]}
+
+
+def test_mode_changes_in_a_collision_s_episode_are_the_collision_s():
+    decisions = [_decision(0.06, 0.0, 0, trigger="start"),
+                 _decision(5.1, 1.4, 1),                       # detected from free space through the 2.7 s impact
+                 _decision(8.0, 6.0, 2),                       # opened by the 6.0 s impact, decided at 8.0 ...
+                 _decision(8.5, 8.05, 3),                      # ... and re-triggered at once: the same episode
+                 _decision(11.0, 10.0, 4),                     # a surface change on its own
+                 _decision(13.0, 12.5, 0)]                     # lift-off into free space: not listed
+    transitions = impactless_transitions(decisions)
+    assert [(tr.t, tr.episode_t, tr.decided_t) for tr in transitions] == [
+        (1.4, 1.4, 5.1), (6.0, 6.0, 8.0), (8.05, 6.0, 8.5), (10.0, 10.0, 11.0)]
+    collisions = (2.7, 6.0)
+    assert [any(tr.explained_by(t) for t in collisions) for tr in transitions] == [True, True, True, False]

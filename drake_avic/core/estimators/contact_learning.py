@@ -20,7 +20,7 @@ collision (`approach_velocity.ApproachVelocityModel`, `eq:vel_update`). Per tria
   contact a little slower); each impact-less transition
   (a mode change the ModeDetector confirmed that no collision explains: none within
   COLLISION_MODE_CHANGE_S of it, nor of the start of its episode of back-to-back
-  detections, `impactless_transitions`) likewise; beliefs not felt are widened. A collision at a contact already felt
+  detections, `impactless_transitions`, nor while it was being detected) likewise; beliefs not felt are widened. A collision at a contact already felt
   in the trial (the tool bounced back onto it) is reported as a re-contact and
   teaches nothing. Returns the per-contact records
   of summary.json `contacts[]` (`contact_record`): every contact felt, then every one known
@@ -96,16 +96,25 @@ class ApproachSettings:
 
 @dataclass(frozen=True)
 class ImpactlessTransition:
-    """A confirmed mode change: when and where it was first felt, and when the run of back-to-back
-    detections it ends began (`episode_t`; its own trigger when it began one)."""
+    """A confirmed mode change: when and where it was first felt (its detection's trigger), when
+    the run of back-to-back detections it ends began (`episode_t`; its own trigger when it began
+    one) and when it was decided (`decided_t`; its trigger when not given)."""
 
     t: float
     position: np.ndarray
     episode_t: float = math.nan
+    decided_t: float = math.nan
 
     def __post_init__(self) -> None:
-        if math.isnan(self.episode_t):
-            object.__setattr__(self, "episode_t", self.t)
+        for name in ("episode_t", "decided_t"):
+            if math.isnan(getattr(self, name)):
+                object.__setattr__(self, name, self.t)
+
+    def explained_by(self, collision_t: float) -> bool:
+        """Whether a collision at collision_t explains it: within COLLISION_MODE_CHANGE_S of its
+        episode's start or of its trigger, or while it was being detected."""
+        return (min(abs(self.t - collision_t), abs(self.episode_t - collision_t)) <= COLLISION_MODE_CHANGE_S
+                or self.episode_t <= collision_t <= self.decided_t)
 
 
 #: A detection triggered this soon after the previous decision continues its episode (s): the
@@ -125,7 +134,7 @@ def impactless_transitions(decisions: Sequence[Mapping[str, Any]]) -> list[Impac
         last_t = d["t"]
         if d["transition"] and d["trigger"] != "start" and d["mode"] != free:
             out.append(ImpactlessTransition(d["trigger_t"], np.asarray(d["trigger_position"] or d["position"]),
-                                            episode_t))
+                                            episode_t, d["t"]))
     return out
 
 
@@ -223,8 +232,8 @@ class ContactLearner:
                     self.command_ratio_[rec["name"]] = commanded / max(e.approach_speed_m_s, 1e-6)
                 rec["next_approach_velocity_m_s"] = self.commanded_speed(rec["name"], model.v_nominal)
             records.append(rec)
-        for tr in transitions:      # a collision's mode change, or one of the detections that followed it
-            if any(min(abs(tr.t - e.t), abs(tr.episode_t - e.t)) <= COLLISION_MODE_CHANGE_S for e in collisions):
+        for tr in transitions:
+            if any(tr.explained_by(e.t) for e in collisions):
                 continue
             records.append(self._record(tr.t, tr.position, "impactless", plan_time, segment_of))
         felt_names = {rec["name"] for rec in records}
