@@ -101,3 +101,15 @@ def test_multi_collision_under_force_noise_feels_every_collision(tmp_path, noise
     for trial in trials:
         assert set(COLLISIONS) <= set(_felt(trial)), (noise_N, trial["contacts"])
     assert discovered <= (0 if noise_N <= 1.0 else 1), [t["contacts"] for t in trials]
+
+
+def test_sliding_surfaces_finds_the_same_modes_under_1_N_of_noise(tmp_path):
+    def trial(noise_N: float) -> dict:
+        scenario = load_scenario(builtin_diagrams()["sliding_surfaces"], [
+            "controller.kind=avic", "mode_detection.enabled=true", f"sensor.force_noise_std={noise_N}"])
+        return run_trials(scenario, tmp_path / str(noise_N), RunOptions(trials=1, progress=False))["trials"][0]
+
+    clean, noisy = trial(0.0), trial(1.0)
+    assert clean["mode_count"] == noisy["mode_count"] == 5    # free space, the table, S1, S2, S3 (before: 1)
+    out = [m["mode"] for m in noisy["modes"] if m["transition"] and not m["new"]]
+    assert out[:4] == [1, 4, 3, 2]                            # and on the way back the surfaces, recognised

@@ -162,7 +162,7 @@ _NOT_PRESSED = np.zeros(3)      # no force-controlled axis: F_t is all of F off 
 #: times the smoothed feature's own noise σ_μ (`feature_noise`), and a settled batch's trend
 #: may be SETTLE_N_SIGMA σ_μ (but is not trusted before a tool length of travel).
 JUMP_N_SIGMA = 4.0
-NORMAL_N_SIGMA = 5.0
+NORMAL_N_SIGMA = 3.0
 ERROR_N_SIGMA = 4.0
 DRIFT_N_SIGMA = 4.0
 SETTLE_N_SIGMA = 1.0
