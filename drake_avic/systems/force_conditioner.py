@@ -1,9 +1,10 @@
 """ForceConditioner: the measured force as the event detectors see it (low-passed) and its noise floor.
 
 A thin Drake wrapper around `core.events.force_conditioning.ForceConditioner`, sampled at
-the control rate; it undoes the sensor's own low-pass filter when given its cutoff. Input `measured_force` (3, the external force on the tool). Discrete
-state: `memory` (the filter, the last raw sample, the noise power) and the outputs (a
-zero-order hold): `filtered_force` (3) and `force_noise_std` (1, σ of the filtered
+the control rate; it undoes the sensor's own low-pass filter when given its cutoff. Input
+`measured_force` (3, the external force on the tool). Discrete state: `memory` (the
+conditioner's `layout`: the filter, the last samples, the mean absolute difference) and the
+outputs (a zero-order hold): `filtered_force` (3) and `force_noise_std` (1, σ of the filtered
 force's noise per axis, N), which the CollisionDetector and the ModeDetector read.
 """
 from __future__ import annotations

@@ -2,6 +2,8 @@
 import numpy as np
 import pytest
 
+from drake_avic.core.events.collision_detection import MAX_EVENTS
+from drake_avic.core.motion.contact_hold import HOLD_BLEND_S, HOLD_ROW
 from drake_avic.core.motion.transition_schedule import TransitionSchedule, TransitionWindow
 from drake_avic.core.motion.plan import TaskPlan
 from drake_avic.systems.task_plan_source import TaskPlanSource
@@ -93,3 +95,20 @@ def test_the_schedule_is_a_parameter_of_the_trial_context():
     assert retimer.GetOutputPort("plan_time").Eval(nominal)[0] == pytest.approx(t)      # untouched
     assert retimer.GetOutputPort("plan_time").Eval(trial)[0] == pytest.approx(3.0, abs=1e-9)
     assert retimer.GetOutputPort("transition_alpha").Eval(trial)[0] == 1.0
+
+
+def test_a_contact_hold_stops_the_reference_along_the_motion_and_only_there():
+    retimer = TrajectoryRetimer(PLAN)
+    holds = np.full(MAX_EVENTS * HOLD_ROW.size, np.nan)
+    holds[:HOLD_ROW.size] = [3.0, 0.0, 1.0, 0.0]             # confirmed at t = 3 s, moving along +y
+    ctx = retimer.CreateDefaultContext()
+    retimer.GetInputPort("contact_holds").FixValue(ctx, holds)
+    y0, v0 = PLAN.sample(3.0).position[1], PLAN.sample(3.0).velocity[1]
+    for t in (3.5, 4.5, 6.5):
+        ctx.SetTime(t)
+        pose = retimer.GetOutputPort("desired_pose").Eval(ctx)
+        assert pose[1] == pytest.approx(y0 + 0.5 * v0 * HOLD_BLEND_S, abs=1e-9)     # stopped smoothly
+        assert pose[0] == pytest.approx(0.55) and pose[2] == pytest.approx(0.3)
+        assert retimer.GetOutputPort("desired_velocity").Eval(ctx)[1] == 0.0
+    ctx.SetTime(2.0)                                          # before the collision: the plan
+    assert retimer.GetOutputPort("desired_pose").Eval(ctx)[1] == pytest.approx(PLAN.sample(2.0).position[1])

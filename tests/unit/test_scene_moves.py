@@ -24,8 +24,9 @@ def _with(moves: str) -> str:
 
 
 def test_moves_apply_from_their_trial_on_and_add_up():
-    s = parse_scenario(_with("{name: wall, trial: 2, offset: [0, 0.01, 0]}, {name: wall, trial: 4, offset: [0, 0.02, 0]},"
-                             "{name: S1, trial: 4, offset: [0.01, 0]}"), "m.yaml")
+    s = parse_scenario(_with("{name: wall, trial: 2, offset: [0, 0.01, 0]}, "
+                             "{name: wall, trial: 4, offset: [0, 0.02, 0]}, {name: S1, trial: 4, offset: [0.01, 0]}"),
+                       "m.yaml")
     assert scene_change_trials(s) == [2, 4]
     centers = [scene_for_trial(s, k).obstacles[0].center[1] for k in (1, 2, 3, 4, 5)]
     assert centers == pytest.approx([0.22, 0.23, 0.23, 0.25, 0.25])
@@ -35,7 +36,8 @@ def test_moves_apply_from_their_trial_on_and_add_up():
 
 
 @pytest.mark.parametrize("moves, field, words", [
-    ("{name: door, trial: 2, offset: [0, 0, 0]}", "faults.scene_moves[0].name", "no obstacle or surface is named 'door'"),
+    ("{name: door, trial: 2, offset: [0, 0, 0]}", "faults.scene_moves[0].name",
+     "no obstacle or surface is named 'door'"),
     ("{name: wall, trial: 2, offset: [0, 0.01]}", "faults.scene_moves[0].offset", "3"),
     ("{name: S1, trial: 2, offset: [0, 0.01, 0]}", "faults.scene_moves[0].offset", "2"),
     ("{name: wall, trial: 0, offset: [0, 0.01, 0]}", "faults.scene_moves[0].trial", ">= 1"),

@@ -17,12 +17,13 @@ collision (`approach_velocity.ApproachVelocityModel`, `eq:vel_update`). Per tria
   speed commanded to the retimer is its answer times the ratio commanded /
   measured of the last trial whose belief was already tight (the tool lags
   the plan, which decelerates towards the segment's end, so it meets the
-  contact a little slower); each impact-less transition
-  (a mode change the ModeDetector confirmed that no collision explains: none within
-  COLLISION_MODE_CHANGE_S of it, nor of the start of its episode of back-to-back
-  detections, `impactless_transitions`, nor while it was being detected) likewise; beliefs not felt are widened. A collision at a contact already felt
-  in the trial (the tool bounced back onto it) is reported as a re-contact and
-  teaches nothing. Returns the per-contact records
+  contact a little slower); each impact-less transition (a mode change the
+  ModeDetector confirmed that no collision explains: none within
+  COLLISION_MODE_CHANGE_S of it, nor of the start of its episode of
+  back-to-back detections, `impactless_transitions`, nor while it was being
+  detected) likewise; beliefs not felt are widened. A collision at a contact
+  already felt in the trial (the tool bounced back onto it) is reported as a
+  re-contact and teaches nothing. Returns the per-contact records
   of summary.json `contacts[]` (`contact_record`): every contact felt, then every one known
   but not felt in the trial (`detected` false: an expected contact missed is kept, not dropped).
 """

@@ -219,7 +219,8 @@ class CollisionDetector:
     def levels(self, noise_std: float = 0.0) -> tuple[float, float]:
         """(onset, confirmation) force levels under noise of std `noise_std` (module docstring)."""
         prm = self.params
-        return max(prm.onset_force_N, ONSET_N_SIGMA * noise_std), max(prm.force_threshold_N, CONFIRM_N_SIGMA * noise_std)
+        return (max(prm.onset_force_N, ONSET_N_SIGMA * noise_std),
+                max(prm.force_threshold_N, CONFIRM_N_SIGMA * noise_std))
 
     def update_in_place(self, x: np.ndarray, t: float, p: np.ndarray, v: np.ndarray, F: np.ndarray,
                         noise_std: float = 0.0) -> None:

@@ -12,7 +12,7 @@ stream of samples at the control rate. Three triggers open a detection:
     so (a) and (b) stay quiet there; (c) is what catches B→A.
 
 While detecting (`in_detection`: the controller holds Kmax) the detector
-collects (travel, μ̂) samples. An 8 cm tool crosses a boundary over 8 cm of
+collects (travel, smoothed μ̂) samples. An 8 cm tool crosses a boundary over 8 cm of
 travel, μ̂ moving linearly from the old surface's value to the new one's, so a
 batch is classified only once it has settled (its range over the last
 `settle_travel_m` of travel — the trend of μ̂ against travel — below `settle_range`), or — optionally, for modes
@@ -180,10 +180,12 @@ def smoothing_gains(dt: float, smoothing_s: float) -> tuple[float, float]:
     return smoothed, math.sqrt((2.0 - a) / a)
 
 
+@njit(cache=True)
 def feature_noise(noise_std: float, force: np.ndarray, normal: np.ndarray, smoothed_gain: float,
                   min_normal_force: float) -> float:
     """σ_μ: the smoothed μ̂'s noise std, at the normal force of `force` (N; at least the contact level)."""
-    R = max(float(np.dot(force, normal)), min_normal_force, NORMAL_N_SIGMA * noise_std)
+    R = max(0.0 + force[0] * normal[0] + force[1] * normal[1] + force[2] * normal[2], min_normal_force,
+            NORMAL_N_SIGMA * noise_std)
     return noise_std * smoothed_gain / R
 
 
@@ -203,19 +205,21 @@ def _feature(force: np.ndarray, normal: np.ndarray, pressed: np.ndarray, min_nor
 
 @njit(cache=True)
 def _observe(m: np.ndarray, t: float, position: np.ndarray, velocity: np.ndarray, force: np.ndarray,
-             normal: np.ndarray, pressed: np.ndarray, noise_std: float, smoothed_gain: float, raw_gain: float,
-             prediction_error: float, dt: float, a: float, jump_threshold: float, error_threshold: float, holdoff: float, drift_threshold: float,
-             min_normal_force: float, capacity: int) -> bool:
+             normal: np.ndarray, pressed: np.ndarray, noise_std: float, smoothed_gain: float,
+             raw_gain: float, prediction_error: float, dt: float, a: float, jump_threshold: float,
+             error_threshold: float, holdoff: float, drift_threshold: float, min_normal_force: float,
+             capacity: int) -> bool:
     """One sample on memory m (in place): the smoothed force and feature (rate a), the travel, the
     triggers (a)-(c) of the module docstring opening a detection, and in a detection the (travel,
-    smoothed μ̂) sample into the ring. True when in a detection (the batch is to be judged). Under noise of std
-    `noise_std` the jump, normal-force and drift levels rise to their multiples of it (_N_SIGMA)."""
+    smoothed μ̂) sample into the ring. True when in a detection (the batch is to be judged). Under
+    noise of std `noise_std` the jump, prediction-error, normal-force and drift levels rise to
+    their multiples of it (the _N_SIGMA constants)."""
     if noise_std > 0.0:
         jump_threshold = max(jump_threshold, JUMP_N_SIGMA * noise_std)
         error_threshold = max(error_threshold, ERROR_N_SIGMA * noise_std * raw_gain)
+        drift_threshold = max(drift_threshold, DRIFT_N_SIGMA * feature_noise(
+            noise_std, force, normal, smoothed_gain, min_normal_force))
         min_normal_force = max(min_normal_force, NORMAL_N_SIGMA * noise_std)
-        R = max(0.0 + force[0] * normal[0] + force[1] * normal[1] + force[2] * normal[2], min_normal_force)
-        drift_threshold = max(drift_threshold, DRIFT_N_SIGMA * noise_std * smoothed_gain / R)
     mu = _feature(force, normal, pressed, min_normal_force)
     f = math.sqrt(0.0 + force[0] * force[0] + force[1] * force[1] + force[2] * force[2])
     force_avg = m[_FORCE_AVG]
@@ -349,13 +353,14 @@ class TransitionDetector:
         p = self.params
         self._check_min_normal_force()
         if not _observe(memory, float(t), _vector(position), _vector(velocity), _vector(force), _vector(normal),
-                        _vector(pressed), float(noise_std), self._smoothed_gain, self._raw_gain, float(prediction_error), self.dt, min(1.0, self.dt / p.smoothing_s), p.jump_threshold_N,
+                        _vector(pressed), float(noise_std), self._smoothed_gain, self._raw_gain,
+                        float(prediction_error), self.dt, min(1.0, self.dt / p.smoothing_s), p.jump_threshold_N,
                         p.error_threshold_N, p.holdoff_s, p.drift_threshold, p.min_normal_force_N, self.capacity):
             return None
         settle = p.settle_range
         if noise_std > 0.0:
             settle = max(settle, SETTLE_N_SIGMA * feature_noise(
-                noise_std, _vector(force), _vector(normal), self._smoothed_gain, p.min_normal_force_N))
+                float(noise_std), _vector(force), _vector(normal), self._smoothed_gain, p.min_normal_force_N))
         return self._maybe_decide(memory, library_state, t, position, settle)
 
     def _check_min_normal_force(self) -> None:
