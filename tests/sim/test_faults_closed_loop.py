@@ -3,7 +3,6 @@ phantom contacts, the press stopped at a felt contact, a moved wall recognised, 
 through a sensor's low-pass filter, and sensor noise (the noise runs are `slow`)."""
 import json
 
-import numpy as np
 import pytest
 
 from drake_avic.config import load_scenario, parse_scenario
@@ -28,9 +27,11 @@ def _felt(trial: dict) -> dict[str, dict]:
 
 
 @pytest.fixture(scope="module")
-def clean_run(tmp_path_factory):
-    """multi_collision, 5 trials, no sensor fault."""
-    return _multi_collision(tmp_path_factory.mktemp("multi_collision"), 5)["trials"]
+def clean_run(quick_reproduction):
+    """multi_collision with contact handling, no sensor fault: the 3 trials of `reproduce h4
+    --quick` (the full run's 5 are checked, impacts within 8 N ± 10 % by trial 5 among them, by
+    tests/repro/test_reproduce_h4.py's slow test)."""
+    return json.loads((quick_reproduction / "h4" / "multi_collision" / "summary.json").read_text())["trials"]
 
 
 def test_multi_collision_discovers_no_phantom_contact_and_feels_every_collision(clean_run):
@@ -41,13 +42,11 @@ def test_multi_collision_discovers_no_phantom_contact_and_feels_every_collision(
         assert trial["mode_count"] == clean_run[0]["mode_count"]            # the same modes every trial
 
 
-def test_the_press_stops_at_a_felt_contact_and_impacts_reach_8_N(clean_run):
+def test_the_press_stops_at_a_felt_contact(clean_run):
     peaks = [t["peak_force_N"] for t in clean_run]
-    # trials 1-2 meet the contacts at the first, safe approach speed; from trial 3 on at the learned one
-    assert max(peaks[2:]) <= 25.0, peaks
+    # trials 1-2 meet the contacts at the first, safe approach speed; trial 3 at the learned one
+    assert peaks[2] <= 25.0, peaks
     assert max(peaks) < 35.0, peaks          # before the hold: 31.6, 53.2, 56.3 N over trials 1-3
-    impacts = [_felt(clean_run[-1])[n]["impact_force_N"] for n in COLLISIONS]
-    assert all(abs(f - 8.0) <= 0.8 for f in impacts), impacts
 
 
 ONE_WALL = """
