@@ -10,13 +10,15 @@ window, candidate, timers, the measured events) and the outputs (a zero-order
 hold) `collision_count` (1, collisions confirmed so far in this trial; the
 ContactAnticipator records when it grows) and `collision_state` (1: 0 idle,
 1 onset seen, 2 measuring the impact). The output `contact_holds`
-(MAX_EVENTS × `contact_hold.HOLD_ROW`, NaN after the last) is computed from
-the memory: every confirmed collision's confirmation time and direction of
-motion, for the TrajectoryRetimer's holds. `events(context)`
+(MAX_EVENTS × `contact_hold.HOLD_ROW`, NaN after the last; a discrete state
+group of its own, rewritten when a collision is confirmed): every confirmed
+collision's confirmation time and direction of motion, for the
+TrajectoryRetimer's holds. `events(context)`
 decodes the measured events (read by the runner after the trial).
 """
 from __future__ import annotations
 
+import numpy as np
 from pydrake.systems.framework import Context, EventStatus, LeafSystem
 
 from drake_avic.core.events.collision_detection import (
@@ -35,16 +37,13 @@ class CollisionDetector(LeafSystem):
         self._noise_port = self.DeclareVectorInputPort("force_noise_std", 1)
         self._memory = self.DeclareDiscreteState(self.detector.initial_memory())
         self._outputs, self.signal_slices = declare_state_outputs(self, {"collision_count": 1, "collision_state": 1})
-        self.DeclareVectorOutputPort("contact_holds", self.detector.max_events * HOLD_ROW.size, self.CalcHolds,
-                                     prerequisites_of_calc={self.discrete_state_ticket(self._memory)})
+        self._holds = self.DeclareDiscreteState(np.full(self.detector.max_events * HOLD_ROW.size, np.nan))
+        self.DeclareStateOutputPort("contact_holds", self._holds)
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self.CalcDetection)
 
     def events(self, context: Context) -> list[CollisionEvent]:
         """The collisions measured so far in the trial of this system's context."""
         return self.detector.events_of(context.get_discrete_state(self._memory).value())
-
-    def CalcHolds(self, context, output) -> None:
-        output.SetFromVector(self.detector.holds_of(context.get_discrete_state(self._memory).value()).ravel())
 
     def CalcDetection(self, context, discrete_state) -> EventStatus:
         """One tick, in place (`discrete_state` starts as the current state)."""
@@ -55,5 +54,8 @@ class CollisionDetector(LeafSystem):
                           self._velocity_port.Eval(context)[:3], self._force_port.Eval(context), noise)
         phase = d.phase(memory)
         confirmed = d.n_events(memory) + (1 if phase == MEASURING else 0)
-        discrete_state.get_mutable_value(self._outputs)[:] = confirmed, phase
+        outputs = discrete_state.get_mutable_value(self._outputs)
+        if confirmed != outputs[0]:         # a collision confirmed: its hold (rare, so not every tick)
+            discrete_state.get_mutable_value(self._holds)[:] = d.holds_of(memory).ravel()
+        outputs[:] = confirmed, phase
         return SUCCEEDED
