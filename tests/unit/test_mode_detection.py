@@ -94,9 +94,7 @@ def test_a_long_stationary_detection_keeps_the_latest_samples():
         assert det.step(memory, library, k * 1e-3, still, still, f, UP, 0.0) is None
     s, mu = det._samples(memory)
     assert s.size == 100 and memory[det.MEMORY["sample_count"]][0] == 500
-    # the samples are the smoothed feature (a sample's own noise is the sensor's)
-    assert np.allclose(mu, mu[-1], atol=0.01) and mu[-1] == memory[det.MEMORY["feature_avg"]][0]
-    assert abs(mu[-1] - det.feature(f, UP)) < 0.01
+    assert np.allclose(mu, mu[-1], atol=0.01) and mu[-1] == det.feature(f, UP)   # no noise floor: the samples
 
 
 def test_the_decision_buffer_gives_back_the_decisions_and_refuses_an_overflow():

@@ -12,9 +12,9 @@ stream of samples at the control rate. Three triggers open a detection:
     so (a) and (b) stay quiet there; (c) is what catches B→A.
 
 While detecting (`in_detection`: the controller holds Kmax) the detector
-collects (travel, smoothed μ̂) samples. An 8 cm tool crosses a boundary over 8 cm of
-travel, μ̂ moving linearly from the old surface's value to the new one's, so a
-batch is classified only once it has settled (its range over the last
+collects (travel, μ̂) samples (the smoothed μ̂ under noise, `step`'s `noise_std`).
+An 8 cm tool crosses a boundary over 8 cm of travel, μ̂ moving linearly from the old
+surface's value to the new one's, so a batch is classified only once it has settled (its range over the last
 `settle_travel_m` of travel — the trend of μ̂ against travel — below `settle_range`), or — optionally, for modes
 already known — earlier: once `early_travel_m` (> 0) has been travelled, the
 line fitted to μ̂ against travel, extrapolated over one tool length from the
@@ -206,14 +206,14 @@ def _feature(force: np.ndarray, normal: np.ndarray, pressed: np.ndarray, min_nor
 @njit(cache=True)
 def _observe(m: np.ndarray, t: float, position: np.ndarray, velocity: np.ndarray, force: np.ndarray,
              normal: np.ndarray, pressed: np.ndarray, noise_std: float, smoothed_gain: float,
-             raw_gain: float, prediction_error: float, dt: float, a: float, jump_threshold: float,
-             error_threshold: float, holdoff: float, drift_threshold: float, min_normal_force: float,
-             capacity: int) -> bool:
+             raw_gain: float, smoothed_samples: bool, prediction_error: float, dt: float, a: float,
+             jump_threshold: float, error_threshold: float, holdoff: float, drift_threshold: float,
+             min_normal_force: float, capacity: int) -> bool:
     """One sample on memory m (in place): the smoothed force and feature (rate a), the travel, the
     triggers (a)-(c) of the module docstring opening a detection, and in a detection the (travel,
-    smoothed μ̂) sample into the ring. True when in a detection (the batch is to be judged). Under
-    noise of std `noise_std` the jump, prediction-error, normal-force and drift levels rise to
-    their multiples of it (the _N_SIGMA constants)."""
+    μ̂) sample into the ring, the smoothed μ̂ with `smoothed_samples`. True when in a detection (the
+    batch is to be judged). Under noise of std `noise_std` the jump, prediction-error,
+    normal-force and drift levels rise to their multiples of it (the _N_SIGMA constants)."""
     if noise_std > 0.0:
         jump_threshold = max(jump_threshold, JUMP_N_SIGMA * noise_std)
         error_threshold = max(error_threshold, ERROR_N_SIGMA * noise_std * raw_gain)
@@ -249,7 +249,7 @@ def _observe(m: np.ndarray, t: float, position: np.ndarray, velocity: np.ndarray
         m[_SAMPLE_COUNT] = m[_TRAVEL] = m[_QUIET_UNTIL] = 0.0
     n = int(m[_SAMPLE_COUNT])
     row = _SAMPLES + 2 * (n % capacity)
-    m[row], m[row + 1] = m[_TRAVEL], m[_FEATURE_AVG]        # smoothed: a sample's own noise is σ/R
+    m[row], m[row + 1] = m[_TRAVEL], m[_FEATURE_AVG] if smoothed_samples else mu
     m[_SAMPLE_COUNT] = n + 1
     return True
 
@@ -352,15 +352,17 @@ class TransitionDetector:
         decision) in place."""
         p = self.params
         self._check_min_normal_force()
-        if not _observe(memory, float(t), _vector(position), _vector(velocity), _vector(force), _vector(normal),
-                        _vector(pressed), float(noise_std), self._smoothed_gain, self._raw_gain,
-                        float(prediction_error), self.dt, min(1.0, self.dt / p.smoothing_s), p.jump_threshold_N,
-                        p.error_threshold_N, p.holdoff_s, p.drift_threshold, p.min_normal_force_N, self.capacity):
-            return None
+        force, normal = _vector(force), _vector(normal)
         settle = p.settle_range
         if noise_std > 0.0:
             settle = max(settle, SETTLE_N_SIGMA * feature_noise(
-                float(noise_std), _vector(force), _vector(normal), self._smoothed_gain, p.min_normal_force_N))
+                float(noise_std), force, normal, self._smoothed_gain, p.min_normal_force_N))
+        noisy = settle > p.settle_range        # even the smoothed feature's noise exceeds the settle range
+        if not _observe(memory, float(t), _vector(position), _vector(velocity), force, normal,
+                        _vector(pressed), float(noise_std), self._smoothed_gain, self._raw_gain, noisy,
+                        float(prediction_error), self.dt, min(1.0, self.dt / p.smoothing_s), p.jump_threshold_N,
+                        p.error_threshold_N, p.holdoff_s, p.drift_threshold, p.min_normal_force_N, self.capacity):
+            return None
         return self._maybe_decide(memory, library_state, t, position, settle)
 
     def _check_min_normal_force(self) -> None:
