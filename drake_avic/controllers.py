@@ -109,15 +109,16 @@ def build_controller(scenario: Scenario, controller_plant: MultibodyPlant, nomin
     mode_detector = conditioner = None
     md = scenario.mode_detection
     with_modes = md.enabled and isinstance(base_law, AVICLaw)
-    if with_modes or ch.enabled:            # the event detectors see the force low-passed, with its noise floor
+    if with_modes or ch.enabled:            # the event detectors' noise floor (and the collision detector's force)
         conditioner = builder.AddNamedSystem("force_conditioner", ForceConditioner(period, scenario.sensor.cutoff_hz))
         builder.Connect(wrench.get_output_port(0), conditioner.GetInputPort("measured_force"))
         roles["force_conditioner"] = conditioner
-        exported.append(("force_noise_std", "force_conditioner"))
+        exported += [(name, "force_conditioner") for name in ("force_noise_std", "raw_noise_std")]
     if with_modes:
         library = ModeLibrary(threshold=md.threshold, confidence_threshold=md.confidence_threshold)
         mode_detector = builder.AddNamedSystem("mode_detector", ModeDetector(library, md, period))  # md IS-A DetectorParams
-        _connect_conditioned(builder, conditioner, mode_detector)
+        builder.Connect(wrench.get_output_port(0), mode_detector.GetInputPort("measured_force"))
+        builder.Connect(conditioner.GetOutputPort("raw_noise_std"), mode_detector.GetInputPort("force_noise_std"))
         for name in ("tool_velocity", "tool_pose", "prediction_error"):
             builder.Connect(controller.GetOutputPort(name), mode_detector.GetInputPort(name))
         builder.Connect(plan_source.GetOutputPort("force_axes"), mode_detector.GetInputPort("force_axes"))

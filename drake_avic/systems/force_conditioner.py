@@ -5,7 +5,8 @@ the control rate; it undoes the sensor's own low-pass filter when given its cuto
 `measured_force` (3, the external force on the tool). Discrete state: `memory` (the
 conditioner's `layout`: the filter, the last samples, the mean absolute difference) and the
 outputs (a zero-order hold): `filtered_force` (3) and `force_noise_std` (1, σ of the filtered
-force's noise per axis, N), which the CollisionDetector and the ModeDetector read.
+force's noise per axis, N), which the CollisionDetector reads, and `raw_noise_std` (1, the
+samples' own noise per axis), which the ModeDetector reads beside the measured force.
 """
 from __future__ import annotations
 
@@ -23,7 +24,8 @@ class ForceConditioner(LeafSystem):
         self.conditioner = _Conditioner(period_s, sensor_gain=low_pass_alpha(sensor_cutoff_hz, period_s))
         self._force_port = self.DeclareVectorInputPort("measured_force", 3)
         self._memory = self.DeclareDiscreteState(self.conditioner.initial_memory())
-        self._outputs, self.signal_slices = declare_state_outputs(self, {"filtered_force": 3, "force_noise_std": 1})
+        self._outputs, self.signal_slices = declare_state_outputs(
+            self, {"filtered_force": 3, "force_noise_std": 1, "raw_noise_std": 1})
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self.CalcConditioning)
 
     def CalcConditioning(self, context, discrete_state) -> EventStatus:
@@ -34,4 +36,5 @@ class ForceConditioner(LeafSystem):
         out = discrete_state.get_mutable_value(self._outputs)
         out[:3] = c.filtered(memory)
         out[3] = c.noise_std(memory)
+        out[4] = c.raw_noise_std(memory)
         return SUCCEEDED

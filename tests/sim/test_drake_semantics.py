@@ -111,6 +111,7 @@ PURE_CASES = [
     ("multi_collision", "mode_detector", None),
     ("multi_collision", "collision_detector", None),
     ("multi_collision", "contact_anticipator", None),
+    ("multi_collision", "force_conditioner", None),
     ("multi_collision", "Drake's systems", None),
     ("porridge", "force_field", None),
     ("porridge", "wrench_sensor", None),

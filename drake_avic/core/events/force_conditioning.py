@@ -73,7 +73,11 @@ class ForceConditioner:
 
     def noise_std(self, x: np.ndarray) -> float:
         """σ: the per-axis noise std of the filtered force (N)."""
-        return x[9] * (math.sqrt(math.pi) / 6.0) * self._passed
+        return self.raw_noise_std(x) * self._passed
+
+    def raw_noise_std(self, x: np.ndarray) -> float:
+        """The per-axis noise std of the samples themselves (with the sensor's filter undone; N)."""
+        return x[9] * (math.sqrt(math.pi) / 6.0)
 
 
 @njit(cache=True)

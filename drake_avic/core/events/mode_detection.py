@@ -41,7 +41,6 @@ import numpy as np
 from numba import njit
 
 from drake_avic.core.estimators.modes import FREE_SPACE_FEATURE, ModeDecision, ModeLibrary
-from drake_avic.core.events.force_conditioning import FILTER_TIME_S
 
 TRIGGERS = ("start", "force jump", "prediction error", "drift")
 """Trigger names; a decision's `trigger` is stored as its index here."""
@@ -156,11 +155,11 @@ _SAMPLES = _TRIGGER_POSITION + 3
 
 
 _NOT_PRESSED = np.zeros(3)      # no force-controlled axis: F_t is all of F off the normal
-#: Under noise of std σ (the low-passed force's, `force_conditioning`): a force jump is at least
-#: JUMP_N_SIGMA σ, contact needs a normal force of NORMAL_N_SIGMA σ, the prediction error (of the
-#: law's raw force) at least ERROR_N_SIGMA times the raw samples' noise, a drift DRIFT_N_SIGMA
-#: times the smoothed feature's own noise σ_μ (`feature_noise`), and a settled batch's trend
-#: may be SETTLE_N_SIGMA σ_μ (but is not trusted before a tool length of travel).
+#: Under noise of std σ per axis (the measured force's, from `force_conditioning`): a force jump
+#: is at least JUMP_N_SIGMA σ, contact needs a normal force of NORMAL_N_SIGMA σ, the prediction
+#: error at least ERROR_N_SIGMA σ, a drift DRIFT_N_SIGMA times the smoothed feature's own noise σ_μ
+#: (`feature_noise`), and a settled batch's trend may be SETTLE_N_SIGMA σ_μ (but is not trusted
+#: before a tool length of travel).
 JUMP_N_SIGMA = 4.0
 NORMAL_N_SIGMA = 3.0
 ERROR_N_SIGMA = 4.0
@@ -168,16 +167,11 @@ DRIFT_N_SIGMA = 4.0
 SETTLE_N_SIGMA = 1.0
 
 
-def smoothing_gains(dt: float, smoothing_s: float) -> tuple[float, float]:
-    """(the smoothed feature's noise std over the low-passed force's σ (per newton of R), the raw
-    samples' noise std over σ): white noise through the conditioner's filter (AR(1), p = 1 − a)
-    and the feature's average (q = 1 − b) has variance b² (1 + pq) / ((1 − q²)(1 − pq)) times
-    the filtered one's, which is a / (2 − a) times the raw one's."""
-    a = 1.0 - math.exp(-dt / FILTER_TIME_S)
+def smoothing_gain(dt: float, smoothing_s: float) -> float:
+    """The smoothed feature's noise std over its input's (per newton of R): white noise through
+    the feature's exponential average (rate b) has std √(b / (2 − b)) times its own."""
     b = min(1.0, dt / smoothing_s)
-    p, q = 1.0 - a, 1.0 - b
-    smoothed = math.sqrt(b * b * (1.0 + p * q) / ((1.0 - q * q) * (1.0 - p * q))) if q < 1.0 else 1.0
-    return smoothed, math.sqrt((2.0 - a) / a)
+    return math.sqrt(b / (2.0 - b))
 
 
 @njit(cache=True)
@@ -206,7 +200,7 @@ def _feature(force: np.ndarray, normal: np.ndarray, pressed: np.ndarray, min_nor
 @njit(cache=True)
 def _observe(m: np.ndarray, t: float, position: np.ndarray, velocity: np.ndarray, force: np.ndarray,
              normal: np.ndarray, pressed: np.ndarray, noise_std: float, smoothed_gain: float,
-             raw_gain: float, smoothed_samples: bool, prediction_error: float, dt: float, a: float,
+             smoothed_samples: bool, prediction_error: float, dt: float, a: float,
              jump_threshold: float, error_threshold: float, holdoff: float, drift_threshold: float,
              min_normal_force: float, capacity: int) -> bool:
     """One sample on memory m (in place): the smoothed force and feature (rate a), the travel, the
@@ -216,7 +210,7 @@ def _observe(m: np.ndarray, t: float, position: np.ndarray, velocity: np.ndarray
     normal-force and drift levels rise to their multiples of it (the _N_SIGMA constants)."""
     if noise_std > 0.0:
         jump_threshold = max(jump_threshold, JUMP_N_SIGMA * noise_std)
-        error_threshold = max(error_threshold, ERROR_N_SIGMA * noise_std * raw_gain)
+        error_threshold = max(error_threshold, ERROR_N_SIGMA * noise_std)
         drift_threshold = max(drift_threshold, DRIFT_N_SIGMA * feature_noise(
             noise_std, force, normal, smoothed_gain, min_normal_force))
         min_normal_force = max(min_normal_force, NORMAL_N_SIGMA * noise_std)
@@ -318,7 +312,7 @@ class TransitionDetector:
         self._i = {name: self.MEMORY[name].start for name in _SCALARS}
         assert self.MEMORY["samples"].start == _SAMPLES and self._i["travel"] == _TRAVEL     # (_observe's)
         self._library_params = library.get_params()
-        self._smoothed_gain, self._raw_gain = smoothing_gains(dt, self.params.smoothing_s)
+        self._smoothed_gain = smoothing_gain(dt, self.params.smoothing_s)
 
     def initial_memory(self, mode: int | None = None) -> np.ndarray:
         """A new trial: no current mode until the first decision, detecting from the start."""
@@ -359,7 +353,7 @@ class TransitionDetector:
                 float(noise_std), force, normal, self._smoothed_gain, p.min_normal_force_N))
         noisy = settle > p.settle_range        # even the smoothed feature's noise exceeds the settle range
         if not _observe(memory, float(t), _vector(position), _vector(velocity), force, normal,
-                        _vector(pressed), float(noise_std), self._smoothed_gain, self._raw_gain, noisy,
+                        _vector(pressed), float(noise_std), self._smoothed_gain, noisy,
                         float(prediction_error), self.dt, min(1.0, self.dt / p.smoothing_s), p.jump_threshold_N,
                         p.error_threshold_N, p.holdoff_s, p.drift_threshold, p.min_normal_force_N, self.capacity):
             return None
