@@ -81,6 +81,23 @@ def strict_json(path):
 
 
 
+#: One wall in front of the tool, met in free space (contact handling over trials; faults).
+ONE_WALL = """
+name: one_wall
+table: {center: [0.6, 0.0, 0.1], size: [0.8, 1.2, 0.2], friction: 0.3}
+obstacles:
+  - {name: wall, center: [0.5, 0.22, 0.215], size: [0.3, 0.04, 0.03], friction: 0.3}   # face at y = 0.20
+plan:
+  start: [0.5, 0.0, 0.228]             # 8 mm above the table: free space, at the wall's height
+  segments:
+    - {to: [0.5, 0.175, 0.228], duration: 2.0}
+expected_contacts:                     # true: y = 0.16
+  - {name: wall, kind: collision, position: [0.5, 0.12, 0.228], std: [0.05, 0.05, 0.05], segment: 0}
+controller: {kind: avic}
+contact_handling: {enabled: true}
+"""
+
+
 def pytest_collection_modifyitems(items):
     """Every test of the shared quick reproduction runs in one xdist worker (`--dist loadgroup`):
     a session fixture is made once per worker, and `reproduce all --quick` is the costliest."""

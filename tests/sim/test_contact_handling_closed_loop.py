@@ -2,22 +2,9 @@
 import numpy as np
 
 from drake_avic.runner import RunOptions, run_trials
+from conftest import ONE_WALL
 from drake_avic.config import parse_scenario
 
-ONE_WALL = """
-name: one_wall
-table: {center: [0.6, 0.0, 0.1], size: [0.8, 1.2, 0.2], friction: 0.3}
-obstacles:
-  - {name: wall, center: [0.5, 0.22, 0.215], size: [0.3, 0.04, 0.03], friction: 0.3}   # face at y = 0.20
-plan:
-  start: [0.5, 0.0, 0.228]             # 8 mm above the table: free space, at the wall's height
-  segments:
-    - {to: [0.5, 0.175, 0.228], duration: 2.0}
-expected_contacts:                     # true: y = 0.16
-  - {name: wall, kind: collision, position: [0.5, 0.12, 0.228], std: [0.05, 0.05, 0.05], segment: 0}
-controller: {kind: avic}
-contact_handling: {enabled: true}
-"""
 
 
 def test_after_two_trials_the_wall_is_known_within_mm_and_the_impact_nears_the_target(tmp_path):

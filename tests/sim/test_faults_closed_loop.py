@@ -5,6 +5,7 @@ import json
 
 import pytest
 
+from conftest import ONE_WALL
 from drake_avic.config import load_scenario, parse_scenario
 from drake_avic.io.resources import builtin_diagrams
 from drake_avic.runner import RunOptions, run_trials
@@ -49,20 +50,6 @@ def test_the_press_stops_at_a_felt_contact(clean_run):
     assert max(peaks) < 35.0, peaks          # before the hold: 31.6, 53.2, 56.3 N over trials 1-3
 
 
-ONE_WALL = """
-name: one_wall
-table: {center: [0.6, 0.0, 0.1], size: [0.8, 1.2, 0.2], friction: 0.3}
-obstacles:
-  - {name: wall, center: [0.5, 0.22, 0.215], size: [0.3, 0.04, 0.03], friction: 0.3}   # face at y = 0.20
-plan:
-  start: [0.5, 0.0, 0.228]
-  segments:
-    - {to: [0.5, 0.175, 0.228], duration: 2.0}
-expected_contacts:                     # true: y = 0.16
-  - {name: wall, kind: collision, position: [0.5, 0.12, 0.228], std: [0.05, 0.05, 0.05], segment: 0}
-controller: {kind: avic}
-contact_handling: {enabled: true}
-"""
 
 
 def test_a_wall_moved_3_cm_between_trials_is_the_same_wall_flagged_moved(tmp_path):

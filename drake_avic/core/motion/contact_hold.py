@@ -25,7 +25,7 @@ the scenario asks for a press the press is what it asks.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
@@ -105,6 +105,5 @@ def holds_from_rows(rows: np.ndarray, reference_at: Callable[[float], tuple[floa
         t0, d = float(row[0]), HOLD_ROW.view(row, "direction").copy()
         tau0, p0, v0 = reference_at(t0)
         hold = ContactHold(t0, d, float(p0 @ d), max(float(v0 @ d), 0.0), math.inf)
-        holds.append(ContactHold(t0, d, hold.level, hold.speed,
-                                 release_tau(motion_at, tau0, tau_end, d, hold.final_level)))
+        holds.append(replace(hold, tau_release=release_tau(motion_at, tau0, tau_end, d, hold.final_level)))
     return holds
