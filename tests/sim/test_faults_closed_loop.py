@@ -80,9 +80,7 @@ def test_a_sensor_low_pass_at_5_Hz_reads_the_impact_within_20_percent(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("noise_N", [1.0, pytest.param(2.0, marks=pytest.mark.xfail(strict=True, reason=(
-    "issue 15, open: from trial 3 the learned 9 mm/s approach meets the block with a 7 N rise over 60 ms, "
-    "which the reference window trails by ~1.8 N, under the 2.5 N onset 2 N of noise needs (docs/faults.md)")))])
+@pytest.mark.parametrize("noise_N", [1.0, 2.0])
 def test_multi_collision_under_force_noise_feels_every_collision(tmp_path, noise_N):
     trials = _multi_collision(tmp_path, 5, f"sensor.force_noise_std={noise_N}")["trials"]
     discovered = sum(c["discovered"] for t in trials for c in t["contacts"])

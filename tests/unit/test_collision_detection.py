@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 
 from drake_avic.core.events.collision_detection import CollisionDetector, CollisionParams
+from drake_avic.core.events.force_conditioning import ForceConditioner
 
 DT = 1e-3
 
@@ -92,3 +93,53 @@ def test_more_collisions_than_the_event_buffer_holds_is_an_error():
     with pytest.raises(RuntimeError, match="more than 1 collisions in one trial"):
         _run(detector, np.concatenate([t, late]), np.concatenate([p, p]), np.concatenate([v, v]),
              np.concatenate([F, F]))
+
+
+def _under_noise(detector, t, p, v, F, noise_N: float, seed: int):
+    """Feed the detector as the controller stack does: the samples plus white noise, through the
+    ForceConditioner (its low-passed force and noise floor)."""
+    conditioner = ForceConditioner(DT)
+    c, x = conditioner.initial_memory(), detector.initial_memory()
+    noisy = F + np.random.default_rng(seed).normal(0.0, noise_N, F.shape)
+    for k in range(len(t)):
+        conditioner.update_in_place(c, noisy[k])
+        detector.update_in_place(x, t[k], p[k], v[k], conditioner.filtered(c), conditioner.noise_std(c))
+    return detector.events_of(x)
+
+
+def _slow_contact(rise_N: float = 5.0, speed: float = 0.0073, lead_s: float = 2.0):
+    """The learned approach meeting multi_collision's block (trial 3, no noise: 7.3 mm/s, the force
+    against the motion rising ~5 N over ~100 ms while the tool stops), sliding along the wall with
+    8 N of friction and pressing 10 N into wall and table: t, p, v, F and the contact's x."""
+    t = np.arange(0.0, lead_s + 0.5, DT)
+    tau = np.clip(t - lead_s, 0.0, None)
+    v = np.zeros((len(t), 3))
+    v[:, 0] = speed * np.exp(-(tau / 0.08) ** 2)
+    p = np.cumsum(v, axis=0) * DT
+    F = np.tile([-8.0, 10.0, -10.0], (len(t), 1))
+    F[:, 0] -= rise_N * (1 - np.exp(-(tau / 0.06) ** 2))
+    return t, p, v, F, p[np.searchsorted(t, lead_s), 0]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_a_slow_contact_under_2_N_of_noise_is_felt_where_it_is(seed):
+    # The force rises slower than the sliding reference window follows it by the 2.5 N onset
+    # that 2 N of noise needs (the detector before the frozen reference missed all six seeds);
+    # the reference frozen at half the onset level sees it.
+    t, p, v, F, x_contact = _slow_contact()
+    events = _under_noise(CollisionDetector(), t, p, v, F, 2.0, seed)
+    assert len(events) == 1, [e.to_dict() for e in events]
+    assert abs(events[0].position[0] - x_contact) < 1e-3
+    # the peak of a noisy force reads high by up to ~2σ of the filtered noise (0.63 N)
+    assert 4.0 < events[0].impact_force_N < 8.0
+    assert events[0].approach_speed_m_s == pytest.approx(0.0073, rel=0.2)   # 6.3-7.3 mm/s over the seeds
+
+
+def test_noise_alone_and_a_slow_load_change_while_moving_are_no_collision():
+    t = np.arange(0, 10.0, DT)
+    v = np.tile([0.0, 0.008, 0.0], (len(t), 1))
+    p = np.cumsum(v, axis=0) * DT
+    F = np.zeros((len(t), 3))
+    F[:, 1] = -np.clip((t - 5.0) / 0.06, 0.0, 1.0) * 7.0    # friction rising 7 N over 60 ms, speed kept
+    for seed in range(3):
+        assert _under_noise(CollisionDetector(), t, p, v, F, 2.0, seed) == []

@@ -33,6 +33,13 @@ d and the pre-impact load F0 (friction, the pressing force: the mean force).
 
 After an event the detector is quiet for `refractory_s`.
 
+A slow rise (a contact met at a learned, slow approach speed: 5 N over 100 ms) is trailed by
+the sliding reference window, and under noise it never exceeds the onset level against it. So
+once the force against the motion exceeds half the onset level, the reference is frozen
+(`suspect_since`): onsets are judged against it, and a candidate that falls back below the
+onset level returns to it, until the force falls back to the reference's level or
+`confirm_window_s` passes; then the reference slides again.
+
 Under sensor noise the detector is fed the low-passed force and its noise
 floor σ (`force_conditioning`): the onset level is at least `ONSET_N_SIGMA` σ
 and the confirmation force at least `CONFIRM_N_SIGMA` σ. A candidate whose
@@ -119,7 +126,8 @@ class CollisionDetector:
     (`history_v`, `history_F`, `n_history` of them filled, oldest first), the
     candidate (`phase` IDLE / CONFIRMING / MEASURING, `onset_t`, `onset_p`, `d`,
     `speed0`, `F0`, `detected_t`, the first `forces` since the onset and
-    `n_forces` counted), `quiet_until`, and the measured `events` (`max_events`
+    `n_forces` counted; `d`, `speed0`, `F0` are also the frozen reference, from
+    `suspect_since`, NaN when none), `quiet_until`, and the measured `events` (`max_events`
     rows of `event_layout`, `n_events` filled). `update(memory, t, p, v, F)` is a
     pure function returning the next memory; `events_of(memory)` decodes the
     events. The streaming face (`step`, `events`, `state`) keeps `memory_`.
@@ -141,19 +149,21 @@ class CollisionDetector:
         n = self._w + self._gap
         self.layout = Layout(history_v=(n, 3), history_F=(n, 3), n_history=1, phase=1, onset_t=1,
                              onset_p=3, d=3, speed0=1, F0=3, detected_t=1, forces=(self._impact_n, 3),
-                             n_forces=1, quiet_until=1, events=(self.max_events, _EVENT.size), n_events=1)
+                             n_forces=1, quiet_until=1, events=(self.max_events, _EVENT.size), n_events=1,
+                             suspect_since=1)
         S = self.layout.slices              # read per tick: the scalars' indices, the two adjacent windows
         self._at = {name: S[name].start for name in ("n_history", "phase", "onset_t", "speed0", "detected_t",
-                                                     "n_forces", "quiet_until")}
+                                                     "n_forces", "quiet_until", "suspect_since")}
         self._forces_slice = S["forces"]
         self._parts = np.array([S[name].start for name in _WATCHED], dtype=np.int64)
         assert S["history_v"].start == 0 and S["history_F"].start == 3 * n     # where _watch reads them
         self.reset()
 
     def initial_memory(self) -> np.ndarray:
-        """The memory of a new trial: no history, idle, no events."""
+        """The memory of a new trial: no history, idle, no events, no frozen reference."""
         x = self.layout.zeros()
         self.layout.set(x, "quiet_until", -math.inf)
+        self.layout.set(x, "suspect_since", math.nan)
         return x
 
     def reset(self) -> None:
@@ -239,7 +249,8 @@ class CollisionDetector:
             else:
                 self._measure(x, t)
             return
-        _watch(x, self._parts, self._w + self._gap, self._w, t, p, v, F, prm.min_speed_m_s, onset)
+        _watch(x, self._parts, self._w + self._gap, self._w, t, p, v, F, prm.min_speed_m_s, onset,
+               prm.confirm_window_s)
 
     def _forces(self, x: np.ndarray) -> np.ndarray:
         """The view of the forces since the onset."""
@@ -284,22 +295,26 @@ class CollisionDetector:
         """Idle with an empty reference window (the candidate's parts are left as they were: unread)."""
         x[self._at["phase"]] = IDLE
         x[self._at["n_history"]] = 0
+        x[self._at["suspect_since"]] = math.nan
 
 
 _WATCHED = ("n_history", "quiet_until", "phase", "onset_t", "onset_p", "d", "speed0", "F0", "detected_t",
-            "forces", "n_forces")
+            "forces", "n_forces", "suspect_since")
 """The memory parts `_watch` reads and writes, by the first index of each (the windows start at 0)."""
 
 
 @njit(cache=True)
 def _watch(x: np.ndarray, at: np.ndarray, full: int, w: int, t: float, p: np.ndarray, v: np.ndarray,
-           F: np.ndarray, min_speed: float, onset_force: float) -> None:
+           F: np.ndarray, min_speed: float, onset_force: float, suspect_s: float) -> None:
     """An IDLE tick on memory x: (v, F) enters the reference windows (`full` rows each, oldest
     first, the velocity's at 0 and the force's after it); with `w` rows of reference, an onset
-    freezes the candidate and turns CONFIRMING. `at` holds the first index of each `_WATCHED` part.
-    Rounds as numpy would: the window means as np.mean(window, axis=0) sums (from the oldest row),
-    the dots as BLAS ddot (from 0.0, in order); checked bit for bit against numpy."""
-    n_history, quiet_until, phase, onset_t, onset_p, d_at, speed0_at, F0_at, detected_t, forces, n_forces = at
+    freezes the candidate and turns CONFIRMING. Above half the onset level the reference (d,
+    speed0, F0) is frozen instead, for up to `suspect_s` (module docstring). `at` holds the first
+    index of each `_WATCHED` part. Rounds as numpy would: the window means as
+    np.mean(window, axis=0) sums (from the oldest row), the dots as BLAS ddot (from 0.0, in
+    order); checked bit for bit against numpy."""
+    (n_history, quiet_until, phase, onset_t, onset_p, d_at, speed0_at, F0_at, detected_t, forces, n_forces,
+     suspect_since) = at
     n = int(x[n_history])
     if n < full:
         x[n_history] = n + 1
@@ -313,6 +328,18 @@ def _watch(x: np.ndarray, at: np.ndarray, full: int, w: int, t: float, p: np.nda
         x[3 * (full + n) + c] = F[c]
     if t < x[quiet_until] or n + 1 < full:
         return
+    if not math.isnan(x[suspect_since]):        # the frozen reference
+        against = 0.0
+        for c in range(3):
+            against += -(F[c] - x[F0_at + c]) * x[d_at + c]
+        if against > onset_force:
+            x[phase], x[onset_t], x[detected_t], x[n_forces] = CONFIRMING, t, math.nan, 1.0
+            for c in range(3):
+                x[onset_p + c], x[forces + c] = p[c], F[c]
+            return
+        if against > 0.0 and t - x[suspect_since] < suspect_s:
+            return
+        x[suspect_since] = math.nan
     v_ref, F0 = np.empty(3), np.empty(3)
     for c in range(3):
         sv, sF = x[c], x[3 * full + c]
@@ -325,10 +352,16 @@ def _watch(x: np.ndarray, at: np.ndarray, full: int, w: int, t: float, p: np.nda
         return
     d = v_ref / speed0
     against = 0.0 + -(F[0] - F0[0]) * d[0] + -(F[1] - F0[1]) * d[1] + -(F[2] - F0[2]) * d[2]
-    if against > onset_force:
-        x[phase], x[onset_t], x[speed0_at], x[detected_t], x[n_forces] = CONFIRMING, t, speed0, math.nan, 1.0
+    if against > 0.5 * onset_force:
+        x[speed0_at] = speed0
         for c in range(3):
-            x[onset_p + c], x[d_at + c], x[F0_at + c], x[forces + c] = p[c], d[c], F0[c], F[c]
+            x[d_at + c], x[F0_at + c] = d[c], F0[c]
+        if against > onset_force:
+            x[phase], x[onset_t], x[detected_t], x[n_forces] = CONFIRMING, t, math.nan, 1.0
+            for c in range(3):
+                x[onset_p + c], x[forces + c] = p[c], F[c]
+        else:
+            x[suspect_since] = t
 
 
 def _against(F: list[float], F0: list[float], d: list[float]) -> float:
