@@ -28,6 +28,17 @@ def test_the_noise_floor_is_the_filtered_force_s_noise(noise_N):
     assert sigma[-1] == pytest.approx(noise_N * math.sqrt(c.gain / (2 - c.gain)), rel=0.1)
 
 
+def test_the_noise_floor_is_right_from_the_first_tenth_of_a_second():
+    # the mean of the differences until the window is full: an average started at 0 read the
+    # noise 18 % low at 0.1 s and 14 % low at 1 s, and the mode detector took noise for contact
+    c = ForceConditioner(1e-3)
+    forces = np.random.default_rng(2).normal(0, 1.0, (1000, 3))
+    _, sigma = _run(c, forces)
+    expected = math.sqrt(c.gain / (2 - c.gain))
+    for k in (100, 300, 999):
+        assert sigma[k] == pytest.approx(expected, rel=0.1), k
+
+
 def test_an_impact_barely_raises_the_noise_floor():
     t = np.arange(3000) * 1e-3
     bump = 80.0 * np.exp(-0.5 * ((t - 1.0) / 0.01) ** 2)            # 80 N within ~20 ms, no noise

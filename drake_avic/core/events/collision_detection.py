@@ -22,8 +22,8 @@ d and the pre-impact load F0 (friction, the pressing force: the mean force).
   `push_through_force_N` whatever the speed: a fast tool that meets an
   obstacle can push into it or ride over it without slowing down (the
   one_wall wall moved 3 cm closer: 49 N at an unchanged 0.12 m/s), and no
-  friction change resists that much. If the force drops back below the onset
-  level first, or the window passes, it was no collision: an impact builds
+  friction change resists that much. If the force drops back below half the
+  onset level first, or the window passes, it was no collision: an impact builds
   its force within tens of ms, whereas the tool sticking as it starts to
   slide (the controller's spring stretching against static friction) takes
   far longer.
@@ -36,14 +36,14 @@ After an event the detector is quiet for `refractory_s`.
 A slow rise (a contact met at a learned, slow approach speed: 5 N over 100 ms) is trailed by
 the sliding reference window, and under noise it never exceeds the onset level against it. So
 once the force against the motion exceeds half the onset level, the reference is frozen
-(`suspect_since`): onsets are judged against it, and a candidate that falls back below the
-onset level returns to it, until the force falls back to the reference's level or
-`confirm_window_s` passes; then the reference slides again.
+(`suspect_since`): onsets are judged against it, and a candidate that falls back returns to
+it, until the force falls half the onset level below it or `confirm_window_s` passes; then the
+reference slides again.
 
 Under sensor noise the detector is fed the low-passed force and its noise
 floor σ (`force_conditioning`): the onset level is at least `ONSET_N_SIGMA` σ
 and the confirmation force at least `CONFIRM_N_SIGMA` σ. A candidate whose
-force falls back below the onset level (noise, a touch) leaves the reference
+force falls back (noise, a touch) leaves the reference
 window as it was, so that a false onset does not blind the detector for a
 window's length; one that times out starts a new window (the load changed).
 """
@@ -264,7 +264,7 @@ class CollisionDetector:
         if against > threshold and (dot3(v.tolist(), d) < (1 - prm.velocity_loss) * x[i["speed0"]]
                                     or against > max(prm.push_through_force_N, threshold)):
             x[i["phase"]], x[i["detected_t"]] = MEASURING, t
-        elif against < onset:
+        elif against < 0.5 * onset:
             x[i["phase"]] = IDLE            # no collision (noise, a touch): the reference before it holds
         elif x[i["n_forces"]] > self._confirm_n:
             self._back_to_watching(x)       # no collision, and the load changed: a new reference
@@ -337,7 +337,7 @@ def _watch(x: np.ndarray, at: np.ndarray, full: int, w: int, t: float, p: np.nda
             for c in range(3):
                 x[onset_p + c], x[forces + c] = p[c], F[c]
             return
-        if against > 0.0 and t - x[suspect_since] < suspect_s:
+        if against > -0.5 * onset_force and t - x[suspect_since] < suspect_s:
             return
         x[suspect_since] = math.nan
     v_ref, F0 = np.empty(3), np.empty(3)

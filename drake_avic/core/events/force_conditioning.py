@@ -12,7 +12,10 @@ the filtered force's noise, where that is larger than its clean value.
 σ is estimated online from the raw samples' first differences: for white
 noise of per-axis std σ_raw, each axis's difference has std √2 σ_raw, so
 E(|ΔFx| + |ΔFy| + |ΔFz|) = (6/√π) σ_raw, and the filter passes
-σ = σ_raw √(a / (2 − a)). The contact dynamics change the force by far less
+σ = σ_raw √(a / (2 − a)). The average is the plain mean of the differences until it has
+`NOISE_WINDOW_S` of them, an exponential one after: started at 0 it would read the noise 14 %
+low a second into a trial, and the mode detector's free-space batch would take noise for contact.
+The contact dynamics change the force by far less
 than the noise from one tick to the next. An impact's few tens of large
 differences are brief against the estimate's window (`NOISE_WINDOW_S`, an
 exponential average), and an average of absolute values, not of squares,
@@ -45,7 +48,7 @@ NOISE_WINDOW_S = 0.5
 class ForceConditioner:
     """The filter and the noise floor over a fixed-size memory (`layout`: `filtered` (3),
     `measured` (3, the last sample as read), `previous` (3, the last sample with the sensor's
-    filter undone), `diff_size` (the average Σ|ΔF|), `started` (0/1)). `update_in_place(x, F)`
+    filter undone), `diff_size` (the average Σ|ΔF|), `samples` (taken so far)). `update_in_place(x, F)`
     takes one sample; `noise_std(x)` is σ. `sensor_gain` is a_s (1: the sensor has no filter)."""
 
     def __init__(self, dt: float, filter_time_s: float = FILTER_TIME_S,
@@ -59,7 +62,7 @@ class ForceConditioner:
         self.noise_gain = min(1.0, dt / noise_window_s)
         self.sensor_gain = float(sensor_gain)
         self._passed = math.sqrt(self.gain / (2.0 - self.gain))     # std of filtered white noise / its input's
-        self.layout = Layout(filtered=3, measured=3, previous=3, diff_size=1, started=1)
+        self.layout = Layout(filtered=3, measured=3, previous=3, diff_size=1, samples=1)
 
     def initial_memory(self) -> np.ndarray:
         return self.layout.zeros()
@@ -82,7 +85,7 @@ class ForceConditioner:
 
 @njit(cache=True)
 def _condition(x: np.ndarray, F: np.ndarray, gain: float, noise_gain: float, sensor_gain: float) -> None:
-    """One sample into x = [filtered (3), measured (3), previous (3), diff_size, started]."""
+    """One sample into x = [filtered (3), measured (3), previous (3), diff_size, samples]."""
     for c in range(3):
         if not math.isfinite(F[c]):
             return
@@ -97,4 +100,5 @@ def _condition(x: np.ndarray, F: np.ndarray, gain: float, noise_gain: float, sen
         size += abs(raw - x[6 + c])
         x[c] += gain * (raw - x[c])
         x[3 + c], x[6 + c] = F[c], raw
-    x[9] += noise_gain * (size - x[9])
+    x[9] += max(noise_gain, 1.0 / x[10]) * (size - x[9])      # x[10] differences, this one included
+    x[10] += 1.0
