@@ -97,6 +97,6 @@ def test_sliding_surfaces_finds_the_same_modes_under_1_N_of_noise(tmp_path):
 
     clean, noisy = trial(0.0), trial(1.0)
     assert clean["mode_count"] == 5                           # free space, the table, S1, S2, S3
-    # Under 1 N of noise every surface is still a mode of its own (before: 1 mode for all), but
-    # two spurious ones remain: the target (unchanged: 5) is not met (docs/faults.md).
-    assert 5 <= noisy["mode_count"] <= 7
+    # Under 1 N of noise every surface is still a mode of its own (before: 1 mode for all; 7 with
+    # the noise floor started at 0 and contact judged sample by sample)
+    assert noisy["mode_count"] == clean["mode_count"]

@@ -145,3 +145,28 @@ def test_the_compiled_feature_is_friction_feature_bit_for_bit():
         assert det.feature(force, normal) == expected
         free += expected == FREE_SPACE_FEATURE
     assert 100 < free < 400                       # both branches were taken
+
+
+def test_under_1_N_of_noise_free_space_stays_free_and_a_touch_down_is_its_own_mode():
+    # 2 s in free space (descending), then sliding 4 cm on one surface before another (as on
+    # sliding_surfaces' table before S1). Judged sample by sample, one sample in a few hundred
+    # passed 3 σ of normal force: free space never settled, and the table merged with the crossing.
+    det = TransitionDetector(ModeLibrary())
+    memory, library = det.initial_memory(), det.library.empty_state()
+    rng, dt, sigma = np.random.default_rng(0), 1e-3, 1.0
+    decisions, y, z = [], 0.0, 0.3
+    for k in range(5000):
+        t = k * dt
+        if t < 2.0:
+            z, v, f = z - 0.04 * dt, np.array([0.0, 0.0, -0.04]), np.zeros(3)
+        else:                      # table 0.3 until y = 0.04 under the tool's front edge, then 0.15
+            mu = 0.3 - 0.15 * min(max((y - 0.04) / 0.08, 0.0), 1.0)
+            v, f = np.array([0.0, 0.025, 0.0]), np.array([0.0, -mu * 10.0, 10.0])
+            y += 0.025 * dt
+        d = det.step(memory, library, t, np.array([0.5, y, z]), v, f + rng.normal(0, sigma, 3), UP, 0.0,
+                     noise_std=sigma)
+        if d is not None:
+            decisions.append((t, y, d))
+    assert decisions[0][0] < 0.2 and decisions[0][2].mode == 0          # free space, at once
+    table = [d for t, y, d in decisions if 2.0 < t and y < 0.04]
+    assert len(table) == 1 and table[0].new                               # the table, before the crossing

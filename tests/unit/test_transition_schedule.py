@@ -79,3 +79,19 @@ def test_a_region_the_plan_does_not_enter_gives_no_window_and_bad_blend_is_named
     assert transition_windows(PLAN, beliefs, {"far": 0.02}) == []
     with pytest.raises(ValueError, match="blend time"):
         TransitionSchedule([TransitionWindow("x", "collision", 1.0, 2.0, 0.5)], blend_s=0.0)
+
+
+def test_a_collision_just_after_an_impactless_window_is_still_met_at_the_approach_speed():
+    # multi_collision, trial 5 with a phantom impact-less belief along the wall: its window ended
+    # 17 mm before the block's region, and the blend back of a speed that never changed held the
+    # block's blend off until past the region's boundary (the block hit at 66 mm/s, 36 N)
+    beliefs = _beliefs(("A->B", "impactless", [0.55, -0.025, 0.3], 0.04, 0),
+                       ("wall", "collision", [0.55, 0.1, 0.3], 0.01, 0))
+    impactless, collision = transition_windows(PLAN, beliefs, {"wall": 0.02})
+    assert impactless.tau_out < collision.tau_in < impactless.tau_out + 0.3    # apart, within a blend
+    schedule = TransitionSchedule([impactless, collision], blend_s=0.3)
+    sw = schedule.scheduled[1]
+    assert float(schedule.time_map.tau(sw.t2)) == pytest.approx(collision.tau_in, abs=1e-9)
+    assert float(schedule.time_map.dtau_dt(sw.t2)) == pytest.approx(collision.scale, rel=1e-9)
+    t = np.arange(0.0, 20.0, 1e-4)                                  # alpha still falls smoothly
+    assert np.abs(np.diff([schedule.alpha(x) for x in t])).max() < 1e-3

@@ -92,7 +92,7 @@ def _layout(parts: tuple[tuple[str, int], ...]) -> tuple[dict[str, slice], int]:
 
 
 _SCALARS = ("mode", "mode_feature", "confidence", "runner_up", "in_detection", "trigger", "trigger_t",
-            "last_decision_t", "force_avg", "feature_avg", "travel", "quiet_until", "sample_count")
+            "last_decision_t", "force_avg", "feature_avg", "travel", "quiet_until", "sample_count", "normal_avg")
 _DECISION_PARTS = (("t", 1), ("position", 3), ("mode", 1), ("new", 1), ("transition", 1), ("confidence", 1),
                    ("runner_up_confidence", 1), ("trigger", 1), ("early", 1), ("trigger_t", 1),
                    ("trigger_position", 3))
@@ -147,16 +147,16 @@ def _vector(x) -> np.ndarray:
 
 # The memory's scalars sit first, in _SCALARS order, then trigger_position (3) and the samples.
 (_MODE_FEATURE, _IN_DETECTION, _TRIGGER, _TRIGGER_T, _LAST_DECISION_T, _FORCE_AVG, _FEATURE_AVG, _TRAVEL,
- _QUIET_UNTIL, _SAMPLE_COUNT) = (_SCALARS.index(name) for name in (
+ _QUIET_UNTIL, _SAMPLE_COUNT, _NORMAL_AVG) = (_SCALARS.index(name) for name in (
     "mode_feature", "in_detection", "trigger", "trigger_t", "last_decision_t", "force_avg", "feature_avg",
-    "travel", "quiet_until", "sample_count"))
+    "travel", "quiet_until", "sample_count", "normal_avg"))
 _TRIGGER_POSITION = len(_SCALARS)
 _SAMPLES = _TRIGGER_POSITION + 3
 
 
 _NOT_PRESSED = np.zeros(3)      # no force-controlled axis: F_t is all of F off the normal
 #: Under noise of std σ per axis (the measured force's, from `force_conditioning`): a force jump
-#: is at least JUMP_N_SIGMA σ, contact needs a normal force of NORMAL_N_SIGMA σ, the prediction
+#: is at least JUMP_N_SIGMA σ, contact needs a normal force (its 20 ms average) of NORMAL_N_SIGMA σ, the prediction
 #: error at least ERROR_N_SIGMA σ, a drift DRIFT_N_SIGMA times the smoothed feature's own noise σ_μ
 #: (`feature_noise`), and a settled batch's trend may be SETTLE_N_SIGMA σ_μ (but is not trusted
 #: before a tool length of travel).
@@ -190,11 +190,17 @@ def _feature(force: np.ndarray, normal: np.ndarray, pressed: np.ndarray, min_nor
     `force_axes`, 0 to 1): pressed into a wall while sliding, the wall's normal force is the press
     the plan asks for, not friction. The dots are summed as numpy's (from 0.0, in order;
     `core.vec3`), so the feature is numpy's bit for bit."""
+    ft, R = _split(force, normal, pressed)
+    return abs(ft) / R if R >= min_normal_force else FREE_SPACE_FEATURE
+
+
+@njit(cache=True)
+def _split(force: np.ndarray, normal: np.ndarray, pressed: np.ndarray) -> tuple[float, float]:
+    """(‖F_t‖, R) of `_feature`."""
     R = 0.0 + force[0] * normal[0] + force[1] * normal[1] + force[2] * normal[2]
     t0, t1, t2 = ((force[0] - R * normal[0]) * (1.0 - pressed[0]), (force[1] - R * normal[1]) * (1.0 - pressed[1]),
                   (force[2] - R * normal[2]) * (1.0 - pressed[2]))
-    ft = math.sqrt(0.0 + t0 * t0 + t1 * t1 + t2 * t2)
-    return abs(ft) / R if R >= min_normal_force else FREE_SPACE_FEATURE
+    return math.sqrt(0.0 + t0 * t0 + t1 * t1 + t2 * t2), R
 
 
 @njit(cache=True)
@@ -214,7 +220,15 @@ def _observe(m: np.ndarray, t: float, position: np.ndarray, velocity: np.ndarray
         drift_threshold = max(drift_threshold, DRIFT_N_SIGMA * feature_noise(
             noise_std, force, normal, smoothed_gain, min_normal_force))
         min_normal_force = max(min_normal_force, NORMAL_N_SIGMA * noise_std)
-    mu = _feature(force, normal, pressed, min_normal_force)
+    ft, R = _split(force, normal, pressed)
+    normal_avg = m[_NORMAL_AVG]
+    m[_NORMAL_AVG] = R if math.isnan(normal_avg) else normal_avg + a * (R - normal_avg)
+    if noise_std > 0.0:
+        # in contact or not by the averaged normal force: one sample in a few hundred exceeds
+        # 3 σ, and a free-space batch with one would never settle (nor free space stay quiet)
+        mu = abs(ft) / max(R, min_normal_force) if m[_NORMAL_AVG] >= min_normal_force else FREE_SPACE_FEATURE
+    else:
+        mu = _feature(force, normal, pressed, min_normal_force)
     f = math.sqrt(0.0 + force[0] * force[0] + force[1] * force[1] + force[2] * force[2])
     force_avg = m[_FORCE_AVG]
     jump = not math.isnan(force_avg) and abs(f - force_avg) > jump_threshold
@@ -318,7 +332,7 @@ class TransitionDetector:
         """A new trial: no current mode until the first decision, detecting from the start."""
         m, i = np.zeros(self.memory_size), self._i
         m[i["mode"]] = -1 if mode is None else mode
-        for name in ("mode_feature", "force_avg", "feature_avg"):
+        for name in ("mode_feature", "force_avg", "feature_avg", "normal_avg"):
             m[i[name]] = math.nan              # none yet
         m[i["in_detection"]] = 1.0             # nothing is known at the start: classify first
         m[i["trigger"]] = TRIGGERS.index("start")
@@ -391,9 +405,11 @@ class TransitionDetector:
                 settled = abs(np.polyfit(s, recent, 1)[0]) * (s[-1] - s[0]) < settle_range
         else:
             settled = spread < settle_range
-        if settled and moving and settle_range > p.settle_range and m[self._i["travel"]] < p.tool_length_m:
+        if (settled and moving and settle_range > p.settle_range and m[self._i["travel"]] < p.tool_length_m
+                and m[self._i["mode_feature"]] != FREE_SPACE_FEATURE):
             # Under noise a flat-looking trend cannot tell a plateau from a crossing still under way
             # (8 cm long for an 8 cm tool): no settled decision before a crossing could have ended.
+            # A touch-down starts on one surface: sliding_surfaces' table is 4 cm long before S1.
             settled = False
         if settled or m[self._i["travel"]] > p.max_travel_m:
             recent = self._samples(m)[1][-n:]

@@ -69,7 +69,7 @@ class TransitionWindow:
 @dataclass(frozen=True)
 class ScheduledWindow:
     """A window with its blend times: alpha and the scale rise over [t1, t2]; the scale falls
-    over [t3, t4], alpha over [a3, a4]."""
+    over [t3, t4] (t4 = t3 for an impact-less window: its speed is the plan's), alpha over [a3, a4]."""
 
     window: TransitionWindow
     t1: float
@@ -169,7 +169,7 @@ class TransitionSchedule:
         self.scheduled = []
         for w, (t1, t2, t3, t4) in zip(self.windows, times):
             a3 = t3 if w.tau_release is None else max(t3, float(self.time_map.t_of_tau(w.tau_release)))
-            self.scheduled.append(ScheduledWindow(w, t1, t2, t3, t4, a3, a3 + (t4 - t3)))
+            self.scheduled.append(ScheduledWindow(w, t1, t2, t3, t4, a3, a3 + self.blend_s))
 
     def _blend(self, t, tau, level, to, tau_target):
         """Blend level -> to so that it completes as the plan reaches tau_target (or at once)."""
@@ -186,9 +186,10 @@ class TransitionSchedule:
         return t1, t2, tau_end, to, seg
 
     def _blend_from(self, t, tau, level, to):
+        if to == level:              # an impact-less window keeps the speed: the next blend may start at once
+            return t, tau, level, []
         T = self.blend_s
-        seg = [ScaleSegment(t, t + T, to)] if to != level else []
-        return t + T, tau + 0.5 * T * (level + to), to, seg
+        return t + T, tau + 0.5 * T * (level + to), to, [ScaleSegment(t, t + T, to)]
 
     def alpha(self, t: float) -> float:
         """The blending weight of the transition-phase controller at time t (`eq:ctrl_interp`)."""
