@@ -313,8 +313,7 @@ def _watch(x: np.ndarray, at: np.ndarray, full: int, w: int, t: float, p: np.nda
     index of each `_WATCHED` part. Rounds as numpy would: the window means as
     np.mean(window, axis=0) sums (from the oldest row), the dots as BLAS ddot (from 0.0, in
     order); checked bit for bit against numpy."""
-    (n_history, quiet_until, phase, onset_t, onset_p, d_at, speed0_at, F0_at, detected_t, forces, n_forces,
-     suspect_since) = at
+    n_history, quiet_until, d_at, speed0_at, F0_at, suspect_since = at[0], at[1], at[5], at[6], at[7], at[11]
     n = int(x[n_history])
     if n < full:
         x[n_history] = n + 1
@@ -333,9 +332,7 @@ def _watch(x: np.ndarray, at: np.ndarray, full: int, w: int, t: float, p: np.nda
         for c in range(3):
             against += -(F[c] - x[F0_at + c]) * x[d_at + c]
         if against > onset_force:
-            x[phase], x[onset_t], x[detected_t], x[n_forces] = CONFIRMING, t, math.nan, 1.0
-            for c in range(3):
-                x[onset_p + c], x[forces + c] = p[c], F[c]
+            _open_candidate(x, at, t, p, F)
             return
         if against > -0.5 * onset_force and t - x[suspect_since] < suspect_s:
             return
@@ -357,11 +354,19 @@ def _watch(x: np.ndarray, at: np.ndarray, full: int, w: int, t: float, p: np.nda
         for c in range(3):
             x[d_at + c], x[F0_at + c] = d[c], F0[c]
         if against > onset_force:
-            x[phase], x[onset_t], x[detected_t], x[n_forces] = CONFIRMING, t, math.nan, 1.0
-            for c in range(3):
-                x[onset_p + c], x[forces + c] = p[c], F[c]
+            _open_candidate(x, at, t, p, F)
         else:
             x[suspect_since] = t
+
+
+@njit(cache=True)
+def _open_candidate(x: np.ndarray, at: np.ndarray, t: float, p: np.ndarray, F: np.ndarray) -> None:
+    """An onset at t: CONFIRMING, the tool position p and the first force F recorded (the
+    reference d, speed0, F0 already in place)."""
+    phase, onset_t, onset_p, detected_t, forces, n_forces = at[2], at[3], at[4], at[8], at[9], at[10]
+    x[phase], x[onset_t], x[detected_t], x[n_forces] = CONFIRMING, t, math.nan, 1.0
+    for c in range(3):
+        x[onset_p + c], x[forces + c] = p[c], F[c]
 
 
 def _against(F: list[float], F0: list[float], d: list[float]) -> float:
