@@ -71,6 +71,20 @@ def test_a_wall_moved_3_cm_between_trials_is_the_same_wall_flagged_moved(tmp_pat
     assert t4["impact_force_N"] < 0.5 * t3["impact_force_N"]           # slowed down where it is now
 
 
+@pytest.mark.slow
+def test_multi_collision_s_wall_moved_3_cm_closer_is_the_wall_flagged_moved(tmp_path):
+    """The same on multi_collision (5 trials, the wall 3 cm towards the tool from trial 3; it
+    then overlaps the block's back, which the scene allows). Moved 3 cm away it would be out of
+    its segment's reach: the plan ends 1.5 cm past its first place (docs/faults.md)."""
+    trials = _multi_collision(tmp_path, 5, "faults.scene_moves=[{name: wall, trial: 3, offset: [0, -0.03, 0]}]")
+    t3 = _felt(trials[2])
+    assert t3["wall"]["moved"] and not any(c["discovered"] for c in trials[2]["contacts"]), trials[2]["contacts"]
+    assert set(COLLISIONS) <= set(t3)
+    for trial in trials[2:]:                         # the contact at the moved face: 0.17 − half tool 0.04
+        assert abs(_felt(trial)["wall"]["estimate_mean"][1] - 0.13) < 0.005
+    assert not _felt(trials[4])["wall"]["moved"]
+
+
 def test_a_sensor_low_pass_at_5_Hz_reads_the_impact_within_20_percent(tmp_path):
     clean = run_trials(parse_scenario(ONE_WALL, "<test>"), tmp_path / "clean", RunOptions(trials=1, progress=False))
     filtered = run_trials(parse_scenario(ONE_WALL, "<test>", ["sensor.cutoff_hz=5"]), tmp_path / "filtered",

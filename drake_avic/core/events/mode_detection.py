@@ -214,6 +214,7 @@ def _observe(m: np.ndarray, t: float, position: np.ndarray, velocity: np.ndarray
     μ̂) sample into the ring, the smoothed μ̂ with `smoothed_samples`. True when in a detection (the
     batch is to be judged). Under noise of std `noise_std` the jump, prediction-error,
     normal-force and drift levels rise to their multiples of it (the _N_SIGMA constants)."""
+    averaged_contact = NORMAL_N_SIGMA * noise_std > min_normal_force     # the noise sets the contact level
     if noise_std > 0.0:
         jump_threshold = max(jump_threshold, JUMP_N_SIGMA * noise_std)
         error_threshold = max(error_threshold, ERROR_N_SIGMA * noise_std)
@@ -223,7 +224,7 @@ def _observe(m: np.ndarray, t: float, position: np.ndarray, velocity: np.ndarray
     ft, R = _split(force, normal, pressed)
     normal_avg = m[_NORMAL_AVG]
     m[_NORMAL_AVG] = R if math.isnan(normal_avg) else normal_avg + a * (R - normal_avg)
-    if noise_std > 0.0:
+    if averaged_contact:
         # in contact or not by the averaged normal force: one sample in a few hundred exceeds
         # 3 σ, and a free-space batch with one would never settle (nor free space stay quiet)
         mu = abs(ft) / max(R, min_normal_force) if m[_NORMAL_AVG] >= min_normal_force else FREE_SPACE_FEATURE
