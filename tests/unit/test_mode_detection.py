@@ -170,14 +170,3 @@ def test_under_1_N_of_noise_free_space_stays_free_and_a_touch_down_is_its_own_mo
     assert decisions[0][0] < 0.2 and decisions[0][2].mode == 0          # free space, at once
     table = [d for t, y, d in decisions if 2.0 < t and y < 0.04]
     assert len(table) == 1 and table[0].new                               # the table, before the crossing
-
-
-def test_a_press_into_a_wall_counts_as_normal_force():
-    # sliding along x on a table (normal z) pressed into a wall along +y: friction 0.4 on both
-    det = TransitionDetector(ModeLibrary())
-    pressed = np.array([0.0, 1.0, 1.0])
-    for press in (8.0, 10.0, 12.0):           # the wall's press settling after its impact
-        force = np.array([-0.4 * (10.0 + press), -press, 10.0])
-        assert det.feature(force, UP, pressed) == pytest.approx(0.4, rel=1e-12)
-    force = np.array([-4.0, 3.0, 10.0])       # no press: the whole off-normal force is F_t
-    assert det.feature(force, UP) == pytest.approx(0.5, rel=1e-12)

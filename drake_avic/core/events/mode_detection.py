@@ -185,27 +185,22 @@ def feature_noise(noise_std: float, force: np.ndarray, normal: np.ndarray, smoot
 
 @njit(cache=True)
 def _feature(force: np.ndarray, normal: np.ndarray, pressed: np.ndarray, min_normal_force: float) -> float:
-    """μ̂ = ‖F_t‖/N of one sample (`friction_feature`, eq:mu_f_R). R is the force along the
-    normal; F_t leaves out the force the plan commands on each world axis, by its weight
-    `pressed` (the plan's `force_axes`, 0 to 1): pressed into a wall while sliding, the wall's
-    normal force is the press the plan asks for, not friction. That press is a normal force too,
-    and the wall's friction grows with it, so N = R + ‖F_p‖, F_p the pressed force off the
-    normal: along multi_collision's wall, |Fx| / (Fz + |Fy|) is the friction of table and wall
-    (0.4 both), where |Fx| / Fz read 0.8 and drifted with the press as it settled. Without a
-    press off the normal, N = R. The dots are summed as numpy's (from 0.0, in order;
+    """μ̂ = ‖F_t‖/R of one sample (`friction_feature`, eq:mu_f_R), R the force along the normal. F_t
+    leaves out the force the plan commands on each world axis, by its weight `pressed` (the plan's
+    `force_axes`, 0 to 1): pressed into a wall while sliding, the wall's normal force is the press
+    the plan asks for, not friction. The dots are summed as numpy's (from 0.0, in order;
     `core.vec3`), so the feature is numpy's bit for bit."""
-    ft, R, fp = _split(force, normal, pressed)
-    return abs(ft) / (R + fp) if R >= min_normal_force else FREE_SPACE_FEATURE
+    ft, R = _split(force, normal, pressed)
+    return abs(ft) / R if R >= min_normal_force else FREE_SPACE_FEATURE
 
 
 @njit(cache=True)
-def _split(force: np.ndarray, normal: np.ndarray, pressed: np.ndarray) -> tuple[float, float, float]:
-    """(‖F_t‖, R, ‖F_p‖) of `_feature`."""
+def _split(force: np.ndarray, normal: np.ndarray, pressed: np.ndarray) -> tuple[float, float]:
+    """(‖F_t‖, R) of `_feature`."""
     R = 0.0 + force[0] * normal[0] + force[1] * normal[1] + force[2] * normal[2]
-    o0, o1, o2 = force[0] - R * normal[0], force[1] - R * normal[1], force[2] - R * normal[2]
-    t0, t1, t2 = o0 * (1.0 - pressed[0]), o1 * (1.0 - pressed[1]), o2 * (1.0 - pressed[2])
-    p0, p1, p2 = o0 * pressed[0], o1 * pressed[1], o2 * pressed[2]
-    return math.sqrt(0.0 + t0 * t0 + t1 * t1 + t2 * t2), R, math.sqrt(0.0 + p0 * p0 + p1 * p1 + p2 * p2)
+    t0, t1, t2 = ((force[0] - R * normal[0]) * (1.0 - pressed[0]), (force[1] - R * normal[1]) * (1.0 - pressed[1]),
+                  (force[2] - R * normal[2]) * (1.0 - pressed[2]))
+    return math.sqrt(0.0 + t0 * t0 + t1 * t1 + t2 * t2), R
 
 
 @njit(cache=True)
@@ -226,13 +221,13 @@ def _observe(m: np.ndarray, t: float, position: np.ndarray, velocity: np.ndarray
         drift_threshold = max(drift_threshold, DRIFT_N_SIGMA * feature_noise(
             noise_std, force, normal, smoothed_gain, min_normal_force))
         min_normal_force = max(min_normal_force, NORMAL_N_SIGMA * noise_std)
-    ft, R, fp = _split(force, normal, pressed)
+    ft, R = _split(force, normal, pressed)
     normal_avg = m[_NORMAL_AVG]
     m[_NORMAL_AVG] = R if math.isnan(normal_avg) else normal_avg + a * (R - normal_avg)
     if averaged_contact:
         # in contact or not by the averaged normal force: one sample in a few hundred exceeds
         # 3 σ, and a free-space batch with one would never settle (nor free space stay quiet)
-        mu = abs(ft) / (max(R, min_normal_force) + fp) if m[_NORMAL_AVG] >= min_normal_force else FREE_SPACE_FEATURE
+        mu = abs(ft) / max(R, min_normal_force) if m[_NORMAL_AVG] >= min_normal_force else FREE_SPACE_FEATURE
     else:
         mu = _feature(force, normal, pressed, min_normal_force)
     f = math.sqrt(0.0 + force[0] * force[0] + force[1] * force[1] + force[2] * force[2])
@@ -366,19 +361,17 @@ class TransitionDetector:
         decision) in place."""
         p = self.params
         self._check_min_normal_force()
-        force, normal, pressed = _vector(force), _vector(normal), _vector(pressed)
+        force, normal = _vector(force), _vector(normal)
         settle = p.settle_range
         if noise_std > 0.0:
             settle = max(settle, SETTLE_N_SIGMA * feature_noise(
                 float(noise_std), force, normal, self._smoothed_gain, p.min_normal_force_N))
         noisy = settle > p.settle_range        # even the smoothed feature's noise exceeds the settle range
         if not _observe(memory, float(t), _vector(position), _vector(velocity), force, normal,
-                        pressed, float(noise_std), self._smoothed_gain, noisy,
+                        _vector(pressed), float(noise_std), self._smoothed_gain, noisy,
                         float(prediction_error), self.dt, min(1.0, self.dt / p.smoothing_s), p.jump_threshold_N,
                         p.error_threshold_N, p.holdoff_s, p.drift_threshold, p.min_normal_force_N, self.capacity):
             return None
-        if ((pressed > 0.0) & (pressed < 1.0) & (np.abs(normal) < 1.0)).any():
-            return None      # the plan blends a force axis off the normal: μ̂'s F_t and N change with it
         return self._maybe_decide(memory, library_state, t, position, settle)
 
     def _check_min_normal_force(self) -> None:
