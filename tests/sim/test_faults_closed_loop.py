@@ -45,7 +45,8 @@ def test_multi_collision_discovers_no_phantom_contact_and_feels_every_collision(
 
 def test_the_press_stops_at_a_felt_contact(clean_run):
     peaks = [t["peak_force_N"] for t in clean_run]
-    # trials 1-2 meet the contacts at the first, safe approach speed; trial 3 at the learned one
+    # trials 1-2 meet the contacts at the paper's first approach speed (0.05 m/s); trial 3 at the
+    # learned one (docs/faults.md, "Limits")
     assert peaks[2] <= 25.0, peaks
     assert max(peaks) < 35.0, peaks          # before the hold: 31.6, 53.2, 56.3 N over trials 1-3
 
@@ -76,7 +77,7 @@ def test_multi_collision_s_wall_moved_3_cm_closer_is_the_wall_flagged_moved(tmp_
     """The same on multi_collision (5 trials, the wall 3 cm towards the tool from trial 3; it
     then overlaps the block's back, which the scene allows). Moved 3 cm away it would be out of
     its segment's reach: the plan ends 1.5 cm past its first place (docs/faults.md)."""
-    trials = _multi_collision(tmp_path, 5, "faults.scene_moves=[{name: wall, trial: 3, offset: [0, -0.03, 0]}]")
+    trials = _multi_collision(tmp_path, 5, "faults.scene_moves=[{name: wall, trial: 3, offset: [0, -0.03, 0]}]")["trials"]
     t3 = _felt(trials[2])
     assert t3["wall"]["moved"] and not any(c["discovered"] for c in trials[2]["contacts"]), trials[2]["contacts"]
     assert set(COLLISIONS) <= set(t3)
