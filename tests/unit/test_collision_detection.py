@@ -135,11 +135,11 @@ def test_a_slow_contact_under_2_N_of_noise_is_felt_where_it_is(seed):
     assert events[0].approach_speed_m_s == pytest.approx(0.0073, rel=0.2)   # 6.3-7.3 mm/s over the seeds
 
 
-def test_noise_alone_and_a_slow_load_change_while_moving_are_no_collision():
-    t = np.arange(0, 10.0, DT)
-    v = np.tile([0.0, 0.008, 0.0], (len(t), 1))
-    p = np.cumsum(v, axis=0) * DT
-    F = np.zeros((len(t), 3))
-    F[:, 1] = -np.clip((t - 5.0) / 0.06, 0.0, 1.0) * 7.0    # friction rising 7 N over 60 ms, speed kept
-    for seed in range(3):
-        assert _under_noise(CollisionDetector(), t, p, v, F, 2.0, seed) == []
+@pytest.mark.parametrize("seed", range(3))
+def test_noise_and_a_slow_load_change_are_no_collision_and_do_not_blind_the_detector(seed):
+    # 6 s of 2 N noise, the friction rising 7 N over 60 ms at 4 s with the speed kept (a frozen
+    # reference then times out), and then the slow contact: felt once, where it is
+    t, p, v, F, x_contact = _slow_contact(lead_s=6.0)
+    F[:, 0] -= np.clip((t - 4.0) / 0.06, 0.0, 1.0) * 7.0
+    (event,) = _under_noise(CollisionDetector(), t, p, v, F, 2.0, seed)
+    assert event.t > 6.0 and abs(event.position[0] - x_contact) < 1e-3

@@ -205,21 +205,21 @@ def _split(force: np.ndarray, normal: np.ndarray, pressed: np.ndarray) -> tuple[
 
 @njit(cache=True)
 def _observe(m: np.ndarray, t: float, position: np.ndarray, velocity: np.ndarray, force: np.ndarray,
-             normal: np.ndarray, pressed: np.ndarray, noise_std: float, smoothed_gain: float,
+             normal: np.ndarray, pressed: np.ndarray, noise_std: float, feature_sigma: float,
              smoothed_samples: bool, prediction_error: float, dt: float, a: float,
              jump_threshold: float, error_threshold: float, holdoff: float, drift_threshold: float,
              min_normal_force: float, capacity: int) -> bool:
     """One sample on memory m (in place): the smoothed force and feature (rate a), the travel, the
     triggers (a)-(c) of the module docstring opening a detection, and in a detection the (travel,
     μ̂) sample into the ring, the smoothed μ̂ with `smoothed_samples`. True when in a detection (the
-    batch is to be judged). Under noise of std `noise_std` the jump, prediction-error,
-    normal-force and drift levels rise to their multiples of it (the _N_SIGMA constants)."""
+    batch is to be judged). Under noise of std `noise_std` the jump, prediction-error and
+    normal-force levels rise to their multiples of it, the drift level to its multiple of the
+    smoothed feature's noise `feature_sigma` (σ_μ; the _N_SIGMA constants)."""
     averaged_contact = NORMAL_N_SIGMA * noise_std > min_normal_force     # the noise sets the contact level
     if noise_std > 0.0:
         jump_threshold = max(jump_threshold, JUMP_N_SIGMA * noise_std)
         error_threshold = max(error_threshold, ERROR_N_SIGMA * noise_std)
-        drift_threshold = max(drift_threshold, DRIFT_N_SIGMA * feature_noise(
-            noise_std, force, normal, smoothed_gain, min_normal_force))
+        drift_threshold = max(drift_threshold, DRIFT_N_SIGMA * feature_sigma)
         min_normal_force = max(min_normal_force, NORMAL_N_SIGMA * noise_std)
     ft, R = _split(force, normal, pressed)
     normal_avg = m[_NORMAL_AVG]
@@ -362,13 +362,13 @@ class TransitionDetector:
         p = self.params
         self._check_min_normal_force()
         force, normal = _vector(force), _vector(normal)
-        settle = p.settle_range
+        settle, sigma_mu = p.settle_range, 0.0
         if noise_std > 0.0:
-            settle = max(settle, SETTLE_N_SIGMA * feature_noise(
-                float(noise_std), force, normal, self._smoothed_gain, p.min_normal_force_N))
+            sigma_mu = feature_noise(float(noise_std), force, normal, self._smoothed_gain, p.min_normal_force_N)
+            settle = max(settle, SETTLE_N_SIGMA * sigma_mu)
         noisy = settle > p.settle_range        # even the smoothed feature's noise exceeds the settle range
         if not _observe(memory, float(t), _vector(position), _vector(velocity), force, normal,
-                        _vector(pressed), float(noise_std), self._smoothed_gain, noisy,
+                        _vector(pressed), float(noise_std), sigma_mu, noisy,
                         float(prediction_error), self.dt, min(1.0, self.dt / p.smoothing_s), p.jump_threshold_N,
                         p.error_threshold_N, p.holdoff_s, p.drift_threshold, p.min_normal_force_N, self.capacity):
             return None
