@@ -191,6 +191,12 @@ def _feature(force: np.ndarray, normal: np.ndarray, pressed: np.ndarray, min_nor
     the plan asks for, not friction. The dots are summed as numpy's (from 0.0, in order;
     `core.vec3`), so the feature is numpy's bit for bit."""
     ft, R = _split(force, normal, pressed)
+    return _mu(ft, R, min_normal_force)
+
+
+@njit(cache=True)
+def _mu(ft: float, R: float, min_normal_force: float) -> float:
+    """μ̂ from (‖F_t‖, R) of `_split`: free space below `min_normal_force`."""
     return abs(ft) / R if R >= min_normal_force else FREE_SPACE_FEATURE
 
 
@@ -224,12 +230,13 @@ def _observe(m: np.ndarray, t: float, position: np.ndarray, velocity: np.ndarray
     ft, R = _split(force, normal, pressed)
     normal_avg = m[_NORMAL_AVG]
     m[_NORMAL_AVG] = R if math.isnan(normal_avg) else normal_avg + a * (R - normal_avg)
-    if averaged_contact:
-        # in contact or not by the averaged normal force: one sample in a few hundred exceeds
-        # 3 σ, and a free-space batch with one would never settle (nor free space stay quiet)
-        mu = abs(ft) / max(R, min_normal_force) if m[_NORMAL_AVG] >= min_normal_force else FREE_SPACE_FEATURE
+    # In contact or not by R (`_feature`), or, where the noise sets the contact level, by its
+    # average: one sample in a few hundred exceeds 3 σ, and a free-space batch with one would
+    # never settle (nor free space stay quiet).
+    if not averaged_contact:
+        mu = _mu(ft, R, min_normal_force)
     else:
-        mu = _feature(force, normal, pressed, min_normal_force)
+        mu = abs(ft) / max(R, min_normal_force) if m[_NORMAL_AVG] >= min_normal_force else FREE_SPACE_FEATURE
     f = math.sqrt(0.0 + force[0] * force[0] + force[1] * force[1] + force[2] * force[2])
     force_avg = m[_FORCE_AVG]
     jump = not math.isnan(force_avg) and abs(f - force_avg) > jump_threshold
