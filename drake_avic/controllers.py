@@ -9,6 +9,12 @@ can stand in for the simulated world. Every signal worth logging is exported as 
 port of the same name (`ControllerStack.signals`); each system's signals also leave end to
 end through one `<role>.signals` port (`ControllerStack.signal_groups`), which is what the
 loggers record.
+
+Systems are connected through their `signals` ports split by a C++ `Demultiplexer` per system
+(`_SignalPorts`), not through their per-signal ports: those are Python output calculations,
+and a port read by another system costs one such call per tick (about 5 µs each, 18 a tick
+in the full stack); the split costs C++ copies only. The per-signal ports stay for a user
+who reads one system alone.
 """
 from __future__ import annotations
 
@@ -16,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
+from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem, OutputPort
 from pydrake.systems.primitives import Demultiplexer
 
 from drake_avic.core.estimators.contact_beliefs import ContactBeliefs
@@ -48,6 +54,31 @@ _MODE_SIGNALS = ("mode", "confidence", "runner_up_confidence", "in_detection")
 _CONTACT_SIGNALS = {"plan": ("plan_time", "transition_alpha", "transition_stiffness"),
                     "collision_detector": ("collision_count", "collision_state"),
                     "anticipator": ("next_contact_kind", "distance_to_region", "in_region")}
+
+
+class _SignalPorts:
+    """The per-signal outputs of the systems added so far, each a C++ Demultiplexer's output of
+    the system's `SIGNALS_PORT` (its slices end to end, `signal_slices`)."""
+
+    def __init__(self, builder: DiagramBuilder) -> None:
+        self._builder = builder
+        self._ports: dict[str, dict[str, OutputPort]] = {}
+        self._systems: dict[str, LeafSystem] = {}
+
+    def add(self, role: str, system: LeafSystem) -> None:
+        slices = system.signal_slices
+        names = sorted(slices, key=lambda name: slices[name].start)
+        split = self._builder.AddNamedSystem(f"{role}_signals", Demultiplexer(
+            [slices[name].stop - slices[name].start for name in names]))
+        self._builder.Connect(system.GetOutputPort(SIGNALS_PORT), split.get_input_port())
+        self._ports[role] = {name: split.get_output_port(i) for i, name in enumerate(names)}
+        self._systems[role] = system
+
+    def system(self, role: str) -> LeafSystem:
+        return self._systems[role]
+
+    def __call__(self, role: str, name: str) -> OutputPort:
+        return self._ports[role][name]
 
 
 @dataclass
@@ -92,6 +123,9 @@ def build_controller(scenario: Scenario, controller_plant: MultibodyPlant, nomin
         controller_plant, law, period_s=period, nominal_posture=nominal_posture,
         nullspace_stiffness=c.nullspace_stiffness, nullspace_damping=c.nullspace_damping,
         compensate_gravity=compensate_gravity))
+    signal = _SignalPorts(builder)
+    signal.add("plan", plan_source)
+    signal.add("controller", controller)
 
     wrench = builder.AddNamedSystem("wrench_split", Demultiplexer([3, 3]))
     builder.ExportInput(controller.GetInputPort("robot_state"), STATE_PORT)
@@ -99,8 +133,8 @@ def build_controller(scenario: Scenario, controller_plant: MultibodyPlant, nomin
     builder.Connect(wrench.get_output_port(0), controller.GetInputPort("measured_force"))
     builder.Connect(wrench.get_output_port(1), controller.GetInputPort("measured_torque"))
     for name in _PLAN_SIGNALS:
-        builder.Connect(plan_source.GetOutputPort(name), controller.GetInputPort(name))
-    builder.ExportOutput(controller.GetOutputPort("joint_torques"), TORQUE_PORT)
+        builder.Connect(signal("plan", name), controller.GetInputPort(name))
+    builder.ExportOutput(signal("controller", "joint_torques"), TORQUE_PORT)
 
     roles: dict[str, LeafSystem] = {"plan": plan_source, "controller": controller}
     exported = [(name, "plan") for name in _PLAN_SIGNALS] + [(name, "controller") for name in _CONTROLLER_SIGNALS]
@@ -113,30 +147,32 @@ def build_controller(scenario: Scenario, controller_plant: MultibodyPlant, nomin
         conditioner = builder.AddNamedSystem("force_conditioner", ForceConditioner(period, scenario.sensor.cutoff_hz))
         builder.Connect(wrench.get_output_port(0), conditioner.GetInputPort("measured_force"))
         roles["force_conditioner"] = conditioner
+        signal.add("force_conditioner", conditioner)
         exported += [(name, "force_conditioner") for name in ("force_noise_std", "raw_noise_std")]
     if with_modes:
         library = ModeLibrary(threshold=md.threshold, confidence_threshold=md.confidence_threshold)
         mode_detector = builder.AddNamedSystem("mode_detector", ModeDetector(library, md, period))  # md IS-A DetectorParams
         builder.Connect(wrench.get_output_port(0), mode_detector.GetInputPort("measured_force"))
-        builder.Connect(conditioner.GetOutputPort("raw_noise_std"), mode_detector.GetInputPort("force_noise_std"))
+        builder.Connect(signal("force_conditioner", "raw_noise_std"), mode_detector.GetInputPort("force_noise_std"))
         for name in ("tool_velocity", "tool_pose", "prediction_error"):
-            builder.Connect(controller.GetOutputPort(name), mode_detector.GetInputPort(name))
-        builder.Connect(plan_source.GetOutputPort("force_axes"), mode_detector.GetInputPort("force_axes"))
-        builder.Connect(mode_detector.GetOutputPort("mode"), controller.GetInputPort("mode"))
-        builder.Connect(mode_detector.GetOutputPort("in_detection"), controller.GetInputPort("force_max_stiffness"))
+            builder.Connect(signal("controller", name), mode_detector.GetInputPort(name))
+        builder.Connect(signal("plan", "force_axes"), mode_detector.GetInputPort("force_axes"))
+        signal.add("mode_detector", mode_detector)
+        builder.Connect(signal("mode_detector", "mode"), controller.GetInputPort("mode"))
+        builder.Connect(signal("mode_detector", "in_detection"), controller.GetInputPort("force_max_stiffness"))
         roles["mode_detector"] = mode_detector
         exported += [(name, "mode_detector") for name in _MODE_SIGNALS]
 
     collision_detector = anticipator = learner = None
     if ch.enabled:
         collision_detector, anticipator, learner = _add_contact_handling(
-            builder, scenario, plan_source, controller, conditioner, period)
+            builder, scenario, signal, controller, period)
         roles.update(collision_detector=collision_detector, anticipator=anticipator)
         exported += [(name, role) for role, names in _CONTACT_SIGNALS.items() for name in names]
 
     groups: dict[str, dict[str, slice]] = {"controller": {"joint_torques": controller.signal_slices["joint_torques"]}}
     for name, role in exported:
-        builder.ExportOutput(roles[role].GetOutputPort(name), name)
+        builder.ExportOutput(signal(role, name), name)
         groups.setdefault(role, {})[name] = roles[role].signal_slices[name]
     for role in groups:
         builder.ExportOutput(roles[role].GetOutputPort(SIGNALS_PORT), f"{role}.{SIGNALS_PORT}")
@@ -160,14 +196,8 @@ def make_contact_learner(scenario: Scenario) -> ContactLearner:
                           ch.blend_time_s)
 
 
-def _connect_conditioned(builder: DiagramBuilder, conditioner: ForceConditioner, detector: LeafSystem) -> None:
-    """The conditioned force and its noise floor into an event detector."""
-    builder.Connect(conditioner.GetOutputPort("filtered_force"), detector.GetInputPort("measured_force"))
-    builder.Connect(conditioner.GetOutputPort("force_noise_std"), detector.GetInputPort("force_noise_std"))
-
-
-def _add_contact_handling(builder: DiagramBuilder, scenario: Scenario, retimer: TrajectoryRetimer,
-                          controller: TaskSpaceController, conditioner: ForceConditioner, period: float):
+def _add_contact_handling(builder: DiagramBuilder, scenario: Scenario, signal: _SignalPorts,
+                          controller: TaskSpaceController, period: float):
     """The CollisionDetector and ContactAnticipator, wired to the retimer and the blended law: the
     detector's count -> the anticipator, which records the collisions felt -> the retimer, which
     ends the window in force at each; the detector's holds -> the retimer, which stops the plan
@@ -177,13 +207,18 @@ def _add_contact_handling(builder: DiagramBuilder, scenario: Scenario, retimer: 
     detector = builder.AddNamedSystem("collision_detector", CollisionDetector(ch.collision_params(), period))
     anticipator = builder.AddNamedSystem("contact_anticipator", ContactAnticipator(
         learner.beliefs, period, ch.region_n_std))
+    retimer = signal.system("plan")
     for system in (detector, anticipator):
         for name in ("tool_pose", "tool_velocity"):
-            builder.Connect(controller.GetOutputPort(name), system.GetInputPort(name))
-    _connect_conditioned(builder, conditioner, detector)
-    builder.Connect(detector.GetOutputPort("collision_count"), anticipator.GetInputPort("collision_count"))
-    builder.Connect(anticipator.GetOutputPort("collision_times"), retimer.GetInputPort("collision_times"))
+            builder.Connect(signal("controller", name), system.GetInputPort(name))
+    # The conditioned force and its noise floor.
+    builder.Connect(signal("force_conditioner", "filtered_force"), detector.GetInputPort("measured_force"))
+    builder.Connect(signal("force_conditioner", "force_noise_std"), detector.GetInputPort("force_noise_std"))
+    signal.add("collision_detector", detector)
+    signal.add("anticipator", anticipator)
+    builder.Connect(signal("collision_detector", "collision_count"), anticipator.GetInputPort("collision_count"))
+    builder.Connect(signal("anticipator", "collision_times"), retimer.GetInputPort("collision_times"))
     builder.Connect(detector.GetOutputPort("contact_holds"), retimer.GetInputPort("contact_holds"))
     for name in ("transition_alpha", "transition_stiffness", "transition_kind"):
-        builder.Connect(retimer.GetOutputPort(name), controller.GetInputPort(name))
+        builder.Connect(signal("plan", name), controller.GetInputPort(name))
     return detector, anticipator, learner
