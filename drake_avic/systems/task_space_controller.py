@@ -39,6 +39,7 @@ from drake_avic.core.task_space import joint_torques, operational_space, pose_er
 from drake_avic.systems.state_outputs import SUCCEEDED, declare_state_outputs
 
 _DID_NOTHING = EventStatus.DidNothing()
+_LINEAR_FIRST = [3, 4, 5, 0, 1, 2]      # rows of Drake's [angular; linear] Jacobian
 
 # The outputs every law has, in the discrete state: name -> size. The law's own
 # OUTPUTS follow them; each is also an output port.
@@ -61,7 +62,7 @@ class TaskSpaceController(LeafSystem):
         self._world = plant.world_frame()
         self.law = law
         self._period = period_s
-        n = plant.num_positions()
+        n = self._n = plant.num_positions()
         self._q_nominal = np.zeros(n) if nominal_posture is None else np.asarray(nominal_posture, float)
         self._k_null, self._d_null = nullspace_stiffness, nullspace_damping
         self._compensate_gravity = compensate_gravity   # False: the iiwa's torque-only driver adds g(q)
@@ -80,6 +81,9 @@ class TaskSpaceController(LeafSystem):
                             for name, (size, default) in law.INPUTS.items()}
 
         self._state_index, self.signal_slices = declare_state_outputs(self, {**_STATE_LAYOUT, **law.OUTPUTS})
+        pose = self.signal_slices["tool_pose"]
+        self._position_slice, self._rpy_slice = slice(pose.start, pose.start + 3), slice(pose.start + 3, pose.stop)
+        self._law_slices = [(name, sl) for name, sl in self.signal_slices.items() if name != "tool_pose"]
         self._memory_index = self.DeclareDiscreteState(law.initial_memory())
         self._learned_index = self.DeclareDiscreteState(law.initial_learned())
         self._tick_time_index = self.DeclareDiscreteState([np.nan])
@@ -119,13 +123,12 @@ class TaskSpaceController(LeafSystem):
         discrete_state.get_mutable_value(self._tick_time_index)[0] = t
         plant, ctx, T, W = self._plant, self._context, self._frame, self._world
         x = self._robot_state_port.Eval(context)
-        n = plant.num_positions()
-        q, v = x[:n], x[n:]
+        q, v = x[:self._n], x[self._n:]
         plant.SetPositionsAndVelocities(ctx, x)
 
         X_WT = T.CalcPoseInWorld(ctx)
         J_wv = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, T, np.zeros(3), W, W)
-        J = np.vstack([J_wv[3:], J_wv[:3]])                         # [linear; angular]
+        J = np.asfortranarray(J_wv[_LINEAR_FIRST])                  # [linear; angular], as Drake orders it
         bias = plant.CalcBiasSpatialAcceleration(ctx, JacobianWrtVariable.kV, T, np.zeros(3), W, W)
         Jdot_v = np.concatenate([bias.translational(), bias.rotational()])
         M = plant.CalcMassMatrix(ctx)
@@ -136,15 +139,17 @@ class TaskSpaceController(LeafSystem):
         V = J @ v
         pose_d = self._desired_pose_port.Eval(context)
         R_WT = X_WT.rotation()
-        pose_error = task_space_pose_error(pose_d, X_WT.translation(), R_WT.matrix())
+        p_WT = X_WT.translation()
+        pose_error = task_space_pose_error(pose_d, p_WT, R_WT.matrix())
+        desired_velocity = self._desired_velocity_port.Eval(context)
         state = TaskSpaceState(
             t=t, dt=self._period, pose_error=pose_error,
-            velocity_error=self._desired_velocity_port.Eval(context) - V, tool_velocity=V,
+            velocity_error=desired_velocity - V, tool_velocity=V,
             inertia=Lambda, measured_force=self._measured_force_port.Eval(context),
             measured_torque=self._measured_torque_port.Eval(context),
             force_target=self._force_target_port.Eval(context),
             force_axes=self._force_axes_port.Eval(context),
-            desired_velocity=self._desired_velocity_port.Eval(context),
+            desired_velocity=desired_velocity,
             inputs={name: port.Eval(context) if port.HasValue(context) else default
                     for name, (port, default) in self._law_inputs.items()})
         memory = discrete_state.get_mutable_value(self._memory_index)     # pre-filled: the current state
@@ -156,10 +161,10 @@ class TaskSpaceController(LeafSystem):
         tau = joint_torques(J, M_inv, Lambda, wrench, Cv - tau_g, tau_posture, self._effort)
 
         values = {"joint_torques": tau, "stiffness": out.stiffness, "force_error": out.force_error,
-                  "commanded_wrench": out.wrench,
-                  "tool_pose": np.concatenate([X_WT.translation(), RollPitchYaw(R_WT).vector()]),
-                  "tool_velocity": V, **out.extras}
+                  "commanded_wrench": out.wrench, "tool_velocity": V, **out.extras}
         published = discrete_state.get_mutable_value(self._state_index)
-        for name, sl in self.signal_slices.items():
+        for name, sl in self._law_slices:
             published[sl] = values[name]
+        published[self._position_slice] = p_WT
+        published[self._rpy_slice] = RollPitchYaw(R_WT).vector()
         return SUCCEEDED

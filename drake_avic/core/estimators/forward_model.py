@@ -13,7 +13,9 @@ from dataclasses import asdict
 import numpy as np
 from sklearn.mixture import GaussianMixture
 
-from drake_avic.core.estimators.igmm import IGMMParams, IncrementalGMM, state_size, upgrade_state
+from drake_avic.core.estimators.igmm import (IGMMParams, IncrementalGMM, RowParams, learn_state_row,
+                                             regress_state_row, state_size, upgrade_state)
+from drake_avic.core.vec3 import norm3
 
 #: Typical magnitudes: m/s, rad/s, N, N·m (S), then N, N·m (D).
 FEATURE_SCALE = np.array([0.05, 0.05, 2.0, 0.2, 2.0, 0.2])
@@ -25,9 +27,9 @@ _DEFAULT_PARAMS = {"n_inputs": N_INPUTS, **asdict(IGMMParams())}   # asdict cost
 def state_features(linear_velocity: np.ndarray, angular_velocity: np.ndarray, force: np.ndarray,
                    torque: np.ndarray) -> np.ndarray:
     """S = [‖v_lin‖, ‖v_rot‖, ‖F‖, ‖τ‖] (rows for 2-D inputs)."""
-    if np.ndim(force) == 1:             # the control tick: one sample, without norm()'s overhead
-        return np.sqrt([linear_velocity @ linear_velocity, angular_velocity @ angular_velocity,
-                        force @ force, torque @ torque])
+    if np.ndim(force) == 1:             # the control tick: one sample, in floats (bit for bit numpy's)
+        return np.array([norm3(linear_velocity.tolist()), norm3(angular_velocity.tolist()),
+                         norm3(force.tolist()), norm3(torque.tolist())])
     return np.stack([np.linalg.norm(linear_velocity, axis=-1), np.linalg.norm(angular_velocity, axis=-1),
                      np.linalg.norm(force, axis=-1), np.linalg.norm(torque, axis=-1)], axis=-1)
 
@@ -65,9 +67,7 @@ class IncrementalForwardModel:
         return upgrade_state(vector, N_INPUTS + 2, N_INPUTS, params["max_components"])
 
     def update(self, S_prev: np.ndarray, D: np.ndarray) -> None:
-        x = np.empty(6)
-        x[:N_INPUTS], x[N_INPUTS:] = S_prev, D
-        self.gmm.partial_fit(x * _INV_SCALE)
+        self.gmm.partial_fit(_scaled_row(S_prev, D))
 
     def predict(self, S: np.ndarray) -> np.ndarray | None:
         """D̂_{t+1} (2) for S_t, or None before the first update."""
@@ -89,6 +89,31 @@ class IncrementalForwardModel:
         if d.get("gmm"):
             model.gmm = IncrementalGMM.from_dict(d["gmm"], buffer)
         return model
+
+
+def _scaled_row(S_prev: np.ndarray, D: np.ndarray) -> np.ndarray:
+    x = np.empty(6)
+    x[:N_INPUTS], x[N_INPUTS:] = S_prev, D
+    return x * _INV_SCALE
+
+
+class ForwardModelState:
+    """`IncrementalForwardModel`'s update and prediction on a state vector, for the control tick:
+    no model object is bound (it costs more than the compiled update), nothing is checked (the
+    host's features are finite). Built once per law from the IGMM parameters."""
+
+    def __init__(self, **igmm_params) -> None:
+        self.params = {**_DEFAULT_PARAMS, **igmm_params}
+        self.row = RowParams.of(IncrementalGMM(**self.params), n_features=N_INPUTS + 2)
+
+    def update(self, state: np.ndarray, S_prev: np.ndarray, D: np.ndarray) -> None:
+        """`IncrementalForwardModel.update` of the model whose state is `state` (in place)."""
+        learn_state_row(state, self.row, self.params, _scaled_row(S_prev, D))
+
+    def predict(self, state: np.ndarray, S: np.ndarray) -> np.ndarray | None:
+        """`IncrementalForwardModel.predict` of the model whose state is `state`."""
+        y = regress_state_row(state, self.row, S * _INV_SCALE[:N_INPUTS])
+        return None if y is None else y * FEATURE_SCALE[N_INPUTS:]
 
 
 def gmr_predict(weights: np.ndarray, means: np.ndarray, covariances: np.ndarray, n_inputs: int,

@@ -171,6 +171,82 @@ class IGMMParams:
     max_components: int = 12
 
 
+@dataclass(frozen=True)
+class RowParams:
+    """What one row's update or query needs of a model: its shape and hyper-parameters."""
+
+    n_features: int
+    n_inputs: int
+    max_components: int
+    exact: bool                 # covariance_update == "exact"
+    covariance_floor: float
+    v_min: float
+    sp_min: float
+
+    @classmethod
+    def of(cls, model: "IncrementalGMM", n_features: int | None = None) -> "RowParams":
+        """A bound model's (or, with `n_features`, any model's)."""
+        return cls(int(model._d if n_features is None else n_features), int(model.n_inputs),
+                   int(model.max_components), model.covariance_update == "exact", float(model.covariance_floor),
+                   float(model.v_min), float(model.sp_min))
+
+
+def learn_state_row(buffer: np.ndarray, row: RowParams, params: dict, x: np.ndarray) -> None:
+    """`partial_fit` of one finite row x into the state `buffer` of a model with `params`
+    (and `row`, their `RowParams`), unchecked. The control tick's update: the compiled kernel on
+    the buffer, a model bound to it only for the rare steps (the first row, a new component, a
+    cache rebuild, pruning), since binding one costs more than the kernel."""
+    def model() -> "IncrementalGMM":
+        return IncrementalGMM.from_state(params, buffer, row.n_features)
+
+    if not buffer[0]:
+        model().partial_fit(x)
+    else:
+        _learn_row(buffer, row, x, model)
+
+
+def regress_state_row(buffer: np.ndarray, row: RowParams, s: np.ndarray) -> np.ndarray | None:
+    """`predict` of one finite input row s from the state `buffer`, unchecked (None: no component)."""
+    k = int(buffer[1])
+    if not buffer[0] or k == 0:
+        return None
+    out = np.empty(row.n_features - row.n_inputs)
+    regress_row_flat(buffer, _flat_starts(row.n_features, row.n_inputs, row.max_components),
+                     row.max_components, row.n_features, s, k, out)
+    return out
+
+
+def _learn_row(buffer: np.ndarray, row: RowParams, x: np.ndarray, model) -> None:
+    """One row into a fitted state; model() binds an IncrementalGMM to it for the rare steps."""
+    hdr = buffer[:7]
+    hdr[2] += 1.0
+    k = int(hdr[1])
+    if k == 0:
+        bound = model()
+        track_spread(x, hdr[2], bound._all_data_mean, bound._all_data_m2)
+        bound._create(x)
+        return
+    bad = np.zeros(k, dtype=np.bool_)
+    starts = _flat_starts(row.n_features, row.n_inputs, row.max_components)
+    novel = learn_row_flat(buffer, starts, row.max_components, x, hdr[2], k, row.n_inputs, hdr[4], row.exact,
+                           row.covariance_floor, _GAMMA_MIN, bad)
+    if novel:
+        model()._create(x)
+    else:
+        hdr[3] += 1.0
+        if hdr[3] >= _REFRESH_EVERY:
+            model()._recompute(np.arange(k))
+            hdr[3] = 0.0
+        elif bad.any():
+            model()._recompute(np.flatnonzero(bad))
+    k = int(hdr[1])
+    if k > 1:
+        slices = state_layout(row.n_features, row.n_inputs, row.max_components).slices
+        prune = (buffer[slices["v"]][:k] > row.v_min) & (buffer[slices["sp"]][:k] < row.sp_min)
+        if prune.any() and not prune.all():
+            model()._remove(np.flatnonzero(prune))
+
+
 class IncrementalGMM(BaseEstimator):
     """Engel & Heinen (2010) incremental GMM with Gaussian mixture regression.
 
@@ -370,31 +446,7 @@ class IncrementalGMM(BaseEstimator):
         return self
 
     def _learn_one(self, x: np.ndarray) -> None:
-        hdr = self._hdr
-        hdr[2] += 1.0
-        k = int(hdr[1])
-        if k == 0:
-            track_spread(x, hdr[2], self._all_data_mean, self._all_data_m2)
-            self._create(x)
-            return
-        bad = np.zeros(k, dtype=np.bool_)
-        novel = learn_row_flat(self._buf, self._starts, int(self.max_components), x, hdr[2], k,
-                               self.n_inputs, hdr[4], self.covariance_update == "exact", float(self.covariance_floor),
-                               _GAMMA_MIN, bad)
-        if novel:
-            self._create(x)
-        else:
-            hdr[3] += 1.0
-            if hdr[3] >= _REFRESH_EVERY:
-                self._recompute(np.arange(k))
-                hdr[3] = 0.0
-            elif bad.any():
-                self._recompute(np.flatnonzero(bad))
-        k = int(hdr[1])
-        if k > 1:
-            prune = (self._all_v[:k] > self.v_min) & (self._all_sp[:k] < self.sp_min)
-            if prune.any() and not prune.all():
-                self._remove(np.flatnonzero(prune))
+        _learn_row(self._buf, RowParams.of(self), x, lambda: self)
 
     def _create(self, x: np.ndarray) -> None:
         if self._hdr[1] >= int(self.max_components):
@@ -477,9 +529,7 @@ class IncrementalGMM(BaseEstimator):
         S, single = self._as_rows(S, self.n_inputs, "S")
         ns, k = self.n_inputs, int(self._hdr[1])
         if single:                                       # the control tick's query: compiled
-            out = np.empty(self._d - ns)
-            regress_row_flat(self._buf, self._starts, int(self.max_components), self._d, S[0], k, out)
-            return out
+            return regress_state_row(self._buf, RowParams.of(self), S[0])
         means = self._all_means[:k]
         diff = S[:, None, :] - means[None, :, :ns]                             # (n, K, ns)
         u = (self._all_prec_ss[:k][None] @ diff[..., None])[..., 0]

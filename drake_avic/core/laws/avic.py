@@ -29,7 +29,9 @@ import numpy as np
 from drake_avic.core.layout import EMPTY, Layout
 from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, LawOutput, TaskSpaceState
 from drake_avic.core.estimators.modes import MAX_MODES
-from drake_avic.core.estimators.forward_model import FixedForwardModel, IncrementalForwardModel, state_features
+from drake_avic.core.estimators.forward_model import (FixedForwardModel, ForwardModelState, IncrementalForwardModel,
+                                                      state_features)
+from drake_avic.core.vec3 import norm3
 
 FEEDFORWARD_DIRECTIONS = ("motion", "force")
 DAMPING_RULES = ("critical", "paper")
@@ -48,6 +50,12 @@ def logistic_lambda(error: float, rate: float, midpoint: float) -> float:
 def _unit(v: np.ndarray, floor: float) -> np.ndarray:
     n = math.sqrt(v @ v)
     return v / n if n > floor else np.zeros_like(v)
+
+
+def _along(magnitude: float, v: list[float], floor: float) -> list[float]:
+    """magnitude · `_unit(v, floor)` of a 3-vector, in floats (bit for bit the numpy form)."""
+    n = norm3(v)
+    return [magnitude * (x / n) for x in v] if n > floor else [magnitude * 0.0] * 3
 
 
 class AVICLaw(HybridForceImpedanceLaw):
@@ -88,6 +96,7 @@ class AVICLaw(HybridForceImpedanceLaw):
         self.model_params = dict(model_params or {})
         self.max_modes = int(max_modes)
         self.LEARNED = self._learned_layout()
+        self._tick_model = ForwardModelState(**self.model_params)
 
     def _memory_parts(self) -> dict:
         return {**super()._memory_parts(), "lambda": 1, "S_prev": 4, "D_pred": 2, "has_D_pred": 1,
@@ -114,7 +123,17 @@ class AVICLaw(HybridForceImpedanceLaw):
         slot = self._slot(mode)
         self.LEARNED.view(learned, "mode_present")[slot] = 1.0
         return IncrementalForwardModel(self.LEARNED.view(learned, "models")[slot], **self.model_params)
-        return model
+
+    def _learn_and_predict(self, mode: int, learned: np.ndarray, S_prev: np.ndarray | None, D: np.ndarray,
+                           S: np.ndarray) -> np.ndarray | None:
+        """The tick of `mode`'s model: update with (S_prev, D) unless S_prev is None, then D̂ for S
+        (None: no prediction yet); what `model(mode, learned)`'s update and predict do."""
+        slot = self._slot(mode)
+        self.LEARNED.view(learned, "mode_present")[slot] = 1.0
+        state = self.LEARNED.view(learned, "models")[slot]
+        if S_prev is not None:
+            self._tick_model.update(state, S_prev, D)
+        return self._tick_model.predict(state, S)
 
     def models(self, learned: np.ndarray) -> dict[int, IncrementalForwardModel | FixedForwardModel]:
         """The forward models of the modes met so far, by mode (views of `learned`)."""
@@ -150,15 +169,16 @@ class AVICLaw(HybridForceImpedanceLaw):
         if D_pred is None:
             return np.zeros(6)
         f_mag, t_mag = max(D_pred[0], 0.0), max(D_pred[1], 0.0)
-        if s.force_axes.any():
+        axes = s.force_axes.tolist()
+        if any(axes):
             # ‖F‖ includes the force-controlled components (the normal force while
             # sliding): only the rest acts along the motion axes.
             f_axes = s.force_axes * s.measured_force
             f_mag = math.sqrt(max(f_mag * f_mag - f_axes @ f_axes, 0.0))
         w = np.empty(6)
         if self.feedforward_direction == "motion":
-            w[:3] = f_mag * _unit(s.desired_velocity[:3], _MIN_SPEED)
-            w[3:] = t_mag * _unit(s.desired_velocity[3:], _MIN_SPEED)
+            v = s.desired_velocity.tolist()
+            w[:] = _along(f_mag, v[:3], _MIN_SPEED) + _along(t_mag, v[3:], _MIN_SPEED)
         else:
             w[:3] = -f_mag * self.MEMORY.view(memory, "force_dir")
             w[3:] = -t_mag * self.MEMORY.view(memory, "torque_dir")
@@ -171,14 +191,12 @@ class AVICLaw(HybridForceImpedanceLaw):
         lam_memory, S_prev, D_prev = m.view(memory, "lambda"), m.view(memory, "S_prev"), m.view(memory, "D_pred")
         has_D_prev, mode_prev = m.view(memory, "has_D_pred"), m.view(memory, "mode_prev")
         mode = int(round(float(s.inputs.get("mode", [0.0])[0])))
-        model = self.model(mode, learned)
         S = state_features(s.tool_velocity[:3], s.tool_velocity[3:], s.measured_force, s.measured_torque)
         D = S[2:]
-        if mode_prev[0] == mode:              # a previous tick in this mode
+        same_mode = mode_prev[0] == mode      # a previous tick in this mode
+        if same_mode:
             e = D - D_prev if has_D_prev[0] else None
             error = math.sqrt(e @ e) if e is not None else math.inf
-            if model is not None:
-                model.update(S_prev, D)
         else:
             error = math.inf                # no prediction yet in this mode
         lam_prev = float(lam_memory[0])
@@ -195,7 +213,7 @@ class AVICLaw(HybridForceImpedanceLaw):
         if self.feedforward_direction == "force":
             m.view(memory, "force_dir")[:] = _unit(s.measured_force, _MIN_FORCE)
             m.view(memory, "torque_dir")[:] = _unit(s.measured_torque, _MIN_FORCE)
-        D_pred = model.predict(S) if model is not None else None
+        D_pred = self._learn_and_predict(mode, learned, S_prev if same_mode else None, D, S)
         w_pred = self._predicted_wrench(s, D_pred, memory)
 
         u_ff = lam_prev * w_pred
@@ -235,6 +253,11 @@ class FixedGMMLaw(AVICLaw):
 
     def models(self, learned: np.ndarray) -> dict[int, FixedForwardModel]:
         return {} if self.fixed_model is None else {0: self.fixed_model}
+
+    def _learn_and_predict(self, mode: int, learned: np.ndarray, S_prev: np.ndarray | None, D: np.ndarray,
+                           S: np.ndarray) -> np.ndarray | None:
+        model = self.model(mode, learned)
+        return None if model is None else model.predict(S)
 
     def import_learned_state(self, state: dict) -> np.ndarray:
         """Nothing to learn; today's files hold the fixed model, which is the scenario's parameter."""

@@ -77,7 +77,7 @@ class TransitionBlendLaw:
         u1, _, _ = self.base.compute(s, m.view(memory, "base"), learned)
         held, holding = m.view(memory, "held_ff"), m.view(memory, "holding")
         ff_sum, ticks = m.view(memory, "blend_ff_sum"), m.view(memory, "blend_ticks")
-        alpha = float(np.clip(s.inputs["transition_alpha"][0], 0.0, 1.0))
+        alpha = min(max(float(s.inputs["transition_alpha"][0]), 0.0), 1.0)
         if alpha < _OFF:
             ff_sum[:], ticks[0] = 0.0, 0.0
         elif not holding[0]:
