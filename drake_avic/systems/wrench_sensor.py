@@ -16,6 +16,8 @@ to it, so the stream is the Context's (seeded with `seed_noise`, or drawn by
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from pydrake.common import RandomDistribution, RandomGenerator
 from pydrake.multibody.plant import MultibodyPlant
@@ -92,7 +94,7 @@ class WrenchSensor(LeafSystem):
         """One sample; a non-finite wrench raises RuntimeError (the runner records it, the trial fails)."""
         raw = self.contact_wrench(context)
         t = context.get_time()
-        if not np.isfinite(raw).all():
+        if not all(map(math.isfinite, raw.tolist())):
             # Raised, not EventStatus.Failed(self, ...): that crashes pydrake 1.51 from a Python handler.
             raise RuntimeError(f"wrench sensor {self.get_name()!r}: non-finite measured wrench "
                                f"{np.round(raw, 3).tolist()} at t = {t:.3f} s")

@@ -103,6 +103,18 @@ def _factorised_damping(L: np.ndarray, stiffness: np.ndarray, damping_ratio: flo
 
 
 @njit(cache=True)
+def _cached_damping(memory: np.ndarray, at: np.ndarray, inertia: np.ndarray, stiffness: np.ndarray,
+                    damping_ratio: float) -> np.ndarray:
+    """`_factorised_damping` with the Λ^½ cached in memory (`at`: where the cached Λ, its root,
+    the tolerance and the cached flag start), or a (0, 0) array when that cache is stale."""
+    n = inertia.shape[0]
+    reference = memory[at[0]:at[0] + n * n].reshape((n, n))
+    if not memory[at[3]] or _max_abs_difference(inertia, reference) > memory[at[2]]:
+        return np.empty((0, 0))
+    return _factorised_damping(memory[at[1]:at[1] + n * n].reshape((n, n)), stiffness, damping_ratio)
+
+
+@njit(cache=True)
 def _max_abs_difference(a: np.ndarray, b: np.ndarray) -> float:
     worst = 0.0
     for i in range(a.shape[0]):
@@ -167,6 +179,8 @@ class HybridForceImpedanceLaw:
         self.force_damping_N_s_m = force_damping_N_s_m
         self.MEMORY = Layout(self._memory_parts())
         self.LEARNED = EMPTY
+        self._inertia_cache_at = np.array([self.MEMORY.slices[name].start for name in (
+            "inertia", "inertia_sqrt", "inertia_tolerance", "inertia_cached")], dtype=np.int64)
 
     # --- memory and learned state -----------------------------------------------------------
     def _memory_parts(self) -> dict:
@@ -201,14 +215,17 @@ class HybridForceImpedanceLaw:
 
     def damping_matrix(self, inertia: np.ndarray, stiffness: np.ndarray, memory: np.ndarray) -> np.ndarray:
         """`critical_damping`, with Λ^½ reused while Λ changes by under 1 % (it moves slowly)."""
+        kd = _cached_damping(memory, self._inertia_cache_at, inertia, np.asarray(stiffness, dtype=float),
+                             float(self.damping_ratio))
+        if kd.shape[0]:
+            return kd
         m = self.MEMORY
         reference, root = m.view(memory, "inertia"), m.view(memory, "inertia_sqrt")
         tolerance, cached = m.view(memory, "inertia_tolerance"), m.view(memory, "inertia_cached")
-        if not cached[0] or _max_abs_difference(inertia, reference) > tolerance[0]:
-            reference[:] = inertia
-            root[:] = _sqrtm_spd(inertia)
-            tolerance[0] = INERTIA_SQRT_TOLERANCE * np.abs(inertia).max()
-            cached[0] = 1.0
+        reference[:] = inertia
+        root[:] = _sqrtm_spd(inertia)
+        tolerance[0] = INERTIA_SQRT_TOLERANCE * np.abs(inertia).max()
+        cached[0] = 1.0
         return critical_damping(inertia, stiffness, self.damping_ratio, root)
 
     # --- hooks for adaptive laws -----------------------------------------------------------
