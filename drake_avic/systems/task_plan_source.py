@@ -37,10 +37,15 @@ def declare_plan_outputs(system: LeafSystem, sample_cache: CacheEntry, slices: d
 
 def write_sample(out: np.ndarray, s: PlanSample) -> None:
     """A PlanSample into the SAMPLE-shaped head of out (orientation facing down, no angular motion)."""
-    out[:3], out[3:6] = s.position, FACING_DOWN_RPY
-    out[6:9], out[9:12] = s.velocity, 0.0
-    out[12:15], out[15:18] = s.acceleration, 0.0
-    out[18:21], out[21:24] = s.force, s.force_axes
+    write_sample_values(out, s.position, s.velocity, s.acceleration, s.force, s.force_axes)
+
+
+def write_sample_values(out: np.ndarray, position, velocity, acceleration, force, force_axes) -> None:
+    """`write_sample` of the PlanSample's fields (no dataclass per tick)."""
+    out[:3], out[3:6] = position, FACING_DOWN_RPY
+    out[6:9], out[9:12] = velocity, 0.0
+    out[12:15], out[15:18] = acceleration, 0.0
+    out[18:21], out[21:24] = force, force_axes
 
 
 class TaskPlanSource(LeafSystem):

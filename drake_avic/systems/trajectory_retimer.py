@@ -32,14 +32,18 @@ from drake_avic.core.estimators.contact_beliefs import CONTACT_KINDS
 from drake_avic.core.events.collision_detection import MAX_EVENTS
 from drake_avic.core.layout import Layout
 from drake_avic.core.motion.contact_hold import HOLD_ROW, ContactHold, holds_from_rows
-from drake_avic.core.motion.plan import PlanSample, TaskPlan
+from drake_avic.core.motion.plan import TaskPlan
 from drake_avic.core.motion.retiming import retime_sample
 from drake_avic.core.motion.transition_schedule import TransitionSchedule
 from drake_avic.systems.state_outputs import layout_slices
-from drake_avic.systems.task_plan_source import SAMPLE, declare_plan_outputs, declare_sample_cache, write_sample
+from drake_avic.systems.task_plan_source import SAMPLE, declare_plan_outputs, declare_sample_cache, write_sample_values
 
 #: The retimed sample: the plan sample, then the transition's signals.
 _EXTRA = Layout(plan_time=1, transition_alpha=1, transition_stiffness=6, transition_kind=1)
+_PLAN_TIME, _ALPHA, _KIND = (SAMPLE.size + _EXTRA.slices[name].start
+                             for name in ("plan_time", "transition_alpha", "transition_kind"))
+_STIFFNESS = slice(SAMPLE.size + _EXTRA.slices["transition_stiffness"].start,
+                   SAMPLE.size + _EXTRA.slices["transition_stiffness"].stop)
 _NO_TIMES = np.full(MAX_EVENTS, np.nan)
 _NO_HOLDS = np.full(MAX_EVENTS * HOLD_ROW.size, np.nan)
 
@@ -52,6 +56,9 @@ class TrajectoryRetimer(LeafSystem):
         self.plan = plan
         self._stiffness = {"collision": np.asarray(collision_stiffness, dtype=float),
                            "impactless": np.asarray(impactless_stiffness, dtype=float)}
+        # Per window kind, (transition_stiffness, transition_kind) of the sample.
+        self._window_signals = {kind: (stiffness, float(CONTACT_KINDS.index(kind)))
+                                for kind, stiffness in self._stiffness.items()}
         self._schedule_param = self.DeclareAbstractParameter(AbstractValue.Make(schedule or TransitionSchedule()))
         self._times_port = self.DeclareVectorInputPort("collision_times", MAX_EVENTS)
         self._holds_port = self.DeclareVectorInputPort("contact_holds", _NO_HOLDS.size)
@@ -96,8 +103,17 @@ class TrajectoryRetimer(LeafSystem):
 
     def _reference_at(self, schedule: TransitionSchedule, t: float):
         """(plan time, position, velocity) of the re-timed reference at time t, without holds."""
-        r = retime_sample(self.plan.sample, schedule.time_map, t, jerk_step=None)
-        return r.tau, r.position, r.velocity
+        tau, p, v, _, _ = self._retimed(schedule, t)
+        return tau, p, v
+
+    def _retimed(self, schedule: TransitionSchedule, t: float):
+        """(plan time, position, velocity, acceleration, plan values) at time t, without holds:
+        `retime_sample` without its jerk, on `TaskPlan.sample_values` (the same arithmetic, fewer
+        objects per tick)."""
+        tau, tau1, tau2, _ = schedule.time_map.derivatives_at(t)
+        values = self.plan.sample_values(tau)
+        _, dp, d2p = values[:3]
+        return tau, values[0], dp * tau1, d2p * tau1 ** 2 + dp * tau2, values
 
     def _motion_at(self, tau: float):
         """(position, velocity) of the plan at plan time tau."""
@@ -105,19 +121,15 @@ class TrajectoryRetimer(LeafSystem):
         return s.position, s.velocity
 
     def CalcSample(self, context, out: np.ndarray) -> None:
-        schedule, t = self.schedule(context), context.get_time()
-        r = retime_sample(self.plan.sample, schedule.time_map, t, jerk_step=None)
+        _, _, schedule, holds = self._schedule_cache.Eval(context)
+        t = context.get_time()
+        tau, p, v, a, values = self._retimed(schedule, t)
         alpha, active = schedule.blend_at(t)
-        p, v, a = r.position, r.velocity, r.acceleration
-        for hold in self.holds(context):
-            p, v, a = hold.apply(t, r.tau, p, v, a)
-        write_sample(out, PlanSample(position=p, velocity=v, acceleration=a,
-                                     force=r.source.force, force_axes=r.source.force_axes))
-        extra, at = out[SAMPLE.size:], _EXTRA.slices
-        extra[at["plan_time"]] = r.tau
-        extra[at["transition_alpha"]] = alpha
-        extra[at["transition_stiffness"]] = self._stiffness[active.window.kind] if active else 0.0
-        extra[at["transition_kind"]] = float(CONTACT_KINDS.index(active.window.kind)) if active else -1.0
+        for hold in holds:
+            p, v, a = hold.apply(t, tau, p, v, a)
+        write_sample_values(out, p, v, a, values[3], values[4])
+        out[_PLAN_TIME], out[_ALPHA] = tau, alpha
+        out[_STIFFNESS], out[_KIND] = self._window_signals[active.window.kind] if active else (0.0, -1.0)
 
     def CalcJerk(self, context, output: BasicVector) -> None:
         """The jerk of the re-timed plan, without the holds (on demand: it costs two more plan

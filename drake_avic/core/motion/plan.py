@@ -99,6 +99,11 @@ class TaskPlan:
         self._starts = [float(x) for x in self.start_times]       # for bisect, once per tick
         # Per segment, the force targets and axes it blends from and to (see `sample`).
         self._force_blends = [self._force_blend(i) for i in range(len(self.durations))]
+        # ... and once its blend is complete (blend = 1: the same sums, done once).
+        self._force_ends = [(f0 + 1.0 * df, a0 + 1.0 * da) for f0, df, a0, da in self._force_blends]
+        # Per segment, (D, ramp r, cruise rate, D - r) as floats (numpy scalars cost µs per tick).
+        self._timing = [(D, r, 1.0 / (D - r), D - r) for D, r in
+                        ((float(D), float(ramp_time(D))) for D in self.durations)]
 
     def _force_blend(self, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(force at blend 0, its change to blend 1, axes at blend 0, their change) of segment i.
@@ -135,28 +140,29 @@ class TaskPlan:
         return min(max(bisect.bisect_right(self._starts, t) - 1, 0), len(self._starts) - 1)
 
     def sample(self, t: float) -> PlanSample:
+        return PlanSample(*self.sample_values(t))
+
+    def sample_values(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """`sample` as a tuple (position, velocity, acceleration, force, force_axes): the
+        retimer's tick, without the dataclass."""
         i = self.segment_index(t)
-        D = self.durations[i]
-        tl = min(max(t - self._starts[i], 0.0), float(D))
-        r = ramp_time(D)
-        cruise = 1.0 / (D - r)              # path parameter rate; each ramp covers r/2 of it
+        D, r, cruise, cruise_end = self._timing[i]       # cruise: path parameter rate; each ramp covers r/2 of it
+        tl = min(max(t - self._starts[i], 0.0), D)
         if tl < r:
             sigma, dsigma = smooth_step_scalar(tl / r)
             s = cruise * r * smooth_step_integral_scalar(tl / r)
             sd, sdd = cruise * sigma, cruise * dsigma / r
-        elif tl <= D - r:
+        elif tl <= cruise_end:
             s, sd, sdd = cruise * (0.5 * r + tl - r), cruise, 0.0
         else:
             sigma, dsigma = smooth_step_scalar((D - tl) / r)
             s = 1.0 - cruise * r * smooth_step_integral_scalar((D - tl) / r)
             sd, sdd = cruise * sigma, -cruise * dsigma / r
-        blend = smooth_step_scalar(tl / r)[0]
-        force0, force_change, axes0, axes_change = self._force_blends[i]
         p, dp, d2p = self.paths[i].at(s)
-        return PlanSample(
-            position=p,
-            velocity=sd * dp,
-            acceleration=sdd * dp + sd * sd * d2p,
-            force=force0 + blend * force_change,
-            force_axes=axes0 + blend * axes_change,
-        )
+        if tl < r:          # the force blend's sigma(tl / r) is the ramp's
+            force0, force_change, axes0, axes_change = self._force_blends[i]
+            force, axes = force0 + sigma * force_change, axes0 + sigma * axes_change
+        else:               # tl / r >= 1: the blend is complete
+            force, axes = self._force_ends[i]
+            force, axes = force.copy(), axes.copy()
+        return p, sd * dp, sdd * dp + sd * sd * d2p, force, axes

@@ -7,6 +7,7 @@ Every derivative of sigma vanishes at tau = 0 and tau = 1.
 """
 from __future__ import annotations
 
+import bisect
 import math
 
 import numpy as np
@@ -67,9 +68,14 @@ def smooth_step_scalar(tau: float) -> tuple[float, float]:
         return 1.0, 0.0
     u = 1.0 - tau
     a, b = math.exp(-1.0 / tau), math.exp(-1.0 / u)
+    if a == 0.0:        # what the formulas give (and not 0 / 0 where tau * tau underflows too)
+        return 0.0, 0.0
     s = a + b
     da, db = a / (tau * tau), -b / (u * u)
     return a / s, (da * s - a * (da + db)) / (s * s)
+
+
+_TABLE_TAU_LIST, _TABLE_INTEGRAL_LIST = _TABLE_TAU.tolist(), _TABLE_INTEGRAL.tolist()
 
 
 def smooth_step_integral_scalar(tau: float) -> float:
@@ -78,7 +84,13 @@ def smooth_step_integral_scalar(tau: float) -> float:
         return 0.0
     if tau >= 1.0:
         return 0.5 + (tau - 1.0)
-    return float(np.interp(tau, _TABLE_TAU, _TABLE_INTEGRAL))
+    # np.interp's own arithmetic on floats (bit for bit; np.interp on one value costs ~5 µs)
+    j = bisect.bisect_right(_TABLE_TAU_LIST, tau) - 1
+    x0, y0 = _TABLE_TAU_LIST[j], _TABLE_INTEGRAL_LIST[j]
+    if x0 == tau:
+        return y0
+    slope = (_TABLE_INTEGRAL_LIST[j + 1] - y0) / (_TABLE_TAU_LIST[j + 1] - x0)
+    return slope * (tau - x0) + y0
 
 
 # ---------------------------------------------------------------------------
