@@ -145,6 +145,29 @@ def smooth_step_derivatives_upto3(tau: np.ndarray | float) -> tuple[np.ndarray, 
     return (smooth_step(t), np.where(live, d1, zero), np.where(live, d2, zero), np.where(live, d3, zero))
 
 
+def smooth_step_derivatives_upto3_scalar(tau: float) -> tuple[float, float, float, float]:
+    """`smooth_step_derivatives_upto3` for one float, bit for bit (the same operations in the same
+    order on floats; math.exp is the libm exp numpy's float64 exp calls without AVX-512)."""
+    if not 0.0 < tau < 1.0:         # NaN too
+        return float(smooth_step(tau)), 0.0, 0.0, 0.0
+    u = 1.0 - tau
+    a, b = math.exp(-1.0 / tau), math.exp(-1.0 / u)
+    s = a + b
+    sigma = a / (s if s > 0 else 1.0)
+    x = 1.0 / u - 1.0 / tau
+    if not abs(x) < _X_CUTOFF:
+        return sigma, 0.0, 0.0, 0.0
+    L = 1.0 / (1.0 + math.exp(-x))
+    one_minus_L = 1.0 / (1.0 + math.exp(x))
+    L1 = L * one_minus_L
+    L2 = L1 * (one_minus_L - L)
+    L3 = L1 * (1.0 - 6.0 * L * one_minus_L)
+    x1 = 1.0 / u**2 + 1.0 / (tau * tau)      # numpy squares the 0-d array ti: x * x, not pow
+    x2 = 2.0 / u**3 - 2.0 / tau**3
+    x3 = 6.0 / u**4 + 6.0 / tau**4
+    return (sigma, L1 * x1, L2 * x1**2 + L1 * x2, L3 * x1**3 + 3.0 * L2 * x1 * x2 + L1 * x3)
+
+
 def smooth_step_third_derivative(tau: np.ndarray | float) -> np.ndarray:
     """sigma'''(tau): the derivative of jerk for v = v1 + (v2 - v1) sigma(t / T) is (v2 - v1) sigma''' / T^3."""
     return smooth_step_derivatives_upto3(tau)[3]
@@ -153,10 +176,18 @@ def smooth_step_third_derivative(tau: np.ndarray | float) -> np.ndarray:
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(48)
 
 
+def _smooth_step_open(x: np.ndarray) -> np.ndarray:
+    """`smooth_step` for x in (0, 1) and x = 0, bit for bit, in a third of its time (the
+    quadrature's nodes): e^{-1/x} is 0 in float below x = 1e-300, as for x <= 0."""
+    a, b = np.exp(-1.0 / np.maximum(x, 1e-300)), np.exp(-1.0 / (1.0 - x))
+    s = a + b
+    return a / np.where(s > 0, s, 1.0)
+
+
 def _integral_01_half(t: np.ndarray) -> np.ndarray:
     """int_0^t sigma for t in [0, 1/2] by 48-point Gauss-Legendre (error ~ 1e-16)."""
     nodes = 0.5 * t[..., None] * (_GL_X + 1.0)
-    return 0.5 * t * np.sum(_GL_W * smooth_step(nodes), axis=-1)
+    return 0.5 * t * np.sum(_GL_W * _smooth_step_open(nodes), axis=-1)
 
 
 def smooth_step_integral_exact(tau: np.ndarray | float) -> np.ndarray:
@@ -174,6 +205,16 @@ def smooth_step_integral_exact(tau: np.ndarray | float) -> np.ndarray:
         base = _integral_01_half(np.minimum(ti, 1.0 - ti))
         out[inside] = np.where(ti <= 0.5, base, ti - 0.5 + base)
     return out
+
+
+def smooth_step_integral_exact_scalar(tau: float) -> float:
+    """`smooth_step_integral_exact` for one float, bit for bit (one quadrature, no masks)."""
+    if tau >= 1.0:
+        return 0.5 + (tau - 1.0)
+    if not tau > 0.0:       # NaN too
+        return 0.0
+    base = float(_integral_01_half(np.array([min(tau, 1.0 - tau)]))[0])
+    return base if tau <= 0.5 else tau - 0.5 + base
 
 
 # Seventh-order ("septic") smoothstep, the polynomial alternative the paper's

@@ -46,7 +46,9 @@ from drake_avic.core.motion.profiles import (
     septic_step_derivatives,
     septic_step_integral,
     smooth_step_derivatives_upto3,
+    smooth_step_derivatives_upto3_scalar,
     smooth_step_integral_exact,
+    smooth_step_integral_exact_scalar,
 )
 
 ArrayLike = np.ndarray | float
@@ -68,6 +70,9 @@ class Blend:
     derivatives: Callable[[ArrayLike], tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]
     integral: Callable[[ArrayLike], np.ndarray]
     continuity: float
+    #: `derivatives` and `integral` for one float, bit for bit (None: through the array ones)
+    derivatives_scalar: Callable[[float], tuple[float, float, float, float]] | None = None
+    integral_scalar: Callable[[float], float] | None = None
 
 
 def _septic_upto3(tau: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -76,7 +81,8 @@ def _septic_upto3(tau: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
 
 
 #: The C-infinity blend of `eq:vel_prof` (every derivative vanishes at 0 and 1).
-SMOOTH = Blend("C-infinity (eq:vel_prof)", smooth_step_derivatives_upto3, smooth_step_integral_exact, math.inf)
+SMOOTH = Blend("C-infinity (eq:vel_prof)", smooth_step_derivatives_upto3, smooth_step_integral_exact, math.inf,
+               smooth_step_derivatives_upto3_scalar, smooth_step_integral_exact_scalar)
 #: 35 tau^4 - 84 tau^5 + 70 tau^6 - 20 tau^7: derivatives 1..3 vanish at the ends, the 4th does not.
 SEPTIC = Blend("septic polynomial (C^3 velocity, C^4 position)", _septic_upto3, septic_step_integral, 3)
 
@@ -121,6 +127,10 @@ class BlendedRate:
         self._d = np.asarray(deltas, dtype=float)
         self.levels = np.concatenate([[self.r0], [float(tr.to) for tr in self.transitions]])
         self._bp = np.array([x for tr in self.transitions for x in (tr.start, tr.end)], dtype=float)
+        self._blend_integral_at_0 = self.blend.integral(-self._a / self._T)    # constant: once, not per call
+        # Per transition (start, duration, change, level before, integral term at 0) as floats (`at`).
+        self._pieces = list(zip(*(x.tolist() for x in (self._a, self._T, self._d, self.levels[:-1],
+                                                      self._blend_integral_at_0))))
         self._integral_at_t0 = 0.0
         self._integral_at_t0 = float(self._raw_integral(np.asarray(self.t0)))
 
@@ -146,13 +156,30 @@ class BlendedRate:
     def value(self, t: ArrayLike) -> np.ndarray:
         return self.derivatives(t)[0]
 
+    def at(self, t: float, k: int) -> tuple[float, float, float, float]:
+        """(integral(t), r, dr/dt, d2r/dt2) at one time t inside blend k, bit for bit as `integral`
+        and `derivatives` give them, on floats (the retimer's tick in a blend)."""
+        a, T, d, level, _ = self._pieces[k]
+        if self.blend.derivatives_scalar is None:
+            f, f1, f2, _ = (float(x) for x in self.blend.derivatives((t - a) / T))
+        else:
+            f, f1, f2, _ = self.blend.derivatives_scalar((t - a) / T)
+        integral_at = self.blend.integral_scalar or (lambda u: float(self.blend.integral(u)))
+        terms = []
+        for a_i, T_i, d_i, _, at_0 in self._pieces:     # `_raw_integral`'s terms, summed by np.sum as there
+            u = (t - a_i) / T_i
+            I = 0.5 + (u - 1.0) if u >= 1.0 else integral_at(u) if u > 0.0 else 0.0
+            terms.append(d_i * T_i * (I - at_0))
+        integral = self.r0 * t + float(np.sum(np.array(terms))) - self._integral_at_t0
+        return integral, level + d * f, d * f1 / T, d * f2 / T**2
+
     def _raw_integral(self, t: np.ndarray) -> np.ndarray:
         """int_0^t r (an antiderivative; `integral` shifts it to vanish at t0)."""
         out = self.r0 * t
         if self._a.size:
             # f's integral from start_k: T_k I((t - a_k)/T_k); from 0 subtract its value at t = 0.
             out = out + np.sum(self._d * self._T * (self.blend.integral(self._local(t))
-                                                    - self.blend.integral(-self._a / self._T)), axis=-1)
+                                                    - self._blend_integral_at_0), axis=-1)
         return out - self._integral_at_t0
 
     def integral(self, t: ArrayLike) -> np.ndarray:
@@ -367,7 +394,8 @@ class TimeMap:
         if j % 2 == 0:
             start, tau, level = self._holds[j // 2]
             return tau + level * (t - start), level, 0.0, 0.0
-        return tuple(float(x) for x in self.derivatives(t))
+        integral, r, r1, r2 = self.rate.at(t, (j - 1) // 2)
+        return self.tau0 + integral, r, r1, r2
 
     def t_of_tau(self, tau: ArrayLike) -> np.ndarray:
         """The inverse map: t with tau(t) = tau."""
