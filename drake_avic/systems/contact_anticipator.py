@@ -59,6 +59,10 @@ class ContactAnticipator(LeafSystem):
         self.belief_layout = belief_layout(self.max_contacts)
         self.memory_layout = Layout(direction=3, felt=self.max_contacts, count=1, collision_times=MAX_EVENTS)
         self._memory_slices = self.memory_layout.slices
+        # The memory's parts and the belief means, indexed without dict lookups per tick.
+        self._direction_at, self._felt_at, self._times_at = (self._memory_slices[name] for name in (
+            "direction", "felt", "collision_times"))
+        self._count_at = self._memory_slices["count"].start
         self._belief_mean, self._belief_kind = (self.belief_layout.slices[name] for name in ("mean", "kind"))
         memory = self.memory_layout.zeros()
         self.memory_layout.set(memory, "collision_times", np.full(MAX_EVENTS, np.nan))
@@ -96,15 +100,14 @@ class ContactAnticipator(LeafSystem):
     def _anticipate_in_place(self, beliefs: np.ndarray, memory: np.ndarray, out: np.ndarray, p: np.ndarray,
                              v: np.ndarray, collision_count: float, t: float) -> None:
         """`anticipate` writing the next memory over `memory` and the outputs into `out`."""
-        M = self._memory_slices
-        v = v.tolist()
-        speed = norm3(v)
+        vx, vy, vz = v.tolist()
+        speed = norm3((vx, vy, vz))
+        direction, felt, times = memory[self._direction_at], memory[self._felt_at], memory[self._times_at]
         if speed > _MIN_SPEED:
-            memory[M["direction"]] = [c / speed for c in v]
-        direction, felt, times = memory[M["direction"]], memory[M["felt"]], memory[M["collision_times"]]
+            direction[:] = vx / speed, vy / speed, vz / speed
         moving = any(direction.tolist())
-        if collision_count > memory[M["count"].start]:   # felt: the contact we were in (or nearest) is done
-            memory[M["count"].start] = collision_count
+        if collision_count > memory[self._count_at]:   # felt: the contact we were in (or nearest) is done
+            memory[self._count_at] = collision_count
             k = int(np.count_nonzero(~np.isnan(times)))
             if k >= len(times):
                 raise RuntimeError(f"contact anticipation: more than {len(times)} collisions in one trial "
@@ -119,7 +122,8 @@ class ContactAnticipator(LeafSystem):
             out[:_NOTHING_AHEAD.size] = _NOTHING_AHEAD
             return
         i, distance = hit
-        out[:3] = beliefs[self._belief_mean][3 * i:3 * i + 3]
+        start = self._belief_mean.start + 3 * i
+        out[:3] = beliefs[start:start + 3]
         out[3:6] = beliefs[self._belief_kind][i], distance, 1.0 if distance == 0.0 else 0.0
 
     def CalcAnticipation(self, context, discrete_state) -> EventStatus:

@@ -708,18 +708,22 @@ def first_ahead(x: np.ndarray, p: ArrayLike, direction: ArrayLike, n_std: float,
 
     Per control tick: the numbers of `entry_distance` belief by belief, bit for bit, with numpy's
     solve for all candidates at once between two compiled kernels."""
-    L = belief_layout(len(skip))
-    S = L.slices
-    candidates, covs, rhs, problem = _rays(x, S["active"].start, S["kind"].start, S["mean"].start,
-                                           S["covariance"].start, _as3(p, "p"), _as3(direction, "direction"),
+    candidates, covs, rhs, problem = _rays(x, *_belief_offsets(len(skip)), _as3(p, "p"), _as3(direction, "direction"),
                                            np.asarray(skip, dtype=bool), -1 if kind is None else int(kind))
     if problem:
         raise ValueError((f"direction must be 3 finite numbers, got {direction!r}", "direction must be non-zero",
                           f"p must be 3 finite numbers, got {p!r}")[problem - 1])
     if candidates.size == 0:
         return None
-    i, s = _nearest_entry(candidates, rhs, _solve_each(covs[:, None], rhs), n_std**2)
+    i, s = _nearest_entry(candidates, rhs, _solve_each(covs, rhs), n_std**2)
     return None if i < 0 else (int(i), float(s))
+
+
+@functools.lru_cache(maxsize=None)
+def _belief_offsets(capacity: int) -> tuple[int, int, int, int]:
+    """Where `active`, `kind`, `mean` and `covariance` start in a belief array (`_rays`)."""
+    S = belief_layout(capacity).slices
+    return S["active"].start, S["kind"].start, S["mean"].start, S["covariance"].start
 
 
 def _as3(x: ArrayLike, what: str) -> np.ndarray:
@@ -732,14 +736,14 @@ def _as3(x: ArrayLike, what: str) -> np.ndarray:
 @njit(cache=True)
 def _rays(x, active_at, kind_at, mean_at, cov_at, p, direction, skip, kind):
     """first_ahead's candidates (active, not skipped, of `kind` unless it is -1: indices), their
-    covariances (k, 3, 3) and right-hand sides [e = p - mean, d] (k, 2, 3), d the unit direction
+    covariances (k, 1, 3, 3: broadcast against both right-hand sides) and right-hand sides [e = p - mean, d] (k, 2, 3), d the unit direction
     (normalised as np.linalg.norm does), and a problem code (0: none; 1 direction not finite, 2 zero,
     3 p not finite: checked only when there are candidates, as entry_distance checks)."""
     n = len(skip)
     candidates = np.array([i for i in range(n) if x[active_at + i] != 0.0 and not skip[i]
                            and (kind < 0 or int(x[kind_at + i]) == kind)], dtype=np.int64)
     k = candidates.size
-    covs, rhs = np.empty((k, 3, 3)), np.empty((k, 2, 3))
+    covs, rhs = np.empty((k, 1, 3, 3)), np.empty((k, 2, 3))
     if k == 0:
         return candidates, covs, rhs, 0
     if not (math.isfinite(direction[0]) and math.isfinite(direction[1]) and math.isfinite(direction[2])):
@@ -755,7 +759,7 @@ def _rays(x, active_at, kind_at, mean_at, cov_at, p, direction, skip, kind):
             rhs[r, 0, a] = p[a] - x[mean_at + 3 * i + a]
             rhs[r, 1, a] = direction[a] / nd
             for b in range(3):
-                covs[r, a, b] = x[cov_at + 9 * i + 3 * a + b]
+                covs[r, 0, a, b] = x[cov_at + 9 * i + 3 * a + b]
     return candidates, covs, rhs, 0
 
 
