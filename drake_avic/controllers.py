@@ -63,7 +63,6 @@ class _SignalPorts:
     def __init__(self, builder: DiagramBuilder) -> None:
         self._builder = builder
         self._ports: dict[str, dict[str, OutputPort]] = {}
-        self._systems: dict[str, LeafSystem] = {}
 
     def add(self, role: str, system: LeafSystem) -> None:
         slices = system.signal_slices
@@ -72,10 +71,6 @@ class _SignalPorts:
             [slices[name].stop - slices[name].start for name in names]))
         self._builder.Connect(system.GetOutputPort(SIGNALS_PORT), split.get_input_port())
         self._ports[role] = {name: split.get_output_port(i) for i, name in enumerate(names)}
-        self._systems[role] = system
-
-    def system(self, role: str) -> LeafSystem:
-        return self._systems[role]
 
     def __call__(self, role: str, name: str) -> OutputPort:
         return self._ports[role][name]
@@ -166,7 +161,7 @@ def build_controller(scenario: Scenario, controller_plant: MultibodyPlant, nomin
     collision_detector = anticipator = learner = None
     if ch.enabled:
         collision_detector, anticipator, learner = _add_contact_handling(
-            builder, scenario, signal, controller, period)
+            builder, scenario, signal, plan_source, controller, period)
         roles.update(collision_detector=collision_detector, anticipator=anticipator)
         exported += [(name, role) for role, names in _CONTACT_SIGNALS.items() for name in names]
 
@@ -197,7 +192,7 @@ def make_contact_learner(scenario: Scenario) -> ContactLearner:
 
 
 def _add_contact_handling(builder: DiagramBuilder, scenario: Scenario, signal: _SignalPorts,
-                          controller: TaskSpaceController, period: float):
+                          retimer: TrajectoryRetimer, controller: TaskSpaceController, period: float):
     """The CollisionDetector and ContactAnticipator, wired to the retimer and the blended law: the
     detector's count -> the anticipator, which records the collisions felt -> the retimer, which
     ends the window in force at each; the detector's holds -> the retimer, which stops the plan
@@ -207,7 +202,6 @@ def _add_contact_handling(builder: DiagramBuilder, scenario: Scenario, signal: _
     detector = builder.AddNamedSystem("collision_detector", CollisionDetector(ch.collision_params(), period))
     anticipator = builder.AddNamedSystem("contact_anticipator", ContactAnticipator(
         learner.beliefs, period, ch.region_n_std))
-    retimer = signal.system("plan")
     for system in (detector, anticipator):
         for name in ("tool_pose", "tool_velocity"):
             builder.Connect(signal("controller", name), system.GetInputPort(name))

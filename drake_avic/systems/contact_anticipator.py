@@ -58,11 +58,10 @@ class ContactAnticipator(LeafSystem):
         self.max_contacts = int(max_contacts)
         self.belief_layout = belief_layout(self.max_contacts)
         self.memory_layout = Layout(direction=3, felt=self.max_contacts, count=1, collision_times=MAX_EVENTS)
-        self._memory_slices = self.memory_layout.slices
         # The memory's parts and the belief means, indexed without dict lookups per tick.
-        self._direction_at, self._felt_at, self._times_at = (self._memory_slices[name] for name in (
-            "direction", "felt", "collision_times"))
-        self._count_at = self._memory_slices["count"].start
+        at = self.memory_layout.slices
+        self._direction_at, self._felt_at, self._times_at = at["direction"], at["felt"], at["collision_times"]
+        self._count_at = at["count"].start
         self._belief_mean, self._belief_kind = (self.belief_layout.slices[name] for name in ("mean", "kind"))
         memory = self.memory_layout.zeros()
         self.memory_layout.set(memory, "collision_times", np.full(MAX_EVENTS, np.nan))

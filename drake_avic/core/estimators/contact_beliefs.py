@@ -736,9 +736,10 @@ def _as3(x: ArrayLike, what: str) -> np.ndarray:
 @njit(cache=True)
 def _rays(x, active_at, kind_at, mean_at, cov_at, p, direction, skip, kind):
     """first_ahead's candidates (active, not skipped, of `kind` unless it is -1: indices), their
-    covariances (k, 1, 3, 3: broadcast against both right-hand sides) and right-hand sides [e = p - mean, d] (k, 2, 3), d the unit direction
-    (normalised as np.linalg.norm does), and a problem code (0: none; 1 direction not finite, 2 zero,
-    3 p not finite: checked only when there are candidates, as entry_distance checks)."""
+    covariances (k, 1, 3, 3: broadcast against both right-hand sides) and right-hand sides
+    [e = p - mean, d] (k, 2, 3), d the unit direction (normalised as np.linalg.norm does), and a
+    problem code (0: none; 1 direction not finite, 2 zero, 3 p not finite: checked only when there
+    are candidates, as entry_distance checks)."""
     n = len(skip)
     candidates = np.array([i for i in range(n) if x[active_at + i] != 0.0 and not skip[i]
                            and (kind < 0 or int(x[kind_at + i]) == kind)], dtype=np.int64)

@@ -47,13 +47,9 @@ def logistic_lambda(error: float, rate: float, midpoint: float) -> float:
     return math.exp(z) / (1.0 + math.exp(z)) if z > -700 else 0.0
 
 
-def _unit(v: np.ndarray, floor: float) -> np.ndarray:
-    n = math.sqrt(v @ v)
-    return v / n if n > floor else np.zeros_like(v)
-
-
 def _along(magnitude: float, v: list[float], floor: float) -> list[float]:
-    """magnitude · `_unit(v, floor)` of a 3-vector, in floats (bit for bit the numpy form)."""
+    """magnitude · v/‖v‖ of a 3-vector (0 where ‖v‖ <= floor), in floats (`core.vec3`: bit for bit
+    the numpy form)."""
     n = norm3(v)
     return [magnitude * (x / n) for x in v] if n > floor else [magnitude * 0.0] * 3
 
@@ -211,8 +207,8 @@ class AVICLaw(HybridForceImpedanceLaw):
             kd = self.damping_matrix(s.inertia, kp, memory)
         kd = self.with_force_damping(kd, s.force_axes)
         if self.feedforward_direction == "force":
-            m.view(memory, "force_dir")[:] = _unit(s.measured_force, _MIN_FORCE)
-            m.view(memory, "torque_dir")[:] = _unit(s.measured_torque, _MIN_FORCE)
+            m.view(memory, "force_dir")[:] = _along(1.0, s.measured_force.tolist(), _MIN_FORCE)
+            m.view(memory, "torque_dir")[:] = _along(1.0, s.measured_torque.tolist(), _MIN_FORCE)
         D_pred = self._learn_and_predict(mode, learned, S_prev if same_mode else None, D, S)
         w_pred = self._predicted_wrench(s, D_pred, memory)
 
