@@ -11,18 +11,17 @@ posture term keeps the elbow near its initial posture, and τ is saturated at
 the joints' effort limits. The result (and what it was computed from) is
 published through state output ports: a zero-order hold, as on a real arm.
 
-Discrete state, four groups: the published outputs; the law's per-trial
+Discrete state, three groups: the published outputs; the law's per-trial
 `memory` (layout `law.MEMORY`, initially `law.initial_memory()`); its `learned`
 state (layout `law.LEARNED`), carried from trial to trial by the runner
-(`learned` / `set_learned`); the time of the last tick. The control runs once at
-initialization (so the plant's first step sees real torques) and then periodically:
-exactly one tick at t = 0, since a tick at the time of the last one does nothing.
+(`learned` / `set_learned`). The control runs once at initialization (so the
+plant's first step sees real torques) and then periodically from one period
+on: exactly one tick at t = 0.
 
-The periodic ticks have offset 0, like every other periodic event of the loop (the plant's
-step, the sensor, the detectors). Drake places events at offset + k·period: with an offset of
-one period (as before) the tick fell one rounding error (2e-18 s) after the plant's step in a
-quarter of the ticks, so the Simulator took two steps there and the controller saw the plant's
-state after its step at those ticks only (a loop delay of 0 or 1 tick, by rounding).
+Known, left as it is (docs/architecture.md, "Where state lives"): Drake places a periodic
+event at offset + k·period, so with the offset of one period a quarter of the ticks fall one
+rounding error (2e-18 s) after the plant's step, where the Simulator takes two steps and the
+controller sees the plant after its step (a loop delay of 0 instead of 1 tick).
 """
 from __future__ import annotations
 
@@ -39,7 +38,6 @@ from drake_avic.core.task_space import joint_torques, operational_space, pose_er
 from drake_avic.systems.state_outputs import SUCCEEDED, declare_state_outputs
 
 _LINEAR_FIRST = [3, 4, 5, 0, 1, 2]      # rows of Drake's [angular; linear] Jacobian
-_DID_NOTHING = EventStatus.DidNothing()
 
 # The outputs every law has, in the discrete state: name -> size. The law's own
 # OUTPUTS follow them; each is also an output port.
@@ -86,10 +84,9 @@ class TaskSpaceController(LeafSystem):
         self._law_slices = [(name, sl) for name, sl in self.signal_slices.items() if name != "tool_pose"]
         self._memory_index = self.DeclareDiscreteState(law.initial_memory())
         self._learned_index = self.DeclareDiscreteState(law.initial_learned())
-        self._tick_time_index = self.DeclareDiscreteState([np.nan])
-        # The initialization event is the tick at t = 0 (the periodic one at t = 0 then does nothing).
+        # The initialization event is the tick at t = 0; the periodic ones follow from one period on.
         self.DeclareInitializationDiscreteUpdateEvent(self.CalcControl)
-        self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self.CalcControl)
+        self.DeclarePeriodicDiscreteUpdateEvent(period_s, period_s, self.CalcControl)
 
     # --- the state the runner carries between trials ----------------------------------------
     def memory(self, context) -> np.ndarray:
@@ -118,9 +115,6 @@ class TaskSpaceController(LeafSystem):
 
     def CalcControl(self, context, discrete_state) -> EventStatus:
         t = context.get_time()
-        if context.get_discrete_state(self._tick_time_index).get_value()[0] == t:
-            return _DID_NOTHING
-        discrete_state.get_mutable_value(self._tick_time_index)[0] = t
         plant, ctx, T, W = self._plant, self._context, self._frame, self._world
         x = self._robot_state_port.Eval(context)
         q, v = x[:self._n], x[self._n:]

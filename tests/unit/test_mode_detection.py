@@ -123,7 +123,7 @@ def test_the_closed_form_trend_agrees_with_polyfit_far_inside_its_margin():
         m = np.zeros(md._SAMPLES + 2 * cap)
         m[md._SAMPLE_COUNT] = n
         m[md._SAMPLES:md._SAMPLES + 2 * n:2], m[md._SAMPLES + 1:md._SAMPLES + 2 * n:2] = s, mu
-        k, moving, short, _, _, trend, _ = md._batch_window(m, cap, 60, 0.02, 5e-6)
+        k, moving, short, _, _, trend = md._batch_window(m, cap, 60, 0.02)
         if moving and not short:
             reference = abs(np.polyfit(s[-k:], mu[-k:], 1)[0]) * (s[-1] - s[-k])
             worst = max(worst, abs(trend - reference))
@@ -170,84 +170,3 @@ def test_under_1_N_of_noise_free_space_stays_free_and_a_touch_down_is_its_own_mo
     assert decisions[0][0] < 0.2 and decisions[0][2].mode == 0          # free space, at once
     table = [d for t, y, d in decisions if 2.0 < t and y < 0.04]
     assert len(table) == 1 and table[0].new                               # the table, before the crossing
-
-
-def _noisy_slide(detector, surfaces, sigma, seed, speed=0.05, R=10.0, dt=1e-3):
-    """Slide along y over consecutive surfaces [(length_m, mu)] (the tool 8 cm long) with white
-    force noise of std `sigma` per axis, the detector told the noise floor; the decisions."""
-    memory, library = detector.initial_memory(), detector.library.empty_state()
-    rng = np.random.default_rng(seed)
-    edges = np.cumsum([0.0] + [length for length, _ in surfaces])
-    mus, out, y = [mu for _, mu in surfaces], [], 0.0
-    for k in range(int(edges[-1] / speed / dt)):
-        lo, hi = y - 0.04, y + 0.04
-        mu = sum(m * max(0.0, min(hi, b) - max(lo, a)) for m, a, b in zip(mus, edges[:-1], edges[1:])) / 0.08
-        f = np.array([0.0, -mu * R, R]) + rng.normal(0.0, sigma, 3)
-        d = detector.step(memory, library, k * dt, np.array([0.5, y, 0.22]), np.array([0.0, speed, 0.0]), f, UP,
-                          0.0, noise_std=sigma)
-        if d is not None:
-            out.append(d)
-        y += speed * dt
-    return out
-
-
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_under_1_N_of_noise_a_revisited_surface_is_recognised_with_full_confidence(seed):
-    # Two surfaces 0.06 apart in μ (sliding_surfaces' S1 and S2), 1 N of noise at 10 N of press:
-    # the smoothed μ̂'s σ is about 0.016, so the share of samples within the library's ±0.03 of
-    # a centred mode was the noise's (0.80-0.9, on the 0.8 threshold). With the noise taken out of
-    # the batch's spread the decision is the batch's: the revisits are their modes at confidence 1.
-    # (Noise also opens detections that end as no transition: the same mode, confirmed.)
-    det = TransitionDetector(ModeLibrary())
-    decisions = _noisy_slide(det, [(0.34, 0.51), (0.3, 0.57), (0.3, 0.51), (0.3, 0.57)], 1.0, seed)
-    changes = [d for k, d in enumerate(decisions) if k == 0 or d.mode != decisions[k - 1].mode]
-    assert [(d.mode, d.new) for d in changes] == [(0, True), (1, True), (0, False), (1, False)], decisions
-    assert all(d.confidence == 1.0 for d in decisions if not d.new), decisions
-
-
-def test_noise_removed_keeps_a_batch_s_own_spread():
-    from drake_avic.core.events.mode_detection import _noise_removed
-    rng = np.random.default_rng(0)
-    noise = 0.5 + rng.normal(0.0, 0.016, 600)
-    assert np.ptp(_noise_removed(noise, 0.02)) == 0.0                     # all noise: the batch is its mean
-    two = np.r_[np.full(300, -0.03), np.full(300, 0.03)] + noise          # a mix of two modes
-    kept = _noise_removed(two, 0.016) - two.mean()
-    assert 0.025 < np.mean(np.abs(kept)) < 0.035
-    assert np.array_equal(_noise_removed(two, 0.0), two)                  # noise-free: untouched
-
-
-def test_a_rise_and_fall_under_a_flat_line_is_not_settled():
-    # The wall's press overshoots as it blends in: μ̂ 0.75 -> 0.87 -> 0.75 over the window. A line
-    # through it is flat (trend under the settle range); the parabola is not.
-    from drake_avic.core.events import mode_detection as md
-    n, cap = 600, 3000
-    s = np.linspace(0.0, 0.03, n)
-    mu = 0.75 + 0.12 * np.sin(np.pi * np.clip(s - 0.01, 0.0, 0.02) / 0.02)    # over the last 2 cm: the window
-    m = np.zeros(md._SAMPLES + 2 * cap)
-    m[md._SAMPLE_COUNT] = n
-    m[md._SAMPLES:md._SAMPLES + 2 * n:2], m[md._SAMPLES + 1:md._SAMPLES + 2 * n:2] = s, mu
-    k, moving, short, _, _, trend, curve = md._batch_window(m, cap, 60, 0.02, 5e-6)
-    assert moving and not short
-    assert trend < 0.005 < curve
-    flat = m.copy()
-    flat[md._SAMPLES + 1:md._SAMPLES + 2 * n:2] = 0.8 + 0.001 * s / 0.03
-    assert md._batch_window(flat, cap, 60, 0.02, 5e-6)[-1] < 0.002
-
-
-def test_a_press_blending_in_off_the_normal_starts_the_batch_again():
-    # Sliding in y on the table while the plan's press on x blends in (the wall's): μ̂ leaves out a
-    # changing share of F_t, so the batch holds only the samples after the blend.
-    det = TransitionDetector(ModeLibrary())
-    memory, library = det.initial_memory(), det.library.empty_state()
-    count = det.MEMORY["sample_count"].start
-    decided = []
-    for k in range(400):
-        w = min(max((k - 10) / 200.0, 0.0), 1.0)                      # blends 0 -> 1 over ticks 10-210
-        f = np.array([-10.0 * w, -4.0, 10.0])
-        d = det.step(memory, library, k * 1e-3, np.array([0.5, 0.0, 0.22]), np.zeros(3), f, UP, 0.0,
-                     pressed=np.array([w, 0.0, 0.0]))
-        if 10 < k <= 210:
-            assert memory[count] == 1, k                                   # started again this tick
-        if d is not None:
-            decided.append(k)
-    assert decided == [210 + det.params.batch_size - 1]               # the start's decision, after the blend

@@ -25,14 +25,6 @@ a line fitted on the first 2 cm overshot and called S2 "S3"; after 4.5 cm (the
 default) every recognition on `sliding_surfaces` named the right surface. A decision is an existing mode, a new mode, or no transition (the
 current mode: the trigger was an anomaly, the mode and its model are kept).
 
-What a settled batch is, in full: a sliding tool's window spans `settle_travel_m` (a younger
-one waits: 60 samples at 5 cm/s are 3 mm of a crossing, flat enough to pass for settled); it is
-flat under a line and under a parabola (a line through a rise and a fall is flat); and while a
-press off the contact normal blends in or out the batch starts again (μ̂ leaves out a changing
-share of F_t then). Under noise the batch is judged without its noise (`_noise_removed`: the
-share of samples near a mode would be the noise's), and there is no early recognition (a noisy
-line extrapolated over a tool length, tried every tick, names a neighbour sooner or later).
-
 State, all fixed-size arrays so that a Drake Context can hold them (see
 `TransitionDetector`): the detector's memory (averages, the frozen μ̂, travel,
 the state machine, timers and the batch, a ring buffer of the latest
@@ -100,8 +92,7 @@ def _layout(parts: tuple[tuple[str, int], ...]) -> tuple[dict[str, slice], int]:
 
 
 _SCALARS = ("mode", "mode_feature", "confidence", "runner_up", "in_detection", "trigger", "trigger_t",
-            "last_decision_t", "force_avg", "feature_avg", "travel", "quiet_until", "sample_count", "normal_avg",
-            "pressed_off")
+            "last_decision_t", "force_avg", "feature_avg", "travel", "quiet_until", "sample_count", "normal_avg")
 _DECISION_PARTS = (("t", 1), ("position", 3), ("mode", 1), ("new", 1), ("transition", 1), ("confidence", 1),
                    ("runner_up_confidence", 1), ("trigger", 1), ("early", 1), ("trigger_t", 1),
                    ("trigger_position", 3))
@@ -156,9 +147,9 @@ def _vector(x) -> np.ndarray:
 
 # The memory's scalars sit first, in _SCALARS order, then trigger_position (3) and the samples.
 (_MODE_FEATURE, _IN_DETECTION, _TRIGGER, _TRIGGER_T, _LAST_DECISION_T, _FORCE_AVG, _FEATURE_AVG, _TRAVEL,
- _QUIET_UNTIL, _SAMPLE_COUNT, _NORMAL_AVG, _PRESSED_OFF) = (_SCALARS.index(name) for name in (
+ _QUIET_UNTIL, _SAMPLE_COUNT, _NORMAL_AVG) = (_SCALARS.index(name) for name in (
     "mode_feature", "in_detection", "trigger", "trigger_t", "last_decision_t", "force_avg", "feature_avg",
-    "travel", "quiet_until", "sample_count", "normal_avg", "pressed_off"))
+    "travel", "quiet_until", "sample_count", "normal_avg"))
 _TRIGGER_POSITION = len(_SCALARS)
 _SAMPLES = _TRIGGER_POSITION + 3
 
@@ -174,8 +165,6 @@ NORMAL_N_SIGMA = 3.0
 ERROR_N_SIGMA = 4.0
 DRIFT_N_SIGMA = 4.0
 SETTLE_N_SIGMA = 1.0
-#: A tool faster than this (m/s) slides: its batch is judged over `settle_travel_m` of travel.
-SLIDING_SPEED = 0.005
 
 
 def smoothing_gain(dt: float, smoothing_s: float) -> float:
@@ -259,13 +248,6 @@ def _observe(m: np.ndarray, t: float, position: np.ndarray, velocity: np.ndarray
         m[_FEATURE_AVG] = feature_avg + a * (mu - feature_avg)
     m[_TRAVEL] += math.sqrt(0.0 + velocity[0] * velocity[0] + velocity[1] * velocity[1]
                             + velocity[2] * velocity[2]) * dt
-    # While a press off the contact normal blends in or out, μ̂ leaves out a changing share of
-    # F_t: no settled value to judge, so the batch starts again once the press stops changing.
-    pressed_off = 0.0
-    for c in range(3):
-        pressed_off += pressed[c] * (1.0 - normal[c] * normal[c])
-    blending = not math.isnan(m[_PRESSED_OFF]) and pressed_off != m[_PRESSED_OFF]
-    m[_PRESSED_OFF] = pressed_off
     if m[_IN_DETECTION] == 0.0:
         now, ref = m[_FEATURE_AVG], m[_MODE_FEATURE]
         if jump:
@@ -281,8 +263,6 @@ def _observe(m: np.ndarray, t: float, position: np.ndarray, velocity: np.ndarray
         for c in range(3):
             m[_TRIGGER_POSITION + c] = position[c]
         m[_SAMPLE_COUNT] = m[_TRAVEL] = m[_QUIET_UNTIL] = 0.0
-    if blending:
-        m[_SAMPLE_COUNT] = m[_TRAVEL] = 0.0
     n = int(m[_SAMPLE_COUNT])
     row = _SAMPLES + 2 * (n % capacity)
     m[row], m[row + 1] = m[_TRAVEL], m[_FEATURE_AVG] if smoothed_samples else mu
@@ -296,13 +276,11 @@ least squares on a window of >= 1 cm of travel), so beyond this the closed form 
 
 
 @njit(cache=True)
-def _batch_window(m: np.ndarray, capacity: int, batch_size: int, settle_travel: float, sliding_step: float):
+def _batch_window(m: np.ndarray, capacity: int, batch_size: int, settle_travel: float):
     """The latest window of the batch in memory m (>= batch_size samples): (n samples, moving, too
     short a travel yet, any free-space sample, the feature's range max - min, the closed-form trend
-    |slope| (s_last - s_first) of the feature against travel, the range of its parabola). A window
-    of under half `settle_travel` from a tool still sliding in contact (over `sliding_step` of
-    travel per sample) is too short too, not stationary: 60 samples at 5 cm/s are 3 mm of a
-    crossing, whose feature changes by less than the settle range there."""
+    |slope| (s_last - s_first) of the feature against travel). The comparisons and the range are
+    computed as _maybe_decide did on the samples' arrays, value for value."""
     count = int(m[_SAMPLE_COUNT])
     start = 0 if count <= capacity else count % capacity       # the oldest held, in the ring
     count = min(count, capacity)
@@ -315,6 +293,7 @@ def _batch_window(m: np.ndarray, capacity: int, batch_size: int, settle_travel: 
     first = count - n                                          # the window, chronologically
     s0 = m[_SAMPLES + 2 * ((start + first) % capacity)]
     moving = travel_now - s0 > 0.5 * settle_travel
+    short = moving and travel_now - s0 < settle_travel
     free, lo, hi, s_sum, mu_sum = False, math.inf, -math.inf, 0.0, 0.0
     for j in range(first, count):
         s, mu = m[_SAMPLES + 2 * ((start + j) % capacity)], m[_SAMPLES + 2 * ((start + j) % capacity) + 1]
@@ -322,60 +301,13 @@ def _batch_window(m: np.ndarray, capacity: int, batch_size: int, settle_travel: 
         lo, hi = (math.nan, math.nan) if math.isnan(mu) or math.isnan(lo) else (min(lo, mu), max(hi, mu))
         s_sum += s
         mu_sum += mu
-    short = travel_now - s0 < settle_travel if moving else not free and travel_now - s0 > sliding_step * (n - 1)
     s_mean, mu_mean, sxy, sxx = s_sum / n, mu_sum / n, 0.0, 0.0
     for j in range(first, count):
         ds = m[_SAMPLES + 2 * ((start + j) % capacity)] - s_mean
         sxy += ds * (m[_SAMPLES + 2 * ((start + j) % capacity) + 1] - mu_mean)
         sxx += ds * ds
     trend = abs(sxy / sxx) * (travel_now - s0) if sxx > 0.0 else math.nan
-    return n, moving, short, free, hi - lo, trend, _parabola_range(m, start, first, count, capacity, s_mean)
-
-
-@njit(cache=True)
-def _parabola_range(m: np.ndarray, start: int, first: int, count: int, capacity: int, s_mean: float) -> float:
-    """The range over the window of the least-squares parabola of the feature against travel. A
-    line through a rise and a fall is flat (the press's overshoot as it blends in: μ̂ 0.75-0.87
-    with a line trend of 0.003); the parabola is not."""
-    half = 0.0
-    for j in range(first, count):
-        half = max(half, abs(m[_SAMPLES + 2 * ((start + j) % capacity)] - s_mean))
-    if not half > 0.0:
-        return math.nan
-    a = np.zeros((3, 3))
-    b = np.zeros(3)
-    for j in range(first, count):
-        d = (m[_SAMPLES + 2 * ((start + j) % capacity)] - s_mean) / half     # in [-1, 1]: well conditioned
-        mu, powers = m[_SAMPLES + 2 * ((start + j) % capacity) + 1], (1.0, d, d * d)
-        for r in range(3):
-            b[r] += powers[r] * mu
-            for c in range(3):
-                a[r, c] += powers[r] * powers[c]
-    c0, c1, c2 = np.linalg.solve(a, b)
-    d_first = (m[_SAMPLES + 2 * ((start + first) % capacity)] - s_mean) / half
-    d_last = (m[_SAMPLES + 2 * ((start + count - 1) % capacity)] - s_mean) / half
-    lo, hi = min(d_first, d_last), max(d_first, d_last)
-    ends = (c0 + c1 * lo + c2 * lo * lo, c0 + c1 * hi + c2 * hi * hi)
-    top, bottom = max(ends), min(ends)
-    if c2 != 0.0 and lo < -c1 / (2.0 * c2) < hi:                    # the vertex inside the window
-        v = c0 - c1 * c1 / (4.0 * c2)
-        top, bottom = max(top, v), min(bottom, v)
-    return top - bottom
-
-
-def _noise_removed(batch: np.ndarray, sigma: float) -> np.ndarray:
-    """The batch about its mean, shrunk so that its variance loses the samples' noise σ² (nothing
-    left when it is all noise); unchanged when σ = 0. The library judges a batch by the share of
-    its samples near a mode (Algorithm 1's confidence); under noise that share is the noise's, not
-    the surface's: with σ_μ 0.016 (1 N at 10 N of press) ±0.03 holds 94 % of a centred batch, and a
-    recognition passed or failed the 0.8 threshold by chance. What stays is the batch's own
-    spread (a mix of modes)."""
-    if not sigma > 0.0:
-        return batch
-    centre = float(np.mean(batch))
-    residual = batch - centre
-    var = float(np.mean(residual * residual))
-    return centre + residual * math.sqrt(max(0.0, 1.0 - sigma * sigma / var)) if var > 0.0 else batch
+    return n, moving, short, free, hi - lo, trend
 
 
 class TransitionDetector:
@@ -408,7 +340,7 @@ class TransitionDetector:
         """A new trial: no current mode until the first decision, detecting from the start."""
         m, i = np.zeros(self.memory_size), self._i
         m[i["mode"]] = -1 if mode is None else mode
-        for name in ("mode_feature", "force_avg", "feature_avg", "normal_avg", "pressed_off"):
+        for name in ("mode_feature", "force_avg", "feature_avg", "normal_avg"):
             m[i[name]] = math.nan              # none yet
         m[i["in_detection"]] = 1.0             # nothing is known at the start: classify first
         m[i["trigger"]] = TRIGGERS.index("start")
@@ -447,8 +379,7 @@ class TransitionDetector:
                         float(prediction_error), self.dt, min(1.0, self.dt / p.smoothing_s), p.jump_threshold_N,
                         p.error_threshold_N, p.holdoff_s, p.drift_threshold, p.min_normal_force_N, self.capacity):
             return None
-        sample_sigma = sigma_mu if noisy else sigma_mu / self._smoothed_gain     # the batch's samples' noise
-        return self._maybe_decide(memory, library_state, t, position, settle, sample_sigma)
+        return self._maybe_decide(memory, library_state, t, position, settle)
 
     def _check_min_normal_force(self) -> None:
         if not self.params.min_normal_force_N > 0:        # as friction_feature refuses it
@@ -462,14 +393,13 @@ class TransitionDetector:
         return held[:, 0], held[:, 1]
 
     def _maybe_decide(self, m: np.ndarray, library_state: np.ndarray, t: float,
-                      position: np.ndarray, settle_range: float, sample_sigma: float) -> Decision | None:
+                      position: np.ndarray, settle_range: float) -> Decision | None:
         p = self.params
         if m[self._i["sample_count"]] < p.batch_size:
             return None
         # the batch spans settle_travel_m when the tool moves: the fewest latest samples (at
         # least batch_size) that do, else all
-        n, moving, short, free, spread, trend, curve = _batch_window(m, self.capacity, p.batch_size,
-                                                                     p.settle_travel_m, SLIDING_SPEED * self.dt)
+        n, moving, short, free, spread, trend = _batch_window(m, self.capacity, p.batch_size, p.settle_travel_m)
         if short:
             return None                    # not yet a full window of travel
         if moving and not free:
@@ -481,7 +411,6 @@ class TransitionDetector:
             else:
                 s, recent = (x[-n:] for x in self._samples(m))
                 settled = abs(np.polyfit(s, recent, 1)[0]) * (s[-1] - s[0]) < settle_range
-            settled = settled and curve < settle_range          # and flat under a parabola too
         else:
             settled = spread < settle_range
         if (settled and moving and settle_range > p.settle_range and m[self._i["travel"]] < p.tool_length_m
@@ -492,11 +421,8 @@ class TransitionDetector:
             settled = False
         if settled or m[self._i["travel"]] > p.max_travel_m:
             recent = self._samples(m)[1][-n:]
-            batch = _noise_removed(recent, sample_sigma)
-            return self._decide(m, self.bound_library(library_state), t, position, batch, early=False)
-        # Under noise the early batch is a noisy line extrapolated over a tool length, tried again
-        # every tick: sooner or later one try names a neighbouring mode. The settled batch decides.
-        early = self._early_batch(m) if not sample_sigma > 0 else None
+            return self._decide(m, self.bound_library(library_state), t, position, recent, early=False)
+        early = self._early_batch(m)
         if early is not None:
             library = self.bound_library(library_state)     # (only here: it costs ~20 µs)
             shares = library.peek(early)
