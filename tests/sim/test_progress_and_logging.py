@@ -36,7 +36,9 @@ def test_a_piped_run_shows_progress_lines_and_each_trial_as_it_finishes(short_fi
     first_trial_line = kinds.index(("trial", 1))
     assert running[0] and running[first_trial_line], "lines only at the end"
     percents = [int(PROGRESS.match(l)[2]) for l in lines if PROGRESS.match(l) and PROGRESS.match(l)[1] == "1"]
-    assert len(percents) >= 3 and percents == sorted(percents) and percents[-1] == 100
+    # How many lines come before 100 % depends on the wall time (at most one a second): the
+    # periodic rule is tests/unit/test_progress.py's; here they rise and end the trial.
+    assert percents and percents == sorted(percents) and percents[-1] == 100
     assert lines[-1] == f"results in {out}/ (summary.json, trial_K/log.npz, figures)"
 
 
