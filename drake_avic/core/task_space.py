@@ -48,11 +48,20 @@ def rotation_error(R_desired: np.ndarray, R: np.ndarray) -> np.ndarray:
     w = np.array([R_err[2, 1] - R_err[1, 2], R_err[0, 2] - R_err[2, 0], R_err[1, 0] - R_err[0, 1]])
     if angle < 1e-9:
         return 0.5 * w
-    if math.pi - angle < 1e-6:        # half-turn: axis from the symmetric part
+    if math.pi - angle < 1e-6:
+        # Near a half-turn w vanishes; the axis a follows from (R_err + R_errᵀ)/2 + I = 2 a aᵀ,
+        # read off its largest column (relative signs kept) and turned to agree with w.
+        k = 0
+        for i in range(1, 3):
+            if R_err[i, i] > R_err[k, k]:
+                k = i
         axis = np.empty(3)
         for i in range(3):
-            axis[i] = math.sqrt(max(R_err[i, i] + 1.0, 0.0) / 2.0)
-        return angle * axis
+            axis[i] = 0.5 * (R_err[i, k] + R_err[k, i]) + (1.0 if i == k else 0.0)
+        norm = math.sqrt(axis[0] ** 2 + axis[1] ** 2 + axis[2] ** 2)
+        if axis[0] * w[0] + axis[1] * w[1] + axis[2] * w[2] < 0.0:
+            norm = -norm
+        return angle / norm * axis
     return angle / (2.0 * math.sin(angle)) * w
 
 
