@@ -6,6 +6,11 @@ For each diagram, these variants are simulated for `--duration` seconds, interle
 * `plant`: the plant and scene graph alone (`build_station(..., sensing=False)`, no Python
   system), driven open loop by the joint torques the default stack logged on the same scene,
   through Drake's C++ `TrajectorySource` (zero-order hold): the same motion and contacts;
+* `plant+1 python`, `plant+7 python`: the same with a chain of 1 or 7 minimal Python systems
+  (`_PassThrough`: a periodic update that reads two ports and keeps the torque, a state
+  output) between the source and the plant; their wall time over the plant's, per tick and
+  system, is what a Python LeafSystem costs the loop before it computes anything (the full
+  stack has 7);
 * `impedance`, `avic`: that controller, no mode detection, no contact handling;
 * `avic+modes`: AVIC with mode detection;
 * `full`: AVIC, mode detection and contact handling (diagrams with contacts to handle);
@@ -34,7 +39,7 @@ import time
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
@@ -50,6 +55,11 @@ VARIANTS = {
     "avic+modes": ["controller.kind=avic", "mode_detection.enabled=true", "contact_handling.enabled=false"],
     "full": ["controller.kind=avic", "mode_detection.enabled=true", "contact_handling.enabled=true"],
 }
+
+
+#: Chains of minimal Python systems between the torque source and the plant (`_PassThrough`):
+#: what any stack of that many Python systems costs before it computes anything.
+FLOOR_CHAINS = (1, 7)
 
 
 class SystemProfile:
@@ -130,13 +140,36 @@ def simulate_loop(scenario, duration: float, profile: SystemProfile | None = Non
     return wall, loop.logs(simulator.get_context()), summary
 
 
-def simulate_plant(scenario, torques: PiecewisePolynomial, duration: float) -> float:
-    """Wall s in AdvanceTo of the plant alone replaying `torques`."""
+class _PassThrough(LeafSystem):
+    """The least a Python control system does: at each tick read the robot state and a 7-vector,
+    keep the vector as discrete state, publish it through a state output port."""
+
+    def __init__(self, period_s: float) -> None:
+        super().__init__()
+        self._state = self.DeclareVectorInputPort("robot_state", 14)
+        self._torque = self.DeclareVectorInputPort("torque", 7)
+        index = self.DeclareDiscreteState(7)
+        self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self._tick)
+        self.DeclareStateOutputPort("torque", index)
+
+    def _tick(self, context, discrete_state) -> None:
+        self._state.Eval(context)
+        discrete_state.get_mutable_vector().SetFromVector(self._torque.Eval(context))
+
+
+def simulate_plant(scenario, torques: PiecewisePolynomial, duration: float, python_systems: int = 0) -> float:
+    """Wall s in AdvanceTo of the plant alone replaying `torques`, through a chain of
+    `python_systems` minimal Python systems (`_PassThrough`) when > 0."""
     builder = DiagramBuilder()
     world = build_station(scenario, sensing=False)
     station = builder.AddSystem(world.diagram)
-    source = builder.AddSystem(TrajectorySource(torques))
-    builder.Connect(source.get_output_port(), station.GetInputPort("iiwa.torque"))
+    torque = builder.AddSystem(TrajectorySource(torques)).get_output_port()
+    for _ in range(python_systems):
+        link = builder.AddSystem(_PassThrough(1.0 / scenario.controller.control_rate_hz))
+        builder.Connect(station.GetOutputPort("iiwa.state_estimated"), link.GetInputPort("robot_state"))
+        builder.Connect(torque, link.GetInputPort("torque"))
+        torque = link.get_output_port()
+    builder.Connect(torque, station.GetInputPort("iiwa.torque"))
     simulator = Simulator(builder.Build())
     world.set_initial_state(simulator.get_mutable_context())
     simulator.Initialize()
@@ -167,16 +200,22 @@ def bench_diagram(path, duration: float, repeats: int, profile: SystemProfile) -
     costs = {}
     for _ in range(repeats):
         walls["plant"].append(simulate_plant(default, torques, duration))
+        for k in FLOOR_CHAINS:
+            walls[f"plant+{k} python"].append(simulate_plant(default, torques, duration, k))
         for variant, scenario in variants.items():
             walls[variant].append(simulate_loop(scenario, duration)[0])
     for variant, scenario in variants.items():      # profiled apart: the wrappers' cost stays out of the RTFs
         costs[variant] = simulate_loop(scenario, duration, profile)[2]
     plant = statistics.median(walls["plant"])
     rows = {}
+    ticks = duration * default.controller.control_rate_hz
     for variant, values in walls.items():
         wall = statistics.median(values)
         rows[variant] = {"real_time_factor": duration / wall, "ratio_to_plant": wall / plant,
                          "wall_s": wall, "systems": costs.get(variant, {})}
+    for k in FLOOR_CHAINS:
+        extra_us = (rows[f"plant+{k} python"]["wall_s"] - plant) / ticks / k * 1e6
+        rows[f"plant+{k} python"]["systems"] = {"one minimal system": {"median_us": extra_us, "p99_us": extra_us}}
     return {"duration_s": duration, "variants": rows}
 
 
@@ -185,7 +224,10 @@ def print_diagram(name: str, result: dict) -> None:
     print(f"  {'variant':<12} {'RTF':>6} {'÷ plant':>8}   µs per tick, median / p99")
     for variant, row in result["variants"].items():
         systems = row["systems"]
-        cells = ", ".join(f"{label} {v['median_us']:.0f}/{v['p99_us']:.0f}" for label, v in systems.items())
+        if variant.startswith("plant+"):
+            cells = f"{systems['one minimal system']['median_us']:.1f} per system (wall time over the plant's)"
+        else:
+            cells = ", ".join(f"{label} {v['median_us']:.0f}/{v['p99_us']:.0f}" for label, v in systems.items())
         print(f"  {variant:<12} {row['real_time_factor']:6.2f} {row['ratio_to_plant']:8.2f}   {cells}")
 
 

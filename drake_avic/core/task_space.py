@@ -40,6 +40,18 @@ def joint_torques(J: np.ndarray, M_inv: np.ndarray, Lambda: np.ndarray, wrench: 
 
 
 @njit(cache=True)
+def control_torques(J: np.ndarray, M_inv: np.ndarray, Lambda: np.ndarray, desired_acceleration: np.ndarray,
+                    Jdot_v: np.ndarray, law_wrench: np.ndarray, bias: np.ndarray, q_nominal: np.ndarray,
+                    q: np.ndarray, v: np.ndarray, k_null: float, d_null: float,
+                    effort: np.ndarray) -> np.ndarray:
+    """`joint_torques` of W = Λ (ẍ_d − J̇q̇) + u (`eq:basic_ctrl`, u the law's wrench) and the
+    posture torque k_null (q_nominal − q) − d_null q̇."""
+    wrench = Lambda @ (desired_acceleration - Jdot_v) + law_wrench
+    tau_posture = k_null * (q_nominal - q) - d_null * v
+    return joint_torques(J, M_inv, Lambda, wrench, bias, tau_posture, effort)
+
+
+@njit(cache=True)
 def rotation_error(R_desired: np.ndarray, R: np.ndarray) -> np.ndarray:
     """Axis-angle vector (world frame) of R_desired Rᵀ: the rotation still to go."""
     R_err = R_desired @ R.T

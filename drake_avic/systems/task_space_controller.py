@@ -34,10 +34,11 @@ from pydrake.systems.framework import EventStatus, LeafSystem
 from drake_avic.arm import TOOL_FRAME
 from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, TaskSpaceState
 from drake_avic.core.laws.transition import TransitionBlendLaw
-from drake_avic.core.task_space import joint_torques, operational_space, pose_error as task_space_pose_error
+from drake_avic.core.task_space import control_torques, operational_space, pose_error as task_space_pose_error
 from drake_avic.systems.state_outputs import SUCCEEDED, declare_state_outputs
 
-_LINEAR_FIRST = [3, 4, 5, 0, 1, 2]      # rows of Drake's [angular; linear] Jacobian
+_LINEAR_FIRST = np.array([3, 4, 5, 0, 1, 2])   # rows of Drake's [angular; linear] Jacobian
+_ORIGIN = np.zeros(3)                   # of the tool frame: the point whose motion is controlled
 
 # The outputs every law has, in the discrete state: name -> size. The law's own
 # OUTPUTS follow them; each is also an output port.
@@ -62,7 +63,7 @@ class TaskSpaceController(LeafSystem):
         self._period = period_s
         n = self._n = plant.num_positions()
         self._q_nominal = np.zeros(n) if nominal_posture is None else np.asarray(nominal_posture, float)
-        self._k_null, self._d_null = nullspace_stiffness, nullspace_damping
+        self._k_null, self._d_null = float(nullspace_stiffness), float(nullspace_damping)
         self._compensate_gravity = compensate_gravity   # False: the iiwa's torque-only driver adds g(q)
         self._effort = np.array([plant.get_joint_actuator(i).effort_limit()
                                  for i in plant.GetJointActuatorIndices()])
@@ -79,9 +80,7 @@ class TaskSpaceController(LeafSystem):
                             for name, (size, default) in law.INPUTS.items()}
 
         self._state_index, self.signal_slices = declare_state_outputs(self, {**_STATE_LAYOUT, **law.OUTPUTS})
-        pose = self.signal_slices["tool_pose"]
-        self._position_slice, self._rpy_slice = slice(pose.start, pose.start + 3), slice(pose.start + 3, pose.stop)
-        self._law_slices = [(name, sl) for name, sl in self.signal_slices.items() if name != "tool_pose"]
+        self._law_outputs = list(law.OUTPUTS)       # published after _STATE_LAYOUT's, in this order
         self._memory_index = self.DeclareDiscreteState(law.initial_memory())
         self._learned_index = self.DeclareDiscreteState(law.initial_learned())
         # The initialization event is the tick at t = 0; the periodic ones follow from one period on.
@@ -121,10 +120,10 @@ class TaskSpaceController(LeafSystem):
         plant.SetPositionsAndVelocities(ctx, x)
 
         X_WT = T.CalcPoseInWorld(ctx)
-        J_wv = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, T, np.zeros(3), W, W)
-        J = np.asfortranarray(J_wv[_LINEAR_FIRST])                  # [linear; angular], as Drake orders it
-        bias = plant.CalcBiasSpatialAcceleration(ctx, JacobianWrtVariable.kV, T, np.zeros(3), W, W)
-        Jdot_v = np.concatenate([bias.translational(), bias.rotational()])
+        J_wv = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, T, _ORIGIN, W, W)
+        J = np.asfortranarray(J_wv.take(_LINEAR_FIRST, axis=0))      # [linear; angular]
+        Jdot_v = plant.CalcBiasSpatialAcceleration(ctx, JacobianWrtVariable.kV, T, _ORIGIN, W, W
+                                                   ).get_coeffs().take(_LINEAR_FIRST)
         M = plant.CalcMassMatrix(ctx)
         Cv = plant.CalcBiasTerm(ctx)
         tau_g = plant.CalcGravityGeneralizedForces(ctx) if self._compensate_gravity else 0.0
@@ -149,16 +148,10 @@ class TaskSpaceController(LeafSystem):
         memory = discrete_state.get_mutable_value(self._memory_index)     # pre-filled: the current state
         learned = discrete_state.get_mutable_value(self._learned_index)
         out, _, _ = self.law.compute(state, memory, learned)
-        wrench = Lambda @ (self._desired_acceleration_port.Eval(context) - Jdot_v) + out.wrench
-
-        tau_posture = self._k_null * (self._q_nominal - q) - self._d_null * v
-        tau = joint_torques(J, M_inv, Lambda, wrench, Cv - tau_g, tau_posture, self._effort)
-
-        values = {"joint_torques": tau, "stiffness": out.stiffness, "force_error": out.force_error,
-                  "commanded_wrench": out.wrench, "tool_velocity": V, **out.extras}
-        published = discrete_state.get_mutable_value(self._state_index)
-        for name, sl in self._law_slices:
-            published[sl] = values[name]
-        published[self._position_slice] = p_WT
-        published[self._rpy_slice] = RollPitchYaw(R_WT).vector()
+        tau = control_torques(J, M_inv, Lambda, self._desired_acceleration_port.Eval(context), Jdot_v, out.wrench,
+                              Cv - tau_g, self._q_nominal, q, v, self._k_null, self._d_null, self._effort)
+        # _STATE_LAYOUT's parts in its order (tool_pose = [p; rpy]), then the law's OUTPUTS.
+        discrete_state.get_mutable_value(self._state_index)[:] = np.concatenate(
+            [tau, out.stiffness, out.force_error, out.wrench, p_WT, RollPitchYaw(R_WT).vector(), V,
+             *(out.extras[name] for name in self._law_outputs)])
         return SUCCEEDED

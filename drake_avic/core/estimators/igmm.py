@@ -107,8 +107,8 @@ from scipy.stats import chi2
 from sklearn.base import BaseEstimator
 from sklearn.exceptions import NotFittedError
 
-from drake_avic.core.estimators.igmm_kernels import (FLAT_PARTS, learn_row_flat, regress_row_flat,
-                                                     track_spread)
+from drake_avic.core.estimators.igmm_kernels import (FLAT_PARTS, count_prunable, learn_row_flat,
+                                                     regress_row_flat, track_spread)
 from drake_avic.core.layout import Layout
 
 _LOG_2PI = float(np.log(2.0 * np.pi))
@@ -240,11 +240,10 @@ def _learn_row(buffer: np.ndarray, row: RowParams, x: np.ndarray, model) -> None
         elif bad.any():
             model()._recompute(np.flatnonzero(bad))
     k = int(hdr[1])
-    if k > 1:
+    if k > 1 and 0 < count_prunable(buffer, starts, k, row.v_min, row.sp_min) < k:
         slices = state_layout(row.n_features, row.n_inputs, row.max_components).slices
         prune = (buffer[slices["v"]][:k] > row.v_min) & (buffer[slices["sp"]][:k] < row.sp_min)
-        if prune.any() and not prune.all():
-            model()._remove(np.flatnonzero(prune))
+        model()._remove(np.flatnonzero(prune))
 
 
 class IncrementalGMM(BaseEstimator):

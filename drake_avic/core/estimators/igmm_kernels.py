@@ -190,3 +190,14 @@ def regress_row_flat(buf, start, K, d, s, k, out):
     means, _, _, prec_ss, reg, _, logdet_ss, log_weights, _, _, _, _, _, _, _ = _flat_parts(
         buf, start, K, d, s.shape[0])
     regress_row(s, k, means, prec_ss, logdet_ss, log_weights, reg, out)
+
+
+@njit(cache=True)
+def count_prunable(buf, start, k, v_min, sp_min):
+    """How many of the k components are due for pruning (age v > v_min, sp < sp_min)."""
+    sp, v = buf[start[9]:start[9] + k], buf[start[10]:start[10] + k]
+    count = 0
+    for j in range(k):
+        if v[j] > v_min and sp[j] < sp_min:
+            count += 1
+    return count

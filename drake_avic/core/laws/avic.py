@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from drake_avic.core.layout import EMPTY, Layout
 from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, LawOutput, TaskSpaceState
@@ -52,6 +53,49 @@ def _along(magnitude: float, v: list[float], floor: float) -> list[float]:
     the numpy form)."""
     n = norm3(v)
     return [magnitude * (x / n) for x in v] if n > floor else [magnitude * 0.0] * 3
+
+
+@njit(cache=True)
+def _along_into(out: np.ndarray, at: int, magnitude: float, v: np.ndarray, floor: float) -> None:
+    """`_along` of v[at:at + 3] into out[at:at + 3] (the same float operations)."""
+    n = math.sqrt(0.0 + v[at] * v[at] + v[at + 1] * v[at + 1] + v[at + 2] * v[at + 2])
+    for i in range(at, at + 3):
+        out[i] = magnitude * (v[i] / n) if n > floor else magnitude * 0.0
+
+
+@njit(cache=True)
+def _motion_feedforward(D_pred: np.ndarray, force_axes: np.ndarray, measured_force: np.ndarray,
+                        desired_velocity: np.ndarray) -> np.ndarray:
+    """W_pred along the planned motion (`feedforward_direction` "motion"), `_predicted_wrench`'s
+    arithmetic in one call."""
+    f_mag, t_mag = max(D_pred[0], 0.0), max(D_pred[1], 0.0)
+    if force_axes[0] != 0.0 or force_axes[1] != 0.0 or force_axes[2] != 0.0:
+        f0, f1, f2 = force_axes[0] * measured_force[0], force_axes[1] * measured_force[1], \
+            force_axes[2] * measured_force[2]
+        f_mag = math.sqrt(max(f_mag * f_mag - (0.0 + f0 * f0 + f1 * f1 + f2 * f2), 0.0))
+    w = np.empty(6)
+    _along_into(w, 0, f_mag, desired_velocity, _MIN_SPEED)
+    _along_into(w, 3, t_mag, desired_velocity, _MIN_SPEED)
+    return w
+
+
+@njit(cache=True)
+def _avic_wrench(kp: np.ndarray, lam_prev: float, pose_error: np.ndarray, velocity_error: np.ndarray,
+                 kd: np.ndarray, w_pred: np.ndarray, force_axes: np.ndarray,
+                 u_fc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """u of `eq:final_control_eq` without H: Kp Δx + λ_{t−1} W_pred on motion axes, u_fc on
+    force-controlled ones, plus Kd Δẋ; and the u_ff within it."""
+    motion, u_ff = np.empty(6), np.empty(6)
+    blend = force_axes[0] != 0.0 or force_axes[1] != 0.0 or force_axes[2] != 0.0
+    for i in range(6):
+        ff = lam_prev * w_pred[i]
+        value = kp[i] * pose_error[i] + ff
+        if blend:
+            selection, fc = (force_axes[i], u_fc[i]) if i < 3 else (0.0, 0.0)
+            value = (1.0 - selection) * value + selection * fc
+            ff = (1.0 - selection) * ff
+        motion[i], u_ff[i] = value, ff
+    return motion + kd @ velocity_error, u_ff      # numba's @ is numpy's BLAS call: the same sums
 
 
 class AVICLaw(HybridForceImpedanceLaw):
@@ -93,6 +137,9 @@ class AVICLaw(HybridForceImpedanceLaw):
         self.max_modes = int(max_modes)
         self.LEARNED = self._learned_layout()
         self._tick_model = ForwardModelState(**self.model_params)
+        self._stiffness_span = self.stiffness_max - self.stiffness_free
+        self._tick_slices = tuple(self.MEMORY.slices[name] for name in
+                                  ("lambda", "S_prev", "D_pred", "has_D_pred", "mode_prev"))
 
     def _memory_parts(self) -> dict:
         return {**super()._memory_parts(), "lambda": 1, "S_prev": 4, "D_pred": 2, "has_D_pred": 1,
@@ -161,44 +208,42 @@ class AVICLaw(HybridForceImpedanceLaw):
     # --- the law --------------------------------------------------------------------------
     def _predicted_wrench(self, s: TaskSpaceState, D_pred: np.ndarray | None,
                           memory: np.ndarray) -> np.ndarray:
-        """W_pred: the feed-forward wrench that cancels the predicted external wrench."""
+        """W_pred: the feed-forward wrench that cancels the predicted external wrench.
+
+        ‖F‖ includes the force-controlled components (the normal force while sliding): only
+        the rest acts along the motion axes."""
         if D_pred is None:
             return np.zeros(6)
+        if self.feedforward_direction == "motion":
+            return _motion_feedforward(D_pred, s.force_axes, s.measured_force, s.desired_velocity)
         f_mag, t_mag = max(D_pred[0], 0.0), max(D_pred[1], 0.0)
-        axes = s.force_axes.tolist()
-        if any(axes):
-            # ‖F‖ includes the force-controlled components (the normal force while
-            # sliding): only the rest acts along the motion axes.
+        if s.force_axes.any():
             f_axes = s.force_axes * s.measured_force
             f_mag = math.sqrt(max(f_mag * f_mag - f_axes @ f_axes, 0.0))
         w = np.empty(6)
-        if self.feedforward_direction == "motion":
-            v = s.desired_velocity.tolist()
-            w[:] = _along(f_mag, v[:3], _MIN_SPEED) + _along(t_mag, v[3:], _MIN_SPEED)
-        else:
-            w[:3] = -f_mag * self.MEMORY.view(memory, "force_dir")
-            w[3:] = -t_mag * self.MEMORY.view(memory, "torque_dir")
+        w[:3] = -f_mag * self.MEMORY.view(memory, "force_dir")
+        w[3:] = -t_mag * self.MEMORY.view(memory, "torque_dir")
         return w
 
     def compute(self, s: TaskSpaceState, memory: np.ndarray,
                 learned: np.ndarray) -> tuple[LawOutput, np.ndarray, np.ndarray]:
         """`eq:final_control_eq` with `eq:kp_update` and `eq:logistic_func` for one tick."""
         m = self.MEMORY
-        lam_memory, S_prev, D_prev = m.view(memory, "lambda"), m.view(memory, "S_prev"), m.view(memory, "D_pred")
-        has_D_prev, mode_prev = m.view(memory, "has_D_pred"), m.view(memory, "mode_prev")
+        lam_memory, S_prev, D_prev, has_D_prev, mode_prev = (memory[sl] for sl in self._tick_slices)
         mode = int(round(float(s.inputs.get("mode", [0.0])[0])))
         S = state_features(s.tool_velocity[:3], s.tool_velocity[3:], s.measured_force, s.measured_torque)
         D = S[2:]
         same_mode = mode_prev[0] == mode      # a previous tick in this mode
-        if same_mode:
-            e = D - D_prev if has_D_prev[0] else None
-            error = math.sqrt(e @ e) if e is not None else math.inf
+        if same_mode and has_D_prev[0]:
+            (d0, d1), (p0, p1) = D.tolist(), D_prev.tolist()
+            e0, e1 = d0 - p0, d1 - p1
+            error = math.sqrt(0.0 + e0 * e0 + e1 * e1)      # ‖D − D̂‖, in numpy's order
         else:
             error = math.inf                # no prediction yet in this mode
         lam_prev = float(lam_memory[0])
         lam = logistic_lambda(error, self.logistic_rate, self.error_midpoint)
 
-        kp = self.stiffness_free + (1.0 - lam_prev) * (self.stiffness_max - self.stiffness_free)
+        kp = self.stiffness_free + (1.0 - lam_prev) * self._stiffness_span
         if float(s.inputs.get("force_max_stiffness", [0.0])[0]) > 0.5:
             kp = self.stiffness_max
         if self.damping == "paper":
@@ -212,14 +257,8 @@ class AVICLaw(HybridForceImpedanceLaw):
         D_pred = self._learn_and_predict(mode, learned, S_prev if same_mode else None, D, S)
         w_pred = self._predicted_wrench(s, D_pred, memory)
 
-        u_ff = lam_prev * w_pred
-        motion = kp * s.pose_error + u_ff
         u_fc, force_error = self.force_control(s, memory)
-        if s.force_axes.any():
-            selection = np.concatenate([s.force_axes, np.zeros(3)])
-            motion = (1.0 - selection) * motion + selection * np.concatenate([u_fc, np.zeros(3)])
-            u_ff = (1.0 - selection) * u_ff
-        wrench = motion + kd @ s.velocity_error
+        wrench, u_ff = _avic_wrench(kp, lam_prev, s.pose_error, s.velocity_error, kd, w_pred, s.force_axes, u_fc)
 
         S_prev[:] = S
         has_D_prev[0] = D_pred is not None

@@ -54,6 +54,9 @@ class TransitionBlendLaw:
         self.MEMORY = Layout({"base": base.MEMORY, "transition": self.transition.MEMORY, "held_ff": 6,
                               "holding": 1, "blend_ff_sum": 6, "blend_ticks": 1})
         self.LEARNED = base.LEARNED
+        self._transition_start = self.transition.initial_memory()
+        self._tick_slices = tuple(self.MEMORY.slices[name] for name in
+                                  ("base", "held_ff", "holding", "blend_ff_sum", "blend_ticks", "transition"))
 
     def initial_memory(self) -> np.ndarray:
         memory = np.zeros(self.MEMORY.size)
@@ -73,10 +76,8 @@ class TransitionBlendLaw:
     def compute(self, s: TaskSpaceState, memory: np.ndarray,
                 learned: np.ndarray) -> tuple[LawOutput, np.ndarray, np.ndarray]:
         """`eq:ctrl_interp` for one tick; updates `memory` and `learned` in place."""
-        m = self.MEMORY
-        u1, _, _ = self.base.compute(s, m.view(memory, "base"), learned)
-        held, holding = m.view(memory, "held_ff"), m.view(memory, "holding")
-        ff_sum, ticks = m.view(memory, "blend_ff_sum"), m.view(memory, "blend_ticks")
+        base, held, holding, ff_sum, ticks, transition = (memory[sl] for sl in self._tick_slices)
+        u1, _, _ = self.base.compute(s, base, learned)
         alpha = min(max(float(s.inputs["transition_alpha"][0]), 0.0), 1.0)
         if alpha < _OFF:
             ff_sum[:], ticks[0] = 0.0, 0.0
@@ -92,9 +93,9 @@ class TransitionBlendLaw:
             ff_sum[:], ticks[0] = 0.0, 0.0
         if alpha < _OFF:
             # its force integrator starts afresh next time
-            m.view(memory, "transition")[:] = self.transition.initial_memory()
+            transition[:] = self._transition_start
             return u1, memory, learned
-        u2, _, _ = self.transition.compute(s, m.view(memory, "transition"), learned[:0])
+        u2, _, _ = self.transition.compute(s, transition, learned[:0])
         collision = s.inputs["transition_kind"][0] != _IMPACTLESS
         u_ff = held if collision and holding[0] else u1.feed_forward
         return LawOutput(
