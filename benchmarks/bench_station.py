@@ -8,9 +8,10 @@ For each diagram, these variants are simulated for `--duration` seconds, interle
   through Drake's C++ `TrajectorySource` (zero-order hold): the same motion and contacts;
 * `plant+1 python`, `plant+7 python`: the same with a chain of 1 or 7 minimal Python systems
   (`_PassThrough`: a periodic update that reads two ports and keeps the torque, a state
-  output) between the source and the plant; their wall time over the plant's, per tick and
-  system, is what a Python LeafSystem costs the loop before it computes anything (the full
-  stack has 7);
+  output, so a tick of delay each: the source runs that many ticks ahead, and the final arm
+  state printed beside shows the motion is the plant alone's to the bit) between the source
+  and the plant; their wall time over the plant's, per tick and system, is what a Python
+  LeafSystem costs the loop before it computes anything (the full stack has 7);
 * `impedance`, `avic`: that controller, no mode detection, no contact handling;
 * `avic+modes`: AVIC with mode detection;
 * `full`: AVIC, mode detection and contact handling (diagrams with contacts to handle);
@@ -142,13 +143,14 @@ def simulate_loop(scenario, duration: float, profile: SystemProfile | None = Non
 
 class _PassThrough(LeafSystem):
     """The least a Python control system does: at each tick read the robot state and a 7-vector,
-    keep the vector as discrete state, publish it through a state output port."""
+    keep the vector as discrete state (starting at `initial`), publish it through a state output
+    port (a delay of one tick, as every system of the stack)."""
 
-    def __init__(self, period_s: float) -> None:
+    def __init__(self, period_s: float, initial: np.ndarray) -> None:
         super().__init__()
         self._state = self.DeclareVectorInputPort("robot_state", 14)
         self._torque = self.DeclareVectorInputPort("torque", 7)
-        index = self.DeclareDiscreteState(7)
+        index = self.DeclareDiscreteState(initial)
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self._tick)
         self.DeclareStateOutputPort("torque", index)
 
@@ -157,25 +159,34 @@ class _PassThrough(LeafSystem):
         discrete_state.get_mutable_vector().SetFromVector(self._torque.Eval(context))
 
 
-def simulate_plant(scenario, torques: PiecewisePolynomial, duration: float, python_systems: int = 0) -> float:
-    """Wall s in AdvanceTo of the plant alone replaying `torques`, through a chain of
-    `python_systems` minimal Python systems (`_PassThrough`) when > 0."""
+def simulate_plant(scenario, log: dict, duration: float, python_systems: int = 0) -> tuple[float, np.ndarray]:
+    """(wall s in AdvanceTo, the arm's final state) of the plant alone replaying the logged joint
+    torques, through a chain of `python_systems` minimal Python systems (`_PassThrough`) when > 0:
+    the source then runs that many ticks ahead and the chain starts holding the first torques, so
+    that the plant receives the same torque at the same step (the same motion, to the bit)."""
+    period = 1.0 / scenario.controller.control_rate_hz
+    k = python_systems
+    # Breakpoints half a period before the ticks: a tick never falls on one (rounding would pick
+    # either side), and the replay is the closed loop's motion to the bit.
+    torques = PiecewisePolynomial.ZeroOrderHold(log["t"] - (k + 0.5) * period, log["joint_torques"].T)
     builder = DiagramBuilder()
     world = build_station(scenario, sensing=False)
     station = builder.AddSystem(world.diagram)
     torque = builder.AddSystem(TrajectorySource(torques)).get_output_port()
-    for _ in range(python_systems):
-        link = builder.AddSystem(_PassThrough(1.0 / scenario.controller.control_rate_hz))
+    for j in range(k):        # the j-th from the source delivers the logged torque of tick k - 1 - j first
+        link = builder.AddSystem(_PassThrough(period, log["joint_torques"][k - 1 - j]))
         builder.Connect(station.GetOutputPort("iiwa.state_estimated"), link.GetInputPort("robot_state"))
         builder.Connect(torque, link.GetInputPort("torque"))
         torque = link.get_output_port()
     builder.Connect(torque, station.GetInputPort("iiwa.torque"))
-    simulator = Simulator(builder.Build())
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
     world.set_initial_state(simulator.get_mutable_context())
     simulator.Initialize()
     start = time.perf_counter()
     simulator.AdvanceTo(duration)
-    return time.perf_counter() - start
+    wall = time.perf_counter() - start
+    return wall, station.GetOutputPort("iiwa.state_estimated").Eval(station.GetMyContextFromRoot(simulator.get_context()))
 
 
 def variants_of(path) -> dict[str, object]:
@@ -195,13 +206,16 @@ def bench_diagram(path, duration: float, repeats: int, profile: SystemProfile) -
     default = load_scenario(path)
     duration = min(duration, default.nominal_duration_s)
     _, log, _ = simulate_loop(default, duration)
-    torques = PiecewisePolynomial.ZeroOrderHold(log["t"], log["joint_torques"].T)
     walls: dict[str, list[float]] = collections.defaultdict(list)
+    drift: dict[int, float] = {}        # a chain's final arm state against the plant alone's
     costs = {}
     for _ in range(repeats):
-        walls["plant"].append(simulate_plant(default, torques, duration))
+        wall, reference = simulate_plant(default, log, duration)
+        walls["plant"].append(wall)
         for k in FLOOR_CHAINS:
-            walls[f"plant+{k} python"].append(simulate_plant(default, torques, duration, k))
+            wall, final = simulate_plant(default, log, duration, k)
+            walls[f"plant+{k} python"].append(wall)
+            drift[k] = max(drift.get(k, 0.0), float(np.abs(final - reference).max()))
         for variant, scenario in variants.items():
             walls[variant].append(simulate_loop(scenario, duration)[0])
     for variant, scenario in variants.items():      # profiled apart: the wrappers' cost stays out of the RTFs
@@ -216,6 +230,7 @@ def bench_diagram(path, duration: float, repeats: int, profile: SystemProfile) -
     for k in FLOOR_CHAINS:
         extra_us = (rows[f"plant+{k} python"]["wall_s"] - plant) / ticks / k * 1e6
         rows[f"plant+{k} python"]["systems"] = {"one minimal system": {"median_us": extra_us, "p99_us": extra_us}}
+        rows[f"plant+{k} python"]["final_state_difference"] = drift[k]
     return {"duration_s": duration, "variants": rows}
 
 
@@ -225,7 +240,8 @@ def print_diagram(name: str, result: dict) -> None:
     for variant, row in result["variants"].items():
         systems = row["systems"]
         if variant.startswith("plant+"):
-            cells = f"{systems['one minimal system']['median_us']:.1f} per system (wall time over the plant's)"
+            cells = (f"{systems['one minimal system']['median_us']:.1f} per system (wall time over the plant's; "
+                     f"final state {row['final_state_difference']:.1g} from the plant alone's)")
         else:
             cells = ", ".join(f"{label} {v['median_us']:.0f}/{v['p99_us']:.0f}" for label, v in systems.items())
         print(f"  {variant:<12} {row['real_time_factor']:6.2f} {row['ratio_to_plant']:8.2f}   {cells}")
