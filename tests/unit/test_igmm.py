@@ -58,7 +58,7 @@ def test_exact_recursion_is_sample_mean_and_covariance():
     rng = np.random.default_rng(1)
     X = rng.multivariate_normal([1.0, -2.0, 0.5], [[1.0, 0.3, 0.2], [0.3, 0.8, -0.1], [0.2, -0.1, 0.5]], 500)
     std = np.array([2.0, 1.5, 1.0])
-    model = IncrementalGMM(n_inputs=2, initial_std=std, novelty_p=1e-12).fit(X)
+    model = IncrementalGMM(n_inputs=2, initial_std=std, novelty_p=1e-12, forgetting_rows=0, split_every=0).fit(X)
     assert model.n_components_ == 1
     np.testing.assert_allclose(model.means_[0], X.mean(axis=0), rtol=1e-10, atol=1e-12)
     expected = np.diag(std**2) / len(X) + np.cov(X.T, bias=True)
@@ -100,7 +100,7 @@ def test_regression_two_modes_picks_the_right_branch():
 def test_novelty_far_point_creates_near_point_does_not():
     rng = np.random.default_rng(4)
     X = rng.normal([1.0, 2.0, 3.0], 0.1, (300, 3))
-    model = IncrementalGMM(n_inputs=2, initial_std=0.2, novelty_p=1e-4).fit(X)
+    model = IncrementalGMM(n_inputs=2, initial_std=0.2, novelty_p=1e-4, forgetting_rows=0, split_every=0).fit(X)
     assert model.n_components_ == 1
     assert model.novelty_threshold_ == pytest.approx(chi2.ppf(1 - 1e-4, 3))
     assert IncrementalGMM(2).fit(X).novelty_threshold_ == pytest.approx(chi2.ppf(1 - IGMMParams.novelty_p, 3))
@@ -121,7 +121,7 @@ def test_novelty_far_point_creates_near_point_does_not():
 def test_pruning_removes_spurious_component():
     rng = np.random.default_rng(5)
     cluster = rng.normal(0.0, 0.1, (400, 2))
-    model = IncrementalGMM(n_inputs=1, initial_std=0.2, novelty_p=1e-4).fit(cluster[:100])
+    model = IncrementalGMM(n_inputs=1, initial_std=0.2, novelty_p=1e-4, split_every=0).fit(cluster[:100])
     assert model.n_components_ == 1
     model.partial_fit([3.0, -3.0])
     assert model.n_components_ == 2
@@ -130,6 +130,36 @@ def test_pruning_removes_spurious_component():
     model.partial_fit(cluster[105:])
     assert model.n_components_ == 1
     assert np.linalg.norm(model.means_[0]) < 0.05
+
+
+def test_forgetting_follows_a_moved_stream():
+    """sp decays by 1 - 1/T a row (sp_n = (1 - 1/T)(sp_{n-1} + 1) for one component), so the
+    mean follows a stream that moved; without forgetting it is the mean of all rows."""
+    rng = np.random.default_rng(7)
+    X = np.vstack([rng.normal(0.0, 0.3, (3000, 2)), rng.normal(0.4, 0.3, (3000, 2))])
+    kept = IncrementalGMM(n_inputs=1, initial_std=1.0, novelty_p=1e-12, forgetting_rows=0, split_every=0).fit(X)
+    moving = IncrementalGMM(n_inputs=1, initial_std=1.0, novelty_p=1e-12, forgetting_rows=500, split_every=0).fit(X)
+    assert kept.n_components_ == moving.n_components_ == 1
+    np.testing.assert_allclose(kept.means_[0], X.mean(axis=0), atol=1e-9)
+    assert np.abs(moving.means_[0] - 0.4).max() < 0.05 < np.abs(kept.means_[0] - 0.4).min()
+    sp = 0.0
+    for _ in range(len(X)):
+        sp = (1 - 1 / 500) * (sp + 1.0)
+    assert moving.sp_[0] == pytest.approx(sp, rel=1e-9)
+
+
+def test_splitting_follows_a_curved_map():
+    """One regime whose output bends (D = S^2): the split test breaks the one broad component
+    that covers it into local lines; without splitting the regression stays far off."""
+    rng = np.random.default_rng(8)
+    S = rng.uniform(-2.0, 2.0, 8000)
+    X = np.column_stack([S, S ** 2 + rng.normal(0.0, 0.05, S.size)])
+    errors = {}
+    for split_every in (0, 150):
+        model = IncrementalGMM(n_inputs=1, initial_std=[4.0, 4.0], novelty_p=1e-9,
+                               split_every=split_every).fit(X[:6000])
+        errors[split_every] = np.sqrt(np.mean((model.predict(X[6000:, :1])[:, 0] - X[6000:, 1]) ** 2))
+    assert errors[150] < 0.3 * errors[0], errors
 
 
 def test_max_components_replaces_smallest_sp():

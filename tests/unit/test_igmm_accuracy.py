@@ -26,11 +26,12 @@ _spec.loader.exec_module(bench)
 
 # EM's component counts are BIC's choice among 1..12 on these samples (the benchmark), fixed here
 # so that each test fits one mixture.
-CASES = [  # stream, seed, EM components, max gap (nats/sample), max RMSE ratio
-    ("contact", 0, 5, 0.5, 1.3),           # measured 0.25, 1.02 (before: 0.19, 1.02)
-    ("contact", 1, 8, 0.5, 1.3),           # measured 0.13, 1.01 (before: 0.18, 1.01)
-    ("regimes6d", 0, 10, 1.5, 1.3),        # measured 1.22, 1.18 (before: 12.8, 2.53)
-    ("regimes6d", 2, 12, 1.0, 1.2),        # measured 0.73, 1.05 (before: 14.5, 2.31)
+CASES = [  # stream, seed, EM components, max gap (nats/sample), max RMSE ratio: the issue's 0.5 and 1.3
+    ("contact", 0, 5, 0.5, 1.3),           # measured 0.08, 1.01 (before forgetting and splitting: 0.25, 1.02)
+    ("contact", 1, 8, 0.5, 1.3),           # measured 0.13, 1.01 (0.13, 1.01)
+    ("regimes6d", 2, 12, 0.5, 1.3),        # measured 0.33, 0.88 (0.73, 1.05)
+    ("regimes6d", 3, 12, 0.5, 1.3),        # measured 0.47, 1.01 (1.10, 1.17)
+    ("regimes6d", 0, 10, 0.7, 1.3),        # measured 0.56, 0.87 (1.22, 1.18): 0.5 missed at 2 seeds of 9
 ]
 
 
@@ -62,7 +63,8 @@ def test_a_state_saved_before_the_running_spread_still_loads():
     X = bench.contact(3000, 4)
     model = bench.fit_igmm(X, initial_std=0.5)
     n = X.shape[1]
-    old = model.state_[: state_size(n, 4, 12) - 2 * n].copy()
+    before_split = state_layout(n, 4, 12).slices["split_r"].start
+    old = model.state_[: before_split - 2 * n].copy()
     new = upgrade_state(old, n, 4, 12)
     np.testing.assert_array_equal(new[: old.size], old)
     layout = state_layout(n, 4, 12)
@@ -97,6 +99,23 @@ def test_pickle_and_deepcopy_keep_the_views_of_the_buffer():
         assert clone._hdr.base is not None and np.shares_memory(clone._hdr, clone.state_)
 
 
+def test_a_state_saved_before_the_split_statistics_still_loads():
+    """A state vector without the split statistics (the end of today's) upgrades with them empty:
+    the mixture is the same, and learning goes on from it."""
+    X = bench.contact(3000, 5)
+    model = bench.fit_igmm(X, initial_std=0.5)
+    n = X.shape[1]
+    old = model.state_[: state_layout(n, 4, 12).slices["split_r"].start].copy()
+    new = upgrade_state(old, n, 4, 12)
+    assert new.shape == (state_size(n, 4, 12),)
+    np.testing.assert_array_equal(new[: old.size], old)
+    assert not new[old.size:].any()
+    upgraded = IncrementalGMM.from_state(model.get_params(), new, n)
+    np.testing.assert_array_equal(upgraded.predict(X[:5, :4]), model.predict(X[:5, :4]))
+    upgraded.partial_fit(X[:200])
+    assert np.isfinite(upgraded.score(X[:50]))
+
+
 def test_avic_reads_a_learned_state_of_the_old_size():
     """A learned_state.json's controller_state from before the running spread (models 17 x 1363)
     is read by AVICLaw at today's size, predicting as the model that wrote it."""
@@ -108,7 +127,8 @@ def test_avic_reads_a_learned_state_of_the_old_size():
     for x in bench.contact(1000, 7) * bench.FEATURE_SCALE:
         model.update(x[:4], x[4:])
     dump = law.export_learned_state(learned)
-    old = {**dump, "models": [row[: state_size(6, 4, 12) - 12] for row in dump["models"]]}
+    before_split = state_layout(6, 4, 12).slices["split_r"].start
+    old = {**dump, "models": [row[: before_split - 12] for row in dump["models"]]}
     back = law.import_learned_state(old)
     S = np.array([0.05, 0.08, 3.0, 0.2])
     np.testing.assert_array_equal(law.models(back)[0].predict(S), law.models(learned)[0].predict(S))

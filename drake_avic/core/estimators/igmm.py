@@ -20,6 +20,20 @@ Algorithm, per row x (D = n_features):
   (log space, real log-determinant), v_j += 1, sp_j += p(j|x),
   e_j = x - mu_j, w_j = p(j|x) / sp_j, dmu_j = w_j e_j, mu_j += dmu_j,
   and the covariance update below; then p(j) = sp_j / sum(sp).
+* Forgetting: after every row each sp_j is multiplied by 1 - 1/forgetting_rows, so that
+  w_j stays above about p(j|x)/forgetting_rows: a component keeps following its rows rather
+  than freezing where its first ones put it (the priors are unchanged by a common factor).
+* Splitting. A component is a local linear model of D given S (GMR); where the true map
+  bends inside it, its residual e = D - mu_D - C_DS C_SS^-1 (S - mu_S) correlates with the
+  squared standardised inputs q_i = (S_i - mu_Si)^2 / C_ii - 1, which have mean 0. Over each
+  window of `split_every` rows every component sums, with its posterior r, the terms r,
+  r^2, r e_o^2 and r e_o q_i (rows novel for all count too); at the end of the window the
+  statistic t_oi = |mean(e_o q_i)| / (std(e_o) sqrt(2 / n_eff)) (n_eff = (sum r)^2 / sum r^2,
+  2 the variance of q_i for Gaussian inputs) of a component with sum r and n_eff >= 30 is
+  its evidence of curvature. The one with the largest t above `split_threshold` is split,
+  if there is room, into two children at mu +- delta, delta = 0.8 C[:, i] / sqrt(C_ii) (the
+  regression direction of input i), each with C - delta delta^T and half the sp.
+  Without forgetting the children would hardly move from where the split put them.
 * Pruning: components with v_j > v_min and sp_j < sp_min are removed.
 * Cap: when creating a component would exceed `max_components`, the existing
   component with the smallest sp (the least evidence) is *replaced* by the new
@@ -75,14 +89,12 @@ is a lower bound of a new component's std (above) and the unit of the floor.
 
 Accuracy (benchmarks/bench_igmm_accuracy.py, tests/unit/test_igmm_accuracy.py).
 Against scikit-learn's batch EM on the same 6000 rows (BIC's component count),
-scored on fresh rows: on the forward model's features the log-likelihood is
-0.13-0.25 nats/sample below EM's and the GMR RMSE 1.01-1.02 x EM's; on a stream of
-three nonlinear regimes with features of different magnitudes, 0.7-1.5 nats and
-1.05-1.6 x (12.8-14.5 nats and 2.3-2.5 x with initial_std alone setting the new
-components' size, as before the running spread). What is left there is the model
-order: EM restricted to IGMM's own count (4-8 against BIC's 10-12) is as far
-from BIC's EM, and three passes over the rows do not close it; merging close
-components lowers the count further and is worse.
+scored on fresh rows, seeds 0-8: on the forward model's features the log-likelihood is
+0.02-0.12 nats/sample below EM's and the GMR RMSE 1.00-1.02 x EM's; on a stream of
+three nonlinear regimes with features of different magnitudes, 0.33-0.65 nats (median
+0.47) and 0.87-1.26 x. Without forgetting and splitting: 0.12-0.28 nats and 1.00-1.03 x,
+and 0.73-1.49 nats and 1.05-1.58 x with 4-8 components against BIC's 10-12 (more
+components from a looser novelty test are worse: they are created at noise).
 
 State. Everything the model learns and caches is one flat float vector of
 `state_size(n_features, n_inputs, max_components)` doubles (layout
@@ -119,9 +131,12 @@ SPREAD_FRACTION = 0.3      # a new component's std: at least this x the data's r
 
 #: Per-component arrays of the state, in the order `_remove` compacts them.
 _COMPONENT_PARTS = ("sp", "v", "weights", "log_weights", "logdet", "logdet_ss", "lam_lb",
-                    "means", "covariances", "precisions", "prec_ss", "reg")
-_BOUND_PARTS = ("initial_std", "inv_std", "std_outer", "data_mean", "data_m2") + _COMPONENT_PARTS
-_SPREAD_PARTS = 2          # data_mean and data_m2 (n_features each): the end of the state
+                    "means", "covariances", "precisions", "prec_ss", "reg",
+                    "split_r", "split_r2", "split_e2", "split_eq")
+_BOUND_PARTS = ("initial_std", "inv_std", "std_outer", "data_mean", "data_m2", "split_rows") + _COMPONENT_PARTS
+_SPREAD_PARTS = 2          # data_mean and data_m2 (n_features each), before the split statistics
+_SPLIT_SHIFT = 0.8         # a split's children sit this many stds apart from the parent's mean, each way
+_SPLIT_MIN_SUPPORT = 30.0  # posterior mass and effective rows a component needs in a window to be tested
 
 
 @functools.lru_cache(maxsize=None)
@@ -134,7 +149,14 @@ def state_layout(n_features: int, n_inputs: int, max_components: int) -> Layout:
         "initial_std": d, "inv_std": d, "std_outer": (d, d),
         "sp": k, "v": k, "weights": k, "log_weights": k, "logdet": k, "logdet_ss": k, "lam_lb": k,
         "means": (k, d), "covariances": (k, d, d), "precisions": (k, d, d), "prec_ss": (k, ns, ns),
-        "reg": (k, d - ns, ns), "data_mean": d, "data_m2": d})
+        "reg": (k, d - ns, ns), "data_mean": d, "data_m2": d,
+        "split_r": k, "split_r2": k, "split_e2": (k, d - ns), "split_eq": (k, d - ns, ns), "split_rows": 1})
+
+
+def _split_size(n_features: int, n_inputs: int, max_components: int) -> int:
+    """Doubles of the split test's statistics (the end of the state)."""
+    no = n_features - n_inputs
+    return max_components * (2 + no + no * n_inputs) + 1
 
 
 @functools.lru_cache(maxsize=None)
@@ -169,6 +191,9 @@ class IGMMParams:
     v_min: float = 5.0              # prune components older than v_min updates ...
     sp_min: float = 2.5             # ... whose accumulated posterior is below sp_min
     max_components: int = 12
+    forgetting_rows: float = 1000.0  # sp decays by 1 - 1/forgetting_rows a row (0: never)
+    split_every: int = 150          # rows between split tests (0: no splitting) ...
+    split_threshold: float = 2.5    # ... where a curvature statistic above this splits a component
 
 
 @dataclass(frozen=True)
@@ -182,13 +207,19 @@ class RowParams:
     covariance_floor: float
     v_min: float
     sp_min: float
+    decay: float                # of sp per row: 1 - 1/forgetting_rows (1: none)
+    split_every: int
 
     @classmethod
     def of(cls, model: "IncrementalGMM", n_features: int | None = None) -> "RowParams":
         """A bound model's (or, with `n_features`, any model's)."""
         return cls(int(model._d if n_features is None else n_features), int(model.n_inputs),
                    int(model.max_components), model.covariance_update == "exact", float(model.covariance_floor),
-                   float(model.v_min), float(model.sp_min))
+                   float(model.v_min), float(model.sp_min), _decay(model.forgetting_rows), int(model.split_every))
+
+
+def _decay(forgetting_rows: float) -> float:
+    return 1.0 - 1.0 / float(forgetting_rows) if forgetting_rows else 1.0
 
 
 def learn_state_row(buffer: np.ndarray, row: RowParams, params: dict, x: np.ndarray) -> None:
@@ -229,9 +260,11 @@ def _learn_row(buffer: np.ndarray, row: RowParams, x: np.ndarray, model) -> None
     bad = np.zeros(k, dtype=np.bool_)
     starts = _flat_starts(row.n_features, row.n_inputs, row.max_components)
     novel = learn_row_flat(buffer, starts, row.max_components, x, hdr[2], k, row.n_inputs, hdr[4], row.exact,
-                           row.covariance_floor, _GAMMA_MIN, bad)
+                           row.covariance_floor, _GAMMA_MIN, row.decay, bad)
     if novel:
-        model()._create(x)
+        bound = model()
+        bound._create(x)
+        bound.sp_[:] *= row.decay            # every row ages the evidence (weights unchanged)
     else:
         hdr[3] += 1.0
         if hdr[3] >= _REFRESH_EVERY:
@@ -244,6 +277,10 @@ def _learn_row(buffer: np.ndarray, row: RowParams, x: np.ndarray, model) -> None
         slices = state_layout(row.n_features, row.n_inputs, row.max_components).slices
         prune = (buffer[slices["v"]][:k] > row.v_min) & (buffer[slices["sp"]][:k] < row.sp_min)
         model()._remove(np.flatnonzero(prune))
+    if row.split_every:
+        buffer[-1] += 1.0                    # split_rows: rows since the last split test
+        if buffer[-1] >= row.split_every:
+            model()._split_test()
 
 
 class IncrementalGMM(BaseEstimator):
@@ -268,6 +305,13 @@ class IncrementalGMM(BaseEstimator):
         Floor on the eigenvalues of the covariance in initial_std units.
     covariance_update : {"exact", "engel_heinen"}
         Covariance recursion (see the module docstring).
+    forgetting_rows : float
+        Every row multiplies every sp by 1 - 1/forgetting_rows (0: no forgetting), so that a
+        component's learning rate stays above about 1/forgetting_rows and it can still move.
+    split_every, split_threshold : int, float
+        Every `split_every` rows (0: never) the component whose linear regression misses a
+        curvature the most (the statistic in the module docstring) is split in two, when that
+        statistic exceeds `split_threshold` and there is room below `max_components`.
 
     Attributes
     ----------
@@ -278,7 +322,8 @@ class IncrementalGMM(BaseEstimator):
 
     def __init__(self, n_inputs, novelty_p=IGMMParams.novelty_p, initial_std=None, v_min=IGMMParams.v_min,
                  sp_min=IGMMParams.sp_min, max_components=IGMMParams.max_components, covariance_floor=1e-6,
-                 covariance_update="exact"):
+                 covariance_update="exact", forgetting_rows=IGMMParams.forgetting_rows,
+                 split_every=IGMMParams.split_every, split_threshold=IGMMParams.split_threshold):
         self.n_inputs = n_inputs
         self.novelty_p = novelty_p
         self.initial_std = initial_std
@@ -287,6 +332,9 @@ class IncrementalGMM(BaseEstimator):
         self.max_components = max_components
         self.covariance_floor = covariance_floor
         self.covariance_update = covariance_update
+        self.forgetting_rows = forgetting_rows
+        self.split_every = split_every
+        self.split_threshold = split_threshold
 
     # ------------------------------------------------------------------ state
     @classmethod
@@ -463,9 +511,47 @@ class IncrementalGMM(BaseEstimator):
         self._all_lam_lb[k] = (var * self._all_inv_std ** 2).min()
         self._all_sp[k] = 1.0
         self._all_v[k] = 1.0
+        for name in ("split_r", "split_r2", "split_e2", "split_eq"):
+            getattr(self, "_all_" + name)[k] = 0.0
         self._hdr[1] = k + 1
         self.weights_[:] = self.sp_ / self.sp_.sum()
         self._log_weights[:] = np.log(self.weights_)
+
+    def _split_test(self) -> None:
+        """The split test over the rows since the last one, then a fresh window (module docstring)."""
+        k, t_best, best = int(self._hdr[1]), float(self.split_threshold), None
+        r, r2, e2 = self._all_split_r[:k], self._all_split_r2[:k], self._all_split_e2[:k]
+        # Components with support in this window and a residual. Young ones are tested too:
+        # their moving mean and C can read as curvature, and splitting them early measured better
+        # (regimes6d: median 0.47 against 0.59 nats when a component must be two windows old).
+        testable = (r >= _SPLIT_MIN_SUPPORT) & (r * r >= _SPLIT_MIN_SUPPORT * r2) & (e2 > 0).all(axis=1)
+        for j in np.flatnonzero(testable):
+            n_eff = r[j] * r[j] / r2[j]
+            sigma_e = np.sqrt(e2[j] / r[j])                                          # (no,)
+            t = np.abs(self._all_split_eq[j] / r[j]) / (sigma_e[:, None] * np.sqrt(2.0 / n_eff))
+            o, i = np.unravel_index(np.argmax(t), t.shape)
+            if t[o, i] > t_best:
+                t_best, best = float(t[o, i]), (int(j), int(i))
+        for name in ("split_r", "split_r2", "split_e2", "split_eq"):
+            getattr(self, "_all_" + name)[:] = 0.0
+        self._all_split_rows[0] = 0.0
+        if best is not None and k < int(self.max_components):
+            self._split(*best)
+
+    def _split(self, j: int, i: int) -> None:
+        """Component j into two, ±_SPLIT_SHIFT stds of input i apart along its regression
+        direction C[:, i] / sqrt(C_ii), each with C − δδᵀ and half the evidence."""
+        k = int(self._hdr[1])
+        C, mu = self.covariances_[j].copy(), self.means_[j].copy()
+        delta = _SPLIT_SHIFT * C[:, i] / np.sqrt(C[i, i])
+        self._create(mu + delta)                              # slot k (there is room)
+        self._all_means[j] = mu - delta
+        self._all_covariances[j] = self._all_covariances[k] = C - np.outer(delta, delta)
+        self._all_sp[j] = self._all_sp[k] = 0.5 * self._all_sp[j]
+        self._all_v[k] = self._all_v[j]
+        self.weights_[:] = self.sp_ / self.sp_.sum()
+        self._log_weights[:] = np.log(self.weights_)
+        self._recompute(np.array([j, k]))
 
     def _creation_std(self) -> np.ndarray:
         """A new component's std per feature: initial_std_, or SPREAD_FRACTION x the running std of
@@ -641,19 +727,25 @@ class IncrementalGMM(BaseEstimator):
 
 
 def upgrade_state(vector: np.ndarray, n_features: int, n_inputs: int, max_components: int) -> np.ndarray:
-    """A state vector of `state_size(...)` doubles from one saved before the running spread was
-    part of it (2 x n_features doubles shorter, otherwise the same layout); one of today's size is
-    returned as is. The spread is the mixture's (see `_spread_from_mixture`)."""
+    """A state vector of `state_size(...)` doubles from one saved before the split statistics were
+    part of it (they start empty), or before the running spread was too (2 x n_features doubles
+    shorter still; the spread is the mixture's, see `_spread_from_mixture`); one of today's size
+    is returned as is. Otherwise the layouts are the same: each part was added at the end."""
     vector = np.asarray(vector, dtype=float)
     size = state_size(n_features, n_inputs, max_components)
     if vector.shape == (size,):
         return vector
-    if vector.shape != (size - _SPREAD_PARTS * n_features,):
-        raise ValueError(f"IncrementalGMM state: expected {size} doubles, got {vector.shape}")
+    without_split = size - _split_size(n_features, n_inputs, max_components)
     out = np.zeros(size)
+    if vector.shape == (without_split,):         # before the split statistics: they start empty
+        out[: vector.size] = vector
+        return out
+    if vector.shape != (without_split - _SPREAD_PARTS * n_features,):
+        raise ValueError(f"IncrementalGMM state: expected {size} doubles, got {vector.shape}")
     out[: vector.size] = vector
     if out[0]:
         model = IncrementalGMM(n_inputs=n_inputs, max_components=max_components)
         model._bind(out, n_features)
         model._spread_from_mixture()
     return out
+

@@ -16,11 +16,15 @@ from numba import njit
 
 @njit(cache=True)
 def learn_row(x, k, ns, threshold, exact, floor, gamma_min, means, covariances, precisions, prec_ss, reg,
-              logdet, logdet_ss, log_weights, weights, sp, v, lam_lb, inv_std, bad):
+              logdet, logdet_ss, log_weights, weights, sp, v, lam_lb, inv_std, bad, decay, split_r, split_r2,
+              split_e2, split_eq):
     """One row x for the first k components: the novelty test, then (not novel) the update of
     every component (posterior, mean, rank-one covariance with Sherman–Morrison caches) and
     the priors. Returns True when x is novel for all (nothing updated: create a component).
-    bad[j] is set where component j's caches must be rebuilt (floor, denominator, non-finite)."""
+    bad[j] is set where component j's caches must be rebuilt (floor, denominator, non-finite).
+    Before its update, each component's split statistics take the row in with its posterior
+    (the residual of its regression, times the standardised squared inputs); after it, every
+    sp decays by `decay`."""
     d = x.shape[0]
     diff = np.empty((k, d))
     u = np.empty((k, d))
@@ -38,9 +42,6 @@ def learn_row(x, k, ns, threshold, exact, floor, gamma_min, means, covariances, 
             total += diff[j, i] * acc
         d2[j] = total
         nearest = min(nearest, total)
-    if nearest > threshold:
-        return True
-
     logp = np.empty(k)
     top = -math.inf
     for j in range(k):
@@ -50,14 +51,30 @@ def learn_row(x, k, ns, threshold, exact, floor, gamma_min, means, covariances, 
     for j in range(k):
         logp[j] = math.exp(logp[j] - top)
         norm += logp[j]
+    no = d - ns
+    for j in range(k):
+        post = logp[j] / norm
+        split_r[j] += post
+        split_r2[j] += post * post
+        for o in range(no):
+            e = diff[j, ns + o]
+            for i in range(ns):
+                e -= reg[j, o, i] * diff[j, i]
+            split_e2[j, o] += post * e * e
+            for i in range(ns):
+                split_eq[j, o, i] += post * e * (diff[j, i] * diff[j, i] / covariances[j, i, i] - 1.0)
+    if nearest > threshold:
+        return True
+
     us = np.empty(ns)
     sp_total = 0.0
     for j in range(k):
         post = logp[j] / norm
         v[j] += 1.0
         sp[j] += post
-        sp_total += sp[j]
         w = post / sp[j]                                   # <= 1/2
+        sp[j] *= decay
+        sp_total += sp[j]
         om = 1.0 - w
         a = w if exact else w * om - w * w / om
         for i in range(d):
@@ -152,16 +169,20 @@ def regress_row(s, k, means, prec_ss, logdet_ss, log_weights, reg, out):
 # `FLAT_PARTS` order): slicing inside the compiled code costs nothing, where a Python caller
 # would make some twenty array views per tick.
 FLAT_PARTS = ("means", "covariances", "precisions", "prec_ss", "reg", "logdet", "logdet_ss",
-              "log_weights", "weights", "sp", "v", "lam_lb", "inv_std", "data_mean", "data_m2")
+              "log_weights", "weights", "sp", "v", "lam_lb", "inv_std", "data_mean", "data_m2",
+              "split_r", "split_r2", "split_e2", "split_eq")
 
 
 @njit(cache=True)
 def _flat_parts(buf, start, K, d, ns):
-    sizes = (K * d, K * d * d, K * d * d, K * ns * ns, K * (d - ns) * ns, K, K, K, K, K, K, K, d, d, d)
-    p = [buf[start[i]:start[i] + sizes[i]] for i in range(15)]
+    no = d - ns
+    sizes = (K * d, K * d * d, K * d * d, K * ns * ns, K * no * ns, K, K, K, K, K, K, K, d, d, d,
+             K, K, K * no, K * no * ns)
+    p = [buf[start[i]:start[i] + sizes[i]] for i in range(19)]
     return (p[0].reshape((K, d)), p[1].reshape((K, d, d)), p[2].reshape((K, d, d)),
-            p[3].reshape((K, ns, ns)), p[4].reshape((K, d - ns, ns)), p[5], p[6], p[7], p[8], p[9],
-            p[10], p[11], p[12], p[13], p[14])
+            p[3].reshape((K, ns, ns)), p[4].reshape((K, no, ns)), p[5], p[6], p[7], p[8], p[9],
+            p[10], p[11], p[12], p[13], p[14], p[15], p[16], p[17].reshape((K, no)),
+            p[18].reshape((K, no, ns)))
 
 
 @njit(cache=True)
@@ -174,20 +195,22 @@ def track_spread(x, n, data_mean, data_m2):
 
 
 @njit(cache=True)
-def learn_row_flat(buf, start, K, x, n, k, ns, threshold, exact, floor, gamma_min, bad):
+def learn_row_flat(buf, start, K, x, n, k, ns, threshold, exact, floor, gamma_min, decay, bad):
     """`track_spread` (x the n-th row), then `learn_row`, on the state vector `buf` whose parts
     begin at `start`."""
     (means, covariances, precisions, prec_ss, reg, logdet, logdet_ss, log_weights, weights, sp, v,
-     lam_lb, inv_std, data_mean, data_m2) = _flat_parts(buf, start, K, x.shape[0], ns)
+     lam_lb, inv_std, data_mean, data_m2, split_r, split_r2, split_e2, split_eq) = _flat_parts(
+        buf, start, K, x.shape[0], ns)
     track_spread(x, n, data_mean, data_m2)
     return learn_row(x, k, ns, threshold, exact, floor, gamma_min, means, covariances, precisions,
-                     prec_ss, reg, logdet, logdet_ss, log_weights, weights, sp, v, lam_lb, inv_std, bad)
+                     prec_ss, reg, logdet, logdet_ss, log_weights, weights, sp, v, lam_lb, inv_std, bad,
+                     decay, split_r, split_r2, split_e2, split_eq)
 
 
 @njit(cache=True)
 def regress_row_flat(buf, start, K, d, s, k, out):
     """`regress_row` on the state vector `buf` whose parts begin at `start`."""
-    means, _, _, prec_ss, reg, _, logdet_ss, log_weights, _, _, _, _, _, _, _ = _flat_parts(
+    means, _, _, prec_ss, reg, _, logdet_ss, log_weights, _, _, _, _, _, _, _, _, _, _, _ = _flat_parts(
         buf, start, K, d, s.shape[0])
     regress_row(s, k, means, prec_ss, logdet_ss, log_weights, reg, out)
 
