@@ -524,14 +524,17 @@ class IncrementalGMM(BaseEstimator):
         # Components with support in this window and a residual. Young ones are tested too:
         # their moving mean and C can read as curvature, and splitting them early measured better
         # (regimes6d: median 0.47 against 0.59 nats when a component must be two windows old).
-        testable = (r >= _SPLIT_MIN_SUPPORT) & (r * r >= _SPLIT_MIN_SUPPORT * r2) & (e2 > 0).all(axis=1)
-        for j in np.flatnonzero(testable):
-            n_eff = r[j] * r[j] / r2[j]
-            sigma_e = np.sqrt(e2[j] / r[j])                                          # (no,)
-            t = np.abs(self._all_split_eq[j] / r[j]) / (sigma_e[:, None] * np.sqrt(2.0 / n_eff))
-            o, i = np.unravel_index(np.argmax(t), t.shape)
-            if t[o, i] > t_best:
-                t_best, best = float(t[o, i]), (int(j), int(i))
+        testable = np.flatnonzero((r >= _SPLIT_MIN_SUPPORT) & (r * r >= _SPLIT_MIN_SUPPORT * r2)
+                                  & (e2 > 0).all(axis=1))
+        if testable.size:
+            rt = r[testable]
+            sigma_e = np.sqrt(e2[testable] / rt[:, None])                         # (n, no)
+            sd_of_mean = np.sqrt(2.0 * r2[testable] / (rt * rt))                  # sqrt(2 / n_eff)
+            t = (np.abs(self._all_split_eq[testable] / rt[:, None, None])
+                 / (sigma_e[:, :, None] * sd_of_mean[:, None, None]))             # (n, no, ns)
+            j, o, i = np.unravel_index(np.argmax(t), t.shape)
+            if t[j, o, i] > t_best:
+                best = (int(testable[j]), int(i))
         for name in ("split_r", "split_r2", "split_e2", "split_eq"):
             getattr(self, "_all_" + name)[:] = 0.0
         self._all_split_rows[0] = 0.0
