@@ -130,9 +130,9 @@ _REFRESH_EVERY = 2000      # updates between full cache rebuilds (round-off cont
 SPREAD_FRACTION = 0.3      # a new component's std: at least this x the data's running std
 
 #: Per-component arrays of the state, in the order `_remove` compacts them.
+_SPLIT_STATS = ("split_r", "split_r2", "split_e2", "split_eq")     # a window's sums, per component
 _COMPONENT_PARTS = ("sp", "v", "weights", "log_weights", "logdet", "logdet_ss", "lam_lb",
-                    "means", "covariances", "precisions", "prec_ss", "reg",
-                    "split_r", "split_r2", "split_e2", "split_eq")
+                    "means", "covariances", "precisions", "prec_ss", "reg") + _SPLIT_STATS
 _BOUND_PARTS = ("initial_std", "inv_std", "std_outer", "data_mean", "data_m2", "split_rows") + _COMPONENT_PARTS
 _SPREAD_PARTS = 2          # data_mean and data_m2 (n_features each), before the split statistics
 _SPLIT_SHIFT = 0.8         # a split's children sit this many stds apart from the parent's mean, each way
@@ -151,12 +151,6 @@ def state_layout(n_features: int, n_inputs: int, max_components: int) -> Layout:
         "means": (k, d), "covariances": (k, d, d), "precisions": (k, d, d), "prec_ss": (k, ns, ns),
         "reg": (k, d - ns, ns), "data_mean": d, "data_m2": d,
         "split_r": k, "split_r2": k, "split_e2": (k, d - ns), "split_eq": (k, d - ns, ns), "split_rows": 1})
-
-
-def _split_size(n_features: int, n_inputs: int, max_components: int) -> int:
-    """Doubles of the split test's statistics (the end of the state)."""
-    no = n_features - n_inputs
-    return max_components * (2 + no + no * n_inputs) + 1
 
 
 @functools.lru_cache(maxsize=None)
@@ -511,7 +505,7 @@ class IncrementalGMM(BaseEstimator):
         self._all_lam_lb[k] = (var * self._all_inv_std ** 2).min()
         self._all_sp[k] = 1.0
         self._all_v[k] = 1.0
-        for name in ("split_r", "split_r2", "split_e2", "split_eq"):
+        for name in _SPLIT_STATS:
             getattr(self, "_all_" + name)[k] = 0.0
         self._hdr[1] = k + 1
         self.weights_[:] = self.sp_ / self.sp_.sum()
@@ -535,7 +529,7 @@ class IncrementalGMM(BaseEstimator):
             j, o, i = np.unravel_index(np.argmax(t), t.shape)
             if t[j, o, i] > t_best:
                 best = (int(testable[j]), int(i))
-        for name in ("split_r", "split_r2", "split_e2", "split_eq"):
+        for name in _SPLIT_STATS:
             getattr(self, "_all_" + name)[:] = 0.0
         self._all_split_rows[0] = 0.0
         if best is not None and k < int(self.max_components):
@@ -738,7 +732,7 @@ def upgrade_state(vector: np.ndarray, n_features: int, n_inputs: int, max_compon
     size = state_size(n_features, n_inputs, max_components)
     if vector.shape == (size,):
         return vector
-    without_split = size - _split_size(n_features, n_inputs, max_components)
+    without_split = state_layout(n_features, n_inputs, max_components).slices["split_r"].start
     out = np.zeros(size)
     if vector.shape == (without_split,):         # before the split statistics: they start empty
         out[: vector.size] = vector
