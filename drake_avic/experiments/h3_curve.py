@@ -32,9 +32,11 @@ CONTROLLERS = {"avic": "AVIC", "impedance": "constant stiffness"}
 OFFLINE = "offline hybrid GP"
 # The targets.
 COVERAGE_DROP = 0.20            # offline coverage beyond the training range: ≥ 20 points below inside
-AVIC_GROWTH = 1.5               # AVIC's RMS at the highest friction within 1.5x its RMS at 0.6
+AVIC_GROWTH = 1.5               # AVIC's RMS at the highest friction within 1.5x its median RMS over
+#                                 the training range (one friction as the reference, as first posed,
+#                                 swings with the curve's ripple: docs/experiments.md, H3 over friction)
 AVIC_VS_CONSTANT = 0.5          # and at most half the constant-stiffness RMS there
-REFERENCE_FRICTION = 0.6
+REFERENCE_FRICTION = 0.6        # the first reference, still reported beside
 
 
 @dataclass(frozen=True)
@@ -135,12 +137,16 @@ def targets(curve: Mapping) -> list[tuple[str, bool, str]]:
                     f"{100 * beyond:.0f} % beyond vs {100 * inside:.0f} % inside"))
     top = f"{max(curve['frictions']):.1f}"
     rows = curve["per_friction"]
-    if f"{REFERENCE_FRICTION:.1f}" in rows and top != f"{REFERENCE_FRICTION:.1f}":
-        avic_top, avic_ref = rows[top]["avic_tracking_rms_m"], rows[f"{REFERENCE_FRICTION:.1f}"]["avic_tracking_rms_m"]
+    low, high = curve["training_range"]
+    inside = [rows[f"{f:.1f}"]["avic_tracking_rms_m"] for f in curve["frictions"] if low - 1e-9 <= f <= high + 1e-9]
+    if inside and float(top) > high + 1e-9:
+        avic_top, avic_ref = rows[top]["avic_tracking_rms_m"], float(np.median(inside))
         constant_top = rows[top]["impedance_tracking_rms_m"]
-        out.append((f"AVIC's tracking RMS along the wall at friction {top} within {AVIC_GROWTH:g}× its RMS at "
-                    f"{REFERENCE_FRICTION:g}", avic_top <= AVIC_GROWTH * avic_ref,
-                    f"{1e3 * avic_top:.2f} vs {1e3 * avic_ref:.2f} mm (ratio {avic_top / avic_ref:.2f})"))
+        single = rows.get(f"{REFERENCE_FRICTION:.1f}", {}).get("avic_tracking_rms_m")
+        beside = f"; against {REFERENCE_FRICTION:g} alone {avic_top / single:.2f}" if single else ""
+        out.append((f"AVIC's tracking RMS along the wall at friction {top} within {AVIC_GROWTH:g}× its median "
+                    f"RMS over the training range {low:g}–{high:g}", avic_top <= AVIC_GROWTH * avic_ref,
+                    f"{1e3 * avic_top:.2f} vs {1e3 * avic_ref:.2f} mm (ratio {avic_top / avic_ref:.2f}{beside})"))
         out.append((f"AVIC's tracking RMS along the wall at friction {top} ≤ {AVIC_VS_CONSTANT:g}× constant "
                     "stiffness's", avic_top <= AVIC_VS_CONSTANT * constant_top,
                     f"{1e3 * avic_top:.2f} vs {1e3 * constant_top:.2f} mm (ratio {avic_top / constant_top:.3f})"))

@@ -59,3 +59,19 @@ def test_the_wall_slide_is_the_motion_along_the_wall_under_force_control():
     log["force_axes"][:] = 0.0
     with pytest.raises(ValueError, match="wall slide"):
         h3_curve.wall_slide_metrics(log)
+
+
+def _curve(avic_mm: dict[float, float]) -> dict:
+    rows = {f"{f:.1f}": {"avic_tracking_rms_m": 1e-3 * v, "impedance_tracking_rms_m": 0.08} for f, v in avic_mm.items()}
+    return {"frictions": sorted(avic_mm), "training_range": [0.1, 0.7], "per_friction": rows,
+            "offline_coverage_inside": None, "offline_coverage_beyond": None}
+
+
+def test_the_growth_target_compares_the_top_friction_with_the_training_ranges_median():
+    inside = {0.1: 3.0, 0.3: 2.0, 0.5: 2.4, 0.6: 1.6, 0.7: 2.2}             # median 2.2, a dip at 0.6
+    growth, versus_constant = h3_curve.targets(_curve({**inside, 1.2: 3.2}))
+    assert growth[1] and "ratio 1.45; against 0.6 alone 2.00" in growth[2], growth     # 3.2 <= 1.5 x 2.2
+    assert versus_constant[1]
+    growth, _ = h3_curve.targets(_curve({**inside, 1.2: 3.4}))
+    assert not growth[1] and "3.40 vs 2.20 mm" in growth[2]
+    assert h3_curve.targets(_curve(inside)) == []                                # nothing beyond the range
