@@ -186,7 +186,8 @@ def simulate_plant(scenario, log: dict, duration: float, python_systems: int = 0
     start = time.perf_counter()
     simulator.AdvanceTo(duration)
     wall = time.perf_counter() - start
-    return wall, station.GetOutputPort("iiwa.state_estimated").Eval(station.GetMyContextFromRoot(simulator.get_context()))
+    station_context = station.GetMyContextFromRoot(simulator.get_context())
+    return wall, station.GetOutputPort("iiwa.state_estimated").Eval(station_context)
 
 
 def variants_of(path) -> dict[str, object]:

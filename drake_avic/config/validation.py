@@ -264,6 +264,12 @@ def _check_controller(c: _Checker, ctrl: Controller) -> None:
     c.nonnegative("controller.igmm.sp_min", ctrl.igmm.sp_min)
     if ctrl.igmm.max_components < 1:
         c.fail("controller.igmm.max_components", f"must be >= 1, got {ctrl.igmm.max_components}")
+    if not (ctrl.igmm.forgetting_rows == 0 or ctrl.igmm.forgetting_rows > 1):
+        c.fail("controller.igmm.forgetting_rows",
+               f"must be 0 (no forgetting) or > 1 rows, got {ctrl.igmm.forgetting_rows}")
+    if ctrl.igmm.split_every < 0:
+        c.fail("controller.igmm.split_every", f"must be >= 0 rows (0: no splitting), got {ctrl.igmm.split_every}")
+    c.positive("controller.igmm.split_threshold", ctrl.igmm.split_threshold)
     for name in ("mrac_omega", "aic_belief_rate", "aic_action_rate", "bac_kappa"):
         c.positive(f"controller.{name}", getattr(ctrl, name))
     c.nonnegative("controller.mrac_zeta", ctrl.mrac_zeta)

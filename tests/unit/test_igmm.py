@@ -356,3 +356,10 @@ def test_the_forward_models_tick_state_is_the_forward_model():
         np.testing.assert_array_equal(tick.predict(state, now), model.predict(now))
     np.testing.assert_array_equal(state, model.gmm.state_)
     assert model.n_components >= 2
+
+
+@pytest.mark.parametrize("params", [{"forgetting_rows": 1.0}, {"split_every": -1}, {"split_every": 1.5},
+                                    {"split_threshold": 0.0}])
+def test_impossible_forgetting_and_split_parameters_are_refused(params):
+    with pytest.raises(ValueError, match=next(iter(params))):
+        IncrementalGMM(n_inputs=1, **params).partial_fit(np.zeros(2))

@@ -485,3 +485,11 @@ def test_error_without_overrides_does_not_mention_set():
     raw = base()
     raw["force_field"] = {"kind": "springs"}
     assert "--set" not in expect_error(dump(raw), "force_field.springs").message
+
+
+@pytest.mark.parametrize("key, value", [("forgetting_rows", 0.5), ("forgetting_rows", -10.0), ("split_every", -1),
+                                        ("split_threshold", 0.0), ("novelty_p", 1.0)])
+def test_bad_igmm_parameter(key, value):
+    raw = base()
+    raw["controller"] = {"igmm": {key: value}}
+    expect_error(dump(raw), f"controller.igmm.{key}")

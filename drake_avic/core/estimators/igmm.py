@@ -419,6 +419,12 @@ class IncrementalGMM(BaseEstimator):
             raise ValueError("covariance_floor must be > 0")
         if self.covariance_update not in ("exact", "engel_heinen"):
             raise ValueError("covariance_update must be 'exact' or 'engel_heinen'")
+        if not (self.forgetting_rows == 0 or self.forgetting_rows > 1):
+            raise ValueError(f"forgetting_rows must be 0 (no forgetting) or > 1, got {self.forgetting_rows!r}")
+        if not isinstance(self.split_every, numbers.Integral) or self.split_every < 0:
+            raise ValueError(f"split_every must be an integer >= 0, got {self.split_every!r}")
+        if not self.split_threshold > 0.0:
+            raise ValueError(f"split_threshold must be > 0, got {self.split_threshold!r}")
 
     def _resolve_initial_std(self, X: np.ndarray) -> np.ndarray:
         d = X.shape[1]
