@@ -32,7 +32,6 @@ from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, LawOutput, Task
 from drake_avic.core.estimators.modes import MAX_MODES
 from drake_avic.core.estimators.forward_model import (FixedForwardModel, ForwardModelState, IncrementalForwardModel,
                                                       state_features)
-from drake_avic.core.vec3 import norm3
 
 FEEDFORWARD_DIRECTIONS = ("motion", "force")
 DAMPING_RULES = ("critical", "paper")
@@ -48,16 +47,10 @@ def logistic_lambda(error: float, rate: float, midpoint: float) -> float:
     return math.exp(z) / (1.0 + math.exp(z)) if z > -700 else 0.0
 
 
-def _along(magnitude: float, v: list[float], floor: float) -> list[float]:
-    """magnitude · v/‖v‖ of a 3-vector (0 where ‖v‖ <= floor), in floats (`core.vec3`: bit for bit
-    the numpy form)."""
-    n = norm3(v)
-    return [magnitude * (x / n) for x in v] if n > floor else [magnitude * 0.0] * 3
-
-
 @njit(cache=True)
 def _along_into(out: np.ndarray, at: int, magnitude: float, v: np.ndarray, floor: float) -> None:
-    """`_along` of v[at:at + 3] into out[at:at + 3] (the same float operations)."""
+    """magnitude · u/‖u‖ of u = v[at:at + 3] into out[at:at + 3] (0 where ‖u‖ <= floor), ‖u‖ summed
+    from 0.0 in order as numpy's norm does."""
     n = math.sqrt(0.0 + v[at] * v[at] + v[at + 1] * v[at + 1] + v[at + 2] * v[at + 2])
     for i in range(at, at + 3):
         out[i] = magnitude * (v[i] / n) if n > floor else magnitude * 0.0
@@ -252,8 +245,8 @@ class AVICLaw(HybridForceImpedanceLaw):
             kd = self.damping_matrix(s.inertia, kp, memory)
         kd = self.with_force_damping(kd, s.force_axes)
         if self.feedforward_direction == "force":
-            m.view(memory, "force_dir")[:] = _along(1.0, s.measured_force.tolist(), _MIN_FORCE)
-            m.view(memory, "torque_dir")[:] = _along(1.0, s.measured_torque.tolist(), _MIN_FORCE)
+            _along_into(m.view(memory, "force_dir"), 0, 1.0, s.measured_force, _MIN_FORCE)
+            _along_into(m.view(memory, "torque_dir"), 0, 1.0, s.measured_torque, _MIN_FORCE)
         D_pred = self._learn_and_predict(mode, learned, S_prev if same_mode else None, D, S)
         w_pred = self._predicted_wrench(s, D_pred, memory)
 
