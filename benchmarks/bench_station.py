@@ -230,7 +230,7 @@ def bench_diagram(path, duration: float, repeats: int, profile: SystemProfile) -
                          "wall_s": wall, "systems": costs.get(variant, {})}
     for k in FLOOR_CHAINS:
         extra_us = (rows[f"plant+{k} python"]["wall_s"] - plant) / ticks / k * 1e6
-        rows[f"plant+{k} python"]["systems"] = {"one minimal system": {"median_us": extra_us, "p99_us": extra_us}}
+        rows[f"plant+{k} python"]["systems"] = {"one minimal system": {"median_us": extra_us}}   # a wall-time share
         rows[f"plant+{k} python"]["final_state_difference"] = drift[k]
     return {"duration_s": duration, "variants": rows}
 

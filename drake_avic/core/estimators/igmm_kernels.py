@@ -171,6 +171,7 @@ def regress_row(s, k, means, prec_ss, logdet_ss, log_weights, reg, out):
 FLAT_PARTS = ("means", "covariances", "precisions", "prec_ss", "reg", "logdet", "logdet_ss",
               "log_weights", "weights", "sp", "v", "lam_lb", "inv_std", "data_mean", "data_m2",
               "split_r", "split_r2", "split_e2", "split_eq")
+_SP, _V = FLAT_PARTS.index("sp"), FLAT_PARTS.index("v")
 
 
 @njit(cache=True)
@@ -218,7 +219,7 @@ def regress_row_flat(buf, start, K, d, s, k, out):
 @njit(cache=True)
 def count_prunable(buf, start, k, v_min, sp_min):
     """How many of the k components are due for pruning (age v > v_min, sp < sp_min)."""
-    sp, v = buf[start[9]:start[9] + k], buf[start[10]:start[10] + k]
+    sp, v = buf[start[_SP]:start[_SP] + k], buf[start[_V]:start[_V] + k]
     count = 0
     for j in range(k):
         if v[j] > v_min and sp[j] < sp_min:
