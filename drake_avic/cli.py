@@ -233,12 +233,12 @@ def _run(args: argparse.Namespace) -> int:
         return _fail(f"--out and --resume: give one (--resume {args.resume} writes into {args.resume})")
     if args.resume is not None and args.overwrite:
         return _fail(f"--overwrite and --resume: give one (--resume {args.resume} adds trials to it)")
+    path = resolve_scenario_path(args.scenario)     # the input first: an --out problem is moot without it
+    if not path.exists():
+        return _fail(_unknown_scenario(args.scenario))
     out = args.resume or args.out or Path("results")
     if args.resume is None and (problem := _out_problem(out, args.overwrite)):
         return _fail(problem)
-    path = resolve_scenario_path(args.scenario)
-    if not path.exists():
-        return _fail(_unknown_scenario(args.scenario))
     # Imported here so that `--help`, `list` and bad arguments answer fast.
     from drake_avic.io.replay import frame_task, make_meshcat
     from drake_avic.config import CONTROLLER_KINDS, load_scenario
@@ -351,12 +351,12 @@ def _sweep(args: argparse.Namespace) -> int:
     else:
         if args.scenario is None:
             return _fail("sweep: give a SCENARIO (or --resume DIR)")
-        out = args.out or Path("results") / "sweep"
-        if problem := _out_problem(out):
-            return _fail(problem)
         path = resolve_scenario_path(args.scenario)
         if not path.exists():
             return _fail(_unknown_scenario(args.scenario))
+        out = args.out or Path("results") / "sweep"
+        if problem := _out_problem(out):
+            return _fail(problem)
     from drake_avic.experiments import sweep
 
     if args.resume is not None:
