@@ -52,6 +52,26 @@ def control_torques(J: np.ndarray, M_inv: np.ndarray, Lambda: np.ndarray, desire
 
 
 @njit(cache=True)
+def task_space_terms(M: np.ndarray, J_wv: np.ndarray, bias_wv: np.ndarray, v: np.ndarray,
+                     pose_desired: np.ndarray, p: np.ndarray, R: np.ndarray,
+                     desired_velocity: np.ndarray) -> tuple:
+    """What a tick needs from Drake's [angular; linear] Jacobian J_wv and bias acceleration
+    bias_wv of the tool frame: (J, M⁻¹, Λ, V = J q̇, J̇q̇, Δx, Δẋ), J and J̇q̇ in [linear;
+    angular] rows; Δx = `pose_error`, Δẋ = V_d − V."""
+    n = J_wv.shape[1]
+    J = np.empty((n, 6)).T                     # Fortran order, as the BLAS products expect it
+    Jdot_v = np.empty(6)
+    for i in range(6):
+        row = (i + 3) % 6
+        Jdot_v[i] = bias_wv[row]
+        for c in range(n):
+            J[i, c] = J_wv[row, c]
+    M_inv, Lambda = operational_space(M, J)
+    V = J @ v
+    return J, M_inv, Lambda, V, Jdot_v, pose_error(pose_desired, p, R), desired_velocity - V
+
+
+@njit(cache=True)
 def rotation_error(R_desired: np.ndarray, R: np.ndarray) -> np.ndarray:
     """Axis-angle vector (world frame) of R_desired Rᵀ: the rotation still to go."""
     R_err = R_desired @ R.T

@@ -34,10 +34,9 @@ from pydrake.systems.framework import EventStatus, LeafSystem
 from drake_avic.arm import TOOL_FRAME
 from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, TaskSpaceState
 from drake_avic.core.laws.transition import TransitionBlendLaw
-from drake_avic.core.task_space import control_torques, operational_space, pose_error as task_space_pose_error
+from drake_avic.core.task_space import control_torques, task_space_terms
 from drake_avic.systems.state_outputs import SUCCEEDED, declare_state_outputs
 
-_LINEAR_FIRST = np.array([3, 4, 5, 0, 1, 2])   # rows of Drake's [angular; linear] Jacobian
 _ORIGIN = np.zeros(3)                   # of the tool frame: the point whose motion is controlled
 
 # The outputs every law has, in the discrete state: name -> size. The law's own
@@ -121,23 +120,19 @@ class TaskSpaceController(LeafSystem):
 
         X_WT = T.CalcPoseInWorld(ctx)
         J_wv = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, T, _ORIGIN, W, W)
-        J = np.asfortranarray(J_wv.take(_LINEAR_FIRST, axis=0))      # [linear; angular]
-        Jdot_v = plant.CalcBiasSpatialAcceleration(ctx, JacobianWrtVariable.kV, T, _ORIGIN, W, W
-                                                   ).get_coeffs().take(_LINEAR_FIRST)
+        bias_wv = plant.CalcBiasSpatialAcceleration(ctx, JacobianWrtVariable.kV, T, _ORIGIN, W, W).get_coeffs()
         M = plant.CalcMassMatrix(ctx)
         Cv = plant.CalcBiasTerm(ctx)
         tau_g = plant.CalcGravityGeneralizedForces(ctx) if self._compensate_gravity else 0.0
 
-        M_inv, Lambda = operational_space(M, J)
-        V = J @ v
-        pose_d = self._desired_pose_port.Eval(context)
         R_WT = X_WT.rotation()
         p_WT = X_WT.translation()
-        pose_error = task_space_pose_error(pose_d, p_WT, R_WT.matrix())
         desired_velocity = self._desired_velocity_port.Eval(context)
+        J, M_inv, Lambda, V, Jdot_v, pose_error, velocity_error = task_space_terms(
+            M, J_wv, bias_wv, v, self._desired_pose_port.Eval(context), p_WT, R_WT.matrix(), desired_velocity)
         state = TaskSpaceState(
             t=t, dt=self._period, pose_error=pose_error,
-            velocity_error=desired_velocity - V, tool_velocity=V,
+            velocity_error=velocity_error, tool_velocity=V,
             inertia=Lambda, measured_force=self._measured_force_port.Eval(context),
             measured_torque=self._measured_torque_port.Eval(context),
             force_target=self._force_target_port.Eval(context),
