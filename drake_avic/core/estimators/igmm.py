@@ -119,8 +119,8 @@ from scipy.stats import chi2
 from sklearn.base import BaseEstimator
 from sklearn.exceptions import NotFittedError
 
-from drake_avic.core.estimators.igmm_kernels import (FLAT_PARTS, count_prunable, learn_row_flat,
-                                                     regress_row_flat, track_spread)
+from drake_avic.core.estimators.igmm_kernels import (BAD, FLAT_PARTS, NOVEL, PRUNE, REFRESH, SPLIT, finish_row,
+                                                     learn_row_step, regress_row_flat, track_spread)
 from drake_avic.core.layout import Layout
 
 _LOG_2PI = float(np.log(2.0 * np.pi))
@@ -243,38 +243,35 @@ def regress_state_row(buffer: np.ndarray, row: RowParams, s: np.ndarray) -> np.n
 
 def _learn_row(buffer: np.ndarray, row: RowParams, x: np.ndarray, model) -> None:
     """One row into a fitted state; model() binds an IncrementalGMM to it for the rare steps."""
-    hdr = buffer[:7]
-    hdr[2] += 1.0
-    k = int(hdr[1])
+    k = int(buffer[1])
     if k == 0:
+        buffer[2] += 1.0
         bound = model()
-        track_spread(x, hdr[2], bound._all_data_mean, bound._all_data_m2)
+        track_spread(x, buffer[2], bound._all_data_mean, bound._all_data_m2)
         bound._create(x)
         return
     bad = np.zeros(k, dtype=np.bool_)
     starts = _flat_starts(row.n_features, row.n_inputs, row.max_components)
-    novel = learn_row_flat(buffer, starts, row.max_components, x, hdr[2], k, row.n_inputs, hdr[4], row.exact,
-                           row.covariance_floor, _GAMMA_MIN, row.decay, bad)
-    if novel:
+    status = learn_row_step(buffer, starts, row.max_components, x, row.n_inputs, row.exact, row.covariance_floor,
+                            _GAMMA_MIN, row.decay, _REFRESH_EVERY, row.v_min, row.sp_min, row.split_every, bad)
+    if status & (NOVEL | REFRESH | BAD):
         bound = model()
-        bound._create(x)
-        bound.sp_[:] *= row.decay            # every row ages the evidence (weights unchanged)
-    else:
-        hdr[3] += 1.0
-        if hdr[3] >= _REFRESH_EVERY:
-            model()._recompute(np.arange(k))
-            hdr[3] = 0.0
-        elif bad.any():
-            model()._recompute(np.flatnonzero(bad))
-    k = int(hdr[1])
-    if k > 1 and 0 < count_prunable(buffer, starts, k, row.v_min, row.sp_min) < k:
+        if status == NOVEL:
+            bound._create(x)
+            bound.sp_[:] *= row.decay            # every row ages the evidence (weights unchanged)
+        elif status == REFRESH:
+            bound._recompute(np.arange(k))
+            buffer[3] = 0.0
+        else:
+            bound._recompute(np.flatnonzero(bad))
+        status = finish_row(buffer, starts, row.v_min, row.sp_min, row.split_every)
+    if status & PRUNE:
         slices = state_layout(row.n_features, row.n_inputs, row.max_components).slices
+        k = int(buffer[1])
         prune = (buffer[slices["v"]][:k] > row.v_min) & (buffer[slices["sp"]][:k] < row.sp_min)
         model()._remove(np.flatnonzero(prune))
-    if row.split_every:
-        buffer[-1] += 1.0                    # split_rows: rows since the last split test
-        if buffer[-1] >= row.split_every:
-            model()._split_test()
+    if status & SPLIT:
+        model()._split_test()
 
 
 class IncrementalGMM(BaseEstimator):

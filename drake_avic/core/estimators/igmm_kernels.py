@@ -225,3 +225,44 @@ def count_prunable(buf, start, k, v_min, sp_min):
         if v[j] > v_min and sp[j] < sp_min:
             count += 1
     return count
+
+
+# What `learn_row_step` and `finish_row` leave to a bound model (igmm._learn_row), in this order:
+# a new component for x, a rebuild of every cache or of the `bad` ones; then pruning, a split test.
+NOVEL, REFRESH, BAD, PRUNE, SPLIT = 1, 2, 4, 8, 16
+
+
+@njit(cache=True)
+def finish_row(buf, start, v_min, sp_min, split_every):
+    """After a row: PRUNE when some but not all components are due for pruning, plus SPLIT when
+    the row completes a window of `split_every` rows (its counter, the state's last double,
+    advanced)."""
+    k = int(buf[1])
+    status = 0
+    if k > 1:
+        due = count_prunable(buf, start, k, v_min, sp_min)
+        if 0 < due < k:
+            status |= PRUNE
+    if split_every:
+        buf[buf.shape[0] - 1] += 1.0
+        if buf[buf.shape[0] - 1] >= split_every:
+            status |= SPLIT
+    return status
+
+
+@njit(cache=True)
+def learn_row_step(buf, start, K, x, ns, exact, floor, gamma_min, decay, refresh_every, v_min, sp_min,
+                   split_every, bad):
+    """One row x into a state with components: counted, learned (`learn_row_flat`), the counter
+    of cache rebuilds advanced; then `finish_row` unless a bound model must first add a component
+    (NOVEL) or rebuild caches (REFRESH, BAD: the `bad` ones). Returns those steps' flags."""
+    buf[2] += 1.0                                             # n_samples_seen
+    if learn_row_flat(buf, start, K, x, buf[2], int(buf[1]), ns, buf[4], exact, floor, gamma_min, decay, bad):
+        return NOVEL
+    buf[3] += 1.0                                             # updates since the last rebuild
+    if buf[3] >= refresh_every:
+        return REFRESH
+    for j in range(int(buf[1])):
+        if bad[j]:
+            return BAD
+    return finish_row(buf, start, v_min, sp_min, split_every)

@@ -133,6 +133,10 @@ class AVICLaw(HybridForceImpedanceLaw):
         self._stiffness_span = self.stiffness_max - self.stiffness_free
         self._tick_slices = tuple(self.MEMORY.slices[name] for name in
                                   ("lambda", "S_prev", "D_pred", "has_D_pred", "mode_prev"))
+        # Where the tick finds a slot's flag and model in LEARNED (views cost more than slices).
+        self._present_at = self.LEARNED.slices["mode_present"].start
+        models, size = self.LEARNED.slices["models"].start, self.LEARNED.parts["models"][1]
+        self._model_slices = [slice(models + i * size, models + (i + 1) * size) for i in range(self.max_modes + 1)]
 
     def _memory_parts(self) -> dict:
         return {**super()._memory_parts(), "lambda": 1, "S_prev": 4, "D_pred": 2, "has_D_pred": 1,
@@ -165,8 +169,8 @@ class AVICLaw(HybridForceImpedanceLaw):
         """The tick of `mode`'s model: update with (S_prev, D) unless S_prev is None, then D̂ for S
         (None: no prediction yet); what `model(mode, learned)`'s update and predict do."""
         slot = self._slot(mode)
-        self.LEARNED.view(learned, "mode_present")[slot] = 1.0
-        state = self.LEARNED.view(learned, "models")[slot]
+        learned[self._present_at + slot] = 1.0
+        state = learned[self._model_slices[slot]]
         if S_prev is not None:
             self._tick_model.update(state, S_prev, D)
         return self._tick_model.predict(state, S)
