@@ -11,11 +11,12 @@ from __future__ import annotations
 from dataclasses import asdict
 
 import numpy as np
+from numba import njit
 from sklearn.mixture import GaussianMixture
 
 from drake_avic.core.estimators.igmm import (IGMMParams, IncrementalGMM, RowParams, learn_state_row,
                                              regress_state_row, state_size, upgrade_state)
-from drake_avic.core.vec3 import norm3
+from drake_avic.core.vec3 import norm3_at
 
 #: Typical magnitudes: m/s, rad/s, N, N·m (S), then N, N·m (D).
 FEATURE_SCALE = np.array([0.05, 0.05, 2.0, 0.2, 2.0, 0.2])
@@ -27,11 +28,18 @@ _DEFAULT_PARAMS = {"n_inputs": N_INPUTS, **asdict(IGMMParams())}   # asdict cost
 def state_features(linear_velocity: np.ndarray, angular_velocity: np.ndarray, force: np.ndarray,
                    torque: np.ndarray) -> np.ndarray:
     """S = [‖v_lin‖, ‖v_rot‖, ‖F‖, ‖τ‖] (rows for 2-D inputs)."""
-    if np.ndim(force) == 1:             # the control tick: one sample, in floats (bit for bit numpy's)
-        return np.array([norm3(linear_velocity.tolist()), norm3(angular_velocity.tolist()),
-                         norm3(force.tolist()), norm3(torque.tolist())])
+    if np.ndim(force) == 1:
+        return tick_features(np.concatenate([linear_velocity, angular_velocity]), force, torque)
     return np.stack([np.linalg.norm(linear_velocity, axis=-1), np.linalg.norm(angular_velocity, axis=-1),
                      np.linalg.norm(force, axis=-1), np.linalg.norm(torque, axis=-1)], axis=-1)
+
+
+@njit(cache=True)
+def tick_features(tool_velocity: np.ndarray, force: np.ndarray, torque: np.ndarray) -> np.ndarray:
+    """`state_features` of one sample, V = [v_lin, v_rot] (compiled for the control tick; bit for
+    bit numpy's norms)."""
+    return np.array([norm3_at(tool_velocity, 0), norm3_at(tool_velocity, 3), norm3_at(force, 0),
+                     norm3_at(torque, 0)])
 
 
 def training_rows(S: np.ndarray) -> np.ndarray:

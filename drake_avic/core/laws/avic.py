@@ -28,10 +28,11 @@ import numpy as np
 from numba import njit
 
 from drake_avic.core.layout import EMPTY, Layout
+from drake_avic.core.vec3 import norm3_at
 from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, LawOutput, TaskSpaceState
 from drake_avic.core.estimators.modes import MAX_MODES
 from drake_avic.core.estimators.forward_model import (FixedForwardModel, ForwardModelState, IncrementalForwardModel,
-                                                      state_features)
+                                                      tick_features)
 
 FEEDFORWARD_DIRECTIONS = ("motion", "force")
 DAMPING_RULES = ("critical", "paper")
@@ -49,9 +50,8 @@ def logistic_lambda(error: float, rate: float, midpoint: float) -> float:
 
 @njit(cache=True)
 def _along_into(out: np.ndarray, at: int, magnitude: float, v: np.ndarray, floor: float) -> None:
-    """magnitude · u/‖u‖ of u = v[at:at + 3] into out[at:at + 3] (0 where ‖u‖ <= floor), ‖u‖ summed
-    from 0.0 in order as numpy's norm does."""
-    n = math.sqrt(0.0 + v[at] * v[at] + v[at + 1] * v[at + 1] + v[at + 2] * v[at + 2])
+    """magnitude · u/‖u‖ of u = v[at:at + 3] into out[at:at + 3] (0 where ‖u‖ <= floor)."""
+    n = norm3_at(v, at)
     for i in range(at, at + 3):
         out[i] = magnitude * (v[i] / n) if n > floor else magnitude * 0.0
 
@@ -228,7 +228,7 @@ class AVICLaw(HybridForceImpedanceLaw):
         m = self.MEMORY
         lam_memory, S_prev, D_prev, has_D_prev, mode_prev = (memory[sl] for sl in self._tick_slices)
         mode = int(round(float(s.inputs.get("mode", [0.0])[0])))
-        S = state_features(s.tool_velocity[:3], s.tool_velocity[3:], s.measured_force, s.measured_torque)
+        S = tick_features(s.tool_velocity, s.measured_force, s.measured_torque)
         D = S[2:]
         same_mode = mode_prev[0] == mode      # a previous tick in this mode
         if same_mode and has_D_prev[0]:

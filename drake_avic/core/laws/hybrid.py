@@ -140,6 +140,18 @@ def _pi_force_control(force_axes, measured_force, force_target, integral, dt, p_
     return u_fc, error
 
 
+@njit(cache=True)
+def _hybrid_wrench(kp, pose_error, kd, velocity_error, force_axes, u_fc, u_ff):
+    """(1 − S) Kp Δx + Kd Δẋ + S u_fc + u_ff of `eq:basic_ctrl` without H, S the selection of
+    force-controlled axes (force_axes, then 0 for the rotations); numpy's order of operations."""
+    damping = kd @ velocity_error          # numba's @ is numpy's BLAS call: the same sums
+    wrench = np.empty(6)
+    for i in range(6):
+        selection, fc = (force_axes[i], u_fc[i]) if i < 3 else (0.0, 0.0)
+        wrench[i] = (1.0 - selection) * kp[i] * pose_error[i] + damping[i] + selection * fc + u_ff[i]
+    return wrench
+
+
 #: Λ^½ is recomputed when Λ has changed by more than this (relative, max-norm).
 INERTIA_SQRT_TOLERANCE = 0.01
 
@@ -257,9 +269,9 @@ class HybridForceImpedanceLaw:
         """`eq:basic_ctrl` for one tick; updates `memory` in place."""
         kp = self.stiffness(s, memory)
         kd = self.with_force_damping(self.damping_matrix(s.inertia, kp, memory), s.force_axes)
-        selection = np.concatenate([s.force_axes, np.zeros(3)])       # 1 = force-controlled
         u_fc, force_error = self.force_control(s, memory)
         u_ff = self.feed_forward(s, memory)
-        wrench = ((1.0 - selection) * kp * s.pose_error + kd @ s.velocity_error
-                  + selection * np.concatenate([u_fc, np.zeros(3)]) + u_ff)
+        wrench = _hybrid_wrench(np.asarray(kp, dtype=float), np.asarray(s.pose_error, dtype=float), kd,
+                                np.asarray(s.velocity_error, dtype=float), np.asarray(s.force_axes, dtype=float),
+                                u_fc, np.asarray(u_ff, dtype=float))
         return LawOutput(wrench=wrench, stiffness=kp, force_error=force_error, feed_forward=u_ff), memory, learned

@@ -24,12 +24,23 @@ feed-forward `blend_ff_sum` (6) and its `blend_ticks`; learned: the base's.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from drake_avic.core.layout import Layout
 from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, LawOutput, TaskSpaceState
 
 _OFF = 1e-9      # below this α the transition controller is not evaluated
 _IMPACTLESS = 1.0
+
+
+@njit(cache=True)
+def _blend(alpha: float, w1: np.ndarray, w2: np.ndarray, k1: np.ndarray, k2: np.ndarray) -> tuple:
+    """(1 − α) w1 + α w2 and (1 − α) k1 + α k2 (`eq:ctrl_interp`), in numpy's order."""
+    wrench, stiffness = np.empty(6), np.empty(6)
+    for i in range(6):
+        wrench[i] = (1.0 - alpha) * w1[i] + alpha * w2[i]
+        stiffness[i] = (1.0 - alpha) * k1[i] + alpha * k2[i]
+    return wrench, stiffness
 
 
 class _TransitionPhaseLaw(HybridForceImpedanceLaw):
@@ -98,7 +109,6 @@ class TransitionBlendLaw:
         u2, _, _ = self.transition.compute(s, transition, learned[:0])
         collision = s.inputs["transition_kind"][0] != _IMPACTLESS
         u_ff = held if collision and holding[0] else u1.feed_forward
-        return LawOutput(
-            wrench=(1.0 - alpha) * u1.wrench + alpha * (u2.wrench + u_ff),
-            stiffness=(1.0 - alpha) * u1.stiffness + alpha * u2.stiffness,
-            force_error=u1.force_error, extras=u1.extras, feed_forward=u1.feed_forward), memory, learned
+        wrench, stiffness = _blend(alpha, u1.wrench, u2.wrench + u_ff, u1.stiffness, u2.stiffness)
+        return LawOutput(wrench=wrench, stiffness=stiffness, force_error=u1.force_error, extras=u1.extras,
+                         feed_forward=u1.feed_forward), memory, learned
