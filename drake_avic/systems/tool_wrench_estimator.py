@@ -24,7 +24,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
-from drake_avic.systems.wrench_sensor import low_pass_alpha
+from drake_avic.core.low_pass import low_pass_alpha, low_pass_into
 from drake_avic.systems.state_outputs import SUCCEEDED
 
 SOURCES = ("external_torque", "ft_sensor")
@@ -75,7 +75,7 @@ class ToolWrenchEstimator(LeafSystem):
             x[_COUNT] += 1.0
         else:
             bias = x[_BIAS] / x[_COUNT] if x[_COUNT] > 0 else np.zeros(6)
-            x[_WRENCH] += self._alpha * (raw - bias - x[_WRENCH])
+            low_pass_into(x[_WRENCH], raw - bias, self._alpha)
         discrete_state.get_mutable_vector(self._state_index).SetFromVector(x)
         return SUCCEEDED
 

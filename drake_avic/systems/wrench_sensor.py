@@ -25,14 +25,10 @@ from pydrake.multibody.tree import Frame, RigidBody
 from pydrake.systems.framework import Context, DiagramBuilder, EventStatus, LeafSystem
 from pydrake.systems.primitives import RandomSource
 
+from drake_avic.core.low_pass import low_pass_alpha, low_pass_into
 from drake_avic.core.sensor_faults import SensorFaults
 from drake_avic.core.tool_load import environment_wrench
 from drake_avic.systems.state_outputs import SUCCEEDED, declare_state_outputs
-
-
-def low_pass_alpha(cutoff_hz: float, period_s: float) -> float:
-    """The gain of the first-order low-pass filter y += alpha (x - y) sampled at period_s (1: none)."""
-    return 1.0 - np.exp(-2.0 * np.pi * cutoff_hz * period_s) if cutoff_hz > 0 else 1.0
 
 
 class WrenchSensor(LeafSystem):
@@ -106,11 +102,11 @@ class WrenchSensor(LeafSystem):
         if self._noise_port is not None:
             std = self._noise_std if faults is None else self._noise_std + faults.burst_std(t)
             raw = raw + self._noise_port.Eval(context) * std
-        if any(a <= t < b for a, b in self._spikes):
+        if self._spikes and any(a <= t < b for a, b in self._spikes):
             raw = raw + self._spike
         output = discrete_state.get_mutable_value(self._state_index)
         if self._pipeline is None:
-            output[:] = output + self._alpha * (raw - output)
+            low_pass_into(output, raw, self._alpha)
             return SUCCEEDED
         line = discrete_state.get_mutable_value(self._pipeline)   # the last delay + 1 samples, oldest first
         filtered = line[-6:] + self._alpha * (raw - line[-6:])

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from drake_avic.core.events.force_conditioning import ForceConditioner
-from drake_avic.systems.wrench_sensor import low_pass_alpha
+from drake_avic.core.low_pass import low_pass_alpha
 
 
 def _run(conditioner: ForceConditioner, forces: np.ndarray) -> tuple[np.ndarray, list[float]]:
