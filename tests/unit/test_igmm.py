@@ -319,21 +319,25 @@ def test_a_model_bound_to_a_buffer_learns_in_place_like_one_that_owns_its_state(
 
 def test_the_control_tick_path_learns_and_predicts_bit_for_bit_as_the_estimator():
     """`learn_state_row` / `regress_state_row` (the tick's path, no bound model) on a state vector
-    give the estimator's `partial_fit` / `predict` exactly: first row, new components beyond the
-    cap, cache refreshes (every 2000 updates) and pruning included."""
-    from drake_avic.core.estimators.igmm import RowParams, learn_state_row, regress_state_row, state_size
+    give the estimator's `partial_fit` / `predict` exactly, and so does `learn_and_regress_state_row`
+    (both in one call) row by row: first row, new components beyond the cap, cache refreshes
+    (every 2000 updates), split tests and pruning included."""
+    from drake_avic.core.estimators.igmm import (RowParams, learn_and_regress_state_row, learn_state_row,
+                                                 regress_state_row, state_size)
 
     rng = np.random.default_rng(5)
     X = three_cluster_data(rng, 4500)
     params = dict(n_inputs=2, initial_std=0.3, novelty_p=0.05, max_components=2)   # 3 clusters > cap
     own = IncrementalGMM(**params)
-    buffer = np.zeros(state_size(3, 2, 2))
+    buffer, fused = np.zeros(state_size(3, 2, 2)), np.zeros(state_size(3, 2, 2))
     row = RowParams.of(IncrementalGMM(**params), n_features=3)
     assert regress_state_row(buffer, row, X[0, :2]) is None                 # nothing learned yet
-    for x in X:
+    for x, s in zip(X, X[::-1, :2]):
         own.partial_fit(x)
         learn_state_row(buffer, row, params, x)
+        np.testing.assert_array_equal(learn_and_regress_state_row(fused, row, params, x, s), own.predict(s))
     np.testing.assert_array_equal(buffer, own.state_)
+    np.testing.assert_array_equal(fused, own.state_)
     for s in rng.normal(0.0, 4.0, (20, 2)):
         np.testing.assert_array_equal(regress_state_row(buffer, row, s), own.predict(s))
 
@@ -350,11 +354,14 @@ def test_the_forward_models_tick_state_is_the_forward_model():
     model = IncrementalForwardModel(np.zeros(IncrementalForwardModel.state_size()))
     tick, state = ForwardModelState(), np.zeros(IncrementalForwardModel.state_size())
     assert tick.predict(state, S[0]) is None
+    fused = state.copy()
     for prev, now in zip(S[:-1], S[1:]):
         model.update(prev, now[2:])
         tick.update(state, prev, now[2:])
         np.testing.assert_array_equal(tick.predict(state, now), model.predict(now))
+        np.testing.assert_array_equal(tick.learn_and_predict(fused, prev, now[2:], now), model.predict(now))
     np.testing.assert_array_equal(state, model.gmm.state_)
+    np.testing.assert_array_equal(fused, model.gmm.state_)
     assert model.n_components >= 2
 
 

@@ -14,8 +14,8 @@ import numpy as np
 from numba import njit
 from sklearn.mixture import GaussianMixture
 
-from drake_avic.core.estimators.igmm import (IGMMParams, IncrementalGMM, RowParams, learn_state_row,
-                                             regress_state_row, state_size, upgrade_state)
+from drake_avic.core.estimators.igmm import (IGMMParams, IncrementalGMM, RowParams, learn_and_regress_state_row,
+                                             learn_state_row, regress_state_row, state_size, upgrade_state)
 from drake_avic.core.vec3 import norm3_at
 
 #: Typical magnitudes: m/s, rad/s, N, N·m (S), then N, N·m (D).
@@ -117,6 +117,13 @@ class ForwardModelState:
     def update(self, state: np.ndarray, S_prev: np.ndarray, D: np.ndarray) -> None:
         """`IncrementalForwardModel.update` of the model whose state is `state` (in place)."""
         learn_state_row(state, self.row, self.params, _scaled_row(S_prev, D))
+
+    def learn_and_predict(self, state: np.ndarray, S_prev: np.ndarray, D: np.ndarray,
+                          S: np.ndarray) -> np.ndarray | None:
+        """`update(state, S_prev, D)` then `predict(state, S)`, in one compiled call on most ticks."""
+        y = learn_and_regress_state_row(state, self.row, self.params, _scaled_row(S_prev, D),
+                                        S * _INV_SCALE[:N_INPUTS])
+        return None if y is None else y * FEATURE_SCALE[N_INPUTS:]
 
     def predict(self, state: np.ndarray, S: np.ndarray) -> np.ndarray | None:
         """`IncrementalForwardModel.predict` of the model whose state is `state`."""

@@ -120,7 +120,8 @@ from sklearn.base import BaseEstimator
 from sklearn.exceptions import NotFittedError
 
 from drake_avic.core.estimators.igmm_kernels import (BAD, FLAT_PARTS, NOVEL, PRUNE, REFRESH, SPLIT, finish_row,
-                                                     learn_row_step, regress_row_flat, track_spread)
+                                                     learn_and_regress_step, learn_row_step, regress_row_flat,
+                                                     track_spread)
 from drake_avic.core.layout import Layout
 
 _LOG_2PI = float(np.log(2.0 * np.pi))
@@ -241,6 +242,26 @@ def regress_state_row(buffer: np.ndarray, row: RowParams, s: np.ndarray) -> np.n
     return out
 
 
+def learn_and_regress_state_row(buffer: np.ndarray, row: RowParams, params: dict, x: np.ndarray,
+                                s: np.ndarray) -> np.ndarray | None:
+    """`learn_state_row` of x, then `regress_state_row` of s: one compiled call unless a rare step
+    is due."""
+    k = int(buffer[1])
+    if not buffer[0] or k == 0:
+        learn_state_row(buffer, row, params, x)
+        return regress_state_row(buffer, row, s)
+    bad = np.zeros(k, dtype=np.bool_)
+    out = np.empty(row.n_features - row.n_inputs)
+    status = learn_and_regress_step(buffer, _flat_starts(row.n_features, row.n_inputs, row.max_components),
+                                    row.max_components, x, row.n_inputs, row.exact, row.covariance_floor,
+                                    _GAMMA_MIN, row.decay, _REFRESH_EVERY, row.v_min, row.sp_min, row.split_every,
+                                    bad, s, out)
+    if status == 0:
+        return out
+    _rare_steps(buffer, row, x, lambda: IncrementalGMM.from_state(params, buffer, row.n_features), status, bad)
+    return regress_state_row(buffer, row, s)
+
+
 def _learn_row(buffer: np.ndarray, row: RowParams, x: np.ndarray, model) -> None:
     """One row into a fitted state; model() binds an IncrementalGMM to it for the rare steps."""
     k = int(buffer[1])
@@ -251,20 +272,27 @@ def _learn_row(buffer: np.ndarray, row: RowParams, x: np.ndarray, model) -> None
         bound._create(x)
         return
     bad = np.zeros(k, dtype=np.bool_)
-    starts = _flat_starts(row.n_features, row.n_inputs, row.max_components)
-    status = learn_row_step(buffer, starts, row.max_components, x, row.n_inputs, row.exact, row.covariance_floor,
-                            _GAMMA_MIN, row.decay, _REFRESH_EVERY, row.v_min, row.sp_min, row.split_every, bad)
+    status = learn_row_step(buffer, _flat_starts(row.n_features, row.n_inputs, row.max_components),
+                            row.max_components, x, row.n_inputs, row.exact, row.covariance_floor, _GAMMA_MIN,
+                            row.decay, _REFRESH_EVERY, row.v_min, row.sp_min, row.split_every, bad)
+    if status:
+        _rare_steps(buffer, row, x, model, status, bad)
+
+
+def _rare_steps(buffer: np.ndarray, row: RowParams, x: np.ndarray, model, status: int, bad: np.ndarray) -> None:
+    """What `learn_row_step` left to a bound model (its flags `status`), in order."""
     if status & (NOVEL | REFRESH | BAD):
         bound = model()
         if status == NOVEL:
             bound._create(x)
             bound.sp_[:] *= row.decay            # every row ages the evidence (weights unchanged)
         elif status == REFRESH:
-            bound._recompute(np.arange(k))
+            bound._recompute(np.arange(int(buffer[1])))
             buffer[3] = 0.0
         else:
             bound._recompute(np.flatnonzero(bad))
-        status = finish_row(buffer, starts, row.v_min, row.sp_min, row.split_every)
+        status = finish_row(buffer, _flat_starts(row.n_features, row.n_inputs, row.max_components),
+                            row.v_min, row.sp_min, row.split_every)
     if status & PRUNE:
         slices = state_layout(row.n_features, row.n_inputs, row.max_components).slices
         k = int(buffer[1])

@@ -266,3 +266,15 @@ def learn_row_step(buf, start, K, x, ns, exact, floor, gamma_min, decay, refresh
         if bad[j]:
             return BAD
     return finish_row(buf, start, v_min, sp_min, split_every)
+
+
+@njit(cache=True)
+def learn_and_regress_step(buf, start, K, x, ns, exact, floor, gamma_min, decay, refresh_every, v_min, sp_min,
+                           split_every, bad, s, out):
+    """`learn_row_step` of x, then, when it leaves nothing to a bound model (0), the regression of
+    s into out (`regress_row_flat`): the control tick's model step in one call."""
+    status = learn_row_step(buf, start, K, x, ns, exact, floor, gamma_min, decay, refresh_every, v_min, sp_min,
+                            split_every, bad)
+    if status == 0:
+        regress_row_flat(buf, start, K, x.shape[0], s, int(buf[1]), out)
+    return status

@@ -171,9 +171,9 @@ class AVICLaw(HybridForceImpedanceLaw):
         slot = self._slot(mode)
         learned[self._present_at + slot] = 1.0
         state = learned[self._model_slices[slot]]
-        if S_prev is not None:
-            self._tick_model.update(state, S_prev, D)
-        return self._tick_model.predict(state, S)
+        if S_prev is None:
+            return self._tick_model.predict(state, S)
+        return self._tick_model.learn_and_predict(state, S_prev, D, S)
 
     def models(self, learned: np.ndarray) -> dict[int, IncrementalForwardModel | FixedForwardModel]:
         """The forward models of the modes met so far, by mode (views of `learned`)."""
