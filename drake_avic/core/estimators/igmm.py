@@ -250,12 +250,9 @@ def learn_and_regress_state_row(buffer: np.ndarray, row: RowParams, params: dict
     if not buffer[0] or k == 0:
         learn_state_row(buffer, row, params, x)
         return regress_state_row(buffer, row, s)
-    bad = np.zeros(k, dtype=np.bool_)
-    out = np.empty(row.n_features - row.n_inputs)
-    status = learn_and_regress_step(buffer, _flat_starts(row.n_features, row.n_inputs, row.max_components),
-                                    row.max_components, x, row.n_inputs, row.exact, row.covariance_floor,
-                                    _GAMMA_MIN, row.decay, _REFRESH_EVERY, row.v_min, row.sp_min, row.split_every,
-                                    bad, s, out)
+    bad, out = np.zeros(k, dtype=np.bool_), np.empty(row.n_features - row.n_inputs)
+    status = learn_and_regress_step(buffer, _flat_starts(row.n_features, row.n_inputs, row.max_components), x, bad,
+                                    s, out, *_step_params(row))
     if status == 0:
         return out
     _rare_steps(buffer, row, x, lambda: IncrementalGMM.from_state(params, buffer, row.n_features), status, bad)
@@ -272,11 +269,16 @@ def _learn_row(buffer: np.ndarray, row: RowParams, x: np.ndarray, model) -> None
         bound._create(x)
         return
     bad = np.zeros(k, dtype=np.bool_)
-    status = learn_row_step(buffer, _flat_starts(row.n_features, row.n_inputs, row.max_components),
-                            row.max_components, x, row.n_inputs, row.exact, row.covariance_floor, _GAMMA_MIN,
-                            row.decay, _REFRESH_EVERY, row.v_min, row.sp_min, row.split_every, bad)
+    status = learn_row_step(buffer, _flat_starts(row.n_features, row.n_inputs, row.max_components), x, bad,
+                            *_step_params(row))
     if status:
         _rare_steps(buffer, row, x, model, status, bad)
+
+
+def _step_params(row: RowParams) -> tuple:
+    """`learn_row_step`'s hyper-parameters for `row`, in its order."""
+    return (row.max_components, row.n_inputs, row.exact, row.covariance_floor, _GAMMA_MIN, row.decay, _REFRESH_EVERY,
+            row.v_min, row.sp_min, row.split_every)
 
 
 def _rare_steps(buffer: np.ndarray, row: RowParams, x: np.ndarray, model, status: int, bad: np.ndarray) -> None:

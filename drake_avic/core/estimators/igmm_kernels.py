@@ -251,8 +251,8 @@ def finish_row(buf, start, v_min, sp_min, split_every):
 
 
 @njit(cache=True)
-def learn_row_step(buf, start, K, x, ns, exact, floor, gamma_min, decay, refresh_every, v_min, sp_min,
-                   split_every, bad):
+def learn_row_step(buf, start, x, bad, K, ns, exact, floor, gamma_min, decay, refresh_every, v_min, sp_min,
+                   split_every):
     """One row x into a state with components: counted, learned (`learn_row_flat`), the counter
     of cache rebuilds advanced; then `finish_row` unless a bound model must first add a component
     (NOVEL) or rebuild caches (REFRESH, BAD: the `bad` ones). Returns those steps' flags."""
@@ -269,12 +269,12 @@ def learn_row_step(buf, start, K, x, ns, exact, floor, gamma_min, decay, refresh
 
 
 @njit(cache=True)
-def learn_and_regress_step(buf, start, K, x, ns, exact, floor, gamma_min, decay, refresh_every, v_min, sp_min,
-                           split_every, bad, s, out):
+def learn_and_regress_step(buf, start, x, bad, s, out, K, ns, exact, floor, gamma_min, decay, refresh_every, v_min,
+                           sp_min, split_every):
     """`learn_row_step` of x, then, when it leaves nothing to a bound model (0), the regression of
     s into out (`regress_row_flat`): the control tick's model step in one call."""
-    status = learn_row_step(buf, start, K, x, ns, exact, floor, gamma_min, decay, refresh_every, v_min, sp_min,
-                            split_every, bad)
+    status = learn_row_step(buf, start, x, bad, K, ns, exact, floor, gamma_min, decay, refresh_every, v_min, sp_min,
+                            split_every)
     if status == 0:
         regress_row_flat(buf, start, K, x.shape[0], s, int(buf[1]), out)
     return status

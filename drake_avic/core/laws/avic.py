@@ -28,11 +28,11 @@ import numpy as np
 from numba import njit
 
 from drake_avic.core.layout import EMPTY, Layout
-from drake_avic.core.vec3 import norm3_at
 from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, LawOutput, TaskSpaceState
 from drake_avic.core.estimators.modes import MAX_MODES
 from drake_avic.core.estimators.forward_model import (FixedForwardModel, ForwardModelState, IncrementalForwardModel,
                                                       tick_features)
+from drake_avic.core.vec3 import norm3_at
 
 FEEDFORWARD_DIRECTIONS = ("motion", "force")
 DAMPING_RULES = ("critical", "paper")
