@@ -51,9 +51,12 @@ def learn_row(x, k, ns, threshold, exact, floor, gamma_min, means, covariances, 
     for j in range(k):
         logp[j] = math.exp(logp[j] - top)
         norm += logp[j]
+    posterior = logp                                       # in place: each component's posterior
+    for j in range(k):
+        posterior[j] /= norm
     no = d - ns
     for j in range(k):
-        post = logp[j] / norm
+        post = posterior[j]
         split_r[j] += post
         split_r2[j] += post * post
         for o in range(no):
@@ -69,7 +72,7 @@ def learn_row(x, k, ns, threshold, exact, floor, gamma_min, means, covariances, 
     us = np.empty(ns)
     sp_total = 0.0
     for j in range(k):
-        post = logp[j] / norm
+        post = posterior[j]
         v[j] += 1.0
         sp[j] += post
         w = post / sp[j]                                   # <= 1/2
