@@ -6,7 +6,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, CacheEntry, LeafSystem, ValueProducer
 
 from drake_avic.core.layout import Layout
-from drake_avic.core.motion.plan import FACING_DOWN_RPY, PlanSample, TaskPlan
+from drake_avic.core.motion.plan import FACING_DOWN_RPY, TaskPlan
 from drake_avic.systems.state_outputs import SIGNALS_PORT, declare_slice_outputs
 
 #: The plan sample the output ports share (one cache entry per tick, not one sample per port):
@@ -35,13 +35,9 @@ def declare_plan_outputs(system: LeafSystem, sample_cache: CacheEntry, slices: d
                                    prerequisites_of_calc=prerequisites)
 
 
-def write_sample(out: np.ndarray, s: PlanSample) -> None:
-    """A PlanSample into the SAMPLE-shaped head of out (orientation facing down, no angular motion)."""
-    write_sample_values(out, s.position, s.velocity, s.acceleration, s.force, s.force_axes)
-
-
 def write_sample_values(out: np.ndarray, position, velocity, acceleration, force, force_axes) -> None:
-    """`write_sample` of the PlanSample's fields (no dataclass per tick)."""
+    """A plan sample's fields (`TaskPlan.sample_values`) into the SAMPLE-shaped head of out
+    (orientation facing down, no angular motion)."""
     out[:3], out[3:6] = position, FACING_DOWN_RPY
     out[6:9], out[9:12] = velocity, 0.0
     out[12:15], out[15:18] = acceleration, 0.0
@@ -66,4 +62,4 @@ class TaskPlanSource(LeafSystem):
         declare_plan_outputs(self, self._sample_cache, self.signal_slices)
 
     def CalcSample(self, context, out: np.ndarray) -> None:
-        write_sample(out, self.plan.sample(context.get_time()))
+        write_sample_values(out, *self.plan.sample_values(context.get_time()))

@@ -146,7 +146,7 @@ class TaskSpaceController(LeafSystem):
         tau = control_torques(J, M_inv, Lambda, self._desired_acceleration_port.Eval(context), Jdot_v, out.wrench,
                               Cv - tau_g, self._q_nominal, q, v, self._k_null, self._d_null, self._effort)
         # _STATE_LAYOUT's parts in its order (tool_pose = [p; rpy]), then the law's OUTPUTS.
-        discrete_state.get_mutable_value(self._state_index)[:] = np.concatenate(
-            [tau, out.stiffness, out.force_error, out.wrench, p_WT, RollPitchYaw(R_WT).vector(), V,
-             *(out.extras[name] for name in self._law_outputs)])
+        np.concatenate([tau, out.stiffness, out.force_error, out.wrench, p_WT, RollPitchYaw(R_WT).vector(), V,
+                        *(out.extras[name] for name in self._law_outputs)],
+                       out=discrete_state.get_mutable_value(self._state_index))
         return SUCCEEDED
