@@ -26,7 +26,6 @@ controller sees the plant after its step (a loop delay of 0 instead of 1 tick).
 from __future__ import annotations
 
 import numpy as np
-from pydrake.math import RollPitchYaw
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.framework import EventStatus, LeafSystem
@@ -146,7 +145,7 @@ class TaskSpaceController(LeafSystem):
         tau = control_torques(J, M_inv, Lambda, self._desired_acceleration_port.Eval(context), Jdot_v, out.wrench,
                               Cv - tau_g, self._q_nominal, q, v, self._k_null, self._d_null, self._effort)
         # _STATE_LAYOUT's parts in its order (tool_pose = [p; rpy]), then the law's OUTPUTS.
-        np.concatenate([tau, out.stiffness, out.force_error, out.wrench, p_WT, RollPitchYaw(R_WT).vector(), V,
+        np.concatenate([tau, out.stiffness, out.force_error, out.wrench, p_WT, R_WT.ToRollPitchYaw().vector(), V,
                         *(out.extras[name] for name in self._law_outputs)],
                        out=discrete_state.get_mutable_value(self._state_index))
         return SUCCEEDED
