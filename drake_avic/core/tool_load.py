@@ -39,3 +39,14 @@ def environment_wrench(R_WB: np.ndarray, p_WB: np.ndarray, R_BS: np.ndarray, p_B
     out[:3] = f_ext
     out[3:] = tau_ext_cm + _cross(p_cm - p_S, f_ext)
     return out
+
+
+@njit(cache=True)
+def environment_wrench_of(X_WB: np.ndarray, R_BS: np.ndarray, p_BS: np.ndarray, p_BoBcm: np.ndarray,
+                          I_Bcm: np.ndarray, mass: float, gravity: np.ndarray, F_weld_S: np.ndarray,
+                          V_WB: np.ndarray, A_WB: np.ndarray) -> np.ndarray:
+    """`environment_wrench` from B's pose as a 3×4 matrix [R | p] and the weld's reaction, B's
+    spatial velocity and acceleration as Drake's [rotational; translational] 6-vectors."""
+    return environment_wrench(np.ascontiguousarray(X_WB[:, :3]), np.ascontiguousarray(X_WB[:, 3]), R_BS, p_BS,
+                              p_BoBcm, I_Bcm, mass, gravity, F_weld_S[3:], F_weld_S[:3], V_WB[:3], A_WB[:3],
+                              A_WB[3:])

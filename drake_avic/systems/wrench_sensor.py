@@ -27,7 +27,7 @@ from pydrake.systems.primitives import RandomSource
 
 from drake_avic.core.low_pass import low_pass_alpha, low_pass_into
 from drake_avic.core.sensor_faults import SensorFaults
-from drake_avic.core.tool_load import environment_wrench
+from drake_avic.core.tool_load import environment_wrench_of
 from drake_avic.systems.state_outputs import SUCCEEDED, declare_state_outputs
 
 
@@ -81,10 +81,9 @@ class WrenchSensor(LeafSystem):
         X_WB = self._poses_port.Eval(context)[self._body_index]
         V_WB = self._velocities_port.Eval(context)[self._body_index]
         A_WB = self._accelerations_port.Eval(context)[self._body_index]
-        return environment_wrench(X_WB.rotation().matrix(), X_WB.translation(), self._R_BS, self._p_BS,
-                                  self._p_BoBcm, self._I_Bcm, self._mass, self._gravity,
-                                  F_CJc_Jc.translational(), F_CJc_Jc.rotational(), V_WB.rotational(),
-                                  A_WB.rotational(), A_WB.translational())
+        return environment_wrench_of(X_WB.GetAsMatrix34(), self._R_BS, self._p_BS, self._p_BoBcm, self._I_Bcm,
+                                     self._mass, self._gravity, F_CJc_Jc.get_coeffs(), V_WB.get_coeffs(),
+                                     A_WB.get_coeffs())
 
     def CalcSample(self, context, discrete_state) -> EventStatus:
         """One sample; a non-finite wrench raises RuntimeError (the runner records it, the trial fails)."""
