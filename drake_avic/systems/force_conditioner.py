@@ -13,8 +13,8 @@ from __future__ import annotations
 from pydrake.systems.framework import EventStatus, LeafSystem
 
 from drake_avic.core.events.force_conditioning import ForceConditioner as _Conditioner
-from drake_avic.systems.state_outputs import SUCCEEDED, declare_state_outputs
 from drake_avic.core.low_pass import low_pass_alpha
+from drake_avic.systems.state_outputs import SUCCEEDED, declare_state_outputs
 
 
 class ForceConditioner(LeafSystem):

@@ -108,9 +108,8 @@ class WrenchSensor(LeafSystem):
             low_pass_into(output, raw, self._alpha)
             return SUCCEEDED
         line = discrete_state.get_mutable_value(self._pipeline)   # the last delay + 1 samples, oldest first
-        filtered = line[-6:] + self._alpha * (raw - line[-6:])
-        line[:-6] = line[6:]
-        line[-6:] = filtered
+        line[:-6] = line[6:]                  # the oldest out; the newest slot still holds the last sample
+        low_pass_into(line[-6:], raw, self._alpha)
         output[:] = line[:6]
         return SUCCEEDED
 
