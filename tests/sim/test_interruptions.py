@@ -16,7 +16,9 @@ from conftest import one_line_error, strict_json
 
 
 # Long enough (5.5 s simulated, near real time here) for a signal sent a second in to land mid-trial.
-SLOW = ["--set", "plan.segments[0].duration=5"]
+# A trial long enough that a signal sent 1 s into it still finds it under way: at 5 s of plan the
+# tiny trial simulated in about 1 s on this machine and trial 2 was sometimes committed first.
+SLOW = ["--set", "plan.segments[0].duration=30"]
 
 
 def _start(tiny_file: Path, out: Path, trials: int) -> subprocess.Popen:

@@ -27,9 +27,7 @@ _DEFAULT_PARAMS = {"n_inputs": N_INPUTS, **asdict(IGMMParams())}   # asdict cost
 
 def state_features(linear_velocity: np.ndarray, angular_velocity: np.ndarray, force: np.ndarray,
                    torque: np.ndarray) -> np.ndarray:
-    """S = [‖v_lin‖, ‖v_rot‖, ‖F‖, ‖τ‖] (rows for 2-D inputs)."""
-    if np.ndim(force) == 1:
-        return tick_features(np.concatenate([linear_velocity, angular_velocity]), force, torque)
+    """S = [‖v_lin‖, ‖v_rot‖, ‖F‖, ‖τ‖] of logged rows (one sample on the tick: `tick_features`)."""
     return np.stack([np.linalg.norm(linear_velocity, axis=-1), np.linalg.norm(angular_velocity, axis=-1),
                      np.linalg.norm(force, axis=-1), np.linalg.norm(torque, axis=-1)], axis=-1)
 

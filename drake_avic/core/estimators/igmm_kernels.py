@@ -230,7 +230,7 @@ def count_prunable(buf, start, k, v_min, sp_min):
     return count
 
 
-# What `learn_row_step` and `finish_row` leave to a bound model (igmm._learn_row), in this order:
+# What `learn_row_step` and `finish_row` leave to a bound model (igmm._rare_steps), in this order:
 # a new component for x, a rebuild of every cache or of the `bad` ones; then pruning, a split test.
 NOVEL, REFRESH, BAD, PRUNE, SPLIT = 1, 2, 4, 8, 16
 
