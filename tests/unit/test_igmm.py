@@ -115,6 +115,15 @@ def test_novelty_far_point_creates_near_point_does_not():
     np.testing.assert_array_equal(model.means_[1], far)
     np.testing.assert_allclose(model.covariances_[1], np.diag([0.04] * 3))
     assert model.sp_[1] == 1.0 and model.v_[1] == 1.0 and model.v_[0] == 301
+    # Just past the threshold (1.5 x, within igmm_kernels.TAIL_FACTOR): component 0's tail. It
+    # founds a component and updates the others, component 0 with nearly all of its posterior.
+    step = np.array([np.sqrt(1.5 * model.novelty_threshold_), 0.0, 0.0])
+    tail = model.means_[0] + np.linalg.cholesky(model.covariances_[0]) @ step
+    mean_before, v_before = model.means_[0].copy(), model.v_.copy()
+    model.partial_fit(tail)
+    assert model.n_components_ == 3 and (model.v_[:2] == v_before + 1).all()
+    np.testing.assert_array_equal(model.means_[2], tail)
+    np.testing.assert_allclose(model.means_[0], mean_before + (tail - mean_before) / model.sp_[0], rtol=1e-9)
     np.testing.assert_allclose(model.weights_, model.sp_ / model.sp_.sum())
 
 
@@ -304,13 +313,16 @@ def test_a_model_bound_to_a_buffer_learns_in_place_like_one_that_owns_its_state(
     buffer = np.zeros(state_size(3, 2, 2))
     bound = IncrementalGMM.from_state(params, buffer, 3)
     assert not hasattr(bound, "n_components_")                      # zeros: nothing learned yet
+    at_cap = []
+    create = own._create
+    own._create = lambda x: (at_cap.append(own.n_components_ == 2), create(x))
     for x in X:
         own.partial_fit(x)
         bound.partial_fit(x)
-    assert own.n_components_ == bound.n_components_ == 2
+    assert sum(at_cap) >= 5 and own.n_components_ == bound.n_components_
     np.testing.assert_array_equal(bound.state_, own.state_)
     assert bound.state_ is buffer
-    np.testing.assert_array_equal(bound.means_, state_layout(3, 2, 2).view(buffer, "means")[:2])
+    np.testing.assert_array_equal(bound.means_, state_layout(3, 2, 2).view(buffer, "means")[:bound.n_components_])
     S = rng.normal(0.0, 4.0, (20, 2))
     np.testing.assert_array_equal(IncrementalGMM.from_state(params, buffer.copy(), 3).predict(S), own.predict(S))
     with pytest.raises(ValueError, match="expected"):

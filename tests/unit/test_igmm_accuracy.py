@@ -1,11 +1,9 @@
 """IncrementalGMM against scikit-learn's batch EM on stationary streams (benchmarks/bench_igmm_accuracy.py),
 its adaptivity after a change of regime, and the state saved before the running spread.
 
-The numbers are measured ones (the benchmark's table, seeds fixed); the bounds sit just above them,
-so that a regression fails. The issue's targets (log-likelihood within 0.5 nats/sample of EM,
-prediction RMSE <= 1.3 x EM's) are met on `contact` and NOT on `regimes6d`, where the gap left
-is the model order (see docs/architecture.md, "IGMM accuracy"): that stream's bounds are
-today's numbers with a little room.
+The numbers are measured ones (the benchmark's table, seeds fixed); the bounds are the issue's
+targets (log-likelihood within 0.5 nats/sample of EM, prediction RMSE <= 1.3 x EM's), met at
+every seed 0-8 of both streams with the constructor defaults (the numbers in the comments).
 """
 from __future__ import annotations
 
@@ -27,11 +25,11 @@ _spec.loader.exec_module(bench)
 # EM's component counts are BIC's choice among 1..12 on these samples (the benchmark), fixed here
 # so that each test fits one mixture.
 CASES = [  # stream, seed, EM components, max gap (nats/sample), max RMSE ratio: the issue's 0.5 and 1.3
-    ("contact", 0, 5, 0.5, 1.3),           # measured 0.08, 1.01 (before forgetting and splitting: 0.25, 1.02)
-    ("contact", 1, 8, 0.5, 1.3),           # measured 0.13, 1.01 (0.13, 1.01)
-    ("regimes6d", 2, 12, 0.5, 1.3),        # measured 0.33, 0.88 (0.73, 1.05)
-    ("regimes6d", 3, 12, 0.5, 1.3),        # measured 0.47, 1.01 (1.10, 1.17)
-    ("regimes6d", 0, 10, 0.7, 1.3),        # measured 0.56, 0.87 (1.22, 1.18): 0.5 missed at 2 seeds of 9
+    ("contact", 0, 5, 0.5, 1.3),           # measured 0.12, 1.01 (novel rows updating nothing: 0.02, 1.00)
+    ("contact", 1, 8, 0.5, 1.3),           # measured 0.13, 1.01 (0.12, 1.01)
+    ("regimes6d", 0, 10, 0.5, 1.3),        # measured -0.01, 0.91 (0.56, 0.87)
+    ("regimes6d", 6, 12, 0.5, 1.3),        # measured 0.23, 1.00 (0.65, 1.19)
+    ("regimes6d", 8, 12, 0.5, 1.3),        # measured 0.32, 1.27 (0.47, 1.16)
 ]
 
 
@@ -45,15 +43,15 @@ def test_close_to_batch_em_on_a_stationary_stream(stream, seed, k_em, max_gap, m
 
 def test_follows_a_change_of_regime():
     """6000 rows of `contact`, then 3000 of a changed world (every force and torque 1.8 x: new
-    friction and drag laws): on the new world the model comes within 1.5 nats/sample of EM fitted
-    on the new rows alone (measured 1.32; before igmm-accuracy 1.52), 3 nats better than the
-    model that stopped at the change (4.75), and predicts within 1.3 x EM's RMSE (1.04)."""
+    friction and drag laws): on the new world the model comes within 0.5 nats/sample of EM fitted
+    on the new rows alone (measured -0.04; 1.32 when novel rows updated nothing), 3 nats better
+    than the model that stopped at the change (6.71), and predicts within 1.3 x EM's RMSE (1.01)."""
     old, new = bench.contact(6000, 3), bench.contact(9000, 13)
     new[:, 2:] *= 1.8
     em = bench.fit_em(new[:3000], seed=3, n_components=3)          # BIC's choice
     before = bench.compare(bench.fit_igmm(old), em, new[5000:])
     after = bench.compare(bench.fit_igmm(np.vstack([old, new[:3000]])), em, new[5000:])
-    assert after["gap"] <= 1.5 and after["gap"] <= before["gap"] - 3.0, (before, after)
+    assert after["gap"] <= 0.5 and after["gap"] <= before["gap"] - 3.0, (before, after)
     assert after["ratio"] <= 1.3, after
 
 

@@ -16,10 +16,19 @@ Algorithm, per row x (D = n_features):
   standard deviation of all the rows seen (Welford, updated on every row), so
   that a new component is scale-aware once the data's spread exceeds what
   initial_std assumed; sp = 1, v = 1; priors are p(j) = sp_j / sum(sp).
-* Otherwise every component is updated: p(j|x) ∝ N(x; mu_j, C_j) p(j)
+* Every existing component is updated (a novel row's before its own component is
+  created), unless x lies beyond TAIL_FACTOR (igmm_kernels, 2) novelty thresholds of
+  all of them: p(j|x) ∝ N(x; mu_j, C_j) p(j)
   (log space, real log-determinant), v_j += 1, sp_j += p(j|x),
   e_j = x - mu_j, w_j = p(j|x) / sp_j, dmu_j = w_j e_j, mu_j += dmu_j,
   and the covariance update below; then p(j) = sp_j / sum(sp).
+  Engel & Heinen update only when x is not novel; the novelty test then cuts every
+  component's tails off, its covariance shrinks and more rows turn novel (on `regimes6d`
+  4-6 % of the rows after the first 1000, each creating a component pruned five rows
+  later; 1.4-2.5 % with the update). A row just past the threshold is a component's
+  tail; one far past it is a new regime, which would drag the components it does not
+  belong to (AVIC's tracking at an unseen wall friction, H3: 3.8 mm with every novel
+  row updating, 3.2 with the gate, 3.2 without the update).
 * Forgetting: after every row each sp_j is multiplied by 1 - 1/forgetting_rows, so that
   w_j stays above about p(j|x)/forgetting_rows: a component keeps following its rows rather
   than freezing where its first ones put it (the priors are unchanged by a common factor).
@@ -89,12 +98,13 @@ is a lower bound of a new component's std (above) and the unit of the floor.
 
 Accuracy (benchmarks/bench_igmm_accuracy.py, tests/unit/test_igmm_accuracy.py).
 Against scikit-learn's batch EM on the same 6000 rows (BIC's component count),
-scored on fresh rows, seeds 0-8: on the forward model's features the log-likelihood is
-0.02-0.12 nats/sample below EM's and the GMR RMSE 1.00-1.02 x EM's; on a stream of
-three nonlinear regimes with features of different magnitudes, 0.33-0.65 nats (median
-0.47) and 0.87-1.26 x. Without forgetting and splitting: 0.12-0.28 nats and 1.00-1.03 x,
-and 0.73-1.49 nats and 1.05-1.58 x with 4-8 components against BIC's 10-12 (more
-components from a looser novelty test are worse: they are created at noise).
+scored on fresh rows, seeds 0-8, constructor defaults: on the forward model's features
+the log-likelihood is 0.01-0.16 nats/sample below EM's and the GMR RMSE 1.00-1.02 x EM's;
+on a stream of three nonlinear regimes with features of different magnitudes, -0.01-0.38
+nats (median 0.23) and 0.88-1.27 x (0.33-0.65 and 0.87-1.26 x when novel rows updated
+nothing). Before forgetting and splitting: 0.73-1.49 nats and 1.05-1.58 x with 4-8
+components against BIC's 10-12 (more components from a looser novelty test are worse:
+they are created at noise).
 
 State. Everything the model learns and caches is one flat float vector of
 `state_size(n_features, n_inputs, max_components)` doubles (layout
@@ -285,14 +295,13 @@ def _rare_steps(buffer: np.ndarray, row: RowParams, x: np.ndarray, model, status
     """What `learn_row_step` left to a bound model (its flags `status`), in order."""
     if status & (NOVEL | REFRESH | BAD):
         bound = model()
-        if status == NOVEL:
-            bound._create(x)
-            bound.sp_[:] *= row.decay            # every row ages the evidence (weights unchanged)
-        elif status == REFRESH:
+        if status & REFRESH:
             bound._recompute(np.arange(int(buffer[1])))
             buffer[3] = 0.0
-        else:
+        elif status & BAD:
             bound._recompute(np.flatnonzero(bad))
+        if status & NOVEL:
+            bound._create(x)
         status = finish_row(buffer, _flat_starts(row.n_features, row.n_inputs, row.max_components),
                             row.v_min, row.sp_min, row.split_every)
     if status & PRUNE:

@@ -13,14 +13,19 @@ import math
 import numpy as np
 from numba import njit
 
+#: A novel row within this many novelty thresholds of its nearest component is that component's
+#: tail and updates the components as well; one farther off only founds its own component.
+TAIL_FACTOR = 2.0
+
 
 @njit(cache=True)
 def learn_row(x, k, ns, threshold, exact, floor, gamma_min, means, covariances, precisions, prec_ss, reg,
               logdet, logdet_ss, log_weights, weights, sp, v, lam_lb, inv_std, bad, decay, split_r, split_r2,
               split_e2, split_eq):
-    """One row x for the first k components: the novelty test, then (not novel) the update of
-    every component (posterior, mean, rank-one covariance with Sherman–Morrison caches) and
-    the priors. Returns True when x is novel for all (nothing updated: create a component).
+    """One row x for the first k components: the novelty test, then, unless x lies beyond
+    TAIL_FACTOR novelty thresholds of every component, the update of every component
+    (posterior, mean, rank-one covariance with Sherman–Morrison caches) and the priors.
+    Returns True when x is novel for all (a component is to be created for it).
     bad[j] is set where component j's caches must be rebuilt (floor, denominator, non-finite).
     Before its update, each component's split statistics take the row in with its posterior
     (the residual of its regression, times the standardised squared inputs); after it, every
@@ -66,9 +71,11 @@ def learn_row(x, k, ns, threshold, exact, floor, gamma_min, means, covariances, 
             split_e2[j, o] += post * e * e
             for i in range(ns):
                 split_eq[j, o, i] += post * e * (diff[j, i] * diff[j, i] / covariances[j, i, i] - 1.0)
-    if nearest > threshold:
+    novel = nearest > threshold
+    if nearest > TAIL_FACTOR * threshold:
+        for j in range(k):
+            sp[j] *= decay                                 # the row ages the evidence all the same
         return True
-
     us = np.empty(ns)
     sp_total = 0.0
     for j in range(k):
@@ -121,7 +128,7 @@ def learn_row(x, k, ns, threshold, exact, floor, gamma_min, means, covariances, 
     for j in range(k):
         weights[j] = sp[j] / sp_total
         log_weights[j] = math.log(weights[j])
-    return False
+    return novel
 
 
 @njit(cache=True)
@@ -231,7 +238,7 @@ def count_prunable(buf, start, k, v_min, sp_min):
 
 
 # What `learn_row_step` and `finish_row` leave to a bound model (igmm._rare_steps), in this order:
-# a new component for x, a rebuild of every cache or of the `bad` ones; then pruning, a split test.
+# a rebuild of every cache or of the `bad` ones, a new component for x; then pruning, a split test.
 NOVEL, REFRESH, BAD, PRUNE, SPLIT = 1, 2, 4, 8, 16
 
 
@@ -257,18 +264,18 @@ def finish_row(buf, start, v_min, sp_min, split_every):
 def learn_row_step(buf, start, x, bad, K, ns, exact, floor, gamma_min, decay, refresh_every, v_min, sp_min,
                    split_every):
     """One row x into a state with components: counted, learned (`learn_row_flat`), the counter
-    of cache rebuilds advanced; then `finish_row` unless a bound model must first add a component
-    (NOVEL) or rebuild caches (REFRESH, BAD: the `bad` ones). Returns those steps' flags."""
+    of cache rebuilds advanced; then `finish_row` unless a bound model must first rebuild caches
+    (REFRESH, BAD: the `bad` ones) or add a component (NOVEL). Returns those steps' flags."""
     buf[2] += 1.0                                             # n_samples_seen
-    if learn_row_flat(buf, start, K, x, buf[2], int(buf[1]), ns, buf[4], exact, floor, gamma_min, decay, bad):
-        return NOVEL
+    status = NOVEL if learn_row_flat(buf, start, K, x, buf[2], int(buf[1]), ns, buf[4], exact, floor, gamma_min,
+                                     decay, bad) else 0
     buf[3] += 1.0                                             # updates since the last rebuild
     if buf[3] >= refresh_every:
-        return REFRESH
+        return status | REFRESH
     for j in range(int(buf[1])):
         if bad[j]:
-            return BAD
-    return finish_row(buf, start, v_min, sp_min, split_every)
+            return status | BAD
+    return status if status else finish_row(buf, start, v_min, sp_min, split_every)
 
 
 @njit(cache=True)
