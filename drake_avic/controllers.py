@@ -109,7 +109,7 @@ def build_controller(scenario: Scenario, controller_plant: MultibodyPlant, nomin
         plan_source = builder.AddNamedSystem("plan", TrajectoryRetimer(
             plan, collision_stiffness=ch.collision_stiffness, impactless_stiffness=c.stiffness_max))
     else:
-        plan_source = builder.AddNamedSystem("plan", TaskPlanSource(plan))
+        plan_source = builder.AddNamedSystem("plan", TaskPlanSource(plan, control_period_s=period))
     law = base_law = make_control_law(controller_kind or c.kind, c, source)
     host = AVICController if isinstance(base_law, AVICLaw) else TaskSpaceController
     if ch.enabled:

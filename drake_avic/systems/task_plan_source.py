@@ -8,6 +8,7 @@ from pydrake.systems.framework import BasicVector, CacheEntry, LeafSystem, Value
 from drake_avic.core.layout import Layout
 from drake_avic.core.motion.plan import FACING_DOWN_RPY, TaskPlan
 from drake_avic.systems.state_outputs import SIGNALS_PORT, declare_slice_outputs
+from drake_avic.systems.task_space_controller import control_tick_times
 
 #: The plan sample the output ports share (one cache entry per tick, not one sample per port):
 #: each port's value end to end, so that a port is a slice and the loggers record the whole.
@@ -52,14 +53,31 @@ class TaskPlanSource(LeafSystem):
     The orientation is held facing down. `TrajectoryRetimer` re-times this plan
     by sampling `plan.sample(s(t))`. The five ports read one plan sample per
     time, a cache entry.
+
+    With `control_period_s`, the samples at the controller's ticks through the plan's end
+    (`control_tick_times`) are computed once, at construction, and a tick reads its row:
+    the same function of the same time, so the same bits, for a sixth of the tick's cost;
+    any other time is sampled as it comes.
     """
 
-    def __init__(self, plan: TaskPlan) -> None:
+    def __init__(self, plan: TaskPlan, control_period_s: float | None = None) -> None:
         super().__init__()
         self.plan = plan
         self._sample_cache = declare_sample_cache(self, SAMPLE.size, self.CalcSample, {self.time_ticket()})
         self.signal_slices = dict(SAMPLE.slices)
         declare_plan_outputs(self, self._sample_cache, self.signal_slices)
+        self._period = control_period_s
+        self._tick_times = (control_tick_times(control_period_s, plan.duration_s) if control_period_s
+                            else np.empty(0))
+        self._tick_samples = np.empty((self._tick_times.size, SAMPLE.size))
+        for t, row in zip(self._tick_times, self._tick_samples):
+            write_sample_values(row, *plan.sample_values(t))
 
     def CalcSample(self, context, out: np.ndarray) -> None:
-        write_sample_values(out, *self.plan.sample_values(context.get_time()))
+        t = context.get_time()
+        if self._tick_times.size:
+            k = 0 if t <= 0.0 else int(round(t / self._period))     # a tick's row, if t is one
+            if k < self._tick_times.size and self._tick_times[k] == t:
+                out[:] = self._tick_samples[k]
+                return
+        write_sample_values(out, *self.plan.sample_values(t))

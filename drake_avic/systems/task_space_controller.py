@@ -44,6 +44,13 @@ _STATE_LAYOUT = {"joint_torques": 7, "stiffness": 6, "force_error": 3, "commande
                  "tool_pose": 6, "tool_velocity": 6}
 
 
+def control_tick_times(period_s: float, until_s: float) -> np.ndarray:
+    """The times of the controller's ticks up to `until_s`, as Drake computes them: 0 (the
+    initialization event), then offset + k·period with the offset of one period."""
+    k = np.arange(int(np.ceil(until_s / period_s)) + 1, dtype=float)
+    return np.concatenate([[0.0], period_s + k * period_s])
+
+
 class TaskSpaceController(LeafSystem):
     """Hosts a task-space control law on the iiwa (ports in docs/architecture.md)."""
 
@@ -81,7 +88,8 @@ class TaskSpaceController(LeafSystem):
         self._law_outputs = list(law.OUTPUTS)       # published after _STATE_LAYOUT's, in this order
         self._memory_index = self.DeclareDiscreteState(law.initial_memory())
         self._learned_index = self.DeclareDiscreteState(law.initial_learned())
-        # The initialization event is the tick at t = 0; the periodic ones follow from one period on.
+        # The initialization event is the tick at t = 0; the periodic ones follow from one period on
+        # (`control_tick_times`).
         self.DeclareInitializationDiscreteUpdateEvent(self.CalcControl)
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, period_s, self.CalcControl)
 
