@@ -28,7 +28,7 @@ Algorithm, per row x (D = n_features):
   later; 1.4-2.5 % with the update). A row just past the threshold is a component's
   tail; one far past it is a new regime, which would drag the components it does not
   belong to (AVIC's tracking at an unseen wall friction, H3: 3.8 mm with every novel
-  row updating, 3.2 with the gate, 3.2 without the update).
+  row updating, 2.8 with the gate, 3.2 without the update).
 * Forgetting: after every row each sp_j is multiplied by 1 - 1/forgetting_rows, so that
   w_j stays above about p(j|x)/forgetting_rows: a component keeps following its rows rather
   than freezing where its first ones put it (the priors are unchanged by a common factor).
