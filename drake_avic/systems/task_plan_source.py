@@ -56,8 +56,8 @@ class TaskPlanSource(LeafSystem):
 
     With `control_period_s`, the samples at the controller's ticks through the plan's end
     (`control_tick_times`) are computed once, at construction, and a tick reads its row:
-    the same function of the same time, so the same bits, for a sixth of the tick's cost;
-    any other time is sampled as it comes.
+    the same function of the same time, so the same bits, for a quarter of the cost (17-21
+    -> 3-5 us a tick); any other time is sampled as it comes.
     """
 
     def __init__(self, plan: TaskPlan, control_period_s: float | None = None) -> None:
