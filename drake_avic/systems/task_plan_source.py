@@ -76,7 +76,7 @@ class TaskPlanSource(LeafSystem):
     def CalcSample(self, context, out: np.ndarray) -> None:
         t = context.get_time()
         if self._tick_times.size:
-            k = 0 if t <= 0.0 else int(round(t / self._period))     # a tick's row, if t is one
+            k = int(round(t / self._period))                       # a tick's row, if t is one
             if k < self._tick_times.size and self._tick_times[k] == t:
                 out[:] = self._tick_samples[k]
                 return

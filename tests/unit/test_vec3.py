@@ -1,7 +1,7 @@
 """core.vec3 rounds as numpy does: the per-tick float arithmetic keeps the logs bit for bit."""
 import numpy as np
 
-from drake_avic.core.vec3 import dot3, norm3
+from drake_avic.core.vec3 import dot3, norm3, norm3_at
 
 
 def _pairs(n=20000, seed=0):
@@ -22,3 +22,9 @@ def test_dot3_is_numpy_matmul_bit_for_bit():
 def test_norm3_is_numpy_norm_bit_for_bit():
     for x, _ in _pairs(seed=1):
         assert norm3(x.tolist()) == np.linalg.norm(x)
+
+
+def test_norm3_at_is_numpy_norm_of_the_slice_bit_for_bit():
+    for x, y in _pairs(seed=2):
+        v = np.concatenate([y, x])
+        assert norm3_at(v, 3) == np.linalg.norm(x) and norm3_at(v, 0) == np.linalg.norm(y)
