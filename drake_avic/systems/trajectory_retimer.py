@@ -98,7 +98,7 @@ class TrajectoryRetimer(LeafSystem):
         for t in times[~np.isnan(times)]:
             schedule = schedule.after_contact(float(t))
         holds = holds_from_rows(rows, lambda t: self._reference_at(schedule, t), self._motion_at,
-                                self.plan.duration_s)
+                                self.plan.duration_s, lambda tau: self.plan.sample_values(tau)[4])
         value.set_value((base, key, schedule, tuple(holds)))
 
     def _reference_at(self, schedule: TransitionSchedule, t: float):

@@ -75,8 +75,7 @@ def test_a_wall_moved_3_cm_between_trials_is_the_same_wall_flagged_moved(tmp_pat
 @pytest.mark.slow
 def test_multi_collision_s_wall_moved_3_cm_closer_is_the_wall_flagged_moved(tmp_path):
     """The same on multi_collision (5 trials, the wall 3 cm towards the tool from trial 3; it
-    then overlaps the block's back, which the scene allows). Moved 3 cm away it would be out of
-    its segment's reach: the plan ends 1.5 cm past its first place (docs/faults.md)."""
+    then overlaps the block's back, which the scene allows). Moved 3 cm away, below."""
     trials = _multi_collision(tmp_path, 5, "faults.scene_moves=[{name: wall, trial: 3, offset: [0, -0.03, 0]}]")["trials"]
     t3 = _felt(trials[2])
     assert t3["wall"]["moved"] and not any(c["discovered"] for c in trials[2]["contacts"]), trials[2]["contacts"]
@@ -84,6 +83,22 @@ def test_multi_collision_s_wall_moved_3_cm_closer_is_the_wall_flagged_moved(tmp_
     for trial in trials[2:]:                         # the contact at the moved face: 0.17 − half tool 0.04
         assert abs(_felt(trial)["wall"]["estimate_mean"][1] - 0.13) < 0.005
     assert not _felt(trials[4])["wall"]["moved"]
+
+
+@pytest.mark.slow
+def test_multi_collision_s_wall_moved_3_cm_away_is_the_wall_moved_where_a_later_segment_meets_it(tmp_path):
+    """Moved 3 cm away from trial 3, the wall is out of segment 2's reach; segment 3's force target
+    presses the sliding tool into it. That is the wall (an earlier segment's belief not felt in the
+    trial), flagged `moved` once, then the same wall where it is now; no collision is discovered.
+    (The block is then met where the tool overlaps its face by 5 of 8 cm, too softly to confirm
+    at the learned speed: docs/faults.md.)"""
+    trials = _multi_collision(tmp_path, 5, "faults.scene_moves=[{name: wall, trial: 3, offset: [0, 0.03, 0]}]")["trials"]
+    walls = [_felt(trial)["wall"] for trial in trials[2:]]
+    assert [w["moved"] for w in walls] == [True, False, False]
+    for w in walls:                                          # the contact at the moved face: 0.23 − half tool 0.04
+        assert abs(w["estimate_mean"][1] - 0.19) < 0.005
+    for trial in trials:
+        assert not any(c["discovered"] and c["kind"] == "collision" for c in trial["contacts"]), trial["contacts"]
 
 
 def test_a_sensor_low_pass_at_5_Hz_reads_the_impact_within_20_percent(tmp_path):

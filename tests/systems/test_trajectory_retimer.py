@@ -100,7 +100,7 @@ def test_the_schedule_is_a_parameter_of_the_trial_context():
 def test_a_contact_hold_stops_the_reference_along_the_motion_and_only_there():
     retimer = TrajectoryRetimer(PLAN)
     holds = np.full(MAX_EVENTS * HOLD_ROW.size, np.nan)
-    holds[:HOLD_ROW.size] = [3.0, 0.0, 1.0, 0.0]             # confirmed at t = 3 s, moving along +y
+    holds[:HOLD_ROW.size] = [3.0, 0.0, 1.0, 0.0, 0.0, -5.0, 0.0]     # confirmed at t = 3 s, moving along +y
     ctx = retimer.CreateDefaultContext()
     retimer.GetInputPort("contact_holds").FixValue(ctx, holds)
     y0, v0 = PLAN.sample(3.0).position[1], PLAN.sample(3.0).velocity[1]

@@ -283,6 +283,30 @@ def test_a_contact_moved_a_few_cm_is_the_same_contact_and_its_estimate_follows()
         ContactBeliefs(moved_gate_m=-0.01)
 
 
+def test_a_contact_met_in_a_later_segment_is_the_earlier_segment_s_unfelt_belief():
+    """The wall moved beyond the reach of its segment (1) is met in segment 2, sliding along it."""
+    beliefs = ContactBeliefs.from_expected(
+        [{"name": "wall", "kind": "collision", "position": [0.5, 0.16, 0.22], "std": 0.001, "segment": 1},
+         {"name": "block", "kind": "collision", "position": [0.66, 0.16, 0.22], "std": 0.001, "segment": 2}],
+        R=R_1MM)
+    met = np.array([0.53, 0.19, 0.22])                            # 4.2 cm from the wall, 13.3 from the block
+    beliefs.start_trial()
+    assert beliefs.associate_moved(met, "collision", 2) is None   # not the block
+    b, new, moved = beliefs.record_contact(met, "collision", segment=2)
+    assert (b.name, new, moved) == ("wall", False, True)
+    assert np.linalg.norm(b.mean - met) < 1 * MM
+    beliefs.start_trial()                                         # met there again: the same wall, not moved
+    b, new, moved = beliefs.record_contact(met + [0, 0.001, 0], "collision", segment=2)
+    assert (b.name, new, moved) == ("wall", False, False)
+    # only a belief of an earlier segment, not felt in this trial, of the contact's kind
+    beliefs.start_trial()
+    assert beliefs.associate_passed(met, "collision", segment=1) is None
+    assert beliefs.associate_passed(met, "impactless", segment=2) is None
+    assert beliefs.associate_passed(met, "collision", segment=None) is None
+    beliefs.record_contact(met, "collision", segment=2)
+    assert beliefs.associate_passed(met + [0, 0.01, 0], "collision", segment=3) is None
+
+
 def test_end_of_trial_widens_unfelt():
     beliefs = ContactBeliefs.from_expected(EXPECTED, R=R_1MM, process_std=0.0)
     before = {b.name: b.std.copy() for b in beliefs}

@@ -20,7 +20,7 @@ def _motion(tau: float):
 
 def _hold(t0: float = T0) -> ContactHold:
     """The hold of a collision confirmed at t0 (plan time = time: no re-timing)."""
-    rows = np.concatenate([[t0], D, np.full(HOLD_ROW.size, np.nan)])
+    rows = np.concatenate([[t0], D, -3.0 * D, np.full(HOLD_ROW.size, np.nan)])      # the force change against d
     holds = holds_from_rows(rows, lambda t: (t, *_motion(t)), _motion, PLAN.duration_s)
     assert len(holds) == 1
     return holds[0]
@@ -63,3 +63,16 @@ def test_a_plan_that_never_backs_out_holds_for_the_rest_of_the_trial():
     motion = lambda tau: (into.sample(tau).position, into.sample(tau).velocity)   # noqa: E731
     assert release_tau(motion, 2.0, 4.0, D, 0.1) == math.inf
     assert holds_from_rows(np.full(2 * HOLD_ROW.size, np.nan), None, None, 4.0) == []
+
+
+def test_a_collision_on_a_force_controlled_axis_gets_no_hold():
+    """A tool sliding along x, pressed along +y by a force target, meets a wall along y: the force
+    control presses as asked, and a hold along the motion (mostly +y here) would stop the slide."""
+    d = np.array([0.5, 0.85, 0.0]) / np.linalg.norm([0.5, 0.85, 0.0])
+    slide_y = lambda tau: np.array([0.0, 1.0, 0.0])                          # noqa: E731
+    reference = lambda t: (t, *_motion(t))                                    # noqa: E731
+    for change, force_axes, held in (([-2.0, -20.0, 0.0], slide_y, False),    # the wall's normal on y
+                                     ([-20.0, -2.0, 0.0], slide_y, True),     # a block ahead along x
+                                     ([-2.0, -20.0, 0.0], lambda tau: np.zeros(3), True)):
+        row = np.concatenate([[T0], d, change])
+        assert len(holds_from_rows(row, reference, _motion, PLAN.duration_s, force_axes)) == int(held), change

@@ -22,8 +22,10 @@ Trial protocol (`ContactBeliefs`):
   a belief of the same kind and segment within `moved_gate_m` of p (Euclidean)
   is that contact, moved (`associate_moved`): it is `relocate()`d, its
   covariance grown by the squared displacement before the update, so that the
-  estimate follows the measurement at once; otherwise a new belief is
-  `discover()`ed for the next trials;
+  estimate follows the measurement at once; failing that, a belief of an
+  earlier segment not felt in this trial is, by the same two tests
+  (`associate_passed`: its segment ended without meeting it, a later one did);
+  otherwise a new belief is `discover()`ed for the next trials;
 * `end_of_trial()` -> every belief whose contact was *not* felt is widened,
   P <- factor P ("a belief whose contact is not felt is widened, not silently
   kept"): the true contact lies outside the anticipated region or the plan
@@ -556,6 +558,35 @@ class ContactBeliefs:
                 best, best_d = b, d
         return best
 
+    def associate_passed(self, p: ArrayLike, kind: str, R: Any = None,
+                         segment: Optional[int] = None) -> Optional[tuple[ContactBelief, bool]]:
+        """The belief of an earlier plan segment, not yet felt in this trial, that a contact felt
+        in `segment` is: that segment ended without meeting it (the contact moved beyond the
+        plan's reach there, and a later segment's motion or force control met it). By the gate as
+        in `associate` (moved False), else the nearest within `moved_gate_m` (moved True); None
+        when the segment is unknown or no such belief is near."""
+        if segment is None:
+            return None
+        p = _vec3(p, "p")
+        passed = [b for b in self._candidates([kind], self.felt_) if b.segment is not None and b.segment < segment]
+        gated = [(b.mahalanobis(p, b.R if R is None else _as_R(R)), b) for b in passed]
+        gated = [(d, b) for d, b in gated if d <= self.gate_n_std]
+        if gated:
+            return min(gated, key=lambda db: db[0])[1], False
+        near = [(float(np.linalg.norm(p - b.mean)), b) for b in passed]
+        near = [(d, b) for d, b in near if d <= self.moved_gate_m]
+        return (min(near, key=lambda db: db[0])[1], True) if near else None
+
+    def explain(self, p: ArrayLike, kind: str, R: Any = None,
+                segment: Optional[int] = None) -> tuple[Optional[ContactBelief], bool]:
+        """(belief, moved) for a contact of `kind` felt at p in `segment`: `associate`, else
+        `associate_moved`, else `associate_passed`; (None, False) when none is (a new contact)."""
+        if (b := self.associate(p, kind, R=R, segment=segment)) is not None:
+            return b, False
+        if (b := self.associate_moved(p, kind, segment)) is not None:
+            return b, True
+        return self.associate_passed(p, kind, R, segment) or (None, False)
+
     def discover(self, name: Optional[str], kind: str, p: ArrayLike,
                  std: Union[float, ArrayLike, None] = None, segment: Optional[int] = None) -> ContactBelief:
         """A new belief centred on an unexplained felt contact at p (std default `discovery_std`),
@@ -578,16 +609,14 @@ class ContactBeliefs:
         """A contact change of `kind` felt at p: update the belief that explains it, relocate the
         one it is if it moved, or discover one. Returns (belief, is_new, moved) and marks it felt
         in this trial."""
-        new = moved = False
-        b = self.associate(p, kind, R=R, segment=segment)
-        if b is not None:
-            b.update(p, R)
-        elif (b := self.associate_moved(p, kind, segment)) is not None:
-            b.relocate(p, R)
-            moved = True
-        else:
+        b, moved = self.explain(p, kind, R, segment)
+        new = b is None
+        if new:
             b = self.discover(name, kind, p, segment=segment)
-            new = True
+        elif moved:
+            b.relocate(p, R)
+        else:
+            b.update(p, R)
         self.felt_.add(b.name)
         return b, new, moved
 

@@ -250,7 +250,7 @@ class ContactLearner:
     def _record(self, t, p, kind, plan_time, segment_of) -> dict:
         tau = float(plan_time(t))
         segment = segment_of(tau)
-        prior = self.beliefs.associate(p, kind, segment=segment) or self.beliefs.associate_moved(p, kind, segment)
+        prior, _ = self.beliefs.explain(p, kind, segment=segment)
         prior_mean, prior_std = (prior.mean.tolist(), prior.std.tolist()) if prior else (None, None)
         b, new, moved = self.beliefs.record_contact(p, kind, segment=segment)
         return contact_record(b.name, kind, detected=True, discovered=new, moved=moved, t=float(t), plan_time=tau,

@@ -115,8 +115,10 @@ CONFIRM_N_SIGMA = 6.0
 #: Collisions one trial can hold (the events are fixed-size memory); more is an error.
 MAX_EVENTS = 16
 _EVENT = Layout(t=1, position=3, normal=3, direction=3, approach_speed_m_s=1, pre_impact_force=3,
-                impact_force_N=1, detected_t=1)
+                impact_force_N=1, detected_t=1, detected_change=3)
 IDLE, CONFIRMING, MEASURING = 0, 1, 2
+#: An event's parts and the memory's that make a `contact_hold.HOLD_ROW` (t, direction, force_change).
+_EVENT_HOLD_PARTS, _MEMORY_HOLD_PARTS = ("detected_t", "direction", "detected_change"), ("detected_t", "d", "detected_change")
 
 
 class CollisionDetector:
@@ -125,8 +127,8 @@ class CollisionDetector:
     Its memory is one fixed-size float vector (`layout`): the reference window
     (`history_v`, `history_F`, `n_history` of them filled, oldest first), the
     candidate (`phase` IDLE / CONFIRMING / MEASURING, `onset_t`, `onset_p`, `d`,
-    `speed0`, `F0`, `detected_t`, the first `forces` since the onset and
-    `n_forces` counted; `d`, `speed0`, `F0` are also the frozen reference, from
+    `speed0`, `F0`, `detected_t` and the force change there `detected_change`, the first
+    `forces` since the onset and `n_forces` counted; `d`, `speed0`, `F0` are also the frozen reference, from
     `suspect_since`, NaN when none), `quiet_until`, and the measured `events` (`max_events`
     rows of `event_layout`, `n_events` filled). `update(memory, t, p, v, F)` is a
     pure function returning the next memory; `events_of(memory)` decodes the
@@ -150,11 +152,11 @@ class CollisionDetector:
         self.layout = Layout(history_v=(n, 3), history_F=(n, 3), n_history=1, phase=1, onset_t=1,
                              onset_p=3, d=3, speed0=1, F0=3, detected_t=1, forces=(self._impact_n, 3),
                              n_forces=1, quiet_until=1, events=(self.max_events, _EVENT.size), n_events=1,
-                             suspect_since=1)
+                             suspect_since=1, detected_change=3)
         S = self.layout.slices              # read per tick: the scalars' indices, the two adjacent windows
         self._at = {name: S[name].start for name in ("n_history", "phase", "onset_t", "speed0", "detected_t",
                                                      "n_forces", "quiet_until", "suspect_since")}
-        self._forces_slice = S["forces"]
+        self._forces_slice, self._detected_change = S["forces"], S["detected_change"]
         self._parts = np.array([S[name].start for name in _WATCHED], dtype=np.int64)
         assert S["history_v"].start == 0 and S["history_F"].start == 3 * n     # where _watch reads them
         self.reset()
@@ -179,14 +181,14 @@ class CollisionDetector:
 
     def holds_of(self, memory: np.ndarray) -> np.ndarray:
         """The confirmed collisions as `contact_hold.HOLD_ROW` rows (confirmation time, direction
-        of motion; `max_events` of them, NaN after the last): the measured events, then the one
-        being measured."""
+        of motion, force change F − F0 at the confirmation; `max_events` of them, NaN after the
+        last): the measured events, then the one being measured."""
         L, out = self.layout, np.full((self.max_events, HOLD_ROW.size), np.nan)
         k = self.n_events(memory)
         for i, row in enumerate(L.view(np.asarray(memory, float), "events")[:k]):
-            out[i] = np.concatenate([_EVENT.view(row, "detected_t"), _EVENT.view(row, "direction")])
+            out[i] = np.concatenate([_EVENT.view(row, name) for name in _EVENT_HOLD_PARTS])
         if self.phase(memory) == MEASURING and k < self.max_events:
-            out[k] = np.concatenate([L.view(memory, "detected_t"), L.view(memory, "d")])
+            out[k] = np.concatenate([L.view(memory, name) for name in _MEMORY_HOLD_PARTS])
         return out
 
     def events_of(self, memory: np.ndarray) -> list[CollisionEvent]:
@@ -264,6 +266,7 @@ class CollisionDetector:
         if against > threshold and (dot3(v.tolist(), d) < (1 - prm.velocity_loss) * x[i["speed0"]]
                                     or against > max(prm.push_through_force_N, threshold)):
             x[i["phase"]], x[i["detected_t"]] = MEASURING, t
+            x[self._detected_change] = [F[c] - x[S["F0"]][c] for c in range(3)]
         elif against < 0.5 * onset:
             x[i["phase"]] = IDLE            # no collision (noise, a touch): the reference before it holds
         elif x[i["n_forces"]] > self._confirm_n:
@@ -285,7 +288,7 @@ class CollisionDetector:
         for name, value in (("t", L.view(x, "onset_t")), ("position", L.view(x, "onset_p")), ("normal", normal),
                             ("direction", L.view(x, "d")), ("approach_speed_m_s", L.view(x, "speed0")),
                             ("pre_impact_force", F0), ("impact_force_N", float(np.max(change @ normal))),
-                            ("detected_t", L.view(x, "detected_t"))):
+                            ("detected_t", L.view(x, "detected_t")), ("detected_change", L.view(x, "detected_change"))):
             _EVENT.set(row, name, value)
         L.set(x, "n_events", k + 1)
         L.set(x, "quiet_until", t + self.params.refractory_s)

@@ -21,6 +21,12 @@ plan itself moves back out below the ceiling (plan time `tau_release`: it backs
 off) and is gone for the rest of the trial after that. Only the position
 reference changes: a force-controlled axis keeps its force target, so where
 the scenario asks for a press the press is what it asks.
+
+A collision whose force change at the confirmation lies mostly on the plan's
+force-controlled axes (more than half its square there) gets no hold: the
+force control already presses with what the scenario asks, and the motion along
+d is the plan's along another axis (a wall moved out of its segment's reach and
+met while the tool slides along it, pressed against it by the force target).
 """
 from __future__ import annotations
 
@@ -37,9 +43,10 @@ __all__ = ["HOLD_BLEND_S", "HOLD_ROW", "ContactHold", "holds_from_rows", "releas
 
 #: How long the reference takes to stop along the motion after a confirmed collision (s).
 HOLD_BLEND_S = 0.05
-#: One collision as the CollisionDetector reports it for a hold: when it was confirmed and the
-#: unit direction of motion before it (NaN rows: no collision).
-HOLD_ROW = Layout(t=1, direction=3)
+#: One collision as the CollisionDetector reports it for a hold: when it was confirmed, the unit
+#: direction of motion before it and the force change F − F0 at the confirmation (N; NaN rows: no
+#: collision).
+HOLD_ROW = Layout(t=1, direction=3, force_change=3)
 _RELEASE_STEP_S = 0.005     # plan-time resolution of the search for the release
 
 
@@ -93,17 +100,22 @@ def release_tau(motion_at: Callable[[float], tuple[np.ndarray, np.ndarray]], tau
 
 
 def holds_from_rows(rows: np.ndarray, reference_at: Callable[[float], tuple[float, np.ndarray, np.ndarray]],
-                    motion_at: Callable[[float], tuple[np.ndarray, np.ndarray]],
-                    tau_end: float) -> list[ContactHold]:
+                    motion_at: Callable[[float], tuple[np.ndarray, np.ndarray]], tau_end: float,
+                    force_axes_at: Callable[[float], np.ndarray] = lambda tau: np.zeros(3)) -> list[ContactHold]:
     """The holds of the collisions in `rows` (HOLD_ROW each, NaN rows skipped). reference_at(t)
     is the (plan time, position, velocity) the reference has at time t, motion_at(tau) the
-    plan's (position, velocity) at plan time tau, tau_end the plan's duration."""
+    plan's (position, velocity) at plan time tau, tau_end the plan's duration, force_axes_at(tau)
+    the plan's force-controlled axes there (3, 1 where controlled; a collision mostly on them
+    gets no hold, module docstring)."""
     holds = []
     for row in np.asarray(rows, float).reshape(-1, HOLD_ROW.size):
         if math.isnan(row[0]):
             continue
         t0, d = float(row[0]), HOLD_ROW.view(row, "direction").copy()
         tau0, p0, v0 = reference_at(t0)
+        change_sq = HOLD_ROW.view(row, "force_change") ** 2
+        if 2.0 * float(change_sq @ force_axes_at(tau0)) > float(change_sq.sum()):
+            continue
         hold = ContactHold(t0, d, float(p0 @ d), max(float(v0 @ d), 0.0), math.inf)
         holds.append(replace(hold, tau_release=release_tau(motion_at, tau0, tau_end, d, hold.final_level)))
     return holds
