@@ -89,16 +89,17 @@ def test_multi_collision_s_wall_moved_3_cm_closer_is_the_wall_flagged_moved(tmp_
 def test_multi_collision_s_wall_moved_3_cm_away_is_the_wall_moved_where_a_later_segment_meets_it(tmp_path):
     """Moved 3 cm away from trial 3, the wall is out of segment 2's reach; segment 3's force target
     presses the sliding tool into it. That is the wall (an earlier segment's belief not felt in the
-    trial), flagged `moved` once, then the same wall where it is now; no collision is discovered.
-    (The block is then met where the tool overlaps its face by 5 of 8 cm, too softly to confirm
-    at the learned speed: docs/faults.md.)"""
+    trial), flagged `moved` once, then the same wall where it is now. Every collision is felt (the
+    block where the tool, 3 cm further along y, overlaps its face by 5 of 8 cm), and nothing is
+    discovered (not the slide's end short of the wall: the tool at rest there)."""
     trials = _multi_collision(tmp_path, 5, "faults.scene_moves=[{name: wall, trial: 3, offset: [0, 0.03, 0]}]")["trials"]
     walls = [_felt(trial)["wall"] for trial in trials[2:]]
     assert [w["moved"] for w in walls] == [True, False, False]
     for w in walls:                                          # the contact at the moved face: 0.23 − half tool 0.04
         assert abs(w["estimate_mean"][1] - 0.19) < 0.005
     for trial in trials:
-        assert not any(c["discovered"] and c["kind"] == "collision" for c in trial["contacts"]), trial["contacts"]
+        assert set(COLLISIONS) <= set(_felt(trial)), trial["contacts"]
+        assert not any(c["discovered"] for c in trial["contacts"]), trial["contacts"]
 
 
 def test_a_sensor_low_pass_at_5_Hz_reads_the_impact_within_20_percent(tmp_path):

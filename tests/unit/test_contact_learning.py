@@ -130,9 +130,9 @@ def test_a_record_with_an_unknown_field_is_refused():
         contact_record("wall", "collision", impact_N=3.0)
 
 
-def _decision(t, trigger_t, mode, transition=True, trigger="drift"):
+def _decision(t, trigger_t, mode, transition=True, trigger="drift", travel=0.02):
     return {"t": t, "trigger_t": trigger_t, "mode": mode, "transition": transition, "trigger": trigger,
-            "position": [0.5, 0.0, 0.22], "trigger_position": [0.5, 0.0, 0.22]}
+            "position": [0.5, travel, 0.22], "trigger_position": [0.5, 0.0, 0.22]}
 
 
 def test_mode_changes_in_a_collision_s_episode_are_the_collision_s():
@@ -147,3 +147,11 @@ def test_mode_changes_in_a_collision_s_episode_are_the_collision_s():
         (1.4, 1.4, 5.1), (6.0, 6.0, 8.0), (8.05, 6.0, 8.5), (10.0, 10.0, 11.0)]
     collisions = (2.7, 6.0)
     assert [any(tr.explained_by(t) for t in collisions) for tr in transitions] == [True, True, True, False]
+
+
+def test_a_mode_change_felt_at_rest_is_no_impactless_transition():
+    """A slide that stops short of a wall moved away: the friction relaxes with the tool still."""
+    decisions = [_decision(0.06, 0.0, 0, trigger="start"), _decision(2.3, 1.5, 1),
+                 _decision(7.74, 7.68, 3, travel=5e-7),        # decided where it began: at rest
+                 _decision(8.4, 7.74, 4, travel=0.04)]         # then pushed into the wall along it
+    assert [tr.t for tr in impactless_transitions(decisions)] == [1.5, 7.74]

@@ -115,6 +115,11 @@ def _as_R(R: Any) -> np.ndarray:
     return R
 
 
+def _in_segment(b: ContactBelief, segment: Optional[int]) -> bool:
+    """Whether b may explain a contact felt in plan segment `segment` (either unknown: yes)."""
+    return segment is None or b.segment is None or b.segment == segment
+
+
 def _vec3(p: ArrayLike, what: str) -> np.ndarray:
     v = np.asarray(p, dtype=float).reshape(-1)
     if v.shape != (3,) or not all(map(math.isfinite, v.tolist())):     # (np.isfinite costs µs per tick)
@@ -536,27 +541,14 @@ class ContactBeliefs:
         A contact felt in plan segment `segment` is explained only by beliefs of that segment (or
         of no known segment)."""
         gate = self.gate_n_std if gate_n_std is None else float(gate_n_std)
-        best, best_d = None, math.inf
-        for b in self._candidates(None if kind is None else [kind], ()):
-            if segment is not None and b.segment is not None and b.segment != segment:
-                continue
-            d = b.mahalanobis(p, b.R if R is None else _as_R(R))
-            if d <= gate and d < best_d:
-                best, best_d = b, d
-        return best
+        kinds = None if kind is None else [kind]
+        return self._by_gate(p, [b for b in self._candidates(kinds, ()) if _in_segment(b, segment)], gate, R)
 
     def associate_moved(self, p: ArrayLike, kind: str, segment: Optional[int] = None) -> Optional[ContactBelief]:
         """The belief a contact felt at p is, moved: the nearest of `kind` (and of `segment`, as
         in `associate`) not yet felt in this trial, within `moved_gate_m` of p; else None."""
-        p = _vec3(p, "p")
-        best, best_d = None, self.moved_gate_m
-        for b in self._candidates([kind], self.felt_):
-            if segment is not None and b.segment is not None and b.segment != segment:
-                continue
-            d = float(np.linalg.norm(p - b.mean))
-            if d <= best_d:
-                best, best_d = b, d
-        return best
+        return self._by_distance(_vec3(p, "p"), [b for b in self._candidates([kind], self.felt_)
+                                                 if _in_segment(b, segment)])
 
     def associate_passed(self, p: ArrayLike, kind: str, R: Any = None,
                          segment: Optional[int] = None) -> Optional[tuple[ContactBelief, bool]]:
@@ -569,13 +561,28 @@ class ContactBeliefs:
             return None
         p = _vec3(p, "p")
         passed = [b for b in self._candidates([kind], self.felt_) if b.segment is not None and b.segment < segment]
-        gated = [(b.mahalanobis(p, b.R if R is None else _as_R(R)), b) for b in passed]
-        gated = [(d, b) for d, b in gated if d <= self.gate_n_std]
-        if gated:
-            return min(gated, key=lambda db: db[0])[1], False
-        near = [(float(np.linalg.norm(p - b.mean)), b) for b in passed]
-        near = [(d, b) for d, b in near if d <= self.moved_gate_m]
-        return (min(near, key=lambda db: db[0])[1], True) if near else None
+        if (b := self._by_gate(p, passed, self.gate_n_std, R)) is not None:
+            return b, False
+        return None if (b := self._by_distance(p, passed)) is None else (b, True)
+
+    @staticmethod
+    def _by_gate(p, candidates: Iterable[ContactBelief], gate: float, R: Any) -> Optional[ContactBelief]:
+        """The candidate of smallest Mahalanobis distance on P + R, if <= gate (the first of equals)."""
+        best, best_d = None, math.inf
+        for b in candidates:
+            d = b.mahalanobis(p, b.R if R is None else _as_R(R))
+            if d <= gate and d < best_d:
+                best, best_d = b, d
+        return best
+
+    def _by_distance(self, p: np.ndarray, candidates: Iterable[ContactBelief]) -> Optional[ContactBelief]:
+        """The candidate nearest p within `moved_gate_m` (the last of equals)."""
+        best, best_d = None, self.moved_gate_m
+        for b in candidates:
+            d = float(np.linalg.norm(p - b.mean))
+            if d <= best_d:
+                best, best_d = b, d
+        return best
 
     def explain(self, p: ArrayLike, kind: str, R: Any = None,
                 segment: Optional[int] = None) -> tuple[Optional[ContactBelief], bool]:

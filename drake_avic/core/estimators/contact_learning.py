@@ -121,19 +121,27 @@ class ImpactlessTransition:
 #: A detection triggered this soon after the previous decision continues its episode (s): the
 #: detector's `holdoff_s`, within which a decision's new mode has not been felt steadily yet.
 EPISODE_GAP_S = 0.1
+#: A mode change decided within this distance (m) of where its detection began was felt by a tool
+#: at rest: a sliding tool that stops lets its friction relax (multi_collision's slide ending short
+#: of a wall moved away: |F_t|/F_n 0.35 -> 0.02 with the tool still), which is no surface it slid
+#: onto. A sliding tool moves further between trigger and decision (at 3 mm/s, the slowest the
+#: collision detector calls motion, 0.1 mm take 33 ms).
+AT_REST_TRAVEL_M = 1e-4
 
 
 def impactless_transitions(decisions: Sequence[Mapping[str, Any]]) -> list[ImpactlessTransition]:
     """The mode changes between contact modes among a trial's decisions (summary.json `modes`, in
-    time order): not the start, nor lift-off into free space (the start's mode). Each carries the
-    trigger time of its episode: the detections that follow each other within EPISODE_GAP_S."""
+    time order): not the start, nor lift-off into free space (the start's mode), nor a change
+    felt at rest (AT_REST_TRAVEL_M). Each carries the trigger time of its episode: the detections
+    that follow each other within EPISODE_GAP_S."""
     free = decisions[0]["mode"] if decisions and decisions[0]["trigger"] == "start" else None
     out, episode_t, last_t = [], math.nan, -math.inf
     for d in decisions:
         if d["trigger_t"] - last_t > EPISODE_GAP_S:
             episode_t = d["trigger_t"]
         last_t = d["t"]
-        if d["transition"] and d["trigger"] != "start" and d["mode"] != free:
+        at_rest = bool(d["trigger_position"]) and math.dist(d["trigger_position"], d["position"]) < AT_REST_TRAVEL_M
+        if d["transition"] and d["trigger"] != "start" and d["mode"] != free and not at_rest:
             out.append(ImpactlessTransition(d["trigger_t"], np.asarray(d["trigger_position"] or d["position"]),
                                             episode_t, d["t"]))
     return out

@@ -16,7 +16,9 @@ d and the pre-impact load F0 (friction, the pressing force: the mean force).
 * Onset: the force against the motion −(F − F0)·d exceeds `onset_force_N`;
   the reference is frozen and the tool position there is the contact
   position (the sensor model of the contact beliefs).
-* Confirmation, within `confirm_window_s` of the onset: the force against
+* Confirmation, within `confirm_window_s` of the onset (150 ms: multi_collision's block, met
+  where the tool overlaps its face by 5 of 8 cm, lost 70 % of its speed 110-114 ms after the
+  onset at 7 and at 15 mm/s): the force against
   the motion exceeds `force_threshold_N` and the speed along d has fallen
   below `(1 − velocity_loss)·v0`, or the force against the motion exceeds
   `push_through_force_N` whatever the speed: a fast tool that meets an
@@ -37,7 +39,7 @@ A slow rise (a contact met at a learned, slow approach speed: 5 N over 100 ms) i
 the sliding reference window, and under noise it never exceeds the onset level against it. So
 once the force against the motion exceeds half the onset level, the reference is frozen
 (`suspect_since`): onsets are judged against it, and a candidate that falls back returns to
-it, until the force falls half the onset level below it or `confirm_window_s` passes; then the
+it, until the force falls half the onset level below it or `suspect_window_s` passes; then the
 reference slides again.
 
 Under sensor noise the detector is fed the low-passed force and its noise
@@ -72,7 +74,8 @@ class CollisionParams:
     min_speed_m_s: float = 0.003
     reference_window_s: float = 0.02
     reference_gap_s: float = 0.005
-    confirm_window_s: float = 0.1
+    confirm_window_s: float = 0.15
+    suspect_window_s: float = 0.1
     impact_window_s: float = 0.08
     refractory_s: float = 0.5
     push_through_force_N: float = 15.0     # (at least the confirmation force)
@@ -252,7 +255,7 @@ class CollisionDetector:
                 self._measure(x, t)
             return
         _watch(x, self._parts, self._w + self._gap, self._w, t, p, v, F, prm.min_speed_m_s, onset,
-               prm.confirm_window_s)
+               prm.suspect_window_s)
 
     def _forces(self, x: np.ndarray) -> np.ndarray:
         """The view of the forces since the onset."""
