@@ -59,6 +59,23 @@ def test_a_force_rise_without_loss_of_velocity_is_no_collision():
     assert _run(CollisionDetector(), t, p, v, F) == []
 
 
+def test_backing_slowly_out_of_a_press_is_no_collision_and_a_slow_rise_confirms_within_150_ms():
+    """Both resist the motion by 6 N over 80 ms while the tool, at 4 mm/s, loses 70 % of its speed
+    117 ms after the onset (multi_collision's block met where the tool overlaps part of its face:
+    110-114 ms, logged). Leaving a 20 N press the force is released (the load falls): no collision;
+    meeting the block the load grows."""
+    t = np.arange(0, 0.6, DT)
+    rise = np.clip((t - 0.3) / 0.08, 0.0, 1.0)
+    speed = 0.004 * (1.0 - 0.9 * np.clip((t - 0.3) / 0.15, 0.0, 1.0))
+    for sign, press, felt in ((-1.0, 20.0, False), (1.0, 8.0, True)):
+        v = np.outer(speed, [sign, 0.0, 0.0])
+        p = np.cumsum(v, axis=0) * DT
+        F = np.zeros((len(t), 3))
+        F[:, 0] = -press - sign * 6.0 * rise
+        assert len(_run(CollisionDetector(), t, p, v, F)) == int(felt), sign
+    assert _run(CollisionDetector(CollisionParams(confirm_window_s=0.1)), t, p, v, F) == []   # outlasts 100 ms
+
+
 def test_no_detection_at_rest_and_bad_parameters_are_named():
     t = np.arange(0, 0.3, DT)
     zeros = np.zeros((len(t), 3))

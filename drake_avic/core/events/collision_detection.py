@@ -24,7 +24,9 @@ d and the pre-impact load F0 (friction, the pressing force: the mean force).
   `push_through_force_N` whatever the speed: a fast tool that meets an
   obstacle can push into it or ride over it without slowing down (the
   one_wall wall moved 3 cm closer: 49 N at an unchanged 0.12 m/s), and no
-  friction change resists that much. If the force drops back below half the
+  friction change resists that much. Either way the load must grow (|F| > |F0|):
+  a tool backing slowly out of a press meets the released force as resistance too
+  (multi_collision's leaving the block at 3 mm/s, 103 ms after the onset). If the force drops back below half the
   onset level first, or the window passes, it was no collision: an impact builds
   its force within tens of ms, whereas the tool sticking as it starts to
   slide (the controller's spring stretching against static friction) takes
@@ -264,10 +266,11 @@ class CollisionDetector:
     def _confirm(self, x: np.ndarray, t: float, v: np.ndarray, F: np.ndarray, onset: float,
                  threshold: float) -> None:
         S, i, prm = self.layout.slices, self._at, self.params
-        d = x[S["d"]].tolist()
-        against = _against(F.tolist(), x[S["F0"]].tolist(), d)
-        if against > threshold and (dot3(v.tolist(), d) < (1 - prm.velocity_loss) * x[i["speed0"]]
-                                    or against > max(prm.push_through_force_N, threshold)):
+        d, F_, F0 = x[S["d"]].tolist(), F.tolist(), x[S["F0"]].tolist()
+        against = _against(F_, F0, d)
+        if (against > threshold and dot3(F_, F_) > dot3(F0, F0)
+                and (dot3(v.tolist(), d) < (1 - prm.velocity_loss) * x[i["speed0"]]
+                     or against > max(prm.push_through_force_N, threshold))):
             x[i["phase"]], x[i["detected_t"]] = MEASURING, t
             x[self._detected_change] = [F[c] - x[S["F0"]][c] for c in range(3)]
         elif against < 0.5 * onset:
