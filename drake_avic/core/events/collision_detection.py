@@ -272,7 +272,7 @@ class CollisionDetector:
                 and (dot3(v.tolist(), d) < (1 - prm.velocity_loss) * x[i["speed0"]]
                      or against > max(prm.push_through_force_N, threshold))):
             x[i["phase"]], x[i["detected_t"]] = MEASURING, t
-            x[self._detected_change] = [F[c] - x[S["F0"]][c] for c in range(3)]
+            x[self._detected_change] = [F_[c] - F0[c] for c in range(3)]
         elif against < 0.5 * onset:
             x[i["phase"]] = IDLE            # no collision (noise, a touch): the reference before it holds
         elif x[i["n_forces"]] > self._confirm_n:
