@@ -51,6 +51,20 @@ def test_a_trial_updates_each_contact_once_reports_a_bounce_and_an_impactless_ch
     assert records[0]["next_approach_velocity_m_s"] == pytest.approx(0.03 + 0.001 * (8.0 - 26.0))
 
 
+def test_the_speed_ratio_is_learned_only_from_a_contact_met_by_its_own_segment_s_approach():
+    """A wall its segment no longer reaches, met in the next one (its force control pushing): that
+    meeting's speed says nothing of what the wall's commanded approach gives."""
+    tight = [dict(c, position=list(p), std=0.001) for c, p in zip(EXPECTED, (TABLE, WALL))]
+    for t_wall, ratio_learned in ((5.5, True), (6.5, False)):         # plan time 5.5: segment 1; 6.5: the next
+        plan = TaskPlan(PLAN.start, [*PLAN.ends, PLAN.ends[1] + [0.1, 0, 0]], [2.0, 4.0, 2.0],
+                        [*PLAN.forces, np.array([0, 10.0, -10.0])])
+        learner = ContactLearner(ContactBeliefs.from_expected(tight, R=np.full(3, 1e-6)))
+        learner.start_trial(plan)
+        learner.learn([_event(1.8, TABLE, 9.0, 0.02), _event(t_wall, WALL, 20.0, 0.13)], [], lambda t: t,
+                      plan.segment_index, learner.belief_array(), learner.approach_array())
+        assert ("wall" in learner.command_ratio_) == ratio_learned and "table" in learner.command_ratio_
+
+
 def test_an_unfelt_contact_is_widened_and_the_state_round_trips():
     learner = _learner()
     learner.start_trial(PLAN)
