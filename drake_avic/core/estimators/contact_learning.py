@@ -238,7 +238,8 @@ class ContactLearner:
             if model is not None:
                 model.update(e.approach_speed_m_s, e.impact_force_N)
                 met_by_its_approach = not rec["moved"] and rec["segment"] == self.beliefs[rec["name"]].segment
-                if met_by_its_approach and rec["prior_std"] is not None and max(rec["prior_std"]) <= RATIO_TRUSTED_STD_M:
+                trusted = rec["prior_std"] is not None and max(rec["prior_std"]) <= RATIO_TRUSTED_STD_M
+                if met_by_its_approach and trusted:
                     self.command_ratio_[rec["name"]] = commanded / max(e.approach_speed_m_s, 1e-6)
                 rec["next_approach_velocity_m_s"] = self.commanded_speed(rec["name"], model.v_nominal)
             records.append(rec)

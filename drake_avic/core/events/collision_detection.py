@@ -26,8 +26,9 @@ d and the pre-impact load F0 (friction, the pressing force: the mean force).
   one_wall wall moved 3 cm closer: 49 N at an unchanged 0.12 m/s), and no
   friction change resists that much. Either way the load must grow (|F| > |F0|):
   a tool backing slowly out of a press meets the released force as resistance too
-  (multi_collision's leaving the block at 3 mm/s, 103 ms after the onset). If the force drops back below half the
-  onset level first, or the window passes, it was no collision: an impact builds
+  (multi_collision's leaving the block at 3 mm/s, 103 ms after the onset). If the
+  force drops back below half the onset level first, or the window passes, it was
+  no collision: an impact builds
   its force within tens of ms, whereas the tool sticking as it starts to
   slide (the controller's spring stretching against static friction) takes
   far longer.
@@ -123,7 +124,8 @@ _EVENT = Layout(t=1, position=3, normal=3, direction=3, approach_speed_m_s=1, pr
                 impact_force_N=1, detected_t=1, detected_change=3)
 IDLE, CONFIRMING, MEASURING = 0, 1, 2
 #: An event's parts and the memory's that make a `contact_hold.HOLD_ROW` (t, direction, force_change).
-_EVENT_HOLD_PARTS, _MEMORY_HOLD_PARTS = ("detected_t", "direction", "detected_change"), ("detected_t", "d", "detected_change")
+_EVENT_HOLD_PARTS = ("detected_t", "direction", "detected_change")
+_MEMORY_HOLD_PARTS = ("detected_t", "d", "detected_change")
 
 
 class CollisionDetector:
