@@ -45,9 +45,9 @@ def test_multi_collision_discovers_no_phantom_contact_and_feels_every_collision(
 
 def test_the_press_stops_at_a_felt_contact(clean_run):
     peaks = [t["peak_force_N"] for t in clean_run]
-    # trials 1-2 meet the contacts at the paper's first approach speed (0.05 m/s); trial 3 at the
-    # learned one (docs/faults.md, "Limits")
-    assert peaks[2] <= 25.0, peaks
+    # trial 1 meets the contacts at the paper's first approach speed (0.05 m/s), trials 2-3 at
+    # learned ones (docs/faults.md, "Limits")
+    assert max(peaks[1:]) <= 25.0, peaks
     assert max(peaks) < 35.0, peaks          # before the hold: 31.6, 53.2, 56.3 N over trials 1-3
 
 

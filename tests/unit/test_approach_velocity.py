@@ -48,6 +48,23 @@ def test_one_record_uses_beta_step():
     assert m.step_ == "beta" and m.coef_ is None and m.history_ == [(0.05, 5.0)]
 
 
+def test_one_record_too_strong_steps_at_least_by_the_inverse_secant():
+    # multi_collision's block in trial 1: 16 N at 0.030 m/s; beta = 0.001 would only reach 0.022
+    m = ApproachVelocityModel(desired_force_N=F_D, beta=0.001, v_nominal=0.3)
+    assert m.update(0.030, 16.0) == pytest.approx(0.030 * F_D / 16.0) and m.step_ == "beta"
+    # a beta above v / F is kept: the secant only lengthens a step that slows down
+    m = ApproachVelocityModel(desired_force_N=F_D, beta=0.01, v_nominal=0.3)
+    assert m.update(0.05, 10.0) == pytest.approx(0.05 + 0.01 * (F_D - 10.0))
+
+
+@pytest.mark.parametrize("v1", [0.12, 0.2, 0.3])
+def test_the_secant_step_does_not_overshoot_a_law_with_a_nonnegative_intercept(v1):
+    # linear(v) = 60 v + 2 reaches F_d at 0.1 m/s; from above, the step lands between it and v1
+    m = ApproachVelocityModel(desired_force_N=F_D, beta=0.001, v_nominal=0.3)
+    v2 = m.update(v1, linear(v1))
+    assert 0.1 <= v2 < v1 + 0.001 * (F_D - linear(v1))
+
+
 @pytest.mark.parametrize("law", [linear, mildly_nonlinear, saturating])
 def test_converges_within_10_percent_in_5_trials(law):
     m = ApproachVelocityModel(desired_force_N=F_D, beta=0.005, v_min=0.005, v_nominal=0.3)

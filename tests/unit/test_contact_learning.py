@@ -48,7 +48,8 @@ def test_a_trial_updates_each_contact_once_reports_a_bounce_and_an_impactless_ch
     # trial 1's regions were wide: the speed ratio is not learned from them
     assert learner.command_ratio_ == {}
     assert records[0]["commanded_approach_velocity_m_s"] == pytest.approx(0.05)
-    assert records[0]["next_approach_velocity_m_s"] == pytest.approx(0.03 + 0.001 * (8.0 - 26.0))
+    # too strong an impact: the step of eq:vel_update by the inverse secant, to v F_d / F
+    assert records[0]["next_approach_velocity_m_s"] == pytest.approx(0.03 * 8.0 / 26.0)
 
 
 def test_the_speed_ratio_is_learned_only_from_a_contact_met_by_its_own_segment_s_approach():

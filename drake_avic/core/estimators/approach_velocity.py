@@ -6,7 +6,8 @@ robot starts each collision at a safe low velocity (0.05 m/s in the H4
 experiment, `sec:exp-smooth_motion`) and after each trial revises it:
 
 * one record (v_1, F_1): the gradient step of `eq:vel_update`,
-  v <- v_1 + beta (F_d - F_1);
+  v <- v_1 + beta (F_d - F_1), with beta at least v_1 / F_1 when the impact was too
+  strong (F_1 > F_d; below);
 * two or more records: the linear regression F = a v + b over the records
   (`window` most recent, default all) and the jump v = (F_d - b) / a when
   a > 0 and the velocities recorded are not all equal; otherwise the beta
@@ -21,6 +22,15 @@ function relating impact force to approach velocity". beta has units of
 beta <= 1 / (dF/dv) (the slope of v(F)): 0 < beta a <= 1 gives monotone,
 non-overshooting convergence. The default 0.005 (m/s)/N suits slopes up to
 200 N s/m.
+
+The slope is unknown before a second record, but one record bounds it: an impact
+force that does not fall below zero at rest (F(0) = b >= 0) has a secant F_1 / v_1
+at least its slope a, so beta = v_1 / F_1 <= 1 / a meets the paper's condition,
+and the step lands at v_1 F_d / F_1 (the proportional law the paper observed; exact
+when b = 0). It is taken only to slow down (F_1 > F_d), where a step too long
+errs on the safe side (an impact below F_d, and never slower than v_min); a step
+up stays at beta. multi_collision's block (F ~ 506 v + 1.2 N) takes 16.0 N at 0.030 m/s
+in trial 1, then 13.4 N in trial 2 with beta = 0.001 and 9.2 N with the secant step.
 """
 from __future__ import annotations
 
@@ -112,8 +122,9 @@ class ApproachVelocityModel:
                 if a > 0:
                     target = (self.desired_force_N - b) / a
                     self.step_ = "regression"
-        if target is None:  # eq:vel_update
-            target = v + self.beta * (self.desired_force_N - F)
+        if target is None:  # eq:vel_update, beta at least the inverse secant when slowing down
+            beta = max(self.beta, v / F) if F > self.desired_force_N else self.beta
+            target = v + beta * (self.desired_force_N - F)
             self.step_ = "beta"
         self.velocity_ = self._clamp(target)
         return self.velocity_
