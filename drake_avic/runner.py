@@ -191,7 +191,8 @@ def _learn_contacts(loop: ClosedLoop, context, decisions: list[dict]) -> dict:
     """Between trials: beliefs and approach speeds learn from the contacts felt (contacts[]) and
     the mode decisions (summary `modes`), read from the finished trial's root `context`."""
     schedule = _schedule(loop, context)
-    transitions = impactless_transitions(decisions)
+    md = loop.controls.mode_detector
+    transitions = impactless_transitions(decisions, md.params.settle_travel_m if md is not None else 0.0)
     detector, anticipator = loop.controls.collision_detector, loop.controls.anticipator
     learner = loop.controls.contact_learner
     contacts = learner.learn(

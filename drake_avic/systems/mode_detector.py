@@ -73,6 +73,11 @@ class ModeDetector(LeafSystem):
         discrete_state.get_mutable_value(self._outputs)[:] = memory[self._output_rows]
         return SUCCEEDED
 
+    @property
+    def params(self) -> DetectorParams:
+        """The detector's thresholds."""
+        return self._detector.params
+
     # ------------------------------------------------------------------ accessors (this system's context)
     def decisions(self, context: Context) -> list[dict]:
         """The trial's decisions so far, as summary.json `modes` lists them."""

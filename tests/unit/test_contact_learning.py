@@ -9,6 +9,7 @@ from drake_avic.core.events.collision_detection import CollisionEvent
 from drake_avic.core.estimators.contact_beliefs import ContactBeliefs
 from drake_avic.core.estimators.contact_learning import (
     CONTACT_FIELDS, ContactLearner, ImpactlessTransition, contact_record, impactless_transitions)
+from drake_avic.core.events.mode_detection import DetectorParams
 from drake_avic.core.motion.plan import TaskPlan
 from drake_avic.io import results
 
@@ -145,28 +146,56 @@ def test_a_record_with_an_unknown_field_is_refused():
         contact_record("wall", "collision", impact_N=3.0)
 
 
-def _decision(t, trigger_t, mode, transition=True, trigger="drift", travel=0.02):
+SETTLE_TRAVEL_M = DetectorParams().settle_travel_m
+SLIDE_M_S = 0.1                     # the tool slides along y at this speed
+
+
+def _decision(t, trigger_t, mode, transition=True, trigger="drift", travel=None):
+    """A decision at t of a detection triggered at trigger_t, `travel` from where it was triggered
+    (default: the slide's)."""
+    y0 = SLIDE_M_S * trigger_t
+    travel = SLIDE_M_S * (t - trigger_t) if travel is None else travel
     return {"t": t, "trigger_t": trigger_t, "mode": mode, "transition": transition, "trigger": trigger,
-            "position": [0.5, travel, 0.22], "trigger_position": [0.5, 0.0, 0.22]}
+            "position": [0.5, y0 + travel, 0.22], "trigger_position": [0.5, y0, 0.22]}
 
 
 def test_mode_changes_in_a_collision_s_episode_are_the_collision_s():
     decisions = [_decision(0.06, 0.0, 0, trigger="start"),
-                 _decision(5.1, 1.4, 1),                       # detected from free space through the 2.7 s impact
+                 _decision(5.1, 1.4, 1),                       # contact from free space: not listed
                  _decision(8.0, 6.0, 2),                       # opened by the 6.0 s impact, decided at 8.0 ...
                  _decision(8.5, 8.05, 3),                      # ... and re-triggered at once: the same episode
                  _decision(11.0, 10.0, 4),                     # a surface change on its own
                  _decision(13.0, 12.5, 0)]                     # lift-off into free space: not listed
-    transitions = impactless_transitions(decisions)
+    transitions = impactless_transitions(decisions, SETTLE_TRAVEL_M)
     assert [(tr.t, tr.episode_t, tr.decided_t) for tr in transitions] == [
-        (1.4, 1.4, 5.1), (6.0, 6.0, 8.0), (8.05, 6.0, 8.5), (10.0, 10.0, 11.0)]
+        (6.0, 6.0, 8.0), (8.05, 6.0, 8.5), (10.0, 10.0, 11.0)]
     collisions = (2.7, 6.0)
-    assert [any(tr.explained_by(t) for t in collisions) for tr in transitions] == [True, True, True, False]
+    assert [any(tr.explained_by(t) for t in collisions) for tr in transitions] == [True, True, False]
+
+
+def test_contact_made_from_free_space_is_no_impactless_transition():
+    """Under 2 N of noise the table's touch-down was decided 0.75 s after its impact, out of the
+    collision's reach: contact from free space is a collision, felt or missed, never a surface."""
+    decisions = [_decision(0.06, 0.0, 0, trigger="start"), _decision(2.3, 2.1, 1), _decision(4.0, 3.5, 2),
+                 _decision(6.0, 5.5, 0), _decision(7.0, 6.5, 1)]       # lift-off, then down again
+    assert [tr.t for tr in impactless_transitions(decisions, SETTLE_TRAVEL_M)] == [3.5]
+
+
+@pytest.mark.parametrize("gap_s, chained", [(0.14, True), (0.3, False)])
+def test_a_change_resumed_within_the_settle_travel_continues_its_episode(gap_s, chained):
+    """multi_collision: the press into the wall, settling after its collision, re-triggers the
+    detector 0.14 s after the decision (1.4 cm at this slide's speed); 0.3 s later is 3 cm."""
+    decisions = [_decision(0.06, 0.0, 0, trigger="start"), _decision(2.3, 1.5, 1),
+                 _decision(5.3, 3.93, 3), _decision(5.77, 5.3 + gap_s, 2)]
+    second = impactless_transitions(decisions, SETTLE_TRAVEL_M)[-1]
+    assert second.t == pytest.approx(5.3 + gap_s)
+    assert second.explained_by(3.93) == chained           # the wall's collision at 3.93 s
+    assert impactless_transitions(decisions, 0.0)[-1].episode_t == second.t    # by time alone: its own
 
 
 def test_a_mode_change_felt_at_rest_is_no_impactless_transition():
     """A slide that stops short of a wall moved away: the friction relaxes with the tool still."""
-    decisions = [_decision(0.06, 0.0, 0, trigger="start"), _decision(2.3, 1.5, 1),
+    decisions = [_decision(0.06, 0.0, 0, trigger="start"), _decision(2.3, 1.5, 1), _decision(4.0, 3.5, 2),
                  _decision(7.74, 7.68, 3, travel=5e-7),        # decided where it began: at rest
                  _decision(8.4, 7.74, 4, travel=0.04)]         # then pushed into the wall along it
-    assert [tr.t for tr in impactless_transitions(decisions)] == [1.5, 7.74]
+    assert [tr.t for tr in impactless_transitions(decisions, SETTLE_TRAVEL_M)] == [3.5, 7.74]

@@ -120,6 +120,10 @@ class ImpactlessTransition:
 
 #: A detection triggered this soon after the previous decision continues its episode (s): the
 #: detector's `holdoff_s`, within which a decision's new mode has not been felt steadily yet.
+#: So does one triggered within the detector's `settle_travel_m` of travel from where that
+#: decision was taken: its batch looked settled over that travel, and a change resuming within
+#: it is the one the decision ended (multi_collision: the press into the wall settling after its
+#: collision re-triggers 1.6-1.9 cm, 0.14-0.15 s, after the decision).
 EPISODE_GAP_S = 0.1
 #: A mode change decided within this distance (m) of where its detection began was felt by a tool
 #: at rest: a sliding tool that stops lets its friction relax (multi_collision's slide ending short
@@ -129,21 +133,26 @@ EPISODE_GAP_S = 0.1
 AT_REST_TRAVEL_M = 1e-4
 
 
-def impactless_transitions(decisions: Sequence[Mapping[str, Any]]) -> list[ImpactlessTransition]:
+def impactless_transitions(decisions: Sequence[Mapping[str, Any]],
+                           settle_travel_m: float) -> list[ImpactlessTransition]:
     """The mode changes between contact modes among a trial's decisions (summary.json `modes`, in
-    time order): not the start, nor lift-off into free space (the start's mode), nor a change
-    felt at rest (AT_REST_TRAVEL_M). Each carries the trigger time of its episode: the detections
-    that follow each other within EPISODE_GAP_S."""
+    time order): not the start, nor lift-off into free space (the start's mode), nor contact made
+    from it (a collision, the collision detector's to feel or miss: under 2 N of noise the table's
+    touch-down was sometimes decided 0.75 s after its impact), nor a change felt at rest
+    (AT_REST_TRAVEL_M). Each carries the trigger time of its episode: the detections that follow
+    each other within EPISODE_GAP_S, or within `settle_travel_m` (the mode detector's) of travel."""
     free = decisions[0]["mode"] if decisions and decisions[0]["trigger"] == "start" else None
-    out, episode_t, last_t = [], math.nan, -math.inf
+    out, episode_t, last_t, last_position, mode = [], math.nan, -math.inf, None, free
     for d in decisions:
-        if d["trigger_t"] - last_t > EPISODE_GAP_S:
+        trigger_position = d["trigger_position"] or d["position"]
+        resumed = last_position is not None and math.dist(trigger_position, last_position) < settle_travel_m
+        if d["trigger_t"] - last_t > EPISODE_GAP_S and not resumed:
             episode_t = d["trigger_t"]
-        last_t = d["t"]
+        last_t, last_position = d["t"], d["position"]
         at_rest = bool(d["trigger_position"]) and math.dist(d["trigger_position"], d["position"]) < AT_REST_TRAVEL_M
-        if d["transition"] and d["trigger"] != "start" and d["mode"] != free and not at_rest:
-            out.append(ImpactlessTransition(d["trigger_t"], np.asarray(d["trigger_position"] or d["position"]),
-                                            episode_t, d["t"]))
+        from_free, mode = free is not None and mode == free, d["mode"] if d["transition"] else mode
+        if d["transition"] and d["trigger"] != "start" and d["mode"] != free and not from_free and not at_rest:
+            out.append(ImpactlessTransition(d["trigger_t"], np.asarray(trigger_position), episode_t, d["t"]))
     return out
 
 
