@@ -73,6 +73,18 @@ def test_a_wall_moved_3_cm_between_trials_is_the_same_wall_flagged_moved(tmp_pat
 
 
 @pytest.mark.slow
+def test_a_first_approach_at_0_03_m_s_keeps_every_trial_s_peak_within_25_N(tmp_path):
+    """The paper's first approach (0.05 m/s) meets the block at 0.030 m/s: a 16 N impact and a
+    29.1 N peak in trial 1, set by that speed (docs/faults.md, "Limits"). The scenario's first
+    speed bounds it; the learning still reaches 8 N ± 10 % and discovers nothing."""
+    trials = _multi_collision(tmp_path, 5, "contact_handling.initial_approach_speed_m_s=0.03")["trials"]
+    assert max(t["peak_force_N"] for t in trials) <= 25.0, [t["peak_force_N"] for t in trials]
+    for trial in trials:
+        assert set(COLLISIONS) <= set(_felt(trial)) and not any(c["discovered"] for c in trial["contacts"])
+    assert all(abs(_felt(trials[-1])[n]["impact_force_N"] - 8.0) <= 0.8 for n in COLLISIONS)
+
+
+@pytest.mark.slow
 def test_multi_collision_s_wall_moved_3_cm_closer_is_the_wall_flagged_moved(tmp_path):
     """The same on multi_collision (5 trials, the wall 3 cm towards the tool from trial 3; it
     then overlaps the block's back, which the scene allows). Moved 3 cm away, below."""
