@@ -150,8 +150,10 @@ def impactless_transitions(decisions: Sequence[Mapping[str, Any]],
             episode_t = d["trigger_t"]
         last_t, last_position = d["t"], d["position"]
         at_rest = bool(d["trigger_position"]) and math.dist(d["trigger_position"], d["position"]) < AT_REST_TRAVEL_M
-        from_free, mode = free is not None and mode == free, d["mode"] if d["transition"] else mode
-        if d["transition"] and d["trigger"] != "start" and d["mode"] != free and not from_free and not at_rest:
+        from_free = free is not None and mode == free
+        if d["transition"]:
+            mode = d["mode"]
+        if d["transition"] and d["trigger"] != "start" and mode != free and not from_free and not at_rest:
             out.append(ImpactlessTransition(d["trigger_t"], np.asarray(trigger_position), episode_t, d["t"]))
     return out
 
