@@ -174,7 +174,7 @@ def test_mode_changes_in_a_collision_s_episode_are_the_collision_s():
 
 
 def test_contact_made_from_free_space_is_no_impactless_transition():
-    """Under 2 N of noise the table's touch-down was decided 0.75 s after its impact, out of the
+    """Under 2 N of noise the table's touch-down was first detected 0.75 s after its impact, out of the
     collision's reach: contact from free space is a collision, felt or missed, never a surface."""
     decisions = [_decision(0.06, 0.0, 0, trigger="start"), _decision(2.3, 2.1, 1), _decision(4.0, 3.5, 2),
                  _decision(6.0, 5.5, 0), _decision(7.0, 6.5, 1)]       # lift-off, then down again

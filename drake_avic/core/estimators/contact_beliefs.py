@@ -617,6 +617,11 @@ class ContactBeliefs:
         one it is if it moved, or discover one. Returns (belief, is_new, moved) and marks it felt
         in this trial."""
         b, moved = self.explain(p, kind, R, segment)
+        return self.record_explained(b, moved, p, kind, R, name, segment)
+
+    def record_explained(self, b: Optional[ContactBelief], moved: bool, p: ArrayLike, kind: str, R: Any = None,
+                         name: Optional[str] = None, segment: Optional[int] = None) -> tuple[ContactBelief, bool, bool]:
+        """`record_contact` with the (belief, moved) that `explain` gave for it."""
         new = b is None
         if new:
             b = self.discover(name, kind, p, segment=segment)

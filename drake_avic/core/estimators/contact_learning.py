@@ -138,7 +138,7 @@ def impactless_transitions(decisions: Sequence[Mapping[str, Any]],
     """The mode changes between contact modes among a trial's decisions (summary.json `modes`, in
     time order): not the start, nor lift-off into free space (the start's mode), nor contact made
     from it (a collision, the collision detector's to feel or miss: under 2 N of noise the table's
-    touch-down was sometimes decided 0.75 s after its impact), nor a change felt at rest
+    touch-down was sometimes first detected 0.75 s after its impact), nor a change felt at rest
     (AT_REST_TRAVEL_M). Each carries the trigger time of its episode: the detections that follow
     each other within EPISODE_GAP_S, or within `settle_travel_m` (the mode detector's) of travel."""
     free = decisions[0]["mode"] if decisions and decisions[0]["trigger"] == "start" else None
@@ -271,9 +271,9 @@ class ContactLearner:
     def _record(self, t, p, kind, plan_time, segment_of) -> dict:
         tau = float(plan_time(t))
         segment = segment_of(tau)
-        prior, _ = self.beliefs.explain(p, kind, segment=segment)
+        prior, moved = self.beliefs.explain(p, kind, segment=segment)
         prior_mean, prior_std = (prior.mean.tolist(), prior.std.tolist()) if prior else (None, None)
-        b, new, moved = self.beliefs.record_contact(p, kind, segment=segment)
+        b, new, moved = self.beliefs.record_explained(prior, moved, p, kind, segment=segment)
         return contact_record(b.name, kind, detected=True, discovered=new, moved=moved, t=float(t), plan_time=tau,
                               segment=segment, measured_position=np.asarray(p, float).tolist(),
                               prior_mean=prior_mean, prior_std=prior_std)
