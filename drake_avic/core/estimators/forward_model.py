@@ -22,6 +22,7 @@ from drake_avic.core.vec3 import norm3_at
 FEATURE_SCALE = np.array([0.05, 0.05, 2.0, 0.2, 2.0, 0.2])
 N_INPUTS = 4
 _INV_SCALE = 1.0 / FEATURE_SCALE
+_INV_SCALE_S, _SCALE_D = _INV_SCALE[:N_INPUTS], FEATURE_SCALE[N_INPUTS:]
 _DEFAULT_PARAMS = {"n_inputs": N_INPUTS, **asdict(IGMMParams())}   # asdict costs 15 µs a tick
 
 
@@ -103,6 +104,18 @@ def _scaled_row(S_prev: np.ndarray, D: np.ndarray) -> np.ndarray:
     return x * _INV_SCALE
 
 
+@njit(cache=True)
+def _scaled_rows(S_prev: np.ndarray, D: np.ndarray, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`_scaled_row(S_prev, D)` and S / FEATURE_SCALE[:N_INPUTS] in one call (the tick's)."""
+    x, s = np.empty(6), np.empty(N_INPUTS)
+    for i in range(N_INPUTS):
+        x[i] = S_prev[i] * _INV_SCALE[i]
+        s[i] = S[i] * _INV_SCALE[i]
+    for i in range(N_INPUTS, 6):
+        x[i] = D[i - N_INPUTS] * _INV_SCALE[i]
+    return x, s
+
+
 class ForwardModelState:
     """`IncrementalForwardModel`'s update and prediction on a state vector, for the control tick:
     no model object is bound (it costs more than the compiled update), nothing is checked (the
@@ -119,14 +132,13 @@ class ForwardModelState:
     def learn_and_predict(self, state: np.ndarray, S_prev: np.ndarray, D: np.ndarray,
                           S: np.ndarray) -> np.ndarray | None:
         """`update(state, S_prev, D)` then `predict(state, S)`, in one compiled call on most ticks."""
-        y = learn_and_regress_state_row(state, self.row, self.params, _scaled_row(S_prev, D),
-                                        S * _INV_SCALE[:N_INPUTS])
-        return None if y is None else y * FEATURE_SCALE[N_INPUTS:]
+        y = learn_and_regress_state_row(state, self.row, self.params, *_scaled_rows(S_prev, D, S))
+        return None if y is None else y * _SCALE_D
 
     def predict(self, state: np.ndarray, S: np.ndarray) -> np.ndarray | None:
         """`IncrementalForwardModel.predict` of the model whose state is `state`."""
-        y = regress_state_row(state, self.row, S * _INV_SCALE[:N_INPUTS])
-        return None if y is None else y * FEATURE_SCALE[N_INPUTS:]
+        y = regress_state_row(state, self.row, S * _INV_SCALE_S)
+        return None if y is None else y * _SCALE_D
 
 
 def gmr_predict(weights: np.ndarray, means: np.ndarray, covariances: np.ndarray, n_inputs: int,

@@ -28,7 +28,7 @@ import numpy as np
 from numba import njit
 
 from drake_avic.core.layout import EMPTY, Layout
-from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, LawOutput, TaskSpaceState
+from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, LawOutput, TaskSpaceState, pi_force_control
 from drake_avic.core.estimators.modes import MAX_MODES
 from drake_avic.core.estimators.forward_model import (FixedForwardModel, ForwardModelState, IncrementalForwardModel,
                                                       tick_features)
@@ -38,14 +38,45 @@ FEEDFORWARD_DIRECTIONS = ("motion", "force")
 DAMPING_RULES = ("critical", "paper")
 _MIN_SPEED = 1e-3      # m/s, rad/s: below this the motion has no direction
 _MIN_FORCE = 1e-6
+_UNCONNECTED = (0.0,)                   # an INPUTS port's value when it is not connected
+_NO_PREDICTION = np.zeros(2)
 
 
+@njit(cache=True)
 def logistic_lambda(error: float, rate: float, midpoint: float) -> float:
     """λ of `eq:logistic_func`: 1 for an accurate model, 0 for a bad one."""
     z = -rate * (error - midpoint)          # λ = 1 − σ(r(ε − ε0)) = σ(z), σ the logistic sigmoid
     if z >= 0:
         return 1.0 / (1.0 + math.exp(-z))
     return math.exp(z) / (1.0 + math.exp(z)) if z > -700 else 0.0
+
+
+# Where `_model_error_and_stiffness` and `_avic_output` find their parts of the law's MEMORY
+# (`AVICLaw._memory_at`), in this order.
+_MEMORY_AT = ("lambda", "S_prev", "D_pred", "has_D_pred", "mode_prev", "force_dir", "torque_dir", "force_integral")
+_LAMBDA, _S_PREV, _D_PRED, _HAS_D_PRED, _MODE_PREV, _FORCE_DIR, _TORQUE_DIR, _FORCE_INTEGRAL = range(len(_MEMORY_AT))
+
+
+@njit(cache=True)
+def _model_error_and_stiffness(memory: np.ndarray, at: np.ndarray, mode: float, hold_max: bool,
+                               tool_velocity: np.ndarray, force: np.ndarray, torque: np.ndarray,
+                               stiffness_free: np.ndarray, stiffness_span: np.ndarray,
+                               stiffness_max: np.ndarray, rate: float, midpoint: float) -> tuple:
+    """The tick's first half, from the memory before it: S_t (`tick_features`), whether the
+    previous tick was in this mode, ε_t = ‖D_t − D̂_t‖ (inf without a prediction in this mode),
+    λ_t (`eq:logistic_func`) and Kp_t (`eq:kp_update` with λ_{t−1}; Kmax while held)."""
+    S = tick_features(tool_velocity, force, torque)
+    same_mode = memory[at[_MODE_PREV]] == mode
+    error = math.inf
+    if same_mode and memory[at[_HAS_D_PRED]]:
+        e0, e1 = S[2] - memory[at[_D_PRED]], S[3] - memory[at[_D_PRED] + 1]
+        error = math.sqrt(0.0 + e0 * e0 + e1 * e1)     # ‖D − D̂‖, in numpy's order
+    lam = logistic_lambda(error, rate, midpoint)
+    lam_prev = memory[at[_LAMBDA]]
+    kp = np.empty(6)
+    for i in range(6):
+        kp[i] = stiffness_max[i] if hold_max else stiffness_free[i] + (1.0 - lam_prev) * stiffness_span[i]
+    return S, same_mode, error, lam, kp
 
 
 @njit(cache=True)
@@ -57,27 +88,50 @@ def _along_into(out: np.ndarray, at: int, magnitude: float, v: np.ndarray, floor
 
 
 @njit(cache=True)
-def _motion_feedforward(D_pred: np.ndarray, force_axes: np.ndarray, measured_force: np.ndarray,
-                        desired_velocity: np.ndarray) -> np.ndarray:
-    """W_pred along the planned motion (`feedforward_direction` "motion"), `_predicted_wrench`'s
-    arithmetic in one call."""
+def _predicted_wrench(memory: np.ndarray, at: np.ndarray, D_pred: np.ndarray, along_motion: bool,
+                      force_axes: np.ndarray, measured_force: np.ndarray, desired_velocity: np.ndarray) -> np.ndarray:
+    """W_pred, the feed-forward wrench that cancels the predicted external wrench: magnitudes
+    D̂ along the planned motion (`feedforward_direction` "motion") or against the last measured
+    force and torque ("force"). ‖F‖ includes the force-controlled components (the normal force
+    while sliding): only the rest acts along the motion axes."""
     f_mag, t_mag = max(D_pred[0], 0.0), max(D_pred[1], 0.0)
     if force_axes[0] != 0.0 or force_axes[1] != 0.0 or force_axes[2] != 0.0:
         f0, f1, f2 = force_axes[0] * measured_force[0], force_axes[1] * measured_force[1], \
             force_axes[2] * measured_force[2]
         f_mag = math.sqrt(max(f_mag * f_mag - (0.0 + f0 * f0 + f1 * f1 + f2 * f2), 0.0))
     w = np.empty(6)
-    _along_into(w, 0, f_mag, desired_velocity, _MIN_SPEED)
-    _along_into(w, 3, t_mag, desired_velocity, _MIN_SPEED)
+    if along_motion:
+        _along_into(w, 0, f_mag, desired_velocity, _MIN_SPEED)
+        _along_into(w, 3, t_mag, desired_velocity, _MIN_SPEED)
+    else:
+        for i in range(3):
+            w[i] = -f_mag * memory[at[_FORCE_DIR] + i]
+            w[3 + i] = -t_mag * memory[at[_TORQUE_DIR] + i]
     return w
 
 
 @njit(cache=True)
-def _avic_wrench(kp: np.ndarray, lam_prev: float, pose_error: np.ndarray, velocity_error: np.ndarray,
-                 kd: np.ndarray, w_pred: np.ndarray, force_axes: np.ndarray,
-                 u_fc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """u of `eq:final_control_eq` without H: Kp Δx + λ_{t−1} W_pred on motion axes, u_fc on
-    force-controlled ones, plus Kd Δẋ; and the u_ff within it."""
+def _avic_output(memory: np.ndarray, at: np.ndarray, S: np.ndarray, mode: float, lam: float,
+                 D_pred: np.ndarray, has_D_pred: bool, along_motion: bool, kp: np.ndarray, kd: np.ndarray,
+                 force_damping: float, pose_error: np.ndarray, velocity_error: np.ndarray,
+                 measured_force: np.ndarray, measured_torque: np.ndarray, force_target: np.ndarray,
+                 force_axes: np.ndarray, desired_velocity: np.ndarray, dt: float, p_gain: float,
+                 i_gain: float, bound: float) -> tuple:
+    """The tick's second half: u of `eq:final_control_eq` without H — Kp Δx + λ_{t−1} W_pred on
+    motion axes, the PI force loop u_fc on force-controlled ones, plus Kd Δẋ (Kd with the force
+    damping) — then the memory for the next tick. Returns (u, u_ff, force error, W_pred)."""
+    if not along_motion:
+        _along_into(memory[at[_FORCE_DIR]:at[_FORCE_DIR] + 3], 0, 1.0, measured_force, _MIN_FORCE)
+        _along_into(memory[at[_TORQUE_DIR]:at[_TORQUE_DIR] + 3], 0, 1.0, measured_torque, _MIN_FORCE)
+    w_pred = _predicted_wrench(memory, at, D_pred, along_motion, force_axes, measured_force,
+                               desired_velocity) if has_D_pred else np.zeros(6)
+    integral = memory[at[_FORCE_INTEGRAL]:at[_FORCE_INTEGRAL] + 3]
+    u_fc, force_error = pi_force_control(force_axes, measured_force, force_target, integral, dt, p_gain, i_gain, bound)
+    if force_damping > 0.0:
+        kd = kd.copy()
+        for i in range(3):
+            kd[i, i] += force_axes[i] * force_damping
+    lam_prev = memory[at[_LAMBDA]]
     motion, u_ff = np.empty(6), np.empty(6)
     blend = force_axes[0] != 0.0 or force_axes[1] != 0.0 or force_axes[2] != 0.0
     for i in range(6):
@@ -88,7 +142,14 @@ def _avic_wrench(kp: np.ndarray, lam_prev: float, pose_error: np.ndarray, veloci
             value = (1.0 - selection) * value + selection * fc
             ff = (1.0 - selection) * ff
         motion[i], u_ff[i] = value, ff
-    return motion + kd @ velocity_error, u_ff      # numba's @ is numpy's BLAS call: the same sums
+    wrench = motion + kd @ velocity_error          # numba's @ is numpy's BLAS call: the same sums
+    for i in range(4):
+        memory[at[_S_PREV] + i] = S[i]
+    memory[at[_HAS_D_PRED]] = 1.0 if has_D_pred else 0.0
+    if has_D_pred:
+        memory[at[_D_PRED]], memory[at[_D_PRED] + 1] = D_pred[0], D_pred[1]
+    memory[at[_MODE_PREV]], memory[at[_LAMBDA]] = mode, lam
+    return wrench, u_ff, force_error, w_pred
 
 
 class AVICLaw(HybridForceImpedanceLaw):
@@ -131,8 +192,8 @@ class AVICLaw(HybridForceImpedanceLaw):
         self.LEARNED = self._learned_layout()
         self._tick_model = ForwardModelState(**self.model_params)
         self._stiffness_span = self.stiffness_max - self.stiffness_free
-        self._tick_slices = tuple(self.MEMORY.slices[name] for name in
-                                  ("lambda", "S_prev", "D_pred", "has_D_pred", "mode_prev"))
+        self._memory_at = np.array([self.MEMORY.slices[name].start for name in _MEMORY_AT], dtype=np.int64)
+        self._S_prev = self.MEMORY.slices["S_prev"]
         # Where the tick finds a slot's flag and model in LEARNED (views cost more than slices).
         self._present_at = self.LEARNED.slices["mode_present"].start
         models, size = self.LEARNED.slices["models"].start, self.LEARNED.parts["models"][1]
@@ -203,65 +264,26 @@ class AVICLaw(HybridForceImpedanceLaw):
         return super().import_learned_state(state)
 
     # --- the law --------------------------------------------------------------------------
-    def _predicted_wrench(self, s: TaskSpaceState, D_pred: np.ndarray | None,
-                          memory: np.ndarray) -> np.ndarray:
-        """W_pred: the feed-forward wrench that cancels the predicted external wrench.
-
-        ‖F‖ includes the force-controlled components (the normal force while sliding): only
-        the rest acts along the motion axes."""
-        if D_pred is None:
-            return np.zeros(6)
-        if self.feedforward_direction == "motion":
-            return _motion_feedforward(D_pred, s.force_axes, s.measured_force, s.desired_velocity)
-        f_mag, t_mag = max(D_pred[0], 0.0), max(D_pred[1], 0.0)
-        if s.force_axes.any():
-            f_axes = s.force_axes * s.measured_force
-            f_mag = math.sqrt(max(f_mag * f_mag - f_axes @ f_axes, 0.0))
-        w = np.empty(6)
-        w[:3] = -f_mag * self.MEMORY.view(memory, "force_dir")
-        w[3:] = -t_mag * self.MEMORY.view(memory, "torque_dir")
-        return w
-
     def compute(self, s: TaskSpaceState, memory: np.ndarray,
                 learned: np.ndarray) -> tuple[LawOutput, np.ndarray, np.ndarray]:
-        """`eq:final_control_eq` with `eq:kp_update` and `eq:logistic_func` for one tick."""
-        m = self.MEMORY
-        lam_memory, S_prev, D_prev, has_D_prev, mode_prev = (memory[sl] for sl in self._tick_slices)
-        mode = int(round(float(s.inputs.get("mode", [0.0])[0])))
-        S = tick_features(s.tool_velocity, s.measured_force, s.measured_torque)
-        D = S[2:]
-        same_mode = mode_prev[0] == mode      # a previous tick in this mode
-        if same_mode and has_D_prev[0]:
-            (d0, d1), (p0, p1) = D.tolist(), D_prev.tolist()
-            e0, e1 = d0 - p0, d1 - p1
-            error = math.sqrt(0.0 + e0 * e0 + e1 * e1)      # ‖D − D̂‖, in numpy's order
-        else:
-            error = math.inf                # no prediction yet in this mode
-        lam_prev = float(lam_memory[0])
-        lam = logistic_lambda(error, self.logistic_rate, self.error_midpoint)
-
-        kp = self.stiffness_free + (1.0 - lam_prev) * self._stiffness_span
-        if float(s.inputs.get("force_max_stiffness", [0.0])[0]) > 0.5:
-            kp = self.stiffness_max
+        """`eq:final_control_eq` with `eq:kp_update` and `eq:logistic_func` for one tick: the
+        compiled halves around the forward model's update and prediction."""
+        mode = int(round(float(s.inputs.get("mode", _UNCONNECTED)[0])))
+        hold_max = float(s.inputs.get("force_max_stiffness", _UNCONNECTED)[0]) > 0.5
+        S, same_mode, error, lam, kp = _model_error_and_stiffness(
+            memory, self._memory_at, mode, hold_max, s.tool_velocity, s.measured_force, s.measured_torque,
+            self.stiffness_free, self._stiffness_span, self.stiffness_max, self.logistic_rate, self.error_midpoint)
         if self.damping == "paper":
             kd = np.diag(np.sqrt(kp / 4.0))
         else:
             kd = self.damping_matrix(s.inertia, kp, memory)
-        kd = self.with_force_damping(kd, s.force_axes)
-        if self.feedforward_direction == "force":
-            _along_into(m.view(memory, "force_dir"), 0, 1.0, s.measured_force, _MIN_FORCE)
-            _along_into(m.view(memory, "torque_dir"), 0, 1.0, s.measured_torque, _MIN_FORCE)
-        D_pred = self._learn_and_predict(mode, learned, S_prev if same_mode else None, D, S)
-        w_pred = self._predicted_wrench(s, D_pred, memory)
-
-        u_fc, force_error = self.force_control(s, memory)
-        wrench, u_ff = _avic_wrench(kp, lam_prev, s.pose_error, s.velocity_error, kd, w_pred, s.force_axes, u_fc)
-
-        S_prev[:] = S
-        has_D_prev[0] = D_pred is not None
-        if D_pred is not None:
-            D_prev[:] = D_pred
-        mode_prev[0], lam_memory[0] = mode, lam
+        D_pred = self._learn_and_predict(mode, learned, memory[self._S_prev] if same_mode else None, S[2:], S)
+        has_D_pred = D_pred is not None
+        wrench, u_ff, force_error, w_pred = _avic_output(
+            memory, self._memory_at, S, mode, lam, D_pred if has_D_pred else _NO_PREDICTION, has_D_pred,
+            self.feedforward_direction == "motion", kp, kd, self.force_damping_N_s_m, s.pose_error,
+            s.velocity_error, s.measured_force, s.measured_torque, s.force_target, s.force_axes,
+            s.desired_velocity, s.dt, self.force_p_gain, self.force_i_gain, self._integral_bound)
         return LawOutput(wrench=wrench, stiffness=kp, force_error=force_error, feed_forward=u_ff, extras={
             "lambda": np.array([lam]), "predicted_wrench": w_pred,
             "prediction_error": np.array([min(error, 1e6)])}), memory, learned

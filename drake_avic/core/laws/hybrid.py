@@ -124,7 +124,7 @@ def _max_abs_difference(a: np.ndarray, b: np.ndarray) -> float:
 
 
 @njit(cache=True)
-def _pi_force_control(force_axes, measured_force, force_target, integral, dt, p_gain, i_gain, bound):
+def pi_force_control(force_axes, measured_force, force_target, integral, dt, p_gain, i_gain, bound):
     """u_fc and F_d − F_applied on the axes with force_axes > 1e-6; the integral in place."""
     u_fc, error = np.zeros(3), np.zeros(3)
     for i in range(3):
@@ -189,6 +189,8 @@ class HybridForceImpedanceLaw:
         self.force_i_gain = force_i_gain
         self.force_integral_limit_N = force_integral_limit_N
         self.force_damping_N_s_m = force_damping_N_s_m
+        # The integrator's bound, so that i_gain · integral stays within force_integral_limit_N.
+        self._integral_bound = float(force_integral_limit_N / force_i_gain if force_i_gain > 0 else np.inf)
         self.MEMORY = Layout(self._memory_parts())
         self.LEARNED = EMPTY
         self._inertia_cache_at = np.array([self.MEMORY.slices[name].start for name in (
@@ -253,10 +255,9 @@ class HybridForceImpedanceLaw:
     def force_control(self, s: TaskSpaceState, memory: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """u_fc (3) and the force error F_d − F_applied (3), PI with a clamped integrator."""
         integral = self.MEMORY.view(memory, "force_integral")
-        bound = self.force_integral_limit_N / self.force_i_gain if self.force_i_gain > 0 else np.inf
-        return _pi_force_control(np.asarray(s.force_axes, dtype=float), np.asarray(s.measured_force, dtype=float),
+        return pi_force_control(np.asarray(s.force_axes, dtype=float), np.asarray(s.measured_force, dtype=float),
                                  np.asarray(s.force_target, dtype=float), integral, float(s.dt),
-                                 float(self.force_p_gain), float(self.force_i_gain), float(bound))
+                                 float(self.force_p_gain), float(self.force_i_gain), self._integral_bound)
 
     def with_force_damping(self, kd: np.ndarray, force_axes: np.ndarray) -> np.ndarray:
         """Kd plus `force_damping_N_s_m` on the force-controlled axes (every law adds it)."""
