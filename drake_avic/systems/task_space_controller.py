@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.multibody.tree import JacobianWrtVariable
+from pydrake.multibody.tree import JacobianWrtVariable, MultibodyForces
 from pydrake.systems.framework import EventStatus, LeafSystem
 
 from drake_avic.arm import TOOL_FRAME
@@ -70,6 +70,8 @@ class TaskSpaceController(LeafSystem):
         self._q_nominal = np.zeros(n) if nominal_posture is None else np.asarray(nominal_posture, float)
         self._k_null, self._d_null = float(nullspace_stiffness), float(nullspace_damping)
         self._compensate_gravity = compensate_gravity   # False: the iiwa's torque-only driver adds g(q)
+        self._force_elements = MultibodyForces(plant)      # scratch, rewritten at every tick
+        self._zero_acceleration = np.zeros(plant.num_velocities())
         self._effort = np.array([plant.get_joint_actuator(i).effort_limit()
                                  for i in plant.GetJointActuatorIndices()])
 
@@ -118,6 +120,17 @@ class TaskSpaceController(LeafSystem):
         """The learned vector of what `export_learned_state` wrote (for `set_learned`)."""
         return self.law.import_learned_state(state)
 
+    def _bias_torques(self, ctx) -> np.ndarray:
+        """C(q, q̇)q̇ − τ_g(q), or C(q, q̇)q̇ alone when the driver adds gravity: inverse dynamics at
+        zero acceleration under the model's force elements, one recursion where the bias term and
+        gravity take two. Those are gravity and joint damping, which would be compensated too;
+        models/iiwa14.sdf sets it to 0."""
+        plant = self._plant
+        if not self._compensate_gravity:
+            return plant.CalcBiasTerm(ctx)
+        plant.CalcForceElementsContribution(ctx, self._force_elements)
+        return plant.CalcInverseDynamics(ctx, self._zero_acceleration, self._force_elements)
+
     def CalcControl(self, context, discrete_state) -> EventStatus:
         t = context.get_time()
         plant, ctx, T, W = self._plant, self._context, self._frame, self._world
@@ -129,8 +142,7 @@ class TaskSpaceController(LeafSystem):
         J_wv = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, T, _ORIGIN, W, W)
         bias_wv = plant.CalcBiasSpatialAcceleration(ctx, JacobianWrtVariable.kV, T, _ORIGIN, W, W).get_coeffs()
         M = plant.CalcMassMatrix(ctx)
-        Cv = plant.CalcBiasTerm(ctx)
-        tau_g = plant.CalcGravityGeneralizedForces(ctx) if self._compensate_gravity else 0.0
+        bias = self._bias_torques(ctx)
 
         R_WT = X_WT.rotation()
         p_WT = X_WT.translation()
@@ -151,7 +163,7 @@ class TaskSpaceController(LeafSystem):
         learned = discrete_state.get_mutable_value(self._learned_index)
         out, _, _ = self.law.compute(state, memory, learned)
         tau = control_torques(J, M_inv, Lambda, self._desired_acceleration_port.Eval(context), Jdot_v, out.wrench,
-                              Cv - tau_g, self._q_nominal, q, v, self._k_null, self._d_null, self._effort)
+                              bias, self._q_nominal, q, v, self._k_null, self._d_null, self._effort)
         # _STATE_LAYOUT's parts in its order (tool_pose = [p; rpy]), then the law's OUTPUTS.
         np.concatenate([tau, out.stiffness, out.force_error, out.wrench, p_WT, R_WT.ToRollPitchYaw().vector(), V,
                         *(out.extras[name] for name in self._law_outputs)],

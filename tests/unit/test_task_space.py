@@ -6,7 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from drake_avic.core.task_space import LAMBDA_REGULARISATION, joint_torques, operational_space, pose_error, rotation_error, rpy_to_matrix
+from drake_avic.core.task_space import (LAMBDA_REGULARISATION, joint_torques, operational_space, pose_error,
+                                       rotation_error, rpy_to_matrix, spd_inverse)
 
 
 def _rotation(axis, angle: float) -> np.ndarray:
@@ -55,3 +56,16 @@ def test_null_space_torque_does_not_move_the_tool():
     assert np.linalg.norm(J @ M_inv @ tau_null) < 1e-6 * unprojected
     tau = joint_torques(J, M_inv, Lambda, np.ones(6), np.zeros(7), np.zeros(7), np.full(7, 0.5))
     assert np.all(np.abs(tau) <= 0.5)
+
+
+def test_spd_inverse_is_the_inverse_and_symmetric_and_falls_back_off_positive_definite():
+    rng = np.random.default_rng(2)
+    for n, conditioning in ((7, 7.0), (6, 1e-6)):          # a mass matrix; a Λ near a singular pose
+        A = rng.normal(size=(n, n))
+        S = A @ A.T + conditioning * np.eye(n)
+        S_inv = spd_inverse(S)
+        np.testing.assert_array_equal(S_inv, S_inv.T)
+        np.testing.assert_allclose(S_inv @ S, np.eye(n), atol=1e-9 * np.linalg.cond(S))
+        np.testing.assert_allclose(S_inv, np.linalg.inv(S), rtol=1e-9 * np.linalg.cond(S))
+    indefinite = np.diag([2.0, -1.0, 3.0])                   # no Cholesky factor: the general inverse
+    np.testing.assert_allclose(spd_inverse(indefinite), np.diag([0.5, -1.0, 1 / 3]), rtol=1e-15)
