@@ -123,7 +123,7 @@ def test_a_sensor_low_pass_at_5_Hz_reads_the_impact_within_20_percent(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("noise_N, seed", [(1.0, 0), (2.0, 0), (2.0, 1)])     # (1 N, seed 1: docs/faults.md)
+@pytest.mark.parametrize("noise_N, seed", [(1.0, 0), (1.0, 1), (2.0, 0), (2.0, 1)])
 def test_multi_collision_under_force_noise_feels_every_collision(tmp_path, noise_N, seed):
     trials = _multi_collision(tmp_path, 5, f"sensor.force_noise_std={noise_N}", f"seed={seed}")["trials"]
     discovered = sum(c["discovered"] for t in trials for c in t["contacts"])

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from drake_avic.core.events.mode_detection import (Decision, DetectorParams, TransitionDetector, decision_buffer,
-                                                   decisions_from_buffer, record_decision)
+                                                   decisions_from_buffer, record_decision, slope_std)
 from drake_avic.core.estimators.modes import FREE_SPACE_FEATURE, ModeLibrary, friction_feature
 
 UP = np.array([0.0, 0.0, 1.0])
@@ -170,3 +170,55 @@ def test_under_1_N_of_noise_free_space_stays_free_and_a_touch_down_is_its_own_mo
     assert decisions[0][0] < 0.2 and decisions[0][2].mode == 0          # free space, at once
     table = [d for t, y, d in decisions if 2.0 < t and y < 0.04]
     assert len(table) == 1 and table[0].new                               # the table, before the crossing
+
+
+def test_slope_std_is_the_spread_of_slopes_fitted_to_smoothed_white_noise():
+    rng, b, n, sigma = np.random.default_rng(4), 0.05, 1000, 1.0
+    travel = np.linspace(0.0, 0.1, n)
+    slopes = []
+    for _ in range(2000):
+        y, smoothed = rng.normal(0.0, sigma * np.sqrt(b / (2 - b))), np.empty(n)   # stationary start
+        for k, w in enumerate(rng.normal(0.0, sigma, n)):
+            y += b * (w - y)
+            smoothed[k] = y
+        slopes.append(np.polyfit(travel, smoothed, 1)[0])
+    expected = slope_std(travel, sigma * np.sqrt(b / (2 - b)), b)
+    assert np.std(slopes) == pytest.approx(expected, rel=0.1)
+
+
+def _noisy_slide(detector, surfaces, state, sigma=1.0, R=10.0, speed=0.1, seed=0):
+    """`_slide` under force noise of std `sigma` (N), told to the detector."""
+    memory, library = state
+    rng, dt = np.random.default_rng(seed), 1e-3
+    edges = np.cumsum([0.0] + [length for length, _ in surfaces])
+    mus, out, y = [mu for _, mu in surfaces], [], 0.0
+    for k in range(int(edges[-1] / speed / dt)):
+        lo, hi = y - 0.04, y + 0.04
+        mu = sum(m * max(0.0, min(hi, b) - max(lo, a)) for m, a, b in zip(mus, edges[:-1], edges[1:])) / 0.08
+        f = np.array([0.0, -mu * R, R]) + rng.normal(0.0, sigma, 3)
+        d = detector.step(memory, library, k * dt, np.array([0.5, y, 0.22]), np.array([0.0, speed, 0.0]), f, UP,
+                          0.0, noise_std=sigma)
+        if d is not None:
+            out.append((y, d))
+        y += speed * dt
+    return out
+
+
+def test_under_noise_one_surface_is_never_recognised_early_as_another_nor_founds_a_mode():
+    # Two known modes 0.045 apart (sliding_surfaces' S2 and S3 under noise) and a far one. On S2
+    # alone a line fitted to the noise, extrapolated over a tool length, named S3 early now and
+    # then, and batches with noisy tails founded modes beside S2 (0.512, 0.594); a settled batch
+    # may still take S2 for S3 (docs/faults.md). The crossing from S2 onto the far surface is
+    # evident, and still recognised early.
+    det = TransitionDetector(ModeLibrary())
+    library = det.library.empty_state()
+    lib = det.bound_library(library)
+    rng = np.random.default_rng(5)
+    for mu in (0.539, 0.584, 0.25):
+        lib.decide(mu + 0.004 * rng.standard_normal(100))
+    for seed in range(3):
+        decisions = _noisy_slide(det, [(1.0, 0.539)], (det.initial_memory(0), library), seed=seed)
+        assert not any(d.early or d.new for _, d in decisions), [(round(y, 3), d) for y, d in decisions]
+    decisions = _noisy_slide(det, [(0.34, 0.539), (0.4, 0.25)], (det.initial_memory(0), library), seed=7)
+    crossing = [d for y, d in decisions if y > 0.3]
+    assert crossing and crossing[0].mode == 2 and crossing[0].early, [(round(y, 3), d) for y, d in decisions]

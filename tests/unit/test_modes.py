@@ -139,6 +139,26 @@ def test_ambiguous_mixture_and_input_checks():
     assert lib.decide(x, 1).shares == shares
 
 
+
+def test_under_noise_a_batch_mostly_of_a_known_mode_founds_no_mode_from_its_tails():
+    # A touch-down on the table under noise: 61 % of the batch within tolerance of the table's
+    # mode, 39 % beyond it (the transient, the tails). Without noise that is a mixture with a
+    # new surface, founded from the novel samples; under noise it is the table still.
+    rng = np.random.default_rng(3)
+    lib = ModeLibrary()
+    lib.decide(batch(rng, TABLE), None)
+    touch_down = np.concatenate([batch(rng, TABLE, 61), batch(rng, TABLE + 0.05, 39)])
+    before = lib.to_dict()
+    d = lib.decide(touch_down, 0, noisy=True)
+    assert d.ambiguous and not d.new and d.mode == 0 and d.confidence == pytest.approx(0.61, abs=0.03)
+    assert lib.to_dict() == before                                    # nothing learned from it
+    assert lib.decide(touch_down.copy(), 0).new                       # the clean rule founds a mode
+    lib = ModeLibrary()
+    lib.decide(batch(rng, TABLE), None)
+    onto_new = np.concatenate([batch(rng, TABLE, 35), batch(rng, S2, 65)])   # mostly a new surface
+    d = lib.decide(onto_new, 0, noisy=True)
+    assert d.new and d.mode == 1 and d.novel_share == pytest.approx(0.65, abs=0.03)
+
 def test_free_space_feature_is_finite():
     assert friction_feature(3.0, 0.0) == FREE_SPACE_FEATURE
     assert friction_feature(3.0, 1e-12) == FREE_SPACE_FEATURE

@@ -33,7 +33,11 @@ Design (choices not fixed by the paper):
 * A new mode needs at least ``min_batch`` novel samples; a batch whose best
   share is below ``confidence_threshold`` but which has fewer novel samples is
   a mixture of known modes: it is reported ``ambiguous`` (best existing mode,
-  library unchanged) and the caller should collect another batch.
+  library unchanged) and the caller should collect another batch. So is, under
+  sensor noise (``decide(..., noisy=True)``), a batch whose best existing mode
+  holds more of it than its novel samples do: those are that mode's noisy tails
+  (multi_collision's touch-down on the table under 1 N, 61 % and 78 % the
+  table's, founded modes 0.007 and 0.051 from it), not a surface of their own.
 * BIRCH lets a heavy subcluster absorb far samples (its radius test is on the
   union): after many visits of S2 (mu ~ 0.514) a first batch of S3 (0.574)
   would be swallowed by S2's subcluster. Before every fit the tree is
@@ -224,17 +228,18 @@ class ModeLibrary(BaseEstimator):
         """The shares (existing mode -> share of the batch) ``decide`` would see; no update."""
         return self._judge(self._validate(batch), None)[0].shares
 
-    def decide(self, batch, current_mode=None) -> ModeDecision:
+    def decide(self, batch, current_mode=None, noisy: bool = False) -> ModeDecision:
         """Classify a batch of features as an existing or a new mode and update the library.
 
         Existing mode when its share >= confidence_threshold (its inliers are
         fed to BIRCH); otherwise a new mode from the novel samples (at least
-        ``min_batch`` of them; else ``ambiguous``, nothing updated).
+        ``min_batch`` of them, and under sensor noise (`noisy`) more than the best existing
+        mode's; else ``ambiguous``, nothing updated).
         Raises ValueError for a batch smaller than ``min_batch`` or not finite,
         and when a new mode or centroid does not fit ``max_modes`` / ``max_subclusters``.
         """
         x = self._validate(batch)
-        decision, labels = self._judge(x, current_mode)
+        decision, labels = self._judge(x, current_mode, noisy)
         if decision.ambiguous:
             return decision
         if decision.new:
@@ -341,7 +346,7 @@ class ModeLibrary(BaseEstimator):
         ok = d[np.arange(x.size), j] <= self.tolerance_factor * self.threshold
         return np.where(ok, owner[j], -1)
 
-    def _judge(self, x, current_mode):
+    def _judge(self, x, current_mode, noisy=False):
         labels = self._labels(x)
         n = x.size
         shares = {m: float(np.count_nonzero(labels == m)) / n for m in range(self.mode_count)}
@@ -352,7 +357,7 @@ class ModeLibrary(BaseEstimator):
         ambiguous = False
         if best is not None and conf >= self.confidence_threshold:
             mode, new = best, False
-        elif n_novel >= self.min_batch:
+        elif n_novel >= self.min_batch and not (noisy and n_novel < conf * n):
             mode, new = self.mode_count, True
         else:
             mode, new, ambiguous = best, False, True

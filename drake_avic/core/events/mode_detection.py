@@ -165,6 +165,11 @@ NORMAL_N_SIGMA = 3.0
 ERROR_N_SIGMA = 4.0
 DRIFT_N_SIGMA = 4.0
 SETTLE_N_SIGMA = 1.0
+#: Under noise, early recognition needs the slope of μ̂ against travel to exceed this many standard
+#: errors (`slope_std`): a line fitted to noise on one surface, extrapolated over a tool length and
+#: tried at every tick, names a neighbouring mode sooner or later (multi_collision under 1 N of
+#: noise: the table slide taken for a change between the table's mode and one its touch-down made).
+EARLY_N_SIGMA = 3.0
 
 
 def smoothing_gain(dt: float, smoothing_s: float) -> float:
@@ -172,6 +177,15 @@ def smoothing_gain(dt: float, smoothing_s: float) -> float:
     the feature's exponential average (rate b) has std √(b / (2 − b)) times its own."""
     b = min(1.0, dt / smoothing_s)
     return math.sqrt(b / (2.0 - b))
+
+
+def slope_std(travel: np.ndarray, sigma_mu: float, rate: float) -> float:
+    """Standard error of the least-squares slope of the smoothed μ̂ against travel, its noise σ_μ
+    (`feature_noise`) an exponential average of white noise at `rate` b per sample: correlated
+    from sample to sample by 1 − b, which multiplies the white-noise variance σ²/Σ(s − s̄)² by
+    (2 − b)/b (samples evenly spaced in travel)."""
+    spread = float(np.sum((travel - travel.mean()) ** 2))
+    return math.inf if spread <= 0.0 else sigma_mu * math.sqrt((2.0 - rate) / rate / spread)
 
 
 @njit(cache=True)
@@ -335,6 +349,7 @@ class TransitionDetector:
         assert self.MEMORY["samples"].start == _SAMPLES and self._i["travel"] == _TRAVEL     # (_observe's)
         self._library_params = library.get_params()
         self._smoothed_gain = smoothing_gain(dt, self.params.smoothing_s)
+        self._smoothing_rate = min(1.0, dt / self.params.smoothing_s)
 
     def initial_memory(self, mode: int | None = None) -> np.ndarray:
         """A new trial: no current mode until the first decision, detecting from the start."""
@@ -379,7 +394,7 @@ class TransitionDetector:
                         float(prediction_error), self.dt, min(1.0, self.dt / p.smoothing_s), p.jump_threshold_N,
                         p.error_threshold_N, p.holdoff_s, p.drift_threshold, p.min_normal_force_N, self.capacity):
             return None
-        return self._maybe_decide(memory, library_state, t, position, settle)
+        return self._maybe_decide(memory, library_state, t, position, settle, sigma_mu)
 
     def _check_min_normal_force(self) -> None:
         if not self.params.min_normal_force_N > 0:        # as friction_feature refuses it
@@ -393,8 +408,9 @@ class TransitionDetector:
         return held[:, 0], held[:, 1]
 
     def _maybe_decide(self, m: np.ndarray, library_state: np.ndarray, t: float,
-                      position: np.ndarray, settle_range: float) -> Decision | None:
+                      position: np.ndarray, settle_range: float, sigma_mu: float = 0.0) -> Decision | None:
         p = self.params
+        noisy = settle_range > p.settle_range     # (step's: the smoothed feature's noise exceeds it)
         if m[self._i["sample_count"]] < p.batch_size:
             return None
         # the batch spans settle_travel_m when the tool moves: the fewest latest samples (at
@@ -413,7 +429,7 @@ class TransitionDetector:
                 settled = abs(np.polyfit(s, recent, 1)[0]) * (s[-1] - s[0]) < settle_range
         else:
             settled = spread < settle_range
-        if (settled and moving and settle_range > p.settle_range and m[self._i["travel"]] < p.tool_length_m
+        if (settled and moving and noisy and m[self._i["travel"]] < p.tool_length_m
                 and m[self._i["mode_feature"]] != FREE_SPACE_FEATURE):
             # Under noise a flat-looking trend cannot tell a plateau from a crossing still under way
             # (8 cm long for an 8 cm tool): no settled decision before a crossing could have ended.
@@ -421,18 +437,22 @@ class TransitionDetector:
             settled = False
         if settled or m[self._i["travel"]] > p.max_travel_m:
             recent = self._samples(m)[1][-n:]
-            return self._decide(m, self.bound_library(library_state), t, position, recent, early=False)
-        early = self._early_batch(m)
+            return self._decide(m, self.bound_library(library_state), t, position, recent, early=False,
+                                noisy=noisy)
+        early = self._early_batch(m, sigma_mu if noisy else 0.0)
         if early is not None:
             library = self.bound_library(library_state)     # (only here: it costs ~20 µs)
             shares = library.peek(early)
             best = max(shares, key=shares.get) if shares else None
             if best is not None and best != m[self._i["mode"]] and shares[best] >= library.confidence_threshold:
-                return self._decide(m, library, t, position, early, early=True)
+                return self._decide(m, library, t, position, early, early=True, noisy=noisy)
         return None
 
-    def _early_batch(self, m: np.ndarray) -> np.ndarray | None:
-        """The settled feature predicted from a crossing still under way, as a batch."""
+    def _early_batch(self, m: np.ndarray, sigma_mu: float = 0.0) -> np.ndarray | None:
+        """The settled feature predicted from a crossing still under way, as a batch; None before
+        `early_travel_m`, or, given the feature's noise σ_μ (> 0: where it exceeds the settle range),
+        while the fitted slope is within EARLY_N_SIGMA of its standard error (no crossing is evident
+        yet)."""
         p, ref = self.params, m[self._i["mode_feature"]]
         if (p.early_travel_m <= 0 or math.isnan(ref) or ref == FREE_SPACE_FEATURE
                 or m[self._i["travel"]] < p.early_travel_m):
@@ -441,14 +461,16 @@ class TransitionDetector:
         if np.any(mu == FREE_SPACE_FEATURE):
             return None
         slope, intercept = np.polyfit(s, mu, 1)
+        if sigma_mu > 0.0 and abs(slope) < EARLY_N_SIGMA * slope_std(s, sigma_mu, self._smoothing_rate):
+            return None
         residual = mu - (slope * s + intercept)
         # The crossing began where the line leaves the old value and ends one tool length later.
         return ref + slope * p.tool_length_m + residual[-p.batch_size:]
 
     def _decide(self, m: np.ndarray, library: ModeLibrary, t: float, position: np.ndarray,
-                batch: np.ndarray, early: bool) -> Decision | None:
+                batch: np.ndarray, early: bool, noisy: bool = False) -> Decision | None:
         i = self._i
-        d: ModeDecision = library.decide(batch, int(m[i["mode"]]))
+        d: ModeDecision = library.decide(batch, int(m[i["mode"]]), noisy)
         if d.ambiguous and not early and m[i["travel"]] <= self.params.max_travel_m:
             return None                    # a mix of known modes: collect more
         tp = m[self.MEMORY["trigger_position"]]
