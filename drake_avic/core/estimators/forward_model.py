@@ -104,18 +104,6 @@ def _scaled_row(S_prev: np.ndarray, D: np.ndarray) -> np.ndarray:
     return x * _INV_SCALE
 
 
-@njit(cache=True)
-def _scaled_rows(S_prev: np.ndarray, D: np.ndarray, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """`_scaled_row(S_prev, D)` and S / FEATURE_SCALE[:N_INPUTS] in one call (the tick's)."""
-    x, s = np.empty(6), np.empty(N_INPUTS)
-    for i in range(N_INPUTS):
-        x[i] = S_prev[i] * _INV_SCALE[i]
-        s[i] = S[i] * _INV_SCALE[i]
-    for i in range(N_INPUTS, 6):
-        x[i] = D[i - N_INPUTS] * _INV_SCALE[i]
-    return x, s
-
-
 class ForwardModelState:
     """`IncrementalForwardModel`'s update and prediction on a state vector, for the control tick:
     no model object is bound (it costs more than the compiled update), nothing is checked (the
@@ -132,7 +120,8 @@ class ForwardModelState:
     def learn_and_predict(self, state: np.ndarray, S_prev: np.ndarray, D: np.ndarray,
                           S: np.ndarray) -> np.ndarray | None:
         """`update(state, S_prev, D)` then `predict(state, S)`, in one compiled call on most ticks."""
-        y = learn_and_regress_state_row(state, self.row, self.params, *_scaled_rows(S_prev, D, S))
+        y = learn_and_regress_state_row(state, self.row, self.params, _scaled_row(S_prev, D),
+                                        S * _INV_SCALE_S)
         return None if y is None else y * _SCALE_D
 
     def predict(self, state: np.ndarray, S: np.ndarray) -> np.ndarray | None:

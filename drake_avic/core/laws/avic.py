@@ -113,7 +113,7 @@ def _predicted_wrench(memory: np.ndarray, at: np.ndarray, D_pred: np.ndarray, al
 @njit(cache=True)
 def _avic_output(memory: np.ndarray, at: np.ndarray, S: np.ndarray, mode: float, lam: float,
                  D_pred: np.ndarray, has_D_pred: bool, along_motion: bool, kp: np.ndarray, kd: np.ndarray,
-                 force_damping: float, pose_error: np.ndarray, velocity_error: np.ndarray,
+                 pose_error: np.ndarray, velocity_error: np.ndarray,
                  measured_force: np.ndarray, measured_torque: np.ndarray, force_target: np.ndarray,
                  force_axes: np.ndarray, desired_velocity: np.ndarray, dt: float, p_gain: float,
                  i_gain: float, bound: float) -> tuple:
@@ -127,10 +127,6 @@ def _avic_output(memory: np.ndarray, at: np.ndarray, S: np.ndarray, mode: float,
                                desired_velocity) if has_D_pred else np.zeros(6)
     integral = memory[at[_FORCE_INTEGRAL]:at[_FORCE_INTEGRAL] + 3]
     u_fc, force_error = pi_force_control(force_axes, measured_force, force_target, integral, dt, p_gain, i_gain, bound)
-    if force_damping > 0.0:
-        kd = kd.copy()
-        for i in range(3):
-            kd[i, i] += force_axes[i] * force_damping
     lam_prev = memory[at[_LAMBDA]]
     motion, u_ff = np.empty(6), np.empty(6)
     blend = force_axes[0] != 0.0 or force_axes[1] != 0.0 or force_axes[2] != 0.0
@@ -277,11 +273,12 @@ class AVICLaw(HybridForceImpedanceLaw):
             kd = np.diag(np.sqrt(kp / 4.0))
         else:
             kd = self.damping_matrix(s.inertia, kp, memory)
+        kd = self.with_force_damping(kd, s.force_axes)
         D_pred = self._learn_and_predict(mode, learned, memory[self._S_prev] if same_mode else None, S[2:], S)
         has_D_pred = D_pred is not None
         wrench, u_ff, force_error, w_pred = _avic_output(
             memory, self._memory_at, S, mode, lam, D_pred if has_D_pred else _NO_PREDICTION, has_D_pred,
-            self.feedforward_direction == "motion", kp, kd, self.force_damping_N_s_m, s.pose_error,
+            self.feedforward_direction == "motion", kp, kd, s.pose_error,
             s.velocity_error, s.measured_force, s.measured_torque, s.force_target, s.force_axes,
             s.desired_velocity, s.dt, self.force_p_gain, self.force_i_gain, self._integral_bound)
         return LawOutput(wrench=wrench, stiffness=kp, force_error=force_error, feed_forward=u_ff, extras={
