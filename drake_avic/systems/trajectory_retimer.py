@@ -26,7 +26,8 @@ from __future__ import annotations
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import AbstractParameterIndex, BasicVector, Context, LeafSystem, ValueProducer
+from pydrake.systems.framework import (AbstractParameterIndex, BasicVector, CacheEntry, Context, LeafSystem,
+                                       ValueProducer)
 
 from drake_avic.core.estimators.contact_beliefs import CONTACT_KINDS
 from drake_avic.core.events.collision_detection import MAX_EVENTS
@@ -35,8 +36,8 @@ from drake_avic.core.motion.contact_hold import HOLD_ROW, ContactHold, holds_fro
 from drake_avic.core.motion.plan import TaskPlan
 from drake_avic.core.motion.retiming import retime_sample
 from drake_avic.core.motion.transition_schedule import TransitionSchedule
-from drake_avic.systems.state_outputs import layout_slices
-from drake_avic.systems.task_plan_source import SAMPLE, declare_plan_outputs, declare_sample_cache, write_sample_values
+from drake_avic.systems.state_outputs import SIGNALS_PORT, declare_slice_outputs, layout_slices
+from drake_avic.systems.task_plan_source import SAMPLE, write_sample_values
 
 #: The retimed sample: the plan sample, then the transition's signals.
 _EXTRA = Layout(plan_time=1, transition_alpha=1, transition_stiffness=6, transition_kind=1)
@@ -46,6 +47,28 @@ _STIFFNESS = slice(SAMPLE.size + _EXTRA.slices["transition_stiffness"].start,
                    SAMPLE.size + _EXTRA.slices["transition_stiffness"].stop)
 _NO_TIMES = np.full(MAX_EVENTS, np.nan)
 _NO_HOLDS = np.full(MAX_EVENTS * HOLD_ROW.size, np.nan)
+
+
+def _declare_sample_cache(system: LeafSystem, size: int, calc, prerequisites: set) -> CacheEntry:
+    """A BasicVector cache entry of `size`, computed in place by calc(context, out: np.ndarray): the
+    retimed sample the output ports share (one per time, not one per port)."""
+    def producer(context, value) -> None:
+        calc(context, value.get_mutable_value().get_mutable_value())
+    return system.DeclareCacheEntry("plan sample", ValueProducer(
+        allocate=lambda: AbstractValue.Make(BasicVector(size)), calc=producer), prerequisites)
+
+
+def _declare_plan_outputs(system: LeafSystem, sample_cache: CacheEntry, slices: dict[str, slice]) -> None:
+    """An output port per name of `slices` (of the cached sample), and the whole sample as
+    `SIGNALS_PORT`."""
+    def read(context) -> np.ndarray:
+        return sample_cache.Eval(context).value()
+
+    prerequisites = {sample_cache.ticket()}
+    declare_slice_outputs(system, slices, read, prerequisites)
+    size = max(sl.stop for sl in slices.values())
+    system.DeclareVectorOutputPort(SIGNALS_PORT, size, lambda context, output: output.SetFromVector(read(context)),
+                                   prerequisites_of_calc=prerequisites)
 
 
 class TrajectoryRetimer(LeafSystem):
@@ -66,11 +89,11 @@ class TrajectoryRetimer(LeafSystem):
             allocate=lambda: AbstractValue.Make((None, b"", None, ())), calc=self.CalcSchedule),
             {self.abstract_parameter_ticket(AbstractParameterIndex(self._schedule_param)), self._times_port.ticket(),
              self._holds_port.ticket()})
-        self._sample_cache = declare_sample_cache(self, SAMPLE.size + _EXTRA.size, self.CalcSample,
+        self._sample_cache = _declare_sample_cache(self, SAMPLE.size + _EXTRA.size, self.CalcSample,
                                                   {self.time_ticket(), self._schedule_cache.ticket()})
         self.signal_slices = {**SAMPLE.slices, **layout_slices(
             {name: shape[0] for name, shape in _EXTRA.parts.items()}, start=SAMPLE.size)}
-        declare_plan_outputs(self, self._sample_cache, self.signal_slices)
+        _declare_plan_outputs(self, self._sample_cache, self.signal_slices)
         self.DeclareVectorOutputPort("desired_jerk", 6, self.CalcJerk, prerequisites_of_calc={
             self.time_ticket(), self._schedule_cache.ticket()})
 

@@ -115,7 +115,6 @@ PURE_CASES = [
     ("multi_collision", "Drake's systems", None),
     ("porridge", "force_field", None),
     ("porridge", "wrench_sensor", None),
-    ("porridge", "plan", None),
     ("porridge", "controller", None),
     ("porridge", "Drake's systems", None),
 ]

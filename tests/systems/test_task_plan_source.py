@@ -1,5 +1,5 @@
-"""TaskPlanSource's table of the controller's ticks: the same bits as sampling the plan, read at
-the times Drake's events really fall."""
+"""TaskPlanSource: the plan's own bits at the controller's ticks, the nearest tick's sample at any
+other time, and no Python system in the loop."""
 from __future__ import annotations
 
 import numpy as np
@@ -10,50 +10,52 @@ from drake_avic.config import load_scenario
 from drake_avic.core.motion.plan import TaskPlan
 from drake_avic.io.resources import builtin_diagrams
 from drake_avic.systems.state_outputs import SIGNALS_PORT
-from drake_avic.systems.task_plan_source import TaskPlanSource
+from drake_avic.systems.task_plan_source import SAMPLE, TaskPlanSource, write_sample_values
 from drake_avic.systems.task_space_controller import control_tick_times
 
 STACK = ["controller.kind=impedance", "mode_detection.enabled=false", "contact_handling.enabled=false"]
+PLAN = TaskPlan.from_scenario(load_scenario(builtin_diagrams()["multi_collision"]).plan)
 
 
-def _counting(source: TaskPlanSource) -> list[int]:
-    """Counts the plan's samples `source` computes from now on."""
-    calls, sample = [0], source.plan.sample_values
-
-    def counted(t):
-        calls[0] += 1
-        return sample(t)
-    source.plan.sample_values = counted
-    return calls
+def _sample(t: float) -> np.ndarray:
+    out = np.empty(SAMPLE.size)
+    write_sample_values(out, *PLAN.sample_values(t))
+    return out
 
 
-def test_a_tick_reads_its_row_any_other_time_is_sampled_and_both_are_the_plans_own_bits():
-    spec = load_scenario(builtin_diagrams()["multi_collision"]).plan
-    plan = TaskPlan.from_scenario(spec)
-    tabled, plain = TaskPlanSource(plan, control_period_s=1e-3), TaskPlanSource(TaskPlan.from_scenario(spec))
-    ticks = control_tick_times(1e-3, plan.duration_s)
-    off_grid = np.concatenate([ticks[1:200] + 1e-4, ticks[1:50] * (1 + 1e-15), [plan.duration_s + 2.0]])
-    calls = _counting(tabled)
-    contexts = [s.CreateDefaultContext() for s in (tabled, plain)]
-    for times, computed in ((ticks, 0), (off_grid, off_grid.size)):
-        before = calls[0]
-        for t in times:
-            values = []
-            for source, context in zip((tabled, plain), contexts):
-                context.SetTime(float(t))
-                values.append(source.GetOutputPort(SIGNALS_PORT).Eval(context))
-            np.testing.assert_array_equal(values[0], values[1])
-        assert calls[0] - before == computed
+def _nearest_ticks(times: np.ndarray) -> np.ndarray:
+    ticks = control_tick_times(1e-3, PLAN.duration_s)
+    return ticks[np.abs(times[:, None] - ticks[None]).argmin(axis=1)]
 
 
-def test_in_the_closed_loop_the_controllers_ticks_hit_the_table():
-    """Drake's periodic events fall at offset + k·period exactly as `control_tick_times` has them:
-    over 1 s of multi_collision (1001 ticks) the plan is sampled only for the few evaluations
-    off the grid (measured 26: the loggers at the plant's steps that fall a rounding error from a
-    tick), against once per tick without the table."""
+def test_ticks_read_the_plans_bits_and_other_times_the_nearest_ticks():
+    source = TaskPlanSource(PLAN, control_period_s=1e-3)
+    context, port = source.CreateDefaultContext(), source.GetOutputPort(SIGNALS_PORT)
+    ticks = control_tick_times(1e-3, PLAN.duration_s)
+    picked = ticks[::97]
+    off_grid = np.concatenate([picked + 4e-4, picked - 4e-4, picked * (1 + 1e-15)])
+    for times, rows in ((picked, picked), (off_grid, _nearest_ticks(off_grid)),
+                        (np.array([-1.0, PLAN.duration_s + 5.0]), ticks[[0, -1]])):
+        for t, row_time in zip(times, rows):
+            context.SetTime(float(t))
+            np.testing.assert_array_equal(port.Eval(context), _sample(row_time), err_msg=f"t = {t!r}")
+    # past the plan's end it holds the plan's end, as the plan does
+    np.testing.assert_array_equal(_sample(ticks[-1]), _sample(PLAN.duration_s + 5.0))
+    # each of the five ports is its slice of the sample
+    context.SetTime(float(ticks[2500]))
+    for name, sl in SAMPLE.slices.items():
+        np.testing.assert_array_equal(source.GetOutputPort(name).Eval(context), _sample(ticks[2500])[sl])
+
+
+def test_in_the_closed_loop_the_plan_is_drakes_systems_and_the_logs_hold_each_ticks_sample():
     loop = build_closed_loop(load_scenario(builtin_diagrams()["multi_collision"], STACK))
-    calls = _counting(loop.controls.plan_source)
+    plan_source = loop.controls.plan_source
+    assert {type(s).__module__.split(".")[0] for s in plan_source.GetSystems()} == {"pydrake"}
     simulator = Simulator(loop.diagram)
     loop.set_initial_state(simulator.get_mutable_context())
     simulator.AdvanceTo(1.0)
-    assert calls[0] < 100
+    log = loop.logs(simulator.get_context())
+    logged = np.hstack([log[name] for name in SAMPLE.slices])
+    expected = np.array([_sample(t) for t in _nearest_ticks(log["t"])])
+    assert logged.shape == (1001, SAMPLE.size)
+    np.testing.assert_array_equal(logged, expected)
