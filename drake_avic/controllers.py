@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem, OutputPort
+from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem, OutputPort, System
 from pydrake.systems.primitives import Demultiplexer
 
 from drake_avic.core.estimators.contact_beliefs import ContactBeliefs
@@ -30,7 +30,7 @@ from drake_avic.core.estimators.contact_learning import ContactLearner
 from drake_avic.core.estimators.modes import ModeLibrary
 from drake_avic.core.laws.avic import AVICLaw
 from drake_avic.core.laws.transition import TransitionBlendLaw
-from drake_avic.core.motion.plan import TaskPlan
+from drake_avic.core.motion.plan import PLAN_SAMPLE, TaskPlan
 from drake_avic.config import Scenario
 from drake_avic.law_factory import make_control_law
 from drake_avic.systems.avic_controller import AVICController
@@ -48,7 +48,7 @@ WRENCH_PORT = "tool.wrench_measured"
 TORQUE_PORT = "iiwa.torque"
 
 # Exported signals: output name -> (system role, its port). The law's own outputs follow.
-_PLAN_SIGNALS = ("desired_pose", "desired_velocity", "desired_acceleration", "force_target", "force_axes")
+_PLAN_SIGNALS = tuple(PLAN_SAMPLE.slices)
 _CONTROLLER_SIGNALS = ("tool_pose", "tool_velocity", "stiffness", "force_error", "commanded_wrench")
 _MODE_SIGNALS = ("mode", "confidence", "runner_up_confidence", "in_detection")
 _CONTACT_SIGNALS = {"plan": ("plan_time", "transition_alpha", "transition_stiffness"),
@@ -74,6 +74,18 @@ class _SignalPorts:
 
     def __call__(self, role: str, name: str) -> OutputPort:
         return self._ports[role][name]
+
+
+def _plan_sample(builder: DiagramBuilder, plan_source: System) -> OutputPort:
+    """The plan source's `PLAN_SAMPLE` (the head of its signals; the retimer's go on with the
+    transition's), through a C++ Demultiplexer where there is more."""
+    signals = plan_source.GetOutputPort(SIGNALS_PORT)
+    extra = signals.size() - PLAN_SAMPLE.size
+    if not extra:
+        return signals
+    head = builder.AddNamedSystem("plan_sample", Demultiplexer([PLAN_SAMPLE.size, extra]))
+    builder.Connect(signals, head.get_input_port())
+    return head.get_output_port(0)
 
 
 @dataclass
@@ -122,13 +134,11 @@ def build_controller(scenario: Scenario, controller_plant: MultibodyPlant, nomin
     signal.add("plan", plan_source)
     signal.add("controller", controller)
 
-    wrench = builder.AddNamedSystem("wrench_split", Demultiplexer([3, 3]))
     builder.ExportInput(controller.GetInputPort("robot_state"), STATE_PORT)
-    builder.ExportInput(wrench.get_input_port(), WRENCH_PORT)
-    builder.Connect(wrench.get_output_port(0), controller.GetInputPort("measured_force"))
-    builder.Connect(wrench.get_output_port(1), controller.GetInputPort("measured_torque"))
-    for name in _PLAN_SIGNALS:
-        builder.Connect(signal("plan", name), controller.GetInputPort(name))
+    builder.ExportInput(controller.GetInputPort("measured_wrench"), WRENCH_PORT)
+    wrench = builder.AddNamedSystem("wrench_split", Demultiplexer([3, 3]))     # the force, for the detectors
+    builder.ConnectInput(WRENCH_PORT, wrench.get_input_port())
+    builder.Connect(_plan_sample(builder, plan_source), controller.GetInputPort("plan_sample"))
     builder.ExportOutput(signal("controller", "joint_torques"), TORQUE_PORT)
 
     roles: dict[str, LeafSystem] = {"plan": plan_source, "controller": controller}

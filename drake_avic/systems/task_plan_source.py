@@ -14,23 +14,9 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import Demultiplexer, TrajectorySource
 from pydrake.trajectories import BsplineTrajectory
 
-from drake_avic.core.layout import Layout
-from drake_avic.core.motion.plan import FACING_DOWN_RPY, TaskPlan
+from drake_avic.core.motion.plan import PLAN_SAMPLE, TaskPlan, write_sample_values
 from drake_avic.systems.state_outputs import SIGNALS_PORT
 from drake_avic.systems.task_space_controller import control_tick_times
-
-#: A plan sample: each port's value end to end (`signals` is the whole, which the loggers record).
-SAMPLE = Layout(desired_pose=6, desired_velocity=6, desired_acceleration=6, force_target=3, force_axes=3)
-
-
-def write_sample_values(out: np.ndarray, position, velocity, acceleration, force, force_axes) -> None:
-    """A plan sample's fields (`TaskPlan.sample_values`) into the SAMPLE-shaped head of out
-    (orientation facing down, no angular motion)."""
-    out[:3], out[3:6] = position, FACING_DOWN_RPY
-    out[6:9], out[9:12] = velocity, 0.0
-    out[12:15], out[15:18] = acceleration, 0.0
-    out[18:21], out[21:24] = force, force_axes
-
 
 def held_samples(times: np.ndarray, samples: np.ndarray) -> BsplineTrajectory:
     """samples[i] from midway after times[i − 1] to midway before times[i + 1], the first and the
@@ -54,17 +40,17 @@ class TaskPlanSource(Diagram):
     def __init__(self, plan: TaskPlan, control_period_s: float = 1e-3) -> None:
         super().__init__()
         self.plan = plan
-        self.signal_slices = dict(SAMPLE.slices)
+        self.signal_slices = dict(PLAN_SAMPLE.slices)
         ticks = control_tick_times(control_period_s, plan.duration_s)   # through the plan's end
-        samples = np.empty((ticks.size, SAMPLE.size))
+        samples = np.empty((ticks.size, PLAN_SAMPLE.size))
         for t, row in zip(ticks, samples):
             write_sample_values(row, *plan.sample_values(t))
         builder = DiagramBuilder()
         table = builder.AddNamedSystem("plan_samples", TrajectorySource(held_samples(ticks, samples)))
-        slices = list(SAMPLE.slices.values())                           # in their order in the sample
+        slices = list(PLAN_SAMPLE.slices.values())                      # in their order in the sample
         split = builder.AddNamedSystem("plan_split", Demultiplexer([sl.stop - sl.start for sl in slices]))
         builder.Connect(table.get_output_port(), split.get_input_port())
-        for i, name in enumerate(SAMPLE.slices):
+        for i, name in enumerate(PLAN_SAMPLE.slices):
             builder.ExportOutput(split.get_output_port(i), name)
         builder.ExportOutput(table.get_output_port(), SIGNALS_PORT)
         builder.BuildInto(self)

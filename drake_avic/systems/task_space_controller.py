@@ -33,10 +33,14 @@ from pydrake.systems.framework import EventStatus, LeafSystem
 from drake_avic.arm import TOOL_FRAME
 from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, TaskSpaceState
 from drake_avic.core.laws.transition import TransitionBlendLaw
+from drake_avic.core.motion.plan import PLAN_SAMPLE
 from drake_avic.core.task_space import control_torques, task_space_terms
 from drake_avic.systems.state_outputs import SUCCEEDED, declare_state_outputs
 
 _ORIGIN = np.zeros(3)                   # of the tool frame: the point whose motion is controlled
+_DESIRED_POSE, _DESIRED_VELOCITY, _DESIRED_ACCELERATION, _FORCE_TARGET, _FORCE_AXES = (
+    PLAN_SAMPLE.slices[name] for name in ("desired_pose", "desired_velocity", "desired_acceleration",
+                                          "force_target", "force_axes"))
 
 # The outputs every law has, in the discrete state: name -> size. The law's own
 # OUTPUTS follow them; each is also an output port.
@@ -75,14 +79,10 @@ class TaskSpaceController(LeafSystem):
         self._effort = np.array([plant.get_joint_actuator(i).effort_limit()
                                  for i in plant.GetJointActuatorIndices()])
 
+        # Three vectors, not eight: a port evaluation costs about 2 µs a tick inside the loop.
         self._robot_state_port = self.DeclareVectorInputPort("robot_state", 2 * n)
-        self._desired_pose_port = self.DeclareVectorInputPort("desired_pose", 6)
-        self._desired_velocity_port = self.DeclareVectorInputPort("desired_velocity", 6)
-        self._desired_acceleration_port = self.DeclareVectorInputPort("desired_acceleration", 6)
-        self._force_target_port = self.DeclareVectorInputPort("force_target", 3)
-        self._force_axes_port = self.DeclareVectorInputPort("force_axes", 3)
-        self._measured_force_port = self.DeclareVectorInputPort("measured_force", 3)
-        self._measured_torque_port = self.DeclareVectorInputPort("measured_torque", 3)
+        self._plan_port = self.DeclareVectorInputPort("plan_sample", PLAN_SAMPLE.size)
+        self._wrench_port = self.DeclareVectorInputPort("measured_wrench", 6)
         self._law_inputs = {name: (self.DeclareVectorInputPort(name, size), np.full(size, default))
                             for name, (size, default) in law.INPUTS.items()}
 
@@ -146,23 +146,23 @@ class TaskSpaceController(LeafSystem):
 
         R_WT = X_WT.rotation()
         p_WT = X_WT.translation()
-        desired_velocity = self._desired_velocity_port.Eval(context)
+        plan = self._plan_port.Eval(context)
+        desired_velocity = plan[_DESIRED_VELOCITY]
         J, M_inv, Lambda, V, Jdot_v, pose_error, velocity_error = task_space_terms(
-            M, J_wv, bias_wv, v, self._desired_pose_port.Eval(context), p_WT, R_WT.matrix(), desired_velocity)
+            M, J_wv, bias_wv, v, plan[_DESIRED_POSE], p_WT, R_WT.matrix(), desired_velocity)
+        wrench = self._wrench_port.Eval(context)
         state = TaskSpaceState(
             t=t, dt=self._period, pose_error=pose_error,
             velocity_error=velocity_error, tool_velocity=V,
-            inertia=Lambda, measured_force=self._measured_force_port.Eval(context),
-            measured_torque=self._measured_torque_port.Eval(context),
-            force_target=self._force_target_port.Eval(context),
-            force_axes=self._force_axes_port.Eval(context),
+            inertia=Lambda, measured_force=wrench[:3], measured_torque=wrench[3:],
+            force_target=plan[_FORCE_TARGET], force_axes=plan[_FORCE_AXES],
             desired_velocity=desired_velocity,
             inputs={name: port.Eval(context) if port.HasValue(context) else default
                     for name, (port, default) in self._law_inputs.items()})
         memory = discrete_state.get_mutable_value(self._memory_index)     # pre-filled: the current state
         learned = discrete_state.get_mutable_value(self._learned_index)
         out, _, _ = self.law.compute(state, memory, learned)
-        tau = control_torques(J, M_inv, Lambda, self._desired_acceleration_port.Eval(context), Jdot_v, out.wrench,
+        tau = control_torques(J, M_inv, Lambda, plan[_DESIRED_ACCELERATION], Jdot_v, out.wrench,
                               bias, self._q_nominal, q, v, self._k_null, self._d_null, self._effort)
         # _STATE_LAYOUT's parts in its order (tool_pose = [p; rpy]), then the law's OUTPUTS.
         np.concatenate([tau, out.stiffness, out.force_error, out.wrench, p_WT, R_WT.ToRollPitchYaw().vector(), V,

@@ -33,18 +33,17 @@ from drake_avic.core.estimators.contact_beliefs import CONTACT_KINDS
 from drake_avic.core.events.collision_detection import MAX_EVENTS
 from drake_avic.core.layout import Layout
 from drake_avic.core.motion.contact_hold import HOLD_ROW, ContactHold, holds_from_rows
-from drake_avic.core.motion.plan import TaskPlan
+from drake_avic.core.motion.plan import PLAN_SAMPLE, TaskPlan, write_sample_values
 from drake_avic.core.motion.retiming import retime_sample
 from drake_avic.core.motion.transition_schedule import TransitionSchedule
 from drake_avic.systems.state_outputs import SIGNALS_PORT, declare_slice_outputs, layout_slices
-from drake_avic.systems.task_plan_source import SAMPLE, write_sample_values
 
 #: The retimed sample: the plan sample, then the transition's signals.
 _EXTRA = Layout(plan_time=1, transition_alpha=1, transition_stiffness=6, transition_kind=1)
-_PLAN_TIME, _ALPHA, _KIND = (SAMPLE.size + _EXTRA.slices[name].start
+_PLAN_TIME, _ALPHA, _KIND = (PLAN_SAMPLE.size + _EXTRA.slices[name].start
                              for name in ("plan_time", "transition_alpha", "transition_kind"))
-_STIFFNESS = slice(SAMPLE.size + _EXTRA.slices["transition_stiffness"].start,
-                   SAMPLE.size + _EXTRA.slices["transition_stiffness"].stop)
+_STIFFNESS = slice(PLAN_SAMPLE.size + _EXTRA.slices["transition_stiffness"].start,
+                   PLAN_SAMPLE.size + _EXTRA.slices["transition_stiffness"].stop)
 _NO_TIMES = np.full(MAX_EVENTS, np.nan)
 _NO_HOLDS = np.full(MAX_EVENTS * HOLD_ROW.size, np.nan)
 
@@ -89,10 +88,10 @@ class TrajectoryRetimer(LeafSystem):
             allocate=lambda: AbstractValue.Make((None, b"", None, ())), calc=self.CalcSchedule),
             {self.abstract_parameter_ticket(AbstractParameterIndex(self._schedule_param)), self._times_port.ticket(),
              self._holds_port.ticket()})
-        self._sample_cache = _declare_sample_cache(self, SAMPLE.size + _EXTRA.size, self.CalcSample,
+        self._sample_cache = _declare_sample_cache(self, PLAN_SAMPLE.size + _EXTRA.size, self.CalcSample,
                                                   {self.time_ticket(), self._schedule_cache.ticket()})
-        self.signal_slices = {**SAMPLE.slices, **layout_slices(
-            {name: shape[0] for name, shape in _EXTRA.parts.items()}, start=SAMPLE.size)}
+        self.signal_slices = {**PLAN_SAMPLE.slices, **layout_slices(
+            {name: shape[0] for name, shape in _EXTRA.parts.items()}, start=PLAN_SAMPLE.size)}
         _declare_plan_outputs(self, self._sample_cache, self.signal_slices)
         self.DeclareVectorOutputPort("desired_jerk", 6, self.CalcJerk, prerequisites_of_calc={
             self.time_ticket(), self._schedule_cache.ticket()})

@@ -7,10 +7,10 @@ from pydrake.systems.analysis import Simulator
 
 from drake_avic.closed_loop import build_closed_loop
 from drake_avic.config import load_scenario
-from drake_avic.core.motion.plan import TaskPlan
+from drake_avic.core.motion.plan import PLAN_SAMPLE, TaskPlan, write_sample_values
 from drake_avic.io.resources import builtin_diagrams
 from drake_avic.systems.state_outputs import SIGNALS_PORT
-from drake_avic.systems.task_plan_source import SAMPLE, TaskPlanSource, write_sample_values
+from drake_avic.systems.task_plan_source import TaskPlanSource
 from drake_avic.systems.task_space_controller import control_tick_times
 
 STACK = ["controller.kind=impedance", "mode_detection.enabled=false", "contact_handling.enabled=false"]
@@ -18,7 +18,7 @@ PLAN = TaskPlan.from_scenario(load_scenario(builtin_diagrams()["multi_collision"
 
 
 def _sample(t: float) -> np.ndarray:
-    out = np.empty(SAMPLE.size)
+    out = np.empty(PLAN_SAMPLE.size)
     write_sample_values(out, *PLAN.sample_values(t))
     return out
 
@@ -43,7 +43,7 @@ def test_ticks_read_the_plans_bits_and_other_times_the_nearest_ticks():
     np.testing.assert_array_equal(_sample(ticks[-1]), _sample(PLAN.duration_s + 5.0))
     # each of the five ports is its slice of the sample
     context.SetTime(float(ticks[2500]))
-    for name, sl in SAMPLE.slices.items():
+    for name, sl in PLAN_SAMPLE.slices.items():
         np.testing.assert_array_equal(source.GetOutputPort(name).Eval(context), _sample(ticks[2500])[sl])
 
 
@@ -55,7 +55,7 @@ def test_in_the_closed_loop_the_plan_is_drakes_systems_and_the_logs_hold_each_ti
     loop.set_initial_state(simulator.get_mutable_context())
     simulator.AdvanceTo(1.0)
     log = loop.logs(simulator.get_context())
-    logged = np.hstack([log[name] for name in SAMPLE.slices])
+    logged = np.hstack([log[name] for name in PLAN_SAMPLE.slices])
     expected = np.array([_sample(t) for t in _nearest_ticks(log["t"])])
-    assert logged.shape == (1001, SAMPLE.size)
+    assert logged.shape == (1001, PLAN_SAMPLE.size)
     np.testing.assert_array_equal(logged, expected)

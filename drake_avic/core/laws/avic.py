@@ -28,7 +28,8 @@ import numpy as np
 from numba import njit
 
 from drake_avic.core.layout import EMPTY, Layout
-from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, LawOutput, TaskSpaceState, pi_force_control
+from drake_avic.core.laws.hybrid import (HybridForceImpedanceLaw, LawOutput, TaskSpaceState, cached_damping,
+                                        pi_force_control)
 from drake_avic.core.estimators.modes import MAX_MODES
 from drake_avic.core.estimators.forward_model import (FixedForwardModel, ForwardModelState, IncrementalForwardModel,
                                                       tick_features)
@@ -61,10 +62,12 @@ _LAMBDA, _S_PREV, _D_PRED, _HAS_D_PRED, _MODE_PREV, _FORCE_DIR, _TORQUE_DIR, _FO
 def _model_error_and_stiffness(memory: np.ndarray, at: np.ndarray, mode: float, hold_max: bool,
                                tool_velocity: np.ndarray, force: np.ndarray, torque: np.ndarray,
                                stiffness_free: np.ndarray, stiffness_span: np.ndarray,
-                               stiffness_max: np.ndarray, rate: float, midpoint: float) -> tuple:
+                               stiffness_max: np.ndarray, rate: float, midpoint: float, inertia: np.ndarray,
+                               inertia_cache_at: np.ndarray, damping_ratio: float, critical: bool) -> tuple:
     """The tick's first half, from the memory before it: S_t (`tick_features`), whether the
     previous tick was in this mode, ε_t = ‖D_t − D̂_t‖ (inf without a prediction in this mode),
-    λ_t (`eq:logistic_func`) and Kp_t (`eq:kp_update` with λ_{t−1}; Kmax while held)."""
+    λ_t (`eq:logistic_func`), Kp_t (`eq:kp_update` with λ_{t−1}; Kmax while held) and, for the
+    critical rule while its cached Λ^½ holds, Kd_t (`cached_damping`; else a (0, 0) array)."""
     S = tick_features(tool_velocity, force, torque)
     same_mode = memory[at[_MODE_PREV]] == mode
     error = math.inf
@@ -76,7 +79,8 @@ def _model_error_and_stiffness(memory: np.ndarray, at: np.ndarray, mode: float, 
     kp = np.empty(6)
     for i in range(6):
         kp[i] = stiffness_max[i] if hold_max else stiffness_free[i] + (1.0 - lam_prev) * stiffness_span[i]
-    return S, same_mode, error, lam, kp
+    kd = cached_damping(memory, inertia_cache_at, inertia, kp, damping_ratio) if critical else np.empty((0, 0))
+    return S, same_mode, error, lam, kp, kd
 
 
 @njit(cache=True)
@@ -183,6 +187,7 @@ class AVICLaw(HybridForceImpedanceLaw):
         if int(max_modes) < 1:
             raise ValueError(f"max_modes must be >= 1, got {max_modes!r}")
         self.damping, self.feedforward_direction = damping, feedforward_direction
+        self._critical, self._damping_ratio = damping == "critical", float(self.damping_ratio)
         self.model_params = dict(model_params or {})
         self.max_modes = int(max_modes)
         self.LEARNED = self._learned_layout()
@@ -266,13 +271,12 @@ class AVICLaw(HybridForceImpedanceLaw):
         compiled halves around the forward model's update and prediction."""
         mode = int(round(float(s.inputs.get("mode", _UNCONNECTED)[0])))
         hold_max = float(s.inputs.get("force_max_stiffness", _UNCONNECTED)[0]) > 0.5
-        S, same_mode, error, lam, kp = _model_error_and_stiffness(
+        S, same_mode, error, lam, kp, kd = _model_error_and_stiffness(
             memory, self._memory_at, mode, hold_max, s.tool_velocity, s.measured_force, s.measured_torque,
-            self.stiffness_free, self._stiffness_span, self.stiffness_max, self.logistic_rate, self.error_midpoint)
-        if self.damping == "paper":
-            kd = np.diag(np.sqrt(kp / 4.0))
-        else:
-            kd = self.damping_matrix(s.inertia, kp, memory)
+            self.stiffness_free, self._stiffness_span, self.stiffness_max, self.logistic_rate, self.error_midpoint,
+            s.inertia, self._inertia_cache_at, self._damping_ratio, self._critical)
+        if not kd.shape[0]:          # the paper's rule, or Λ moved beyond the cached Λ^½
+            kd = np.diag(np.sqrt(kp / 4.0)) if not self._critical else self.damping_matrix(s.inertia, kp, memory)
         kd = self.with_force_damping(kd, s.force_axes)
         D_pred = self._learn_and_predict(mode, learned, memory[self._S_prev] if same_mode else None, S[2:], S)
         has_D_pred = D_pred is not None

@@ -103,8 +103,8 @@ def _factorised_damping(L: np.ndarray, stiffness: np.ndarray, damping_ratio: flo
 
 
 @njit(cache=True)
-def _cached_damping(memory: np.ndarray, at: np.ndarray, inertia: np.ndarray, stiffness: np.ndarray,
-                    damping_ratio: float) -> np.ndarray:
+def cached_damping(memory: np.ndarray, at: np.ndarray, inertia: np.ndarray, stiffness: np.ndarray,
+                   damping_ratio: float) -> np.ndarray:
     """`_factorised_damping` with the Λ^½ cached in memory (`at`: where the cached Λ, its root,
     the tolerance and the cached flag start), or a (0, 0) array when that cache is stale."""
     n = inertia.shape[0]
@@ -229,7 +229,7 @@ class HybridForceImpedanceLaw:
 
     def damping_matrix(self, inertia: np.ndarray, stiffness: np.ndarray, memory: np.ndarray) -> np.ndarray:
         """`critical_damping`, with Λ^½ reused while Λ changes by under 1 % (it moves slowly)."""
-        kd = _cached_damping(memory, self._inertia_cache_at, inertia, np.asarray(stiffness, dtype=float),
+        kd = cached_damping(memory, self._inertia_cache_at, inertia, np.asarray(stiffness, dtype=float),
                              float(self.damping_ratio))
         if kd.shape[0]:
             return kd

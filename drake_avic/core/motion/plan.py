@@ -14,12 +14,26 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from drake_avic.core.layout import Layout
 from drake_avic.core.motion.profiles import smooth_step_integral_scalar, smooth_step_scalar
 
 #: Roll-pitch-yaw of the tool frame facing down: its z axis along world -z and
 #: its x axis along world -x, the orientation the flange has in the arm's
 #: nominal posture (so the last joint starts near the middle of its range).
 FACING_DOWN_RPY = np.array([np.pi, 0.0, np.pi])
+
+#: A plan sample as one vector, the parts end to end (the plan sources' `signals`, the
+#: controller's `plan_sample` input).
+PLAN_SAMPLE = Layout(desired_pose=6, desired_velocity=6, desired_acceleration=6, force_target=3, force_axes=3)
+
+
+def write_sample_values(out: np.ndarray, position, velocity, acceleration, force, force_axes) -> None:
+    """A plan sample's fields (`TaskPlan.sample_values`) into the PLAN_SAMPLE-shaped head of out
+    (orientation facing down, no angular motion)."""
+    out[:3], out[3:6] = position, FACING_DOWN_RPY
+    out[6:9], out[9:12] = velocity, 0.0
+    out[12:15], out[15:18] = acceleration, 0.0
+    out[18:21], out[21:24] = force, force_axes
 
 # What a scenario's plan may ask of the arm (checked by `config.validation`):
 #: the shortest segment: 0.1 s is 100 control ticks at 1 kHz, and its blends last 30 ms;
