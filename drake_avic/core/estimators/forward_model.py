@@ -14,8 +14,10 @@ import numpy as np
 from numba import njit
 from sklearn.mixture import GaussianMixture
 
-from drake_avic.core.estimators.igmm import (IGMMParams, IncrementalGMM, RowParams, learn_and_regress_state_row,
-                                             learn_state_row, regress_state_row, state_size, upgrade_state)
+from drake_avic.core.estimators.igmm import (IGMMParams, IncrementalGMM, RowParams, finish_state_row,
+                                             learn_state_row, regress_state_row, state_size, step_kernel_args,
+                                             upgrade_state)
+from drake_avic.core.estimators.igmm_kernels import learn_and_regress_step
 from drake_avic.core.vec3 import norm3_at
 
 #: Typical magnitudes: m/s, rad/s, N, N·m (S), then N, N·m (D).
@@ -104,6 +106,31 @@ def _scaled_row(S_prev: np.ndarray, D: np.ndarray) -> np.ndarray:
     return x * _INV_SCALE
 
 
+@njit(cache=True)
+def _tick_step(state: np.ndarray, starts: np.ndarray, S_prev: np.ndarray, D: np.ndarray, S: np.ndarray,
+               bad: np.ndarray, K, ns, exact, floor, gamma_min, decay, refresh_every, v_min, sp_min,
+               split_every) -> tuple:
+    """The tick's model step, compiled with its scaling (`_scaled_row`'s products): the row
+    [S_prev, D] learned and D̂ for S (igmm's `learn_and_regress_step`, D̂ scaled back), on a state
+    with components. Returns (status, D̂, x, s): status −1 when there is none yet (nothing done),
+    else the step's (0: D̂ is the prediction; otherwise the rare steps are due, `bad` set)."""
+    x, s, out = np.empty(6), np.empty(N_INPUTS), np.empty(2)
+    for i in range(N_INPUTS):
+        x[i], s[i] = S_prev[i] * _INV_SCALE[i], S[i] * _INV_SCALE[i]
+    for i in range(2):
+        x[N_INPUTS + i] = D[i] * _INV_SCALE[N_INPUTS + i]
+    k = int(state[1])
+    if not state[0] or k == 0:
+        return -1, out, x, s
+    bad[:k] = False
+    status = learn_and_regress_step(state, starts, x, bad[:k], s, out, K, ns, exact, floor, gamma_min, decay,
+                                    refresh_every, v_min, sp_min, split_every)
+    if status == 0:
+        for i in range(2):
+            out[i] *= _SCALE_D[i]
+    return status, out, x, s
+
+
 class ForwardModelState:
     """`IncrementalForwardModel`'s update and prediction on a state vector, for the control tick:
     no model object is bound (it costs more than the compiled update), nothing is checked (the
@@ -112,6 +139,8 @@ class ForwardModelState:
     def __init__(self, **igmm_params) -> None:
         self.params = {**_DEFAULT_PARAMS, **igmm_params}
         self.row = RowParams.of(IncrementalGMM(**self.params), n_features=N_INPUTS + 2)
+        self._starts, self._step = step_kernel_args(self.row)
+        self._bad = np.zeros(self.row.max_components, dtype=np.bool_)   # scratch: the step's, rewritten each call
 
     def update(self, state: np.ndarray, S_prev: np.ndarray, D: np.ndarray) -> None:
         """`IncrementalForwardModel.update` of the model whose state is `state` (in place)."""
@@ -120,8 +149,15 @@ class ForwardModelState:
     def learn_and_predict(self, state: np.ndarray, S_prev: np.ndarray, D: np.ndarray,
                           S: np.ndarray) -> np.ndarray | None:
         """`update(state, S_prev, D)` then `predict(state, S)`, in one compiled call on most ticks."""
-        y = learn_and_regress_state_row(state, self.row, self.params, _scaled_row(S_prev, D),
-                                        S * _INV_SCALE_S)
+        status, y, x, s = _tick_step(state, self._starts, S_prev, D, S, self._bad, *self._step)
+        if status == 0:
+            return y
+        if status < 0:
+            learn_state_row(state, self.row, self.params, x)
+            y = regress_state_row(state, self.row, s)
+        else:
+            k = int(state[1])           # the step leaves a new component to the rare steps
+            y = finish_state_row(state, self.row, self.params, x, s, status, self._bad[:k])
         return None if y is None else y * _SCALE_D
 
     def predict(self, state: np.ndarray, S: np.ndarray) -> np.ndarray | None:

@@ -261,10 +261,21 @@ def learn_and_regress_state_row(buffer: np.ndarray, row: RowParams, params: dict
         learn_state_row(buffer, row, params, x)
         return regress_state_row(buffer, row, s)
     bad, out = np.zeros(k, dtype=np.bool_), np.empty(row.n_features - row.n_inputs)
-    status = learn_and_regress_step(buffer, _flat_starts(row.n_features, row.n_inputs, row.max_components), x, bad,
-                                    s, out, *_step_params(row))
-    if status == 0:
-        return out
+    starts, step = step_kernel_args(row)
+    status = learn_and_regress_step(buffer, starts, x, bad, s, out, *step)
+    return out if status == 0 else finish_state_row(buffer, row, params, x, s, status, bad)
+
+
+def step_kernel_args(row: RowParams) -> tuple[np.ndarray, tuple]:
+    """What `learn_and_regress_step` takes besides the row: where the state's parts begin and the
+    hyper-parameters, for a caller that compiles its own step around it."""
+    return _flat_starts(row.n_features, row.n_inputs, row.max_components), _step_params(row)
+
+
+def finish_state_row(buffer: np.ndarray, row: RowParams, params: dict, x: np.ndarray, s: np.ndarray, status: int,
+                     bad: np.ndarray) -> np.ndarray | None:
+    """After `learn_and_regress_step` of x returned `status` ≠ 0 (with its `bad`): the rare steps,
+    by a model bound to the state, then `regress_state_row` of s."""
     _rare_steps(buffer, row, x, lambda: IncrementalGMM.from_state(params, buffer, row.n_features), status, bad)
     return regress_state_row(buffer, row, s)
 
