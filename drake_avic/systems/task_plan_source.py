@@ -18,6 +18,7 @@ from drake_avic.core.motion.plan import PLAN_SAMPLE, TaskPlan, write_sample_valu
 from drake_avic.systems.state_outputs import SIGNALS_PORT
 from drake_avic.systems.task_space_controller import control_tick_times
 
+
 def held_samples(times: np.ndarray, samples: np.ndarray) -> BsplineTrajectory:
     """samples[i] from midway after times[i − 1] to midway before times[i + 1], the first and the
     last held before and after: a B-spline of order 1, whose value is a control point's own bits
