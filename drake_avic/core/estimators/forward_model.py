@@ -14,7 +14,7 @@ import numpy as np
 from numba import njit
 from sklearn.mixture import GaussianMixture
 
-from drake_avic.core.estimators.igmm import (IGMMParams, IncrementalGMM, RowParams, finish_state_row,
+from drake_avic.core.estimators.igmm import (UNFITTED, IGMMParams, IncrementalGMM, RowParams, finish_state_row,
                                              learn_state_row, regress_state_row, state_size, step_kernel_args,
                                              upgrade_state)
 from drake_avic.core.estimators.igmm_kernels import learn_and_regress_step
@@ -108,27 +108,26 @@ def _scaled_row(S_prev: np.ndarray, D: np.ndarray) -> np.ndarray:
 
 @njit(cache=True)
 def _tick_step(state: np.ndarray, starts: np.ndarray, S_prev: np.ndarray, D: np.ndarray, S: np.ndarray,
-               bad: np.ndarray, K, ns, exact, floor, gamma_min, decay, refresh_every, v_min, sp_min,
-               split_every) -> tuple:
+               K, ns, exact, floor, gamma_min, decay, refresh_every, v_min, sp_min, split_every) -> tuple:
     """The tick's model step, compiled with its scaling (`_scaled_row`'s products): the row
     [S_prev, D] learned and D̂ for S (igmm's `learn_and_regress_step`, D̂ scaled back), on a state
-    with components. Returns (status, D̂, x, s): status −1 when there is none yet (nothing done),
-    else the step's (0: D̂ is the prediction; otherwise the rare steps are due, `bad` set)."""
+    with components. Returns (status, D̂, x, s, bad): status UNFITTED when there is none yet
+    (nothing done), else the step's (0: D̂ is the prediction; else `finish_state_row` is due)."""
     x, s, out = np.empty(6), np.empty(N_INPUTS), np.empty(2)
     for i in range(N_INPUTS):
         x[i], s[i] = S_prev[i] * _INV_SCALE[i], S[i] * _INV_SCALE[i]
     for i in range(2):
         x[N_INPUTS + i] = D[i] * _INV_SCALE[N_INPUTS + i]
     k = int(state[1])
+    bad = np.zeros(k, dtype=np.bool_)
     if not state[0] or k == 0:
-        return -1, out, x, s
-    bad[:k] = False
-    status = learn_and_regress_step(state, starts, x, bad[:k], s, out, K, ns, exact, floor, gamma_min, decay,
+        return UNFITTED, out, x, s, bad
+    status = learn_and_regress_step(state, starts, x, bad, s, out, K, ns, exact, floor, gamma_min, decay,
                                     refresh_every, v_min, sp_min, split_every)
     if status == 0:
         for i in range(2):
             out[i] *= _SCALE_D[i]
-    return status, out, x, s
+    return status, out, x, s, bad
 
 
 class ForwardModelState:
@@ -140,7 +139,6 @@ class ForwardModelState:
         self.params = {**_DEFAULT_PARAMS, **igmm_params}
         self.row = RowParams.of(IncrementalGMM(**self.params), n_features=N_INPUTS + 2)
         self._starts, self._step = step_kernel_args(self.row)
-        self._bad = np.zeros(self.row.max_components, dtype=np.bool_)   # scratch: the step's, rewritten each call
 
     def update(self, state: np.ndarray, S_prev: np.ndarray, D: np.ndarray) -> None:
         """`IncrementalForwardModel.update` of the model whose state is `state` (in place)."""
@@ -149,15 +147,10 @@ class ForwardModelState:
     def learn_and_predict(self, state: np.ndarray, S_prev: np.ndarray, D: np.ndarray,
                           S: np.ndarray) -> np.ndarray | None:
         """`update(state, S_prev, D)` then `predict(state, S)`, in one compiled call on most ticks."""
-        status, y, x, s = _tick_step(state, self._starts, S_prev, D, S, self._bad, *self._step)
+        status, y, x, s, bad = _tick_step(state, self._starts, S_prev, D, S, *self._step)
         if status == 0:
             return y
-        if status < 0:
-            learn_state_row(state, self.row, self.params, x)
-            y = regress_state_row(state, self.row, s)
-        else:
-            k = int(state[1])           # the step leaves a new component to the rare steps
-            y = finish_state_row(state, self.row, self.params, x, s, status, self._bad[:k])
+        y = finish_state_row(state, self.row, self.params, x, s, status, bad)
         return None if y is None else y * _SCALE_D
 
     def predict(self, state: np.ndarray, S: np.ndarray) -> np.ndarray | None:

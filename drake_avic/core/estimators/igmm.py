@@ -252,14 +252,17 @@ def regress_state_row(buffer: np.ndarray, row: RowParams, s: np.ndarray) -> np.n
     return out
 
 
+#: `finish_state_row`'s status for a state without components (the compiled step was not taken).
+UNFITTED = -1
+
+
 def learn_and_regress_state_row(buffer: np.ndarray, row: RowParams, params: dict, x: np.ndarray,
                                 s: np.ndarray) -> np.ndarray | None:
     """`learn_state_row` of x, then `regress_state_row` of s: one compiled call unless a rare step
     is due."""
     k = int(buffer[1])
     if not buffer[0] or k == 0:
-        learn_state_row(buffer, row, params, x)
-        return regress_state_row(buffer, row, s)
+        return finish_state_row(buffer, row, params, x, s, UNFITTED, None)
     bad, out = np.zeros(k, dtype=np.bool_), np.empty(row.n_features - row.n_inputs)
     starts, step = step_kernel_args(row)
     status = learn_and_regress_step(buffer, starts, x, bad, s, out, *step)
@@ -273,10 +276,15 @@ def step_kernel_args(row: RowParams) -> tuple[np.ndarray, tuple]:
 
 
 def finish_state_row(buffer: np.ndarray, row: RowParams, params: dict, x: np.ndarray, s: np.ndarray, status: int,
-                     bad: np.ndarray) -> np.ndarray | None:
-    """After `learn_and_regress_step` of x returned `status` ≠ 0 (with its `bad`): the rare steps,
-    by a model bound to the state, then `regress_state_row` of s."""
-    _rare_steps(buffer, row, x, lambda: IncrementalGMM.from_state(params, buffer, row.n_features), status, bad)
+                     bad: np.ndarray | None) -> np.ndarray | None:
+    """What the compiled step left of x, then `regress_state_row` of s: with `status` UNFITTED
+    (the state has no component, the step was not taken) x is learned by `learn_state_row`;
+    else `learn_and_regress_step` returned these flags and its `bad`, and a model bound to the
+    state takes the rare steps."""
+    if status == UNFITTED:
+        learn_state_row(buffer, row, params, x)
+    else:
+        _rare_steps(buffer, row, x, lambda: IncrementalGMM.from_state(params, buffer, row.n_features), status, bad)
     return regress_state_row(buffer, row, s)
 
 

@@ -187,7 +187,6 @@ class AVICLaw(HybridForceImpedanceLaw):
         if int(max_modes) < 1:
             raise ValueError(f"max_modes must be >= 1, got {max_modes!r}")
         self.damping, self.feedforward_direction = damping, feedforward_direction
-        self._critical, self._damping_ratio = damping == "critical", float(self.damping_ratio)
         self.model_params = dict(model_params or {})
         self.max_modes = int(max_modes)
         self.LEARNED = self._learned_layout()
@@ -274,9 +273,10 @@ class AVICLaw(HybridForceImpedanceLaw):
         S, same_mode, error, lam, kp, kd = _model_error_and_stiffness(
             memory, self._memory_at, mode, hold_max, s.tool_velocity, s.measured_force, s.measured_torque,
             self.stiffness_free, self._stiffness_span, self.stiffness_max, self.logistic_rate, self.error_midpoint,
-            s.inertia, self._inertia_cache_at, self._damping_ratio, self._critical)
+            s.inertia, self._inertia_cache_at, float(self.damping_ratio), self.damping == "critical")
         if not kd.shape[0]:          # the paper's rule, or Λ moved beyond the cached Λ^½
-            kd = np.diag(np.sqrt(kp / 4.0)) if not self._critical else self.damping_matrix(s.inertia, kp, memory)
+            kd = (np.diag(np.sqrt(kp / 4.0)) if self.damping == "paper"
+                  else self.recached_damping(s.inertia, kp, memory))
         kd = self.with_force_damping(kd, s.force_axes)
         D_pred = self._learn_and_predict(mode, learned, memory[self._S_prev] if same_mode else None, S[2:], S)
         has_D_pred = D_pred is not None

@@ -231,8 +231,10 @@ class HybridForceImpedanceLaw:
         """`critical_damping`, with Λ^½ reused while Λ changes by under 1 % (it moves slowly)."""
         kd = cached_damping(memory, self._inertia_cache_at, inertia, np.asarray(stiffness, dtype=float),
                              float(self.damping_ratio))
-        if kd.shape[0]:
-            return kd
+        return kd if kd.shape[0] else self.recached_damping(inertia, stiffness, memory)
+
+    def recached_damping(self, inertia: np.ndarray, stiffness: np.ndarray, memory: np.ndarray) -> np.ndarray:
+        """`critical_damping` with Λ^½ computed anew and cached in memory (the cache was stale)."""
         m = self.MEMORY
         reference, root = m.view(memory, "inertia"), m.view(memory, "inertia_sqrt")
         tolerance, cached = m.view(memory, "inertia_tolerance"), m.view(memory, "inertia_cached")
