@@ -1,11 +1,16 @@
 """What got slower: two `bench_station.py --json` results compared, variant by variant.
 
-    python benchmarks/compare.py benchmarks/baseline.json new.json [--tolerance 0.15]
+    python benchmarks/compare.py benchmarks/baseline.json new.json [--tolerance 0.15] [--absolute]
 
-Prints every real-time factor and every system's median cost per tick that moved by more
-than the tolerance (relative), slower first; exits 1 when something got slower, so a script
-can stop on it. A regression guard, not a timed test: run it on a quiet machine and read
-the load averages both files record.
+Prints every stack's cost and every system's median cost per tick that moved by more than the
+tolerance (relative), slower first; exits 1 when something got slower, so a script can stop on
+it. A regression guard, not a timed test.
+
+By default each figure is taken relative to the plant alone of its own run (the diagram's
+`plant` variant, Drake's C++ only): a stack's wall time over the plant's (`ratio_to_plant`), a
+system's cost per tick times the plant's real-time factor. The plant is the machine's yardstick:
+on this shared host, a neighbour's load slows every figure of a run alike, and the load average
+inside the machine does not show it. `--absolute` compares the raw real-time factors and µs.
 """
 from __future__ import annotations
 
@@ -14,28 +19,42 @@ import json
 import sys
 
 
-def changes(old: dict, new: dict, tolerance: float) -> list[tuple[float, str]]:
-    """(relative slow-down, description) of every figure that moved by more than `tolerance`."""
+def _speed(result: dict, absolute: bool) -> float:
+    """What a figure of `result` is divided by: the plant alone's real-time factor, or 1."""
+    plant = result["variants"].get("plant")
+    return 1.0 if absolute or plant is None else plant["real_time_factor"]
+
+
+def changes(old: dict, new: dict, tolerance: float, absolute: bool = False) -> list[tuple[float, str]]:
+    """(relative slow-down, description) of every figure that moved by more than `tolerance`;
+    relative to each run's plant alone unless `absolute`."""
     out = []
+    unit = "µs per tick" if absolute else "µs per tick, at the plant's speed of the old run"
     for diagram, result in new["diagrams"].items():
         before = old["diagrams"].get(diagram)
         if before is None:
             continue
+        speed_was, speed = _speed(before, absolute), _speed(result, absolute)
         for variant, row in result["variants"].items():
             was = before["variants"].get(variant)
-            if was is None:
+            if was is None or (variant == "plant" and not absolute):
                 continue
-            slower = was["real_time_factor"] / row["real_time_factor"] - 1.0
+            # wall time per simulated second, in the plant's units unless absolute
+            cost_was, cost = speed_was / was["real_time_factor"], speed / row["real_time_factor"]
+            slower = cost / cost_was - 1.0
             if abs(slower) > tolerance:
-                out.append((slower, f"{diagram} {variant}: real-time factor "
-                                    f"{was['real_time_factor']:.2f} -> {row['real_time_factor']:.2f}"))
-            for system, cost in row["systems"].items():
-                if system in was["systems"]:
-                    prior = was["systems"][system]["median_us"]
-                    slower = cost["median_us"] / prior - 1.0 if prior > 0 else 0.0
-                    if abs(slower) > tolerance:
-                        out.append((slower, f"{diagram} {variant} {system}: {prior:.0f} -> "
-                                            f"{cost['median_us']:.0f} µs per tick"))
+                figure = "real-time factor" if absolute else "wall time / the plant's"
+                value_was, value = ((was["real_time_factor"], row["real_time_factor"]) if absolute
+                                    else (cost_was, cost))
+                out.append((slower, f"{diagram} {variant}: {figure} {value_was:.2f} -> {value:.2f}"))
+            for system, timing in row["systems"].items():
+                if system not in was["systems"]:
+                    continue
+                prior = was["systems"][system]["median_us"]
+                scaled = timing["median_us"] * speed / speed_was
+                slower = scaled / prior - 1.0 if prior > 0 else 0.0
+                if abs(slower) > tolerance:
+                    out.append((slower, f"{diagram} {variant} {system}: {prior:.0f} -> {scaled:.0f} {unit}"))
     return sorted(out, reverse=True)
 
 
@@ -44,14 +63,18 @@ def main() -> int:
     parser.add_argument("old")
     parser.add_argument("new")
     parser.add_argument("--tolerance", type=float, default=0.15, help="relative change reported")
+    parser.add_argument("--absolute", action="store_true",
+                        help="raw real-time factors and µs, not relative to each run's plant alone")
     args = parser.parse_args()
     with open(args.old) as f:
         old = json.load(f)
     with open(args.new) as f:
         new = json.load(f)
     for name, data in (("old", old), ("new", new)):
-        print(f"{name}: load average {data['machine']['load_average']}, cpu_count {data['machine']['cpu_count']}")
-    found = changes(old, new, args.tolerance)
+        plants = ", ".join(f"{diagram} {result['variants']['plant']['real_time_factor']:.1f}x"
+                           for diagram, result in data["diagrams"].items() if "plant" in result["variants"])
+        print(f"{name}: the plant alone at {plants}; load average {data['machine']['load_average']}")
+    found = changes(old, new, args.tolerance, args.absolute)
     for slower, text in found:
         print(f"{'slower' if slower > 0 else 'faster'} {abs(slower):5.0%}  {text}")
     if not found:
