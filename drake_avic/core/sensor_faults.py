@@ -1,7 +1,8 @@
 """Faults of the force–torque sensor, the `faults:` section of a scenario (numpy only).
 
 What a real sensor and its driver do wrong, injected between the physics and the controller
-(`systems/wrench_sensor.py` applies them, in this order, to each sample):
+(`systems/wrench_sensor.py` applies them, in this order, to each sample, except that a lost sample
+is dropped as it comes in: the delay line does not advance):
 
 1. an offset: a constant bias plus a linear drift in time (`offset`);
 2. noise bursts: windows of extra Gaussian noise on top of the sensor's own (`burst_std`);
