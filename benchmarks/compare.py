@@ -20,7 +20,8 @@ import sys
 
 
 def _speed(result: dict, absolute: bool) -> float:
-    """What a figure of `result` is divided by: the plant alone's real-time factor, or 1."""
+    """The speed of the machine in run `result`: its plant alone's real-time factor (1 when `absolute`
+    or the run has no plant variant). Costs are scaled by it."""
     plant = result["variants"].get("plant")
     return 1.0 if absolute or plant is None else plant["real_time_factor"]
 
