@@ -6,6 +6,7 @@ import pytest
 from drake_avic.core.events.mode_detection import (Decision, DetectorParams, TransitionDetector, decision_buffer,
                                                    decisions_from_buffer, record_decision, slope_std)
 from drake_avic.core.estimators.modes import FREE_SPACE_FEATURE, ModeLibrary, friction_feature
+from drake_avic.core.vec3 import dot3, norm3
 
 UP = np.array([0.0, 0.0, 1.0])
 
@@ -132,7 +133,8 @@ def test_the_closed_form_trend_agrees_with_polyfit_far_inside_its_margin():
 
 def test_the_compiled_feature_is_friction_feature_bit_for_bit():
     """The detector's per-tick μ̂ (compiled) and modes.friction_feature (eq:mu_f_R, vectorised) are
-    one formula: equal on random forces and normals, free space below the minimum normal force."""
+    one formula: equal on random forces and normals, free space below the minimum normal force.
+    R and ‖F_t‖ by core.vec3, the order the tick sums in (numpy's BLAS dot may not, by CPU)."""
     det = TransitionDetector(ModeLibrary(), DetectorParams(min_normal_force_N=1.0))
     rng = np.random.default_rng(3)
     free = 0
@@ -140,8 +142,8 @@ def test_the_compiled_feature_is_friction_feature_bit_for_bit():
         normal = rng.normal(size=3)
         normal /= np.linalg.norm(normal)
         force = rng.normal(0.0, 5.0, 3)
-        R = float(force @ normal)
-        expected = friction_feature(np.linalg.norm(force - R * normal), R, 1.0)
+        R = dot3(force, normal)
+        expected = friction_feature(norm3(force - R * normal), R, 1.0)
         assert det.feature(force, normal) == expected
         free += expected == FREE_SPACE_FEATURE
     assert 100 < free < 400                       # both branches were taken

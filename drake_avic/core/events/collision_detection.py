@@ -321,9 +321,9 @@ def _watch(x: np.ndarray, at: np.ndarray, full: int, w: int, t: float, p: np.nda
     first, the velocity's at 0 and the force's after it); with `w` rows of reference, an onset
     freezes the candidate and turns CONFIRMING. Above half the onset level the reference (d,
     speed0, F0) is frozen instead, for up to `suspect_s` (module docstring). `at` holds the first
-    index of each `_WATCHED` part. Rounds as numpy would: the window means as
-    np.mean(window, axis=0) sums (from the oldest row), the dots as BLAS ddot (from 0.0, in
-    order); checked bit for bit against numpy."""
+    index of each `_WATCHED` part. The window means sum as np.mean(window, axis=0) does (from the
+    oldest row), the dots from 0.0 in order (`core.vec3`): compiled, the closed loop's logs
+    stayed bit for bit those of the numpy version it replaced."""
     n_history, quiet_until, d_at, speed0_at, F0_at, suspect_since = at[0], at[1], at[5], at[6], at[7], at[11]
     n = int(x[n_history])
     if n < full:
@@ -381,5 +381,5 @@ def _open_candidate(x: np.ndarray, at: np.ndarray, t: float, p: np.ndarray, F: n
 
 
 def _against(F: list[float], F0: list[float], d: list[float]) -> float:
-    """−(F − F0)·d: the force change against the motion d, bit-for-bit `-(F - F0) @ d`."""
+    """−(F − F0)·d: the force change against the motion d (`dot3`: summed from 0.0 in order)."""
     return dot3([-(F[0] - F0[0]), -(F[1] - F0[1]), -(F[2] - F0[2])], d)

@@ -202,8 +202,8 @@ def _feature(force: np.ndarray, normal: np.ndarray, pressed: np.ndarray, min_nor
     """μ̂ = ‖F_t‖/R of one sample (`friction_feature`, eq:mu_f_R), R the force along the normal. F_t
     leaves out the force the plan commands on each world axis, by its weight `pressed` (the plan's
     `force_axes`, 0 to 1): pressed into a wall while sliding, the wall's normal force is the press
-    the plan asks for, not friction. The dots are summed as numpy's (from 0.0, in order;
-    `core.vec3`), so the feature is numpy's bit for bit."""
+    the plan asks for, not friction. The dots are summed from 0.0 in order (as `core.vec3`'s), the
+    same bits on every CPU."""
     ft, R = _split(force, normal, pressed)
     return _mu(ft, R, min_normal_force)
 
