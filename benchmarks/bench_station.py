@@ -30,8 +30,8 @@ from __future__ import annotations
 import argparse
 import collections
 import functools
+import importlib.metadata
 import inspect
-import json
 import os
 import platform
 import resource
@@ -48,6 +48,7 @@ import drake_avic.systems as systems_package
 from drake_avic.closed_loop import build_closed_loop
 from drake_avic.config import load_scenario
 from drake_avic.io.resources import builtin_diagrams
+from drake_avic.io.results import write_json
 from drake_avic.station import build_station
 
 VARIANTS = {
@@ -248,6 +249,19 @@ def print_diagram(name: str, result: dict) -> None:
         print(f"  {variant:<12} {row['real_time_factor']:6.2f} {row['ratio_to_plant']:8.2f}   {cells}")
 
 
+def cpu_model() -> str:
+    """The CPU's model name (Linux's /proc/cpuinfo; else what `platform` knows), for compare.py to
+    note two runs on different models."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "?"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--diagrams", nargs="*", default=None, help="built-in diagram names (default: all)")
@@ -257,9 +271,8 @@ def main() -> None:
     args = parser.parse_args()
 
     load = os.getloadavg()
-    import pydrake
-    header = {"python": platform.python_version(), "drake": getattr(pydrake, "__version__", "?"),
-              "cpu_count": os.cpu_count(), "load_average": load, "repeats": args.repeats}
+    header = {"python": platform.python_version(), "drake": importlib.metadata.version("drake"),
+              "cpu": cpu_model(), "cpu_count": os.cpu_count(), "load_average": load, "repeats": args.repeats}
     print(" ".join(f"{k} {v}" for k, v in header.items()))
     diagrams = builtin_diagrams()
     profile = SystemProfile()
@@ -272,8 +285,7 @@ def main() -> None:
     print(f"\nmax resident memory {header['max_rss_MiB']:.0f} MiB; load average before {load}, "
           f"after {header['load_average_after']}")
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump({"machine": header, "diagrams": results}, f, indent=1)
+        write_json(args.json, {"machine": header, "diagrams": results})
 
 
 if __name__ == "__main__":

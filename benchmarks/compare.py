@@ -11,6 +11,7 @@ By default each figure is taken relative to the plant alone of its own run (the 
 system's cost per tick times the plant's real-time factor. The plant is the machine's yardstick:
 on this shared host, a neighbour's load slows every figure of a run alike, and the load average
 inside the machine does not show it. `--absolute` compares the raw real-time factors and µs.
+Runs on two CPU models (each run records its own) are compared all the same, with a note.
 """
 from __future__ import annotations
 
@@ -24,6 +25,11 @@ def _speed(result: dict, absolute: bool) -> float:
     or the run has no plant variant). Costs are scaled by it."""
     plant = result["variants"].get("plant")
     return 1.0 if absolute or plant is None else plant["real_time_factor"]
+
+
+def cpu(run: dict) -> str:
+    """The CPU model a `bench_station.py` run recorded ("CPU not recorded" in runs from before it did)."""
+    return run["machine"].get("cpu", "CPU not recorded")
 
 
 def changes(old: dict, new: dict, tolerance: float, absolute: bool = False) -> list[tuple[float, str]]:
@@ -74,7 +80,10 @@ def main() -> int:
     for name, data in (("old", old), ("new", new)):
         plants = ", ".join(f"{diagram} {result['variants']['plant']['real_time_factor']:.1f}x"
                            for diagram, result in data["diagrams"].items() if "plant" in result["variants"])
-        print(f"{name}: the plant alone at {plants}; load average {data['machine']['load_average']}")
+        print(f"{name}: {cpu(data)}; the plant alone at {plants}; load average {data['machine']['load_average']}")
+    if cpu(old) != cpu(new):
+        print("note: the two runs' CPUs differ (or one is not recorded); the plant is a yardstick on one "
+              "CPU model, and across models C++ physics and Python code need not slow alike")
     found = changes(old, new, args.tolerance, args.absolute)
     for slower, text in found:
         print(f"{'slower' if slower > 0 else 'faster'} {abs(slower):5.0%}  {text}")

@@ -51,3 +51,18 @@ def test_a_slower_system_and_stack_are_named(baseline):
     assert [text.split(":")[0] for _, text in found] == [
         "wall_friction avic TaskSpaceController", "wall_friction avic"]
     assert [round(slower, 6) for slower, _ in found] == [0.4, 0.25]
+
+
+def test_runs_on_two_cpu_models_are_flagged(baseline, tmp_path, monkeypatch, capsys):
+    """The reference run predates the recorded CPU model: a run that records one is flagged."""
+    new = slowed(baseline, SPEED)
+    new["machine"]["cpu"] = "AMD EPYC"
+    paths = []
+    for name, run in (("old", baseline), ("new", new), ("same", new)):
+        paths.append(tmp_path / f"{name}.json")
+        paths[-1].write_text(json.dumps(run))
+    for pair, flagged in (((0, 1), True), ((1, 2), False)):
+        monkeypatch.setattr("sys.argv", ["compare.py", *(str(paths[i]) for i in pair)])
+        assert compare.main() == 0
+        out = capsys.readouterr().out
+        assert ("CPUs differ" in out) is flagged and "AMD EPYC" in out
