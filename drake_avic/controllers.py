@@ -26,7 +26,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem, Outpu
 from pydrake.systems.primitives import Demultiplexer
 
 from drake_avic.core.estimators.contact_beliefs import ContactBeliefs
-from drake_avic.core.estimators.contact_learning import ContactLearner
+from drake_avic.core.learning.contact_learning import ContactLearner
 from drake_avic.core.estimators.modes import ModeLibrary
 from drake_avic.core.laws.avic import AVICLaw
 from drake_avic.core.laws.transition import TransitionBlendLaw

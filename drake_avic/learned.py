@@ -25,7 +25,7 @@ from pydrake.systems.framework import Context
 
 from drake_avic.controllers import ControllerStack
 from drake_avic.core.estimators.contact_beliefs import MAX_CONTACTS, belief_layout
-from drake_avic.core.estimators.contact_learning import approach_state_layout
+from drake_avic.core.learning.contact_learning import approach_state_layout
 
 FORMAT = 2
 READABLE_FORMATS = (1, 2)     # format 1: the objects' own dumps, before the learned state was arrays

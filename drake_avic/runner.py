@@ -38,7 +38,7 @@ from drake_avic.io import metrics, plots, results
 from drake_avic.io.progress import Progress
 from drake_avic.io.replay import frame_task, make_meshcat
 from drake_avic.config.scene_moves import scene_change_trials, scene_for_trial
-from drake_avic.core.estimators.contact_learning import impactless_transitions
+from drake_avic.core.learning.contact_learning import impactless_transitions
 from drake_avic.config import Scenario, ScenarioError
 from drake_avic.core.motion.plan import TaskPlan
 from drake_avic import learned

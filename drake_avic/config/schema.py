@@ -15,7 +15,7 @@ from typing import Any, Optional
 from drake_avic.arm import Tool
 from drake_avic.core.estimators.contact_beliefs import (
     DEFAULT_DISCOVERY_STD, DEFAULT_MEASUREMENT_STD, DEFAULT_MOVED_GATE_M, DEFAULT_PROCESS_STD)
-from drake_avic.core.estimators.contact_learning import ApproachSettings
+from drake_avic.core.learning.contact_learning import ApproachSettings
 from drake_avic.core.estimators.igmm import IGMMParams
 from drake_avic.core.estimators.modes import LibraryParams
 from drake_avic.core.events.collision_detection import CollisionParams

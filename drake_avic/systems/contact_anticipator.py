@@ -34,7 +34,7 @@ from pydrake.systems.framework import Context, EventStatus, LeafSystem
 from drake_avic.core.events.collision_detection import MAX_EVENTS
 from drake_avic.core.estimators.contact_beliefs import (
     CONTACT_KINDS, MAX_CONTACTS, ContactBeliefs, belief_layout, first_ahead)
-from drake_avic.core.estimators.contact_learning import approach_state_layout
+from drake_avic.core.learning.contact_learning import approach_state_layout
 from drake_avic.core.layout import Layout
 from drake_avic.core.motion.transition_schedule import REGION_N_STD
 from drake_avic.core.vec3 import norm3

@@ -7,7 +7,7 @@ import pytest
 
 from drake_avic.core.events.collision_detection import CollisionEvent
 from drake_avic.core.estimators.contact_beliefs import ContactBeliefs
-from drake_avic.core.estimators.contact_learning import (
+from drake_avic.core.learning.contact_learning import (
     CONTACT_FIELDS, ContactLearner, ImpactlessTransition, contact_record, impactless_transitions)
 from drake_avic.core.events.mode_detection import DetectorParams
 from drake_avic.core.motion.plan import TaskPlan

@@ -9,7 +9,7 @@ import pytest
 from drake_avic import learned
 from drake_avic.config import Controller
 from drake_avic.core.estimators.contact_beliefs import ContactBeliefs
-from drake_avic.core.estimators.contact_learning import ContactLearner
+from drake_avic.core.learning.contact_learning import ContactLearner
 from drake_avic.core.estimators.igmm import IGMMParams, state_layout
 from drake_avic.law_factory import make_control_law
 

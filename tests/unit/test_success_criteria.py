@@ -7,7 +7,7 @@ import pytest
 
 from drake_avic.cli import _exit_code
 from drake_avic.config import ScenarioError, SuccessCriteria, parse_scenario
-from drake_avic.core.estimators.contact_learning import contact_record
+from drake_avic.core.learning.contact_learning import contact_record
 from drake_avic.io import metrics, results
 from drake_avic.runner import judge, trial_line
 
