@@ -2,7 +2,7 @@
 
 The world of `station.build_station` is replaced by an interface diagram with the same port
 names (`build_lcm_interface`), built from pydrake's pieces for drake-iiwa-driver's
-torque-only mode (docs/hardware.md):
+torque-only mode (docs/hardware.md)::
 
     IIWA_STATUS ─> LcmSubscriberSystem ─> IiwaStatusReceiver ─┬─> iiwa.state_estimated (14)
                                                               └─> ToolWrenchEstimator ─> tool.wrench_measured (6)

@@ -388,8 +388,9 @@ class ContactBelief:
 
 class ContactBeliefs:
     """The beliefs over a task's contact locations (`sec:probform-kf-pred`), in insertion order.
+    The parameters are the defaults for the beliefs this set creates.
 
-    Parameters (defaults for the beliefs this set creates)
+    Parameters
     ----------
     process_std, R, widen_factor : see `ContactBelief`.
     gate_n_std : association gate (Mahalanobis, on the innovation covariance P + R).

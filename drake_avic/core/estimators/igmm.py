@@ -50,13 +50,17 @@ Algorithm, per row x (D = n_features):
   novelty test may immediately contradict; replacing keeps established
   components and lets outliers churn among themselves).
 
-Covariance update (`covariance_update`). Engel & Heinen print
+Covariance update (`covariance_update`). Engel & Heinen print::
+
     C_j <- (1 - w) C_j + w e*e*^T - dmu dmu^T,   e* = x - mu_j(new).
+
 Since e* = (1 - w) e and dmu = w e, that is (1 - w) C + c e e^T with
 c = w (1 - 3w + w^2), which is *negative* for w > 0.382 (w reaches 1/2 on
 the second sample of a fresh component: C <- C/2 - e e^T/8, indefinite as soon
-as d2 > 4). The recursive weighted covariance the update is meant to be is
+as d2 > 4). The recursive weighted covariance the update is meant to be is::
+
     C_j <- (1 - w) C_j + w e e^T - dmu dmu^T = (1 - w) C_j + w (1 - w) e e^T
+
 (e = x - mu_j(old)), which differs from the printed form by w^2 (2 - w) e e^T,
 is exact (one component fed n samples with p(j|x) = 1 gives the sample mean
 and C0/n + the biased sample covariance), and keeps C positive definite.
@@ -66,9 +70,11 @@ printed form, with the repair below catching the indefinite cases.
 Either way the update is ONE rank-one update of a scaled matrix,
 C_new = (1 - w)(C + a e e^T), a = c / (1 - w), so the caches follow by
 Sherman-Morrison and the matrix determinant lemma with u = C^-1 e and
-d2 = e^T u already computed by the novelty test:
+d2 = e^T u already computed by the novelty test::
+
     C_new^-1 = (C^-1 - a/(1 + a d2) u u^T) / (1 - w),
     log det C_new = log det C + D log(1 - w) + log(1 + a d2);
+
 the input block C_SS is updated the same way with e_S, and the regression
 matrix C_DS C_SS^-1 is re-multiplied (one small batched matmul).
 
