@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test check reproduce benchmark lab clean
+.PHONY: demo test check reproduce benchmark lab docs clean
 
 $(STAMP): pyproject.toml
 	test -d $(VENV) || $(PYTHON) -m venv $(VENV)
@@ -32,6 +32,10 @@ test: $(STAMP)
 # The fast unit tier: numpy cores and scenario checks, no simulation.
 check: $(STAMP)
 	$(BIN)/python -m pytest -q -n auto tests/unit
+
+# The API reference (Sphinx autodoc) and docs/*.md, warnings as errors, into build/docs.
+docs: $(STAMP)
+	$(BIN)/python -m sphinx -W --keep-going -b html docs build/docs
 
 reproduce: $(STAMP)
 	$(BIN)/drake-avic reproduce all --out results
