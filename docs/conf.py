@@ -40,7 +40,7 @@ autodoc_inherit_docstrings = False  # not pydrake's C++ docs for a LeafSystem wi
 # NumPy-style sections ("Parameters" over a line of dashes) read with napoleon's parser, called
 # from `_numpy_sections` below rather than as the extension: the extension would also read a
 # data docstring's first "text: more" as "type: description".
-NAPOLEON = NapoleonConfig(napoleon_use_param=True, napoleon_use_rtype=True)
+NAPOLEON = NapoleonConfig(napoleon_use_param=False, napoleon_use_rtype=False)   # types as text, not links
 
 # Links between the Markdown pages keep their GitHub form, `formats.md#plausibility-limits`.
 myst_heading_anchors = 3

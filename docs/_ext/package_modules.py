@@ -40,7 +40,7 @@ class PackageModules(SphinxDirective):
                 continue
             lines += [f"``{name}``", "-" * (len(name) + 4), "", f".. automodule:: {name}"]
             if not is_package:
-                lines += ["   :members:", "   :show-inheritance:"]
+                lines += ["   :members:", "   :undoc-members:", "   :show-inheritance:"]
             lines.append("")
         container = nodes.container()
         nested_parse_with_titles(self.state, StringList(lines, source=f"<package_modules {package}>"), container)
