@@ -8,12 +8,22 @@ arm each is a handful of 7×7 products that numpy spends more time dispatching t
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
 #: Regularisation of J M⁻¹ Jᵀ before inversion (near singular postures).
 LAMBDA_REGULARISATION = 1e-9
+
+
+@dataclass
+class NullSpaceGains:
+    """The posture gains of `control_torques` and their defaults (`controller.nullspace_*`, the
+    host's: every law shares them): τ_posture = k (q_nominal − q) − d q̇."""
+
+    nullspace_stiffness: float = 20.0   # k, N·m/rad
+    nullspace_damping: float = 4.0      # d, N·m·s/rad
 
 
 @njit(cache=True)

@@ -64,13 +64,28 @@ is always trailed.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
 
 from drake_avic.core.laws.mrac import TARGET_PARTS, advance_target, target_position
 from drake_avic.core.laws.hybrid import (
-    STIFFNESS_FREE, ForceGains, HybridForceImpedanceLaw, LawOutput, TaskSpaceState, critical_damping)
+    STIFFNESS_FREE, ForceGains, HybridForceImpedanceLaw, LawOutput, ParamsCheck, SharedGains, TaskSpaceState,
+    critical_damping, force_gains)
+
+
+@dataclass
+class AICParams:
+    """The `aic` law's section and its defaults (the module docstring's choices)."""
+
+    belief_rate: float = 5.0        # κ_μ
+    action_rate: float = 1000.0     # κ_a
+
+    def check(self, check: ParamsCheck) -> None:
+        """The values a scenario may give."""
+        check.positive("belief_rate", self.belief_rate)
+        check.positive("action_rate", self.action_rate)
 
 
 class AICLaw(HybridForceImpedanceLaw):
@@ -98,7 +113,7 @@ class AICLaw(HybridForceImpedanceLaw):
 
     def __init__(self, stiffness: Sequence[float] = STIFFNESS_FREE, sigma_y: float = 1.0,
                  sigma_dy: float = 0.1, sigma_mu: float = 1.0, sigma_dmu: float = 1.0,
-                 belief_rate: float = 5.0, action_rate: float = 1000.0,
+                 belief_rate: float = AICParams.belief_rate, action_rate: float = AICParams.action_rate,
                  attractor_time_constant_s: float = 1.0, action_limit_N: float = 100.0,
                  damping_ratio: float = ForceGains.damping_ratio, force_p_gain: float = ForceGains.force_p_gain,
                  force_i_gain: float = ForceGains.force_i_gain,
@@ -115,6 +130,12 @@ class AICLaw(HybridForceImpedanceLaw):
         super().__init__(stiffness, damping_ratio, force_p_gain, force_i_gain, force_integral_limit_N,
                          force_damping_N_s_m)
         self.equivalent_stiffness = self.linearised_gains()[0]
+
+    @classmethod
+    def from_params(cls, params: AICParams, gains: SharedGains) -> AICLaw:
+        """The `aic` law of its section and the shared gains (the rotations' stiffness: Kfree's)."""
+        return cls(gains.stiffness_free, belief_rate=params.belief_rate, action_rate=params.action_rate,
+                   **force_gains(gains))
 
     def _memory_parts(self) -> dict:
         return {**super()._memory_parts(), **TARGET_PARTS, "mu": 3, "dmu": 3, "ddmu": 3, "beliefs_set": 1,

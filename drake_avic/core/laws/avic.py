@@ -22,14 +22,17 @@ S_{t−1}, D̂_t, the previous mode and the feed-forward directions its MEMORY.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit
 
 from drake_avic.core.layout import EMPTY, Layout
-from drake_avic.core.laws.hybrid import (HybridForceImpedanceLaw, LawOutput, TaskSpaceState, cached_damping,
-                                        pi_force_control)
+from drake_avic.core.laws.hybrid import (HybridForceImpedanceLaw, LawOutput, ParamsCheck, SharedGains,
+                                        TaskSpaceState, cached_damping, force_gains, pi_force_control)
+from drake_avic.core.estimators.igmm import IGMMParams
 from drake_avic.core.estimators.modes import MAX_MODES
 from drake_avic.core.estimators.forward_model import (FixedForwardModel, ForwardModelState, IncrementalForwardModel,
                                                       tick_features)
@@ -41,6 +44,53 @@ _MIN_SPEED = 1e-3      # m/s, rad/s: below this the motion has no direction
 _MIN_FORCE = 1e-6
 _UNCONNECTED = (0.0,)                   # an INPUTS port's value when it is not connected
 _NO_PREDICTION = np.zeros(2)
+
+
+@dataclass
+class AVICParams:
+    """The `avic` law's section and its defaults (docs/controllers.md)."""
+
+    logistic_rate: float = 4.0              # r of eq:logistic_func, 1/N
+    error_midpoint_N: float = 1.0           # ε0 of eq:logistic_func
+    damping_rule: str = "critical"          # "critical" | "paper" (Kd = sqrt(Kp/4))
+    feedforward_direction: str = "motion"   # "motion" | "force": W_pred's direction
+    igmm: IGMMParams = field(default_factory=IGMMParams)   # the forward models' IGMM
+
+    def check(self, check: ParamsCheck) -> None:
+        """The values a scenario may give."""
+        check.choice("damping_rule", self.damping_rule, DAMPING_RULES, "damping rule")
+        check.choice("feedforward_direction", self.feedforward_direction, FEEDFORWARD_DIRECTIONS,
+                     "feed-forward direction")
+        check.positive("logistic_rate", self.logistic_rate)
+        check.nonnegative("error_midpoint_N", self.error_midpoint_N)
+        igmm = self.igmm
+        if not 0.0 < igmm.novelty_p < 1.0:
+            check.fail("igmm.novelty_p", f"must be in (0, 1), got {igmm.novelty_p}")
+        check.positive("igmm.initial_std", igmm.initial_std)
+        check.nonnegative("igmm.v_min", igmm.v_min)
+        check.nonnegative("igmm.sp_min", igmm.sp_min)
+        if igmm.max_components < 1:
+            check.fail("igmm.max_components", f"must be >= 1, got {igmm.max_components}")
+        if not (igmm.forgetting_rows == 0 or igmm.forgetting_rows > 1):
+            check.fail("igmm.forgetting_rows", f"must be 0 (no forgetting) or > 1 rows, got {igmm.forgetting_rows}")
+        if igmm.split_every < 0:
+            check.fail("igmm.split_every", f"must be >= 0 rows (0: no splitting), got {igmm.split_every}")
+        check.positive("igmm.split_threshold", igmm.split_threshold)
+
+
+@dataclass
+class FixedGMMParams(AVICParams):
+    """The `fixed_gmm` law's section: AVIC's, and the training log its model is fitted on."""
+
+    log: str = ""            # a training run's log.npz ("": no model, no prediction)
+    components: int = 5      # of the batch-fitted Gaussian mixture
+
+    def check(self, check: ParamsCheck) -> None:
+        """The values a scenario may give."""
+        super().check(check)
+        if self.components < 1:
+            check.fail("components", f"must be >= 1, got {self.components}")
+        check.file("log", self.log)
 
 
 @njit(cache=True)
@@ -171,9 +221,9 @@ class AVICLaw(HybridForceImpedanceLaw):
     INPUTS = {"mode": (1, 0.0), "force_max_stiffness": (1, 0.0)}
     OUTPUTS = {"lambda": 1, "predicted_wrench": 6, "prediction_error": 1}
 
-    def __init__(self, stiffness_free, stiffness_max, logistic_rate: float = 4.0,
-                 error_midpoint: float = 1.0, damping: str = "critical",
-                 feedforward_direction: str = "motion", model_params: dict | None = None,
+    def __init__(self, stiffness_free, stiffness_max, logistic_rate: float = AVICParams.logistic_rate,
+                 error_midpoint: float = AVICParams.error_midpoint_N, damping: str = AVICParams.damping_rule,
+                 feedforward_direction: str = AVICParams.feedforward_direction, model_params: dict | None = None,
                  max_modes: int = MAX_MODES, **force_params) -> None:
         super().__init__(stiffness_max, **force_params)
         self.stiffness_free = np.asarray(stiffness_free, dtype=float)
@@ -198,6 +248,17 @@ class AVICLaw(HybridForceImpedanceLaw):
         self._present_at = self.LEARNED.slices["mode_present"].start
         models, size = self.LEARNED.slices["models"].start, self.LEARNED.parts["models"][1]
         self._model_slices = [slice(models + i * size, models + (i + 1) * size) for i in range(self.max_modes + 1)]
+
+    @staticmethod
+    def _law_arguments(params: AVICParams, gains: SharedGains) -> dict:
+        return dict(logistic_rate=params.logistic_rate, error_midpoint=params.error_midpoint_N,
+                    damping=params.damping_rule, feedforward_direction=params.feedforward_direction,
+                    model_params=dataclasses.asdict(params.igmm), **force_gains(gains))
+
+    @classmethod
+    def from_params(cls, params: AVICParams, gains: SharedGains) -> AVICLaw:
+        """The `avic` law of its section and the shared gains (Kfree, Kmax, the force gains)."""
+        return cls(gains.stiffness_free, gains.stiffness_max, **cls._law_arguments(params, gains))
 
     def _memory_parts(self) -> dict:
         return {**super()._memory_parts(), "lambda": 1, "S_prev": 4, "D_pred": 2, "has_D_pred": 1,
@@ -301,6 +362,14 @@ class FixedGMMLaw(AVICLaw):
         super().__init__(*args, **kwargs)
         self.fixed_model = fixed_model
         self.LEARNED = EMPTY
+
+    @classmethod
+    def from_params(cls, params: FixedGMMParams, gains: SharedGains,
+                    fixed_model: FixedForwardModel | None = None) -> FixedGMMLaw:
+        """The `fixed_gmm` law of its section, the shared gains and the model fitted on `params.log`
+        (by `law_factory`, which reads it)."""
+        return cls(gains.stiffness_free, gains.stiffness_max, fixed_model=fixed_model,
+                   **cls._law_arguments(params, gains))
 
     def model(self, mode: int, learned: np.ndarray) -> FixedForwardModel | None:
         self._slot(mode)

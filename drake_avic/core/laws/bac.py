@@ -62,13 +62,26 @@ error), b = 100 s²/m² (forgetting halves at ‖ε‖ = 0.1 m/s).
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
 
 from drake_avic.core.layout import Layout
 from drake_avic.core.laws.hybrid import (
-    STIFFNESS_FREE, STIFFNESS_MAX, ForceGains, HybridForceImpedanceLaw, LawOutput, TaskSpaceState, critical_damping)
+    STIFFNESS_FREE, STIFFNESS_MAX, ForceGains, HybridForceImpedanceLaw, LawOutput, ParamsCheck, SharedGains,
+    TaskSpaceState, critical_damping, force_gains)
+
+
+@dataclass
+class BACParams:
+    """The `bac` law's section and its default (the module docstring's choice)."""
+
+    kappa: float = 10.0     # κ of ε = ė + κ e, 1/s
+
+    def check(self, check: ParamsCheck) -> None:
+        """The values a scenario may give."""
+        check.positive("kappa", self.kappa)
 
 
 def _vec6(value) -> np.ndarray:
@@ -96,7 +109,7 @@ class BACLaw(HybridForceImpedanceLaw):
     damping_ratio, force_* : as `HybridForceImpedanceLaw`.
     """
 
-    def __init__(self, stiffness: Sequence[float] = STIFFNESS_FREE, kappa: float = 10.0,
+    def __init__(self, stiffness: Sequence[float] = STIFFNESS_FREE, kappa: float = BACParams.kappa,
                  q_force: float | Sequence[float] = (20, 20, 20, 2, 2, 2),
                  q_stiffness: float | Sequence[float] = (3e5, 3e5, 3e5, 3e3, 3e3, 3e3),
                  q_damping: float | Sequence[float] = 0.0, forgetting_force: float = 0.005,
@@ -121,6 +134,11 @@ class BACLaw(HybridForceImpedanceLaw):
                          force_damping_N_s_m)
         n = self.max_ticks
         self.LEARNED = Layout({"F": (n, 6), "K": (n, 6), "D": (n, 6), "ticks_learned": 1, "trials_learned": 1})
+
+    @classmethod
+    def from_params(cls, params: BACParams, gains: SharedGains) -> BACLaw:
+        """The `bac` law of its section and the shared gains (K_base = Kfree, K_base + K within Kmax)."""
+        return cls(gains.stiffness_free, kappa=params.kappa, stiffness_max=gains.stiffness_max, **force_gains(gains))
 
     def _memory_parts(self) -> dict:
         return {**super()._memory_parts(), "t0": 1, "t0_set": 1, "trial_counted": 1}

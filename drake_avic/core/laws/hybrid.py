@@ -17,7 +17,9 @@ returns `(LawOutput, memory, learned)`.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
+from typing import Protocol, Sequence
 
 import numpy as np
 from numba import njit
@@ -45,6 +47,46 @@ class ForceGains:
     force_i_gain: float = 5.0  # 1/s
     force_integral_limit_N: float = 20.0
     force_damping_N_s_m: float = 0.0  # damping on force-controlled axes (0: the motion axes' Kd)
+
+
+def force_gains(gains: ForceGains) -> dict[str, float]:
+    """The `ForceGains` part of `gains` as keyword arguments of a law."""
+    return {f.name: getattr(gains, f.name) for f in dataclasses.fields(ForceGains)}
+
+
+@dataclass
+class SharedGains(ForceGains):
+    """What every law is built from besides its own section: Kfree, Kmax (`controller.stiffness_*`)
+    and the force gains. The scenario's `controller` section is one (`config.Controller`)."""
+
+    stiffness_free: list[float] = field(default_factory=lambda: list(STIFFNESS_FREE))
+    stiffness_max: list[float] = field(default_factory=lambda: list(STIFFNESS_MAX))
+
+
+class ParamsCheck(Protocol):
+    """What `check(check)` of a law's params dataclass is given (by `config.validation`): each
+    method fails at the named field of the section (dotted when nested: `igmm.v_min`)."""
+
+    def positive(self, name: str, value: float) -> None: ...
+    def nonnegative(self, name: str, value: float) -> None: ...
+    def choice(self, name: str, value: str, allowed: Sequence[str], what: str) -> None: ...
+    def file(self, name: str, value: str) -> None: ...      # a file that must exist ("": none)
+    def fail(self, name: str, message: str) -> None: ...
+
+
+#: `impedance.gains`: the constant stiffness is Kmax or Kfree.
+IMPEDANCE_GAINS: tuple[str, ...] = ("max", "free")
+
+
+@dataclass
+class ImpedanceParams:
+    """The `impedance` law's section: `gains` "max" (Kp = Kmax) or "free" (Kp = Kfree)."""
+
+    gains: str = "max"
+
+    def check(self, check: ParamsCheck) -> None:
+        """The values a scenario may give."""
+        check.choice("gains", self.gains, IMPEDANCE_GAINS, "impedance_gains")
 
 
 @dataclass
@@ -79,7 +121,7 @@ def _sqrtm_spd(A: np.ndarray) -> np.ndarray:
     return (V * np.sqrt(np.maximum(w, 0.0))) @ V.T
 
 
-def critical_damping(inertia: np.ndarray, stiffness: np.ndarray, damping_ratio: float = 1.0,
+def critical_damping(inertia: np.ndarray, stiffness: np.ndarray, damping_ratio: float = ForceGains.damping_ratio,
                      inertia_sqrt: np.ndarray | None = None) -> np.ndarray:
     """Kd = ζ(Λ^½ K^½ + K^½ Λ^½): critical damping of Λ ë + Kd ė + K e = 0 for a heavy arm.
 
@@ -195,6 +237,12 @@ class HybridForceImpedanceLaw:
         self.LEARNED = EMPTY
         self._inertia_cache_at = np.array([self.MEMORY.slices[name].start for name in (
             "inertia", "inertia_sqrt", "inertia_tolerance", "inertia_cached")], dtype=np.int64)
+
+    @classmethod
+    def from_params(cls, params: ImpedanceParams, gains: SharedGains) -> HybridForceImpedanceLaw:
+        """The `impedance` law of its section and the shared gains."""
+        stiffness = gains.stiffness_max if params.gains == "max" else gains.stiffness_free
+        return cls(stiffness, **force_gains(gains))
 
     # --- memory and learned state -----------------------------------------------------------
     def _memory_parts(self) -> dict:

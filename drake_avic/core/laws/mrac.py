@@ -63,16 +63,33 @@ integral feed-forward (δ₁∫q), which tracks well on this smooth task.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
 
 from drake_avic.core.layout import Layout
 from drake_avic.core.laws.hybrid import (
-    STIFFNESS_FREE, STIFFNESS_MAX, ForceGains, HybridForceImpedanceLaw, LawOutput, TaskSpaceState, critical_damping)
+    STIFFNESS_FREE, STIFFNESS_MAX, ForceGains, HybridForceImpedanceLaw, LawOutput, ParamsCheck, SharedGains,
+    TaskSpaceState, critical_damping, force_gains)
 
 #: Kmax of the comparison (N/m): the bound of the adapted translational stiffness.
 KMAX_N_M = STIFFNESS_MAX[0]
+
+
+@dataclass
+class MRACParams:
+    """The `mrac` law's section and its defaults (the module docstring's choices)."""
+
+    omega: float = 1.5          # ω of the reference model, rad/s (the paper's 1.5 and 1)
+    zeta: float = 1.0           # ζ of the reference model
+    kp_min_N_m: float = 50.0    # the adapted k_p's lower bound (its upper bound: stiffness_max[0])
+
+    def check(self, check: ParamsCheck) -> None:
+        """The values a scenario may give."""
+        check.positive("omega", self.omega)
+        check.nonnegative("zeta", self.zeta)
+        check.nonnegative("kp_min_N_m", self.kp_min_N_m)
 
 
 #: Memory parts of the plan's position relative to where it started (`advance_target`).
@@ -128,12 +145,13 @@ class MRACLaw(HybridForceImpedanceLaw):
     damping_ratio, force_* : as `HybridForceImpedanceLaw`.
     """
 
-    def __init__(self, stiffness: Sequence[float] = STIFFNESS_FREE, omega: float | Sequence[float] = 1.5,
-                 zeta: float | Sequence[float] = 1.0, position_weight: float = 10.0,
+    def __init__(self, stiffness: Sequence[float] = STIFFNESS_FREE, omega: float | Sequence[float] = MRACParams.omega,
+                 zeta: float | Sequence[float] = MRACParams.zeta, position_weight: float = 10.0,
                  velocity_weight: float = 1.0, kp_integral_gain: float = 1e6,
                  kp_proportional_gain: float = 1e5, kv_integral_gain: float = 1e5,
                  kv_proportional_gain: float = 1e4, ff_integral_gain: float = 200.0,
-                 ff_proportional_gain: float = 40.0, kp_bounds: tuple[float, float] = (50.0, KMAX_N_M),
+                 ff_proportional_gain: float = 40.0,
+                 kp_bounds: tuple[float, float] = (MRACParams.kp_min_N_m, KMAX_N_M),
                  kv_bounds: tuple[float, float] = (0.0, 200.0), ff_limit_N: float = 50.0,
                  model_feedforward: bool = True,
                  damping_ratio: float = ForceGains.damping_ratio, force_p_gain: float = ForceGains.force_p_gain,
@@ -153,6 +171,13 @@ class MRACLaw(HybridForceImpedanceLaw):
         self.model_feedforward = model_feedforward
         super().__init__(stiffness, damping_ratio, force_p_gain, force_i_gain, force_integral_limit_N,
                          force_damping_N_s_m)
+
+    @classmethod
+    def from_params(cls, params: MRACParams, gains: SharedGains) -> MRACLaw:
+        """The `mrac` law of its section and the shared gains: k_p(0) = Kfree, k_p within
+        [kp_min_N_m, Kmax]."""
+        return cls(gains.stiffness_free, omega=params.omega, zeta=params.zeta,
+                   kp_bounds=(params.kp_min_N_m, gains.stiffness_max[0]), **force_gains(gains))
 
     def _memory_parts(self) -> dict:
         """The target integrator, the reference model (x_m relative to x_d(0); v_m set to ẋ_d(0) on
