@@ -65,7 +65,7 @@ def main() -> None:
     ticks: list[int] = []
     states: list = []
     sim_avic, wall_avic, models = simulate("avic", args.duration, ticks, states)
-    replay = make_control_law("avic", load_scenario(builtin_diagrams()["porridge"]).controller)
+    replay = make_control_law(load_scenario(builtin_diagrams()["porridge"]).controller, "avic")
     memory, learned = replay.initial_memory(), replay.initial_learned()
     replayed = []
     for state in states:

@@ -191,13 +191,13 @@ def _description(path: Path) -> str:
 
 
 def _list() -> int:
-    from drake_avic.config import CONTROLLER_KINDS
+    from drake_avic.core.laws.registry import law_kinds
 
     width = shutil.get_terminal_size((100, 24)).columns
     for name, path in builtin_diagrams().items():
         print(textwrap.fill(_description(path), width=max(width, 60), initial_indent=f"{name:18s}",
                             subsequent_indent=" " * 18))
-    print(f"\ncontroller kinds (--controller): {' '.join(CONTROLLER_KINDS)}")
+    print(f"\ncontroller kinds (--controller): {' '.join(law_kinds())}")
     return 0
 
 
@@ -241,11 +241,13 @@ def _run(args: argparse.Namespace) -> int:
         return _fail(problem)
     # Imported here so that `--help`, `list` and bad arguments answer fast.
     from drake_avic.io.replay import frame_task, make_meshcat
-    from drake_avic.config import CONTROLLER_KINDS, load_scenario
+    from drake_avic.config import load_scenario
+    from drake_avic.core.laws.registry import law_kinds
 
-    if args.controller is not None and args.controller not in CONTROLLER_KINDS:
-        return _fail(f"--controller {args.controller}: unknown; {_did_you_mean(args.controller, CONTROLLER_KINDS)}"
-                     f"kinds: {', '.join(CONTROLLER_KINDS)}")
+    kinds = law_kinds()
+    if args.controller is not None and args.controller not in kinds:
+        return _fail(f"--controller {args.controller}: unknown; {_did_you_mean(args.controller, kinds)}"
+                     f"kinds: {', '.join(kinds)}")
     from drake_avic.runner import RunOptions, check_run_size, run_trials
     from drake_avic.config import check_plan_reachable
 

@@ -28,7 +28,7 @@ from pydrake.systems.primitives import Demultiplexer
 from drake_avic.core.estimators.contact_beliefs import ContactBeliefs
 from drake_avic.core.learning.contact_learning import ContactLearner
 from drake_avic.core.estimators.modes import ModeLibrary
-from drake_avic.core.laws.avic import AVICLaw
+from drake_avic.core.laws.registry import law_spec
 from drake_avic.core.laws.transition import TransitionBlendLaw
 from drake_avic.core.motion.plan import PLAN_SAMPLE, TaskPlan
 from drake_avic.config import Scenario
@@ -122,8 +122,9 @@ def build_controller(scenario: Scenario, controller_plant: MultibodyPlant, nomin
             plan, collision_stiffness=ch.collision_stiffness, impactless_stiffness=c.stiffness_max))
     else:
         plan_source = builder.AddNamedSystem("plan", TaskPlanSource(plan, control_period_s=period))
-    law = base_law = make_control_law(controller_kind or c.kind, c, source)
-    host = AVICController if isinstance(base_law, AVICLaw) else TaskSpaceController
+    law = base_law = make_control_law(c, controller_kind, source)
+    spec = law_spec(controller_kind or c.kind)
+    host = AVICController if spec.avic_host else TaskSpaceController
     if ch.enabled:
         law = TransitionBlendLaw(base_law)
     controller = builder.AddNamedSystem("controller", host(
@@ -147,7 +148,7 @@ def build_controller(scenario: Scenario, controller_plant: MultibodyPlant, nomin
 
     mode_detector = conditioner = None
     md = scenario.mode_detection
-    with_modes = md.enabled and isinstance(base_law, AVICLaw)
+    with_modes = md.enabled and spec.mode_detection
     if with_modes or ch.enabled:            # the event detectors' noise floor (and the collision detector's force)
         conditioner = builder.AddNamedSystem("force_conditioner", ForceConditioner(period, scenario.sensor.cutoff_hz))
         builder.Connect(wrench.get_output_port(0), conditioner.GetInputPort("measured_force"))

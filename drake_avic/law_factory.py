@@ -1,63 +1,55 @@
-"""Task-space control laws (numpy only): errors in, a task-space wrench out.
+"""The control law of a scenario's `controller:` section (numpy laws, `core.laws.registry`).
 
-Every controller kind is one law hosted by `systems.TaskSpaceController`,
-which owns the shared machinery (kinematics, dynamics compensation H, the
-wrench-to-torque map, limits). `make_control_law` maps `controller.kind` to its law.
+Every controller kind is one law hosted by `systems.TaskSpaceController`, which owns the shared
+machinery (kinematics, dynamics compensation H, the wrench-to-torque map, limits).
+`make_control_law` builds the law of the section's kind, or of another kind (`--controller`),
+from that kind's section (its defaults when the scenario gives none) and the shared gains. What a
+law's section names on disk (the fixed GMM's training log) is read here: core does no I/O.
 """
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, Callable
 
-from drake_avic.core.laws.hybrid import (
-    ForceGains, HybridForceImpedanceLaw, LawOutput, TaskSpaceState, critical_damping)
+from drake_avic.core.laws.avic import FixedGMMParams
+from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, LawOutput, TaskSpaceState, critical_damping
+from drake_avic.core.laws.registry import law_spec
 
 if TYPE_CHECKING:
     from drake_avic.core.estimators.forward_model import FixedForwardModel
     from drake_avic.config import Controller
 
 
-def make_control_law(kind: str, params: Controller, source: str = "<scenario>") -> HybridForceImpedanceLaw:
-    """The law of a `controller.kind`, configured from a `config.Controller` (of file `source`)."""
-    # The section's ForceGains part (Controller IS-A ForceGains), shared by every law.
-    force = {f.name: getattr(params, f.name) for f in dataclasses.fields(ForceGains)}
-    if kind == "impedance":
-        stiffness = params.stiffness_max if params.impedance_gains == "max" else params.stiffness_free
-        return HybridForceImpedanceLaw(stiffness, **force)
-    if kind in ("avic", "fixed_gmm"):
-        from drake_avic.core.laws.avic import AVICLaw, FixedGMMLaw
-
-        avic = dict(logistic_rate=params.logistic_rate, error_midpoint=params.error_midpoint_N,
-                    damping=params.damping_rule, feedforward_direction=params.feedforward_direction,
-                    model_params=dataclasses.asdict(params.igmm), **force)
-        if kind == "avic":
-            return AVICLaw(params.stiffness_free, params.stiffness_max, **avic)
-        model = None
-        if params.fixed_gmm_log:
-            model = fit_fixed_model(params.fixed_gmm_log, params.fixed_gmm_components, source)
-        return FixedGMMLaw(params.stiffness_free, params.stiffness_max, fixed_model=model, **avic)
-    if kind == "mrac":
-        from drake_avic.core.laws.mrac import MRACLaw
-
-        return MRACLaw(params.stiffness_free, omega=params.mrac_omega, zeta=params.mrac_zeta,
-                       kp_bounds=(50.0, params.stiffness_max[0]), **force)
-    if kind == "aic":
-        from drake_avic.core.laws.aic import AICLaw
-
-        return AICLaw(params.stiffness_free, belief_rate=params.aic_belief_rate,
-                      action_rate=params.aic_action_rate, **force)
-    if kind == "bac":
-        from drake_avic.core.laws.bac import BACLaw
-
-        return BACLaw(params.stiffness_free, kappa=params.bac_kappa, stiffness_max=params.stiffness_max, **force)
-    raise ValueError(f"controller.kind: unknown kind {kind!r}")
+def make_control_law(controller: Controller, kind: str | None = None,
+                     source: str = "<scenario>") -> HybridForceImpedanceLaw:
+    """The law of `kind` (default `controller.kind`), built by its registered class from its
+    section in `controller` (or its defaults) and the shared gains; ValueError for an unknown
+    kind, ScenarioError (of file `source`) for a file its section names that cannot be used."""
+    kind = kind or controller.kind
+    spec = law_spec(kind)
+    params = controller.law_params(kind)
+    reader = _FILES.get(kind)
+    return spec.law.from_params(params, controller, **(reader(params, controller, source) if reader else {}))
 
 
-def fit_fixed_model(log_path: str | Path, n_components: int = 5, source: str = "<scenario>") -> FixedForwardModel:
+def _fixed_gmm_model(params: FixedGMMParams, controller: Controller, source: str) -> dict[str, Any]:
+    """`fixed_model`: the model fitted on `params.log` (none without a log)."""
+    if not params.log:
+        return {"fixed_model": None}
+    return {"fixed_model": fit_fixed_model(params.log, params.components, source,
+                                           field=controller.field_path("fixed_gmm", "log"))}
+
+
+#: What a law's section names on disk, read for `from_params`: kind -> (params, controller, source)
+#: -> its extra keyword arguments.
+_FILES: dict[str, Callable[..., dict[str, Any]]] = {"fixed_gmm": _fixed_gmm_model}
+
+
+def fit_fixed_model(log_path: str | Path, n_components: int = FixedGMMParams.components,
+                    source: str = "<scenario>", field: str = "controller.fixed_gmm.log") -> FixedForwardModel:
     """The fixed_gmm baseline's model: batch EM on the [S_{t−1}, D_t] rows of a trial's log.
 
-    A log that cannot be read or fitted raises ScenarioError at `controller.fixed_gmm_log`.
+    A log that cannot be read or fitted raises ScenarioError at `field`.
     """
     import zipfile
 
@@ -78,8 +70,8 @@ def fit_fixed_model(log_path: str | Path, n_components: int = 5, source: str = "
         cause = "no such file"
     except (OSError, ValueError, TypeError, AttributeError, IndexError, EOFError, zipfile.BadZipFile) as e:
         cause = str(e) or type(e).__name__
-    raise ScenarioError(source, "controller.fixed_gmm_log",
-                        f"cannot fit the fixed GMM on {log_path} (expected a trial's log.npz): {cause}")
+    raise ScenarioError(source, field, f"cannot fit the fixed GMM on {log_path} (expected a trial's log.npz): {cause}")
 
 
-__all__ = ["HybridForceImpedanceLaw", "LawOutput", "TaskSpaceState", "critical_damping", "make_control_law"]
+__all__ = ["HybridForceImpedanceLaw", "LawOutput", "TaskSpaceState", "critical_damping", "fit_fixed_model",
+           "law_spec", "make_control_law"]

@@ -553,7 +553,7 @@ def _committed_state(out_dir: Path, trials: int) -> tuple[Path, dict]:
 def _state_problem(state: dict, scenario: Scenario, kind: str, source: str) -> str | None:
     """Whether the learned state is usable (`learned.problem`, with the law of `kind`) and made
     for the scenario's expected contacts."""
-    law = make_control_law(kind, scenario.controller, source) if state.get("controller_state") else None
+    law = make_control_law(scenario.controller, kind, source) if state.get("controller_state") else None
     if (problem := learned.problem(state, law)) is not None:
         return problem
     handling = state.get("contact_handling") or {}

@@ -15,8 +15,9 @@ import yaml
 from pydrake.common.yaml import yaml_dump, yaml_load, yaml_load_typed
 
 from drake_avic.config.errors import ScenarioError, join_path as _join
-from drake_avic.config.schema import Scenario
+from drake_avic.config.schema import FLAT_LAW_FIELDS, Controller, Scenario, resolve_field_types
 from drake_avic.config.validation import validate
+from drake_avic.core.laws.registry import law_kinds, law_spec
 
 __all__ = ["apply_override", "load_scenario", "parse_scenario"]
 
@@ -58,12 +59,97 @@ def _field_hints(cls: type) -> dict[str, Any]:
     return typing.get_type_hints(cls)
 
 
-def _unknown_field_message(key: Any, known: Sequence[str]) -> str:
+def _unknown_field_message(key: Any, known: Sequence[str], also: Sequence[str] = ()) -> str:
+    """`also`: names accepted but not listed (the controller's flat form), for the did-you-mean."""
     message = f"unknown field '{key}' (known: {', '.join(known)})"
-    close = difflib.get_close_matches(str(key), known, n=1)
+    close = difflib.get_close_matches(str(key), [*known, *also], n=1)
     if close:
         message += f"; did you mean '{close[0]}'?"
     return message
+
+
+# --------------------------------------------------------------------------
+# The controller: shared fields and one law section (or the flat form)
+# --------------------------------------------------------------------------
+
+def _flat_field_type(name: str) -> Any:
+    """The type of a flat-form law field: its field's in the (first) law it sets."""
+    kinds, field_name = FLAT_LAW_FIELDS[name]
+    return _field_hints(law_spec(kinds[0]).params)[field_name]
+
+
+def _keys(tp: type) -> dict[str, Any]:
+    """The keys a mapping of dataclass `tp` may have, and their types: its fields (those the file
+    gives); for the controller also one section per law kind and the flat form's law fields."""
+    hints = _field_hints(tp)
+    keys = {f.name: hints[f.name] for f in dataclasses.fields(tp) if not f.metadata.get("loaded")}
+    if tp is Controller:
+        if clash := set(keys).union(FLAT_LAW_FIELDS).intersection(law_kinds()):
+            raise TypeError(f"a law's kind is a controller field: {sorted(clash)}")  # a registry line's mistake
+        keys.update({kind: law_spec(kind).params for kind in law_kinds()})
+        keys.update({name: _flat_field_type(name) for name in FLAT_LAW_FIELDS})
+    return keys
+
+
+def _listed(tp: type) -> list[str]:
+    """The keys an unknown-field message lists (not the controller's flat form)."""
+    return [k for k in _keys(tp) if not (tp is Controller and (k in FLAT_LAW_FIELDS or k == "kind"))]
+
+
+def _new_form_example(kind: str, flat: dict) -> str:
+    """`controller: {kind: {...}}` with the flat fields of `kind` given in `flat`."""
+    inside = {FLAT_LAW_FIELDS[k][1]: v for k, v in flat.items() if kind in FLAT_LAW_FIELDS[k][0]}
+    text = yaml.safe_dump(inside, default_flow_style=True, sort_keys=False, width=10**6).strip() if inside else "{...}"
+    return f"controller: {{{kind}: {text}}}"
+
+
+def _controller_form(out: dict, sections: dict, flat: dict, path: str, source: str) -> dict:
+    """The checked controller mapping in one form: the shared fields, `kind`, `laws` (the law
+    sections by kind) and `flat_form`. Two law sections, or a section beside the flat form's
+    `kind` or law fields, are an error that shows the law-section form."""
+    if len(sections) > 1:
+        names = list(sections)
+        raise ScenarioError(source, path, f"gives {len(names)} laws ({', '.join(names)}): a controller has "
+                                          f"one law section, e.g. controller: {{{names[0]}: {{...}}}}")
+    old = [k for k in ("kind", *flat) if k in out or k in flat]
+    if sections:
+        (kind, section), = sections.items()
+        if old:
+            raise ScenarioError(source, path, f"mixes the law section '{kind}' with the flat form's "
+                                              f"{', '.join(old)}: give one law section with its parameters "
+                                              f"in it, e.g. {_new_form_example(kind, flat)}")
+        return {**out, "kind": kind, "laws": {kind: section}}
+    kind = out.get("kind", Controller.kind)
+    if kind not in law_kinds():
+        raise ScenarioError(source, _join(path, "kind"),
+                            f"unknown controller kind '{kind}' (known: {', '.join(law_kinds())})")
+    laws: dict[str, dict] = {kind: {}}
+    for name, value in flat.items():
+        kinds, field_name = FLAT_LAW_FIELDS[name]
+        for k in kinds:
+            laws.setdefault(k, {})[field_name] = value
+    return {**out, "kind": kind, "laws": laws, "flat_form": bool(old)}
+
+
+def _check_controller_raw(value: dict, path: str, source: str) -> dict:
+    """`_check_raw` of the controller mapping (already known to be one)."""
+    keys = _keys(Controller)
+    kinds = set(law_kinds())
+    out: dict[str, Any] = {}
+    sections: dict[str, dict] = {}
+    flat: dict[str, Any] = {}
+    for key, sub in value.items():
+        sub_path = _join(path, str(key))
+        if key not in keys:
+            raise ScenarioError(source, sub_path, _unknown_field_message(
+                key, _listed(Controller), [*FLAT_LAW_FIELDS, "kind"]))
+        if key in kinds:         # `mrac:` (null) is that law with its defaults
+            sections[key] = {} if sub is None else _check_raw(sub, keys[key], sub_path, source)
+            continue
+        if sub is None and (dataclasses.is_dataclass(keys[key]) or _list_inner(keys[key]) is not None):
+            continue  # an empty section (`igmm:`) means "use the defaults"
+        (flat if key in FLAT_LAW_FIELDS else out)[key] = _check_raw(sub, keys[key], sub_path, source)
+    return _controller_form(out, sections, flat, path, source)
 
 
 def _check_raw(value: Any, tp: Any, path: str, source: str) -> Any:
@@ -80,13 +166,15 @@ def _check_raw(value: Any, tp: Any, path: str, source: str) -> Any:
             raise ScenarioError(source, path or "<root>", f"expected a mapping, got {_describe(value)}")
         if "_tag" in value:
             raise ScenarioError(source, path or "<root>", f"unexpected YAML tag {value['_tag']}")
+        if tp is Controller:
+            return _check_controller_raw(value, path, source)
         fields = {f.name: f for f in dataclasses.fields(tp)}
-        hints = _field_hints(tp)
+        hints = _keys(tp)
         out: dict[str, Any] = {}
         for key, sub in value.items():
             sub_path = _join(path, str(key))
-            if key not in fields:
-                raise ScenarioError(source, sub_path, _unknown_field_message(key, list(fields)))
+            if key not in hints:
+                raise ScenarioError(source, sub_path, _unknown_field_message(key, list(hints)))
             sub_tp = hints[key]
             if sub is None and _optional_inner(sub_tp) is None and (
                 dataclasses.is_dataclass(sub_tp) or _list_inner(sub_tp) is not None
@@ -206,10 +294,15 @@ def apply_override(raw: dict, assignment: str) -> None:
                 raise ScenarioError(source, path, f"'{walked}' is {kind}; it has no field '{token}'")
             if not isinstance(container, dict):
                 raise ScenarioError(source, path, f"'{walked}' is {_describe(container)} in the file, not a mapping")
-            names = [f.name for f in dataclasses.fields(tp)]
-            if token not in names:
-                raise ScenarioError(source, path, _unknown_field_message(token, names))
-            sub_tp = _field_hints(tp)[token]
+            keys = _keys(tp)
+            if token not in keys:
+                raise ScenarioError(source, path, _unknown_field_message(
+                    token, _listed(tp), [*FLAT_LAW_FIELDS, "kind"] if tp is Controller else ()))
+            sub_tp = keys[token]
+            if tp is Controller and token in law_kinds():
+                # The law is a tagged union: setting one law's section replaces the file's law.
+                for other in [k for k in container if k in law_kinds() and k != token]:
+                    del container[other]
             walked = _join(walked, token)
             if last:
                 container[token] = _parse_override_value(text, sub_tp, path)
@@ -310,8 +403,10 @@ def parse_scenario(text: str, source: str = "<string>", overrides: Sequence[str]
         overridden.append(assignment.split("=", 1)[0].strip())
     try:
         normalised = _check_raw(raw, Scenario, "", source)
+        laws = normalised.get("controller", {}).pop("laws", {})
         try:
             scenario = yaml_load_typed(schema=Scenario, data=yaml_dump(normalised))
+            scenario.controller.laws = {kind: _load_law(kind, section) for kind, section in laws.items()}
         except Exception as e:  # should not happen after _check_raw
             raise ScenarioError(source, "<root>", f"cannot load: {e}") from None
         validate(scenario, source)
@@ -323,6 +418,13 @@ def parse_scenario(text: str, source: str = "<string>", overrides: Sequence[str]
             raise ScenarioError(e.source, e.field, f"{e.message} (after --set {applied})") from None
         raise
     return scenario
+
+
+def _load_law(kind: str, section: dict) -> Any:
+    """A law's section (checked by `_check_raw`) as its registered params dataclass."""
+    params = law_spec(kind).params
+    resolve_field_types(params)
+    return yaml_load_typed(schema=params, data=yaml_dump(section))
 
 
 def load_scenario(path: Union[str, Path], overrides: Sequence[str] = ()) -> Scenario:

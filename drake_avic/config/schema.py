@@ -1,9 +1,10 @@
 """The scenario's schema: dataclasses loaded with ``pydrake.common.yaml.yaml_load_typed`` (like the
 manipulation package's ``Scenario``). Every length is in metres.
 
-The field names are a contract (fields may be added, never renamed or moved). A section whose
-parameters belong to a module (the tool, the mode detector, ...) is that module's own
-dataclass, or inherits from it adding only the scenario's fields, so each default is
+The field names are a contract (fields may be added, never renamed or moved; the controller's
+law fields, once flat, moved into one section per law, and the flat form still loads). A section
+whose parameters belong to a module (the tool, the mode detector, a law, ...) is that module's
+own dataclass, or inherits from it adding only the scenario's fields, so each default is
 defined once, next to the code that uses it.
 """
 
@@ -21,14 +22,17 @@ from drake_avic.core.estimators.modes import LibraryParams
 from drake_avic.core.events.collision_detection import CollisionParams
 from drake_avic.core.events.mode_detection import DetectorParams
 from drake_avic.core.force_fields import ForceFieldSpec, Spring
-from drake_avic.core.laws.hybrid import STIFFNESS_FREE, STIFFNESS_MAX, ForceGains
+from drake_avic.core.laws.hybrid import IMPEDANCE_GAINS, SharedGains
+from drake_avic.core.laws.registry import law_kinds, law_spec
 from drake_avic.core.motion.transition_schedule import BLEND_TIME_S, REGION_N_STD
 from drake_avic.core.safety import SafetyLimits
 from drake_avic.core.sensor_faults import SensorFaults
+from drake_avic.core.task_space import NullSpaceGains
 from drake_avic.io.metrics import SuccessCriteria
 
 __all__ = [
     "CONTROLLER_KINDS",
+    "FLAT_LAW_FIELDS",
     "CONTROL_RATE_RANGE_HZ",
     "TIME_STEP_RANGE_S",
     "IMPEDANCE_GAINS",
@@ -51,9 +55,27 @@ __all__ = [
     "Scenario",
 ]
 
-# Known controller kinds; later issues extend this tuple.
-CONTROLLER_KINDS: tuple[str, ...] = ("impedance", "avic", "fixed_gmm", "mrac", "aic", "bac")
-IMPEDANCE_GAINS: tuple[str, ...] = ("max", "free")
+#: The built-in controller kinds (`core.laws.registry.law_kinds()` has every registered one).
+CONTROLLER_KINDS: tuple[str, ...] = law_kinds()
+
+#: The flat form's law fields (`controller: {kind: mrac, mrac_omega: 2}`, the form before each law
+#: had its section): flat name -> (the laws' sections it sets, its name there). Frozen: a new law
+#: has its section only.
+FLAT_LAW_FIELDS: dict[str, tuple[tuple[str, ...], str]] = {
+    "impedance_gains": (("impedance",), "gains"),
+    "logistic_rate": (("avic", "fixed_gmm"), "logistic_rate"),
+    "error_midpoint_N": (("avic", "fixed_gmm"), "error_midpoint_N"),
+    "damping_rule": (("avic", "fixed_gmm"), "damping_rule"),
+    "feedforward_direction": (("avic", "fixed_gmm"), "feedforward_direction"),
+    "igmm": (("avic", "fixed_gmm"), "igmm"),
+    "fixed_gmm_log": (("fixed_gmm",), "log"),
+    "fixed_gmm_components": (("fixed_gmm",), "components"),
+    "mrac_omega": (("mrac",), "omega"),
+    "mrac_zeta": (("mrac",), "zeta"),
+    "aic_belief_rate": (("aic",), "belief_rate"),
+    "aic_action_rate": (("aic",), "action_rate"),
+    "bac_kappa": (("bac",), "kappa"),
+}
 
 #: The plant's time step (s, `time_step`): finer than 0.1 ms only multiplies the steps (hours
 #: per trial here), coarser than 10 ms leaves the 1 kHz contact and control loops unresolved ...
@@ -66,6 +88,8 @@ CONTROL_RATE_RANGE_HZ = (100.0, 10000.0)
 # carry a placeholder default (one that fails validation) plus this marker;
 # the raw-schema check reports them as "missing required field".
 _REQUIRED = {"required": True}
+# A field the loader fills, not a key of the file (the raw-schema check rejects it).
+_LOADED = {"loaded": True}
 
 
 def _required(default: Any = dataclasses.MISSING, factory: Any = dataclasses.MISSING):
@@ -165,31 +189,47 @@ class ExpectedContact:
 
 
 @dataclass
-class Controller(ForceGains):
-    """The control law (`controller.kind`) and its parameters; the damping and force-control gains
-    every law shares come from `ForceGains`."""
-    kind: str = "impedance"
-    stiffness_free: list[float] = _vec(*STIFFNESS_FREE)
-    stiffness_max: list[float] = _vec(*STIFFNESS_MAX)
-    impedance_gains: str = "max"  # "max" | "free": constant-stiffness law
-    nullspace_stiffness: float = 20.0
-    nullspace_damping: float = 4.0
+class Controller(NullSpaceGains, SharedGains):
+    """The controller: the host's fields every law shares and one law, the key of its section.
+
+        controller:
+          stiffness_max: [2000, 2000, 2000, 150, 150, 150]
+          mrac: {omega: 2.0}
+
+    Shared (the host's and every law's): `stiffness_free`, `stiffness_max` and the force gains
+    (`SharedGains`), the null-space gains (`NullSpaceGains`), `control_rate_hz` and
+    `desired_impact_force_N`. The law's own parameters are its section, the registered params
+    dataclass beside the law (`core.laws.registry`). The flat form (`kind: mrac`, `mrac_omega: 2`,
+    `FLAT_LAW_FIELDS`) loads into this one (`config.loading`).
+    """
     control_rate_hz: float = 1000.0
     desired_impact_force_N: float = ApproachSettings.desired_force_N  # F_d of eq:vel_update
-    # avic / fixed_gmm (docs/controllers.md)
-    logistic_rate: float = 4.0  # r of eq:logistic_func, 1/N
-    error_midpoint_N: float = 1.0  # eps0 of eq:logistic_func
-    damping_rule: str = "critical"  # "critical" | "paper" (Kd = sqrt(Kp/4))
-    feedforward_direction: str = "motion"  # "motion" | "force"
-    igmm: IGMMParams = field(default_factory=IGMMParams)
-    fixed_gmm_log: str = ""  # fixed_gmm: a training run's log.npz to fit on
-    fixed_gmm_components: int = 5
-    # baselines (docs/controllers.md; each starts from stiffness_free)
-    mrac_omega: float = 1.5  # rad/s, reference-model natural frequency
-    mrac_zeta: float = 1.0
-    aic_belief_rate: float = 5.0
-    aic_action_rate: float = 1000.0
-    bac_kappa: float = 10.0  # 1/s, eps = de + kappa e
+    kind: str = "impedance"  # the law: its section's key (the flat form's `kind`)
+    # The law sections given, by kind: the file's one, or in the flat form the kind's and every law
+    # whose flat fields the file gives (what `--controller KIND` picks from). Filled by the loader.
+    laws: dict[str, Any] = field(default_factory=dict, metadata=_LOADED)
+    flat_form: bool = field(default=False, compare=False, metadata=_LOADED)  # given in the flat form
+
+    @property
+    def law(self) -> Any:
+        """The params of the law in use (`kind`)."""
+        return self.law_params()
+
+    def law_params(self, kind: Optional[str] = None) -> Any:
+        """The section of `kind` (default: `kind`) as given, else that law's defaults."""
+        kind = kind or self.kind
+        given = self.laws.get(kind)
+        return given if given is not None else law_spec(kind).params()
+
+    def field_path(self, kind: str, name: str) -> str:
+        """The scenario path of the field `name` (dotted when nested) of `kind`'s section, as the
+        file spells it: `controller.mrac.omega`, or in the flat form `controller.mrac_omega`."""
+        if self.flat_form:
+            head, _, rest = name.partition(".")
+            for flat, (kinds, new) in FLAT_LAW_FIELDS.items():
+                if kind in kinds and new == head:
+                    return "controller." + flat + (f".{rest}" if rest else "")
+        return f"controller.{kind}.{name}"
 
 
 @dataclass
@@ -266,18 +306,19 @@ class Scenario:
         return self.controller.desired_impact_force_N if given is None else given
 
 
-def _resolve_field_types(cls: type) -> None:
+def resolve_field_types(cls: type) -> None:
     """Gives the fields of `cls` and of its sections their types in place of annotation strings.
 
     yaml_load_typed reads `Field.type`; a section inherited from a module written with
-    `from __future__ import annotations` (DetectorParams, IGMMParams, ...) has strings there.
+    `from __future__ import annotations` (DetectorParams, IGMMParams, a law's params, ...) has
+    strings there.
     """
     hints = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
         f.type = hints[f.name]
         for tp in (f.type, *typing.get_args(f.type)):
             if dataclasses.is_dataclass(tp):
-                _resolve_field_types(tp)
+                resolve_field_types(tp)
 
 
-_resolve_field_types(Scenario)
+resolve_field_types(Scenario)

@@ -16,13 +16,12 @@ from drake_avic.arm import HYDROELASTIC_MODULUS_RANGE_PA, TOOL_MASS_RANGE_KG
 from drake_avic.config.errors import ScenarioError, join_path as _join
 from drake_avic.config.scene_moves import scene_for_trial
 from drake_avic.config.schema import (
-    CONTROL_RATE_RANGE_HZ, CONTROLLER_KINDS, IMPEDANCE_GAINS, TIME_STEP_RANGE_S, ContactHandling, Controller,
-    ModeDetection, Scenario, Segment)
+    CONTROL_RATE_RANGE_HZ, TIME_STEP_RANGE_S, ContactHandling, Controller, ModeDetection, Scenario, Segment)
 from drake_avic.core.estimators.contact_beliefs import CONTACT_KINDS
 from drake_avic.core.events.collision_detection import CollisionParams
 from drake_avic.core.force_fields import FORCE_FIELD_KINDS
-from drake_avic.core.laws.avic import DAMPING_RULES, FEEDFORWARD_DIRECTIONS
 from drake_avic.core.laws.hybrid import STIFFNESS_LIMIT
+from drake_avic.core.laws.registry import law_kinds, law_spec
 from drake_avic.core.motion.plan import (
     MAX_FORCE_AXIS_TRAVEL_M, MAX_FORCE_TARGET_N, MAX_TOOL_ACCELERATION_M_S2, MAX_TOOL_SPEED_M_S,
     MIN_SEGMENT_DURATION_S, TaskPlan)
@@ -110,6 +109,30 @@ class _Checker:
             self.fail(path, "must be a non-empty name")
 
 
+class _LawCheck:
+    """The checks a law's params run on their own values (`registry.ParamsCheck`), failing at the
+    field's path as the file spells it (`Controller.field_path`)."""
+
+    def __init__(self, c: _Checker, controller: Controller, kind: str):
+        self._c, self._path = c, lambda name: controller.field_path(kind, name)
+
+    def positive(self, name: str, value: float) -> None:
+        self._c.positive(self._path(name), value)
+
+    def nonnegative(self, name: str, value: float) -> None:
+        self._c.nonnegative(self._path(name), value)
+
+    def choice(self, name: str, value: str, allowed: Sequence[str], what: str) -> None:
+        self._c.choice(self._path(name), value, allowed, what)
+
+    def file(self, name: str, value: str) -> None:
+        if value and not Path(value).is_file():
+            self._c.fail(self._path(name), f"no such file: {value}")
+
+    def fail(self, name: str, message: str) -> None:
+        self._c.fail(self._path(name), message)
+
+
 def _arc_problem(start: Sequence[float], seg: Segment, tol: float = 1e-3) -> str:
     """Why a circle segment is inconsistent, or "" when it is fine."""
     c = [float(v) for v in seg.circle_center]
@@ -135,6 +158,10 @@ def validate(scenario: Scenario, source: str = "<scenario>") -> None:
     (Reachability of the plan is checked in `config.reachability`.)"""
     c = _Checker(source)
     c.finite(scenario)
+    ctrl = scenario.controller
+    for kind, params in ctrl.laws.items():        # the law sections (a dict, which `finite` does not walk)
+        for f in dataclasses.fields(params):
+            c.finite(getattr(params, f.name), ctrl.field_path(kind, f.name))
     _check_fields(c, scenario)
     _check_across_fields(c, scenario)
     _check_scene_moves(c, scenario)
@@ -250,33 +277,15 @@ def _check_fields(c: _Checker, scenario: Scenario) -> None:
 
 
 def _check_controller(c: _Checker, ctrl: Controller) -> None:
-    c.choice("controller.kind", ctrl.kind, CONTROLLER_KINDS, "controller kind")
-    c.choice("controller.impedance_gains", ctrl.impedance_gains, IMPEDANCE_GAINS, "impedance_gains")
-    c.choice("controller.damping_rule", ctrl.damping_rule, DAMPING_RULES, "damping rule")
-    c.choice("controller.feedforward_direction", ctrl.feedforward_direction, FEEDFORWARD_DIRECTIONS,
-             "feed-forward direction")
-    c.positive("controller.logistic_rate", ctrl.logistic_rate)
-    c.nonnegative("controller.error_midpoint_N", ctrl.error_midpoint_N)
-    if not 0.0 < ctrl.igmm.novelty_p < 1.0:
-        c.fail("controller.igmm.novelty_p", f"must be in (0, 1), got {ctrl.igmm.novelty_p}")
-    c.positive("controller.igmm.initial_std", ctrl.igmm.initial_std)
-    c.nonnegative("controller.igmm.v_min", ctrl.igmm.v_min)
-    c.nonnegative("controller.igmm.sp_min", ctrl.igmm.sp_min)
-    if ctrl.igmm.max_components < 1:
-        c.fail("controller.igmm.max_components", f"must be >= 1, got {ctrl.igmm.max_components}")
-    if not (ctrl.igmm.forgetting_rows == 0 or ctrl.igmm.forgetting_rows > 1):
-        c.fail("controller.igmm.forgetting_rows",
-               f"must be 0 (no forgetting) or > 1 rows, got {ctrl.igmm.forgetting_rows}")
-    if ctrl.igmm.split_every < 0:
-        c.fail("controller.igmm.split_every", f"must be >= 0 rows (0: no splitting), got {ctrl.igmm.split_every}")
-    c.positive("controller.igmm.split_threshold", ctrl.igmm.split_threshold)
-    for name in ("mrac_omega", "aic_belief_rate", "aic_action_rate", "bac_kappa"):
-        c.positive(f"controller.{name}", getattr(ctrl, name))
-    c.nonnegative("controller.mrac_zeta", ctrl.mrac_zeta)
-    if ctrl.fixed_gmm_components < 1:
-        c.fail("controller.fixed_gmm_components", f"must be >= 1, got {ctrl.fixed_gmm_components}")
-    if ctrl.fixed_gmm_log and not Path(ctrl.fixed_gmm_log).is_file():   # whatever kind --controller picks
-        c.fail("controller.fixed_gmm_log", f"no such file: {ctrl.fixed_gmm_log}")
+    """The law (a registered kind), each law section given (its params' own `check`, whatever kind
+    --controller picks), then the fields every law shares."""
+    c.choice("controller.kind", ctrl.kind, law_kinds(), "controller kind")
+    for kind, params in ctrl.laws.items():
+        c.choice(f"controller.{kind}", kind, law_kinds(), "controller kind")
+        if not isinstance(params, law_spec(kind).params):
+            c.fail(f"controller.{kind}", f"expected {law_spec(kind).params.__name__}, got {type(params).__name__}")
+        if hasattr(params, "check"):
+            params.check(_LawCheck(c, ctrl, kind))
     c.stiffness("controller.stiffness_free", ctrl.stiffness_free)
     c.stiffness("controller.stiffness_max", ctrl.stiffness_max)
     c.positive("controller.damping_ratio", ctrl.damping_ratio)

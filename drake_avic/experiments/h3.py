@@ -345,7 +345,7 @@ def avic_forward_predictions(log: dict[str, np.ndarray], learned_state: dict | N
 
     S = state_features(log["tool_velocity"][:, :3], log["tool_velocity"][:, 3:],
                        log["measured_force"], log["measured_torque"])
-    law = make_control_law("avic", scenario.controller)
+    law = make_control_law(scenario.controller, "avic")
     learned = law.import_learned_state((learned_state or {}).get("controller_state") or {})
     model = law.model(0, learned)            # mode 0's model as the run started (or a new one)
     D_hat = np.full((len(S), 2), np.nan)

@@ -120,7 +120,8 @@ def plan_sweep(scenario_text: str, source: str, grid: Sequence[str] = (), random
     """The cells: the grid's product x the random samples (drawn jointly) x controllers x seeds.
     Every cell's scenario is parsed here, so a bad field path or value is told before anything runs
     (`ScenarioError`). Seed i of a cell is the scenario's seed + i."""
-    from drake_avic.config import CONTROLLER_KINDS, parse_scenario
+    from drake_avic.config import parse_scenario
+    from drake_avic.core.laws.registry import law_kinds
 
     if random and samples < 1:
         raise SweepError("--random needs --samples N (N >= 1)")
@@ -129,8 +130,8 @@ def plan_sweep(scenario_text: str, source: str, grid: Sequence[str] = (), random
     if trials is not None and trials < 1:
         raise SweepError(f"--trials: must be >= 1, got {trials}")
     for kind in controllers:
-        if kind not in CONTROLLER_KINDS:
-            raise SweepError(f"--controller {kind}: unknown; kinds: {', '.join(CONTROLLER_KINDS)}")
+        if kind not in law_kinds():
+            raise SweepError(f"--controller {kind}: unknown; kinds: {', '.join(law_kinds())}")
     rng = np.random.default_rng(sample_seed)
     axes = [parse_grid(g) for g in grid] + [parse_random(r, samples, rng) for r in random]
     names = [a.field for a in axes]

@@ -15,13 +15,15 @@ from pydrake.multibody.plant import MultibodyPlant
 
 from drake_avic.core.laws.avic import AVICLaw
 from drake_avic.core.laws.transition import TransitionBlendLaw
+from drake_avic.core.task_space import NullSpaceGains
 from drake_avic.systems.task_space_controller import TaskSpaceController
 
 
 class AVICController(TaskSpaceController):
     def __init__(self, plant: MultibodyPlant, law: AVICLaw | TransitionBlendLaw, period_s: float = 1e-3,
-                 nominal_posture: np.ndarray | None = None, nullspace_stiffness: float = 20.0,
-                 nullspace_damping: float = 4.0, compensate_gravity: bool = True) -> None:
+                 nominal_posture: np.ndarray | None = None,
+                 nullspace_stiffness: float = NullSpaceGains.nullspace_stiffness,
+                 nullspace_damping: float = NullSpaceGains.nullspace_damping, compensate_gravity: bool = True) -> None:
         base = law.base if isinstance(law, TransitionBlendLaw) else law
         if not isinstance(base, AVICLaw):
             raise TypeError(f"AVICController hosts an AVICLaw (possibly blended), got {type(base).__name__}")

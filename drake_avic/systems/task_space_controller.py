@@ -34,7 +34,7 @@ from drake_avic.arm import TOOL_FRAME
 from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, TaskSpaceState
 from drake_avic.core.laws.transition import TransitionBlendLaw
 from drake_avic.core.motion.plan import PLAN_SAMPLE
-from drake_avic.core.task_space import control_torques, task_space_terms
+from drake_avic.core.task_space import NullSpaceGains, control_torques, task_space_terms
 from drake_avic.systems.state_outputs import SUCCEEDED, declare_state_outputs
 
 _ORIGIN = np.zeros(3)                   # of the tool frame: the point whose motion is controlled
@@ -60,8 +60,9 @@ class TaskSpaceController(LeafSystem):
 
     def __init__(self, plant: MultibodyPlant, law: HybridForceImpedanceLaw | TransitionBlendLaw,
                  period_s: float = 1e-3,
-                 nominal_posture: np.ndarray | None = None, nullspace_stiffness: float = 20.0,
-                 nullspace_damping: float = 4.0, tool_frame_name: str = TOOL_FRAME,
+                 nominal_posture: np.ndarray | None = None,
+                 nullspace_stiffness: float = NullSpaceGains.nullspace_stiffness,
+                 nullspace_damping: float = NullSpaceGains.nullspace_damping, tool_frame_name: str = TOOL_FRAME,
                  compensate_gravity: bool = True) -> None:
         super().__init__()
         self._plant = plant

@@ -139,7 +139,7 @@ def test_every_law_adds_the_force_damping_on_force_axes_only(kind):
     s.tool_velocity = s.desired_velocity - s.velocity_error          # MRAC damps its own error
 
     def wrench(damping):
-        law = make_control_law(kind, Controller(force_damping_N_s_m=damping))
+        law = make_control_law(Controller(force_damping_N_s_m=damping), kind)
         return law.compute(s, law.initial_memory(), law.initial_learned())[0].wrench
 
     extra = wrench(500.0) - wrench(0.0)

@@ -2,6 +2,7 @@
 import numpy as np
 import pytest
 
+from drake_avic.core.laws.avic import FixedGMMParams
 from drake_avic.law_factory import fit_fixed_model, make_control_law
 from drake_avic.io.resources import builtin_diagrams
 from drake_avic.config import ScenarioError, load_scenario, parse_scenario
@@ -113,13 +114,13 @@ def test_fixed_gmm_log_that_does_not_exist_is_named_even_with_another_kind(tmp_p
 
 def _params(log):
     scenario = load_scenario(SPRING)
-    scenario.controller.fixed_gmm_log = str(log)   # set after validation, as the CLI's --controller does
+    scenario.controller.laws["fixed_gmm"] = FixedGMMParams(log=str(log))   # after validation: the file vanished
     return scenario.controller
 
 
 def test_fixed_gmm_log_that_vanished_after_validation_is_a_scenario_error(tmp_path):
     with pytest.raises(ScenarioError) as info:
-        make_control_law("fixed_gmm", _params(tmp_path / "absent.npz"), "scene.yaml")
+        make_control_law(_params(tmp_path / "absent.npz"), "fixed_gmm", "scene.yaml")
     assert str(info.value).startswith("scene.yaml: controller.fixed_gmm_log: ")
     assert "absent.npz" in info.value.message and "no such file" in info.value.message
 

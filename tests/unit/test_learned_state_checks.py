@@ -16,7 +16,7 @@ from drake_avic.law_factory import make_control_law
 
 @pytest.fixture(scope="module")
 def law():
-    return make_control_law("avic", Controller())
+    return make_control_law(Controller(), "avic")
 
 
 @pytest.fixture(scope="module")

@@ -85,7 +85,7 @@ def test_minimal_scenario_loads_with_defaults():
     assert s.force_field is None
     assert s.obstacles == [] and s.expected_contacts == []
     assert s.controller.kind == "impedance"
-    assert s.controller.impedance_gains == "max"
+    assert s.controller.law.gains == "max"
     assert s.controller.stiffness_free == [300, 300, 300, 30, 30, 30]
     assert s.controller.stiffness_max == [2000, 2000, 2000, 150, 150, 150]
     assert [seg.duration for seg in s.plan.segments] == [2.0, 3.0, 3.0]
@@ -121,7 +121,7 @@ controller: {kind: impedance, impedance_gains: free, control_rate_hz: 500}
     assert s.force_field.kind == "springs"
     assert s.force_field.springs[0].rest_length_m == 0.0
     assert s.expected_contacts[0].kind == "collision"
-    assert s.controller.impedance_gains == "free"
+    assert s.controller.law.gains == "free"
 
 
 def test_touching_surfaces_and_friction_two_are_accepted():
