@@ -45,7 +45,7 @@ NAPOLEON = NapoleonConfig(napoleon_use_param=False, napoleon_use_rtype=False)   
 # Links between the Markdown pages keep their GitHub form, `formats.md#plausibility-limits`.
 myst_heading_anchors = 3
 myst_heading_slug_func = "repo_links.github_slug"
-myst_enable_extensions = ["dollarmath"]
+myst_enable_extensions: list[str] = []   # plain CommonMark + tables, as GitHub shows the pages
 
 html_theme = "alabaster"
 html_title = "drake-avic"
