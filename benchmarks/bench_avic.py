@@ -45,7 +45,7 @@ def simulate(kind: str, duration: float | None, tick_times: list | None = None,
         law.compute = timed               # instrumentation of this benchmark only
     simulator = Simulator(station.diagram)
     context = simulator.get_mutable_context()
-    station.set_initial_state(context)
+    station.begin_trial(context)
     simulator.Initialize()
     end = duration or scenario.nominal_duration_s
     wall = time.perf_counter()

@@ -50,7 +50,7 @@ def main(calls: int = 2000) -> None:
     print(f"contact handling off (nominal plan): real-time factor {base['trials'][0]['real_time_factor']:.2f}")
 
     station = build_closed_loop(scenario)
-    learner = station.controls.contact_learner
+    learner = station.controls.anticipator.learner
     learner.import_state(json.loads((out / "learned_state.json").read_text())["contact_handling"])
     build = _us(lambda k: learner.start_trial(station.controls.plan), 20)
     schedule = learner.start_trial(station.controls.plan)

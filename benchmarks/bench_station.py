@@ -49,6 +49,7 @@ from drake_avic.closed_loop import build_closed_loop
 from drake_avic.config import load_scenario
 from drake_avic.io.resources import builtin_diagrams
 from drake_avic.io.results import write_json
+from drake_avic.resolved import resolve
 from drake_avic.station import build_station
 
 VARIANTS = {
@@ -131,7 +132,7 @@ def simulate_loop(scenario, duration: float, profile: SystemProfile | None = Non
     """(wall s in AdvanceTo, the loop's logs, the profile's summary or {}) of one closed-loop run."""
     loop = build_closed_loop(scenario)
     simulator = Simulator(loop.diagram)
-    loop.set_initial_state(simulator.get_mutable_context())
+    loop.begin_trial(simulator.get_mutable_context())
     simulator.Initialize()
     if profile is not None:
         profile.start()
@@ -171,7 +172,7 @@ def simulate_plant(scenario, log: dict, duration: float, python_systems: int = 0
     # either side), and the replay is the closed loop's motion to the bit.
     torques = PiecewisePolynomial.ZeroOrderHold(log["t"] - (k + 0.5) * period, log["joint_torques"].T)
     builder = DiagramBuilder()
-    world = build_station(scenario, sensing=False)
+    world = build_station(resolve(scenario), sensing=False)
     station = builder.AddSystem(world.diagram)
     torque = builder.AddSystem(TrajectorySource(torques)).get_output_port()
     for j in range(k):        # the j-th from the source delivers the logged torque of tick k - 1 - j first

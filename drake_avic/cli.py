@@ -76,7 +76,7 @@ def _parser() -> argparse.ArgumentParser:
                      help="override a scenario field, e.g. --set surfaces[1].friction=0.3")
     run.add_argument("--force", action="store_true",
                      help="run even when the run is estimated to need more simulation steps than the limit "
-                          "(runner.MAX_RUN_STEPS)")
+                          "(resolved.MAX_RUN_STEPS)")
     run.add_argument("--meshcat", action="store_true",
                      help="show the simulation live in Meshcat; the server stays up after the run until Enter")
     run.add_argument("--meshcat-port", type=int, metavar="PORT",
@@ -248,19 +248,19 @@ def _run(args: argparse.Namespace) -> int:
     if args.controller is not None and args.controller not in kinds:
         return _fail(f"--controller {args.controller}: unknown; {_did_you_mean(args.controller, kinds)}"
                      f"kinds: {', '.join(kinds)}")
-    from drake_avic.runner import RunOptions, check_run_size, run_trials
-    from drake_avic.config import check_plan_reachable
+    from drake_avic.runner import RunOptions, run_trials
+    from drake_avic.resolved import resolve
 
     scenario = load_scenario(path, args.overrides)
-    check_plan_reachable(scenario, str(path))
     if args.robot != "lcm" and (args.lcm_url or args.sim_robot or args.dry_run):
         return _fail("--lcm-url, --sim-robot and --dry-run go with --robot lcm")
+    resolved = resolve(scenario, controller_kind=args.controller, source=str(path), check_reach=True)
     if args.robot == "sim" and not args.force:
-        check_run_size(scenario, args.trials or scenario.trials, str(path))
+        resolved.check_run_size(args.trials or scenario.trials)
     if args.resume is None and out.is_dir():
         _clear(out)                 # only now: bad input above leaves the folder as it was
     if args.robot == "lcm":
-        return _run_lcm(args, scenario, out, path)
+        return _run_lcm(args, resolved, out)
     meshcat = None
     if args.meshcat or args.record_html:
         # Only a live view announces its server; a recording's is quiet and gone at the end.
@@ -269,9 +269,9 @@ def _run(args: argparse.Namespace) -> int:
         if args.meshcat:
             _logger.info(f"Meshcat: {meshcat.web_url()}")
     # The runner tells each trial as it finishes (and its progress, unless -q).
-    summary = run_trials(scenario, out, RunOptions(
-        trials=args.trials, controller_kind=args.controller, resume=args.resume is not None,
-        meshcat=meshcat, record_html=args.record_html, progress=args.verbosity >= 0), source=str(path))
+    summary = run_trials(resolved, out, RunOptions(
+        trials=args.trials, resume=args.resume is not None,
+        meshcat=meshcat, record_html=args.record_html, progress=args.verbosity >= 0))
     _logger.info(f"results in {out}/ (summary.json, trial_K/log.npz, figures)")
     if args.meshcat:
         _keep_meshcat_alive(meshcat)
@@ -290,15 +290,14 @@ def _exit_code(trials: Sequence[dict]) -> int:
     return 3 if missed else 0
 
 
-def _run_lcm(args: argparse.Namespace, scenario, out: Path, path: Path) -> int:
+def _run_lcm(args: argparse.Namespace, resolved, out: Path) -> int:
     """`run --robot lcm`: one trial over the LCM iiwa interface (drake_avic.hardware.run_lcm)."""
     from drake_avic.hardware import StartError, run_lcm
 
     if args.trials not in (None, 1) or args.resume is not None or args.meshcat or args.record_html:
         return _fail("--robot lcm runs one trial: not with --trials, --resume, --meshcat or --record-html")
     try:
-        summary = run_lcm(scenario, out, lcm_url=args.lcm_url, sim_robot=args.sim_robot, dry_run=args.dry_run,
-                          controller_kind=args.controller, source=str(path))
+        summary = run_lcm(resolved, out, lcm_url=args.lcm_url, sim_robot=args.sim_robot, dry_run=args.dry_run)
     except StartError as exc:
         _logger.error(str(exc))
         return 1

@@ -1,27 +1,32 @@
 """One call for the whole closed loop of a scenario: the world and the controller stack,
-connected by port name, with every signal logged.
+connected by port name, with every signal logged; and a trial's life in it.
 
     from drake_avic.closed_loop import build_closed_loop
     loop = build_closed_loop(scenario)
     simulator = Simulator(loop.diagram)
-    loop.set_initial_state(simulator.get_mutable_context())
+    loop.begin_trial(simulator.get_mutable_context())      # trial 1, nothing learned yet
     simulator.AdvanceTo(5.0)
     loop.logs(simulator.get_context())["measured_force"]
+    entry, learned = loop.end_trial(simulator.get_context())   # the next trial starts from `learned`
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 from pydrake.geometry import Meshcat
-from pydrake.systems.framework import Context, Diagram, DiagramBuilder
+from pydrake.systems.framework import Context, Diagram, DiagramBuilder, EventStatus
 from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
-from drake_avic import learned
-from drake_avic.arm import make_controller_plant
-from drake_avic.config import Scenario, initial_positions
+from drake_avic.config import Scenario
 from drake_avic.controllers import STATE_PORT, TORQUE_PORT, WRENCH_PORT, ControllerStack, build_controller
+from drake_avic.learned import Learned
+from drake_avic.resolved import ResolvedScenario, resolve
 from drake_avic.station import Station, build_station
+
+MAX_TRACKING_ERROR_M = 0.25    # beyond this a trial has diverged
+JOINT_LIMIT_MARGIN_RAD = 1e-3  # SAP holds a joint at its limit: reaching it fails the trial
 
 
 @dataclass
@@ -45,24 +50,77 @@ def halves(first: str, second: str, size: int) -> dict[str, slice]:
 
 @dataclass
 class ClosedLoop:
-    """The closed-loop diagram of a scenario and its two halves."""
+    """The closed-loop diagram of a scenario, its two halves, and a trial's life in it: a trial
+    begins in a new Context (`begin_trial`) and ends (`end_trial`) with its summary fields and
+    what has been learned, which the next trial begins from."""
 
     diagram: Diagram
+    resolved: ResolvedScenario
     station: Station
     controls: ControllerStack
     loggers: dict[str, SignalLog] = field(default_factory=dict)
-    learned: dict[str, np.ndarray] = field(default_factory=dict)   # carried from trial to trial
 
-    def set_initial_state(self, root_context: Context, trial: int = 1) -> None:
+    def begin_trial(self, root_context: Context, trial: int = 1, learned: Learned = Learned()) -> None:
         """A trial's initial state: the arm at rest at its initial positions, trial `trial`'s
-        sensor noise stream, and what was learned so far (`learned`, see `learned.write`);
-        every other state starts at its default (a new trial's memory)."""
+        sensor noise stream, and what was learned so far; every other state starts at its
+        default (a new trial's memory). With Meshcat, the trial's recording starts."""
         self.station.set_initial_state(root_context, trial)
-        learned.write(self.controls, root_context, self.learned)
+        self.controls.begin_trial(root_context, learned)
+        if self.station.visualizer is not None:
+            self.station.visualizer.DeleteRecording()
+            self.station.visualizer.StartRecording()
+
+    def end_trial(self, root_context: Context) -> tuple[dict, Learned]:
+        """The finished trial's summary fields from the controller stack (`ControllerStack.end_trial`)
+        and what has been learned after it. With Meshcat, the trial's recording is published."""
+        if self.station.visualizer is not None:
+            self.station.visualizer.StopRecording()
+            self.station.visualizer.PublishRecording()
+        return self.controls.end_trial(root_context)
+
+    def plan_end_s(self, root_context: Context) -> float:
+        """When the (re-timed) plan ends, as the trial of `root_context` has it so far."""
+        return self.controls.plan_end_s(root_context)
+
+    def monitor(self, on_time: Callable[[float], None] | None = None):
+        """A Simulator monitor that fails the trial on a non-finite state, a joint at its limit or
+        a tool MAX_TRACKING_ERROR_M from the plan, naming it and when; `on_time(t)` is told each step."""
+        plant, iiwa = self.station.plant, self.station.iiwa
+        lower = plant.GetPositionLowerLimits() + JOINT_LIMIT_MARGIN_RAD
+        upper = plant.GetPositionUpperLimits() - JOINT_LIMIT_MARGIN_RAD
+
+        def monitor(root_context):
+            plant_ctx = plant.GetMyContextFromRoot(root_context)
+            q = plant.GetPositions(plant_ctx, iiwa)
+            v = plant.GetVelocities(plant_ctx, iiwa)
+            t = root_context.get_time()
+            if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
+                return EventStatus.Failed(plant, f"non-finite robot state at t = {t:.3f} s")
+            bad = np.flatnonzero((q < lower) | (q > upper))
+            if bad.size:
+                j = bad[0]
+                return EventStatus.Failed(plant, f"joint {j + 1} reached its limit ({q[j]:.3f} rad) "
+                                                 f"at t = {t:.3f} s")
+            err = np.linalg.norm(self.controls.desired_position(root_context) - self.station.tool_position(plant_ctx))
+            if err > MAX_TRACKING_ERROR_M:
+                return EventStatus.Failed(plant, f"diverged: tool {err:.3f} m from the plan at t = {t:.3f} s")
+            if on_time is not None:
+                on_time(t)
+            return EventStatus.Succeeded()
+        return monitor
 
     def logs(self, root_context: Context) -> dict[str, np.ndarray]:
         """Every logged signal by name (`read_logs`)."""
         return read_logs(self.loggers, root_context)
+
+    def dump_learned(self, learned: Learned) -> dict:
+        """learned_state.json's parts of `learned`."""
+        return self.controls.dump_learned(learned)
+
+    def load_learned(self, state: dict) -> Learned:
+        """The learned state of a learned_state.json's content; raises the parts' errors
+        (KeyError, ValueError, ...) when it does not fit this controller stack."""
+        return self.controls.load_learned(state)
 
 
 def add_loggers(builder: DiagramBuilder, world: Diagram, stack: Diagram, controls: ControllerStack,
@@ -91,17 +149,19 @@ def read_logs(loggers: dict[str, SignalLog], root_context: Context) -> dict[str,
     return out
 
 
-def build_closed_loop(scenario: Scenario, meshcat: Meshcat | None = None, *, controller_kind: str | None = None,
-                      log: bool = True, source: str = "<scenario>") -> ClosedLoop:
+def build_closed_loop(scenario: Scenario | ResolvedScenario, meshcat: Meshcat | None = None, *,
+                      controller_kind: str | None = None, log: bool = True, source: str = "<scenario>") -> ClosedLoop:
     """The station (`build_station`) and the controller stack (`build_controller`) of a
-    scenario, joined by port name. `controller_kind` overrides `scenario.controller.kind`;
+    scenario, joined by port name. A plain Scenario is resolved first (`resolve`, with
+    `controller_kind` overriding `controller.kind`; a ResolvedScenario already has its kind);
     with `log` the arm's state, the measured wrench and every signal the controller stack
     exports are logged at the control rate."""
+    resolved = scenario if isinstance(scenario, ResolvedScenario) else resolve(
+        scenario, controller_kind=controller_kind, source=source)
+    scenario = resolved.scenario
     builder = DiagramBuilder()
-    controller_plant = make_controller_plant(scenario.tool)
-    q0 = initial_positions(scenario, controller_plant, source)
-    station = build_station(scenario, meshcat, q0, source)
-    controls = build_controller(scenario, controller_plant, q0, controller_kind=controller_kind, source=source)
+    station = build_station(resolved, meshcat)
+    controls = build_controller(resolved)
     world = builder.AddNamedSystem("station", station.diagram)
     stack = builder.AddNamedSystem("controls", controls.diagram)
     for port in (STATE_PORT, WRENCH_PORT):
@@ -111,4 +171,4 @@ def build_closed_loop(scenario: Scenario, meshcat: Meshcat | None = None, *, con
     loggers = add_loggers(builder, world, stack, controls, 1.0 / scenario.controller.control_rate_hz) if log else {}
     diagram = builder.Build()
     diagram.set_name(scenario.name)
-    return ClosedLoop(diagram=diagram, station=station, controls=controls, loggers=loggers)
+    return ClosedLoop(diagram=diagram, resolved=resolved, station=station, controls=controls, loggers=loggers)

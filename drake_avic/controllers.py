@@ -18,21 +18,23 @@ who reads one system alone.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
-from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem, OutputPort, System
 from pydrake.systems.primitives import Demultiplexer
 
-from drake_avic.core.estimators.contact_beliefs import ContactBeliefs
-from drake_avic.core.learning.contact_learning import ContactLearner
+from pydrake.systems.framework import Context
+
+from drake_avic import learned as learned_state
+from drake_avic.core.learning.contact_learning import impactless_transitions
 from drake_avic.core.estimators.modes import ModeLibrary
 from drake_avic.core.laws.registry import law_spec
 from drake_avic.core.laws.transition import TransitionBlendLaw
 from drake_avic.core.motion.plan import PLAN_SAMPLE, TaskPlan
-from drake_avic.config import Scenario
-from drake_avic.law_factory import make_control_law
+from drake_avic.learned import Learned, LearningSystem
+from drake_avic.resolved import ResolvedScenario
 from drake_avic.systems.avic_controller import AVICController
 from drake_avic.systems.collision_detector import CollisionDetector
 from drake_avic.systems.force_conditioner import ForceConditioner
@@ -101,19 +103,88 @@ class ControllerStack:
     mode_detector: ModeDetector | None = None
     collision_detector: CollisionDetector | None = None
     anticipator: ContactAnticipator | None = None
-    contact_learner: ContactLearner | None = None
     systems: dict[str, LeafSystem] = field(default_factory=dict)
+    learning: dict[str, LearningSystem] = field(default_factory=dict)   # by learned_state.json part
+
+    def begin_trial(self, root_context: Context, learned: Learned) -> None:
+        """Start a trial's `root_context` from `learned` (its parts absent: the defaults, nothing
+        learned yet) and, with contact handling, set the trial's transition schedule from it."""
+        learned_state.write(self.learning, root_context, learned)
+        a = self.anticipator
+        if a is None:
+            return
+        learner = a.learner
+        if a.learned_part in learned.parts:
+            groups = learned.parts[a.learned_part]
+            learner.load_arrays(groups["beliefs"], groups["approach"])
+        schedule = learner.start_trial(self.plan)     # process noise; the approach models of new collisions
+        retimer = self.plan_source
+        retimer.set_schedule(retimer.GetMyMutableContextFromRoot(root_context), schedule)
+        a.set_learned_state(a.GetMyMutableContextFromRoot(root_context), learner.belief_array(),
+                            learner.approach_array())
+
+    def end_trial(self, root_context: Context) -> tuple[dict, Learned]:
+        """A finished trial's summary fields (`duration_s`; with modes `modes`, `mode_count`; with
+        contact handling `contacts`, `time_in_transition_s`) and what has been learned after it:
+        the beliefs and approach speeds learn here from the contacts felt and the mode decisions."""
+        learned = learned_state.read(self.learning, root_context)
+        entry: dict = {"duration_s": self.plan_end_s(root_context)}
+        md = self.mode_detector
+        decisions: list[dict] = []
+        if md is not None:
+            md_context = md.GetMyContextFromRoot(root_context)
+            decisions = md.decisions(md_context)
+            entry.update(modes=decisions, mode_count=md.mode_count(md_context))
+        a = self.anticipator
+        if a is not None:
+            schedule = self._schedule(root_context)
+            transitions = impactless_transitions(decisions, md.params.settle_travel_m if md is not None else 0.0)
+            detector, learner = self.collision_detector, a.learner
+            groups = learned.parts[a.learned_part]
+            entry["contacts"] = learner.learn(
+                detector.events(detector.GetMyContextFromRoot(root_context)), transitions,
+                schedule.time_map.tau, self.plan.segment_index,
+                groups["beliefs"], groups["approach"])
+            entry["time_in_transition_s"] = schedule.time_in_transition_s(entry["duration_s"])
+            learned = learned.replace(a.learned_part, {"beliefs": learner.belief_array(),
+                                                       "approach": learner.approach_array()})
+        return entry, learned
+
+    def plan_end_s(self, root_context: Context) -> float:
+        """When the plan ends: its duration, or with contact handling the re-timed one (so far,
+        in the trial of `root_context`: a collision felt ends its slow window)."""
+        if self.anticipator is None:
+            return self.plan.duration_s
+        return float(self._schedule(root_context).time_map.t_of_tau(self.plan.duration_s))
+
+    def desired_position(self, root_context: Context) -> np.ndarray:
+        """The plan's desired tool position now."""
+        return self._desired_pose.Eval(self.plan_source.GetMyContextFromRoot(root_context))[:3]
+
+    @functools.cached_property
+    def _desired_pose(self) -> OutputPort:
+        return self.plan_source.GetOutputPort("desired_pose")
+
+    def _schedule(self, root_context: Context):
+        """The retimer's effective schedule (as the collisions felt changed it)."""
+        return self.plan_source.schedule(self.plan_source.GetMyContextFromRoot(root_context))
+
+    def dump_learned(self, learned: Learned) -> dict:
+        """learned_state.json's parts of `learned` (`learned.dump`)."""
+        return learned_state.dump(self.learning, learned)
+
+    def load_learned(self, state: dict) -> Learned:
+        """The learned state of a learned_state.json's content (`learned.load`)."""
+        return learned_state.load(self.learning, state)
 
 
-def build_controller(scenario: Scenario, controller_plant: MultibodyPlant, nominal_posture: np.ndarray, *,
-                     controller_kind: str | None = None, source: str = "<scenario>",
-                     compensate_gravity: bool = True) -> ControllerStack:
+def build_controller(resolved: ResolvedScenario, *, compensate_gravity: bool = True) -> ControllerStack:
     """The scenario's controller stack: plan (re-timed with contact handling), the task-space
-    controller hosting the law of `controller_kind` (default `controller.kind`), and, as the
-    scenario enables them, the ModeDetector and the contact-handling systems. Without
-    `compensate_gravity` the controller leaves g(q) to the robot (the iiwa's torque-only driver)."""
+    controller hosting the resolved law, and, as the scenario enables them, the ModeDetector and
+    the contact-handling systems. Without `compensate_gravity` the controller leaves g(q) to the
+    robot (the iiwa's torque-only driver)."""
     builder = DiagramBuilder()
-    plan = TaskPlan.from_scenario(scenario.plan)
+    scenario, plan = resolved.scenario, resolved.plan
     c, ch = scenario.controller, scenario.contact_handling
     period = 1.0 / c.control_rate_hz
 
@@ -122,13 +193,13 @@ def build_controller(scenario: Scenario, controller_plant: MultibodyPlant, nomin
             plan, collision_stiffness=ch.collision_stiffness, impactless_stiffness=c.stiffness_max))
     else:
         plan_source = builder.AddNamedSystem("plan", TaskPlanSource(plan, control_period_s=period))
-    law = base_law = make_control_law(c, controller_kind, source)
-    spec = law_spec(controller_kind or c.kind)
+    law = base_law = resolved.law
+    spec = law_spec(resolved.kind)
     host = AVICController if spec.avic_host else TaskSpaceController
     if ch.enabled:
         law = TransitionBlendLaw(base_law)
     controller = builder.AddNamedSystem("controller", host(
-        controller_plant, law, period_s=period, nominal_posture=nominal_posture,
+        resolved.controller_plant, law, period_s=period, nominal_posture=resolved.initial_positions,
         nullspace_stiffness=c.nullspace_stiffness, nullspace_damping=c.nullspace_damping,
         compensate_gravity=compensate_gravity))
     signal = _SignalPorts(builder)
@@ -169,10 +240,10 @@ def build_controller(scenario: Scenario, controller_plant: MultibodyPlant, nomin
         roles["mode_detector"] = mode_detector
         exported += [(name, "mode_detector") for name in _MODE_SIGNALS]
 
-    collision_detector = anticipator = learner = None
+    collision_detector = anticipator = None
     if ch.enabled:
-        collision_detector, anticipator, learner = _add_contact_handling(
-            builder, scenario, signal, plan_source, controller, period)
+        collision_detector, anticipator = _add_contact_handling(
+            builder, resolved, signal, plan_source, controller, period)
         roles.update(collision_detector=collision_detector, anticipator=anticipator)
         exported += [(name, role) for role, names in _CONTACT_SIGNALS.items() for name in names]
 
@@ -188,31 +259,19 @@ def build_controller(scenario: Scenario, controller_plant: MultibodyPlant, nomin
                            signals=tuple(name for name, _ in exported), mode_detector=mode_detector,
                            signal_groups={f"{role}.{SIGNALS_PORT}": slices for role, slices in groups.items()},
                            collision_detector=collision_detector, anticipator=anticipator,
-                           contact_learner=learner, systems=roles)
+                           systems=roles, learning=learned_state.learning_systems(roles))
 
 
-def make_contact_learner(scenario: Scenario) -> ContactLearner:
-    """The scenario's contact beliefs (its expected contacts) and approach settings, nothing learned yet."""
-    ch = scenario.contact_handling
-    beliefs = ContactBeliefs.from_expected(
-        scenario.expected_contacts, process_std=ch.process_std_m, R=np.full(3, ch.measurement_std_m**2),
-        region_n_std=ch.region_n_std, discovery_std=ch.discovery_std_m,
-        moved_gate_m=ch.moved_gate_m)
-    return ContactLearner(beliefs, ch.approach_settings(scenario.desired_impact_force_N), ch.region_n_std,
-                          ch.blend_time_s)
-
-
-def _add_contact_handling(builder: DiagramBuilder, scenario: Scenario, signal: _SignalPorts,
+def _add_contact_handling(builder: DiagramBuilder, resolved: ResolvedScenario, signal: _SignalPorts,
                           retimer: TrajectoryRetimer, controller: TaskSpaceController, period: float):
     """The CollisionDetector and ContactAnticipator, wired to the retimer and the blended law: the
     detector's count -> the anticipator, which records the collisions felt -> the retimer, which
     ends the window in force at each; the detector's holds -> the retimer, which stops the plan
     at each contact felt."""
-    ch = scenario.contact_handling
-    learner = make_contact_learner(scenario)
+    ch, learner = resolved.scenario.contact_handling, resolved.contact_learner
     detector = builder.AddNamedSystem("collision_detector", CollisionDetector(ch.collision_params(), period))
     anticipator = builder.AddNamedSystem("contact_anticipator", ContactAnticipator(
-        learner.beliefs, period, ch.region_n_std))
+        learner.beliefs, period, ch.region_n_std, learner=learner))
     for system in (detector, anticipator):
         for name in ("tool_pose", "tool_velocity"):
             builder.Connect(signal("controller", name), system.GetInputPort(name))
@@ -226,4 +285,4 @@ def _add_contact_handling(builder: DiagramBuilder, scenario: Scenario, signal: _
     builder.Connect(detector.GetOutputPort("contact_holds"), retimer.GetInputPort("contact_holds"))
     for name in ("transition_alpha", "transition_stiffness", "transition_kind"):
         builder.Connect(signal("plan", name), controller.GetInputPort(name))
-    return detector, anticipator, learner
+    return detector, anticipator

@@ -32,14 +32,14 @@ from pydrake.systems.framework import Context, Diagram, DiagramBuilder, EventSta
 from pydrake.systems.lcm import LcmInterfaceSystem, LcmPublisherSystem, LcmSubscriberSystem
 from pydrake.systems.primitives import Demultiplexer, Multiplexer
 
-from drake_avic import learned
-from drake_avic.arm import make_controller_plant
 from drake_avic.closed_loop import SignalLog, add_loggers, halves, log_port, read_logs
-from drake_avic.config import Scenario, check_initial_positions, initial_positions
+from drake_avic.config import Scenario, check_initial_positions
 from drake_avic.controllers import STATE_PORT, TORQUE_PORT, WRENCH_PORT, ControllerStack, build_controller
 from drake_avic.core.safety import STOP_REASONS, workspace_box
 from drake_avic.io import metrics, plots, results
-from drake_avic.runner import SETTLE_S, _plan_end_s, judge
+from drake_avic.learned import Learned
+from drake_avic.resolved import SETTLE_S, ResolvedScenario, resolve
+from drake_avic.runner import judge
 from drake_avic.station import Station, build_station
 from drake_avic.systems.force_torque_receiver import ForceTorqueReceiver
 from drake_avic.systems.force_torque_sender import ForceTorqueSender
@@ -151,15 +151,17 @@ class SimRobot:
         self.status_publisher.ForcedPublish(self.status_publisher.GetMyContextFromRoot(root_context))
 
 
-def build_sim_robot(scenario: Scenario, lcm: DrakeLcmInterface, *, status_cut_s: float | None = None) -> SimRobot:
+def build_sim_robot(resolved: ResolvedScenario, lcm: DrakeLcmInterface, *,
+                    status_cut_s: float | None = None) -> SimRobot:
     """The simulated arm behind IIWA_STATUS / IIWA_COMMAND (and the F/T channel when the scenario
     names one). With `status_cut_s` the status stream stops there: from then on its messages
     repeat the last status before the cut, which the controller sees as no message at all."""
+    scenario = resolved.scenario
     builder = DiagramBuilder()
     lcm_system = builder.AddNamedSystem("lcm", LcmInterfaceSystem(lcm))
-    station = build_station(scenario)
+    station = build_station(resolved)
     world = builder.AddNamedSystem("station", station.diagram)
-    controller_plant = make_controller_plant(scenario.tool)
+    controller_plant = resolved.controller_plant
     driver = builder.AddNamedSystem("sim_iiwa_driver", SimIiwaDriver(
         IiwaDriver(control_mode="torque_only", ext_joint_filter_tau=SIM_EXT_TORQUE_FILTER_S), controller_plant))
     builder.Connect(world.GetOutputPort(STATE_PORT), driver.GetInputPort("state"))
@@ -224,7 +226,7 @@ class LcmLoop:
         """The controller stack's first trial (nothing learned yet; with contact handling the
         schedule of the prior beliefs); with a simulated arm, the arm at rest at its initial
         positions, its first status sent."""
-        learned.write(self.controls, root_context, {})
+        self.controls.begin_trial(root_context, Learned())
         if self.sim_robot is not None:
             self.sim_robot.set_initial_state(root_context, self.initial_positions)
 
@@ -239,20 +241,21 @@ class LcmLoop:
         return safety.stopped(safety.GetMyContextFromRoot(root_context))
 
 
-def build_lcm_closed_loop(scenario: Scenario, lcm: DrakeLcmInterface, *, sim_robot: bool = False,
+def build_lcm_closed_loop(scenario: Scenario | ResolvedScenario, lcm: DrakeLcmInterface, *, sim_robot: bool = False,
                           status_cut_s: float | None = None, dry_run: bool = False,
                           compensate_gravity: bool = False, controller_kind: str | None = None,
                           log: bool = True, source: str = "<scenario>") -> LcmLoop:
     """The scenario's controller stack joined by port name to `build_lcm_interface`, and with
     `sim_robot` the simulated arm behind the same `lcm`. `compensate_gravity` stays False on
-    this path (the driver adds g(q)); True doubles it, for the test that shows it is caught."""
+    this path (the driver adds g(q)); True doubles it, for the test that shows it is caught.
+    A plain Scenario is resolved first (`resolve`, with `controller_kind`)."""
+    resolved = scenario if isinstance(scenario, ResolvedScenario) else resolve(
+        scenario, controller_kind=controller_kind, source=source)
+    scenario, controller_plant, q0 = resolved.scenario, resolved.controller_plant, resolved.initial_positions
     builder = DiagramBuilder()
-    controller_plant = make_controller_plant(scenario.tool)
-    q0 = initial_positions(scenario, controller_plant, source)
     interface = build_lcm_interface(scenario, lcm, controller_plant, dry_run=dry_run,
                                     status_wait_s=1.0 if sim_robot else STATUS_WAIT_S)
-    controls = build_controller(scenario, controller_plant, q0, controller_kind=controller_kind, source=source,
-                                compensate_gravity=compensate_gravity)
+    controls = build_controller(resolved, compensate_gravity=compensate_gravity)
     world = builder.AddNamedSystem("lcm_interface", interface.diagram)
     stack = builder.AddNamedSystem("controls", controls.diagram)
     for port in (STATE_PORT, WRENCH_PORT):
@@ -260,7 +263,7 @@ def build_lcm_closed_loop(scenario: Scenario, lcm: DrakeLcmInterface, *, sim_rob
     builder.Connect(stack.GetOutputPort(TORQUE_PORT), world.GetInputPort(TORQUE_PORT))
     robot = None
     if sim_robot:
-        robot = build_sim_robot(scenario, lcm, status_cut_s=status_cut_s)
+        robot = build_sim_robot(resolved, lcm, status_cut_s=status_cut_s)
         robot_system = builder.AddNamedSystem("sim_robot", robot.diagram)
     loggers: dict[str, SignalLog] = {}
     if log:
@@ -313,28 +316,30 @@ def simulate_lcm(loop: LcmLoop, end_s: float | None = None, realtime: bool = Fal
     except ValueError as exc:
         raise StartError(str(exc)) from None
     fixed_end = end_s is not None
-    end_s = end_s if fixed_end else _plan_end_s(loop, context) + SETTLE_S
+    end_s = end_s if fixed_end else loop.controls.plan_end_s(context) + SETTLE_S
     while context.get_time() < end_s - 1e-9:
         status = simulator.AdvanceTo(min(end_s, context.get_time() + 0.5))
         if status.reason() == status.ReturnReason.kReachedTerminationCondition:
             break
         if not fixed_end:
-            end_s = min(end_s, _plan_end_s(loop, context) + SETTLE_S)
+            end_s = min(end_s, loop.controls.plan_end_s(context) + SETTLE_S)
     reason, t_stop = loop.stopped(context)
     return simulator, (f"{STOP_REASONS[reason]} (stopped at t = {t_stop:.3f} s)" if reason else None)
 
 
-def run_lcm(scenario: Scenario, out_dir: Path, *, lcm_url: str | None = None, sim_robot: bool = False,
+def run_lcm(scenario: Scenario | ResolvedScenario, out_dir: Path, *, lcm_url: str | None = None,
+            sim_robot: bool = False,
             dry_run: bool = False, controller_kind: str | None = None, source: str = "<scenario>") -> dict:
     """One trial of the scenario over LCM (`drake-avic run --robot lcm`): against a real driver at
     real-time rate, or with `sim_robot` against the simulated arm in this process (the URL
     defaults to memq:// then). Writes summary.json, trial_1/log.npz and the overview figure
     into out_dir; returns the summary. A safety stop ends the trial, not completed, with its reason."""
-    kind = controller_kind or scenario.controller.kind
+    resolved = scenario if isinstance(scenario, ResolvedScenario) else resolve(
+        scenario, controller_kind=controller_kind, source=source)
+    scenario, kind = resolved.scenario, resolved.kind
     url = lcm_url or ("memq://" if sim_robot else None)
     lcm = DrakeLcm(url) if url else DrakeLcm()
-    loop = build_lcm_closed_loop(scenario, lcm, sim_robot=sim_robot, dry_run=dry_run, controller_kind=kind,
-                                 source=source)
+    loop = build_lcm_closed_loop(resolved, lcm, sim_robot=sim_robot, dry_run=dry_run)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     summary = {"scenario": scenario.name, "controller": kind, **results.versions(),
@@ -346,7 +351,7 @@ def run_lcm(scenario: Scenario, out_dir: Path, *, lcm_url: str | None = None, si
     wall = time.perf_counter() - wall
     context = simulator.get_context()
     log = loop.logs(context)
-    plan_end_s = _plan_end_s(loop, context)
+    plan_end_s = loop.controls.plan_end_s(context)
     entry.update(metrics.trial_metrics(log, plan_end_s))
     entry.update({"completed": failure is None, "duration_s": plan_end_s, "wall_time_s": wall,
                   "real_time_factor": context.get_time() / wall if wall > 0 else 0.0})

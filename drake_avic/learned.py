@@ -1,29 +1,29 @@
 """The learned state: what the controller stack learns, carried from trial to trial.
 
-Each part is a fixed-size vector of named discrete state in one system's Context (its layout
-is the system's): the learned state of a run is the Context's state at the end of a trial, and
-the next trial's Context starts from it. By name:
+A learning system keeps what it learns as named groups of fixed-size discrete state in its own
+Context and says which they are (`LearningSystem`): the learned state of a run is those groups'
+values at the end of a trial (`read`), and the next trial's Context starts from them (`write`).
+Today's learning systems, by their part of `learned_state.json`:
 
-    controller       the law's LEARNED (AVIC: one IGMM forward model per mode; BAC: its gains)
-    mode_library     the ModeDetector's library (subcluster centroids and counts per mode)
-    contact_beliefs  the ContactAnticipator's Kalman beliefs (means, covariances, kinds, ...)
-    approach_models  its approach-velocity models and commanded/measured speed ratios
+    controller_state  TaskSpaceController: the law's LEARNED (AVIC: an IGMM per mode; BAC: its gains)
+    mode_library      ModeDetector: the mode library (subcluster centroids and counts per mode)
+    contact_handling  ContactAnticipator: the Kalman beliefs and the approach-velocity models
 
-The transition schedule is not learned: it follows from the beliefs and approach models at the
-start of each trial and enters the Context as the retimer's parameter (`write`).
-`learned_state.json` holds the named dumps of these vectors (`dump`, `load`); `problem` says
-what makes one unusable (a non-finite number, a wrong shape, a mixture that is not one), so that
-such a state is neither resumed from nor written.
+Each system turns its groups into its part of the file and back (`dump_learned`,
+`load_learned`); `dump` and `load` do it for all. `problem` says what makes a file's content
+unusable (a non-finite number, a wrong shape, a mixture that is not one), so that such a state
+is neither resumed from nor written. The transition schedule is not learned: the controller
+stack derives it from the beliefs at the start of each trial (`ControllerStack.begin_trial`).
 """
 from __future__ import annotations
 
 import math
-from typing import Any, Mapping
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Protocol, runtime_checkable
 
 import numpy as np
-from pydrake.systems.framework import Context
+from pydrake.systems.framework import Context, LeafSystem
 
-from drake_avic.controllers import ControllerStack
 from drake_avic.core.estimators.contact_beliefs import MAX_CONTACTS, belief_layout
 from drake_avic.core.learning.contact_learning import approach_state_layout
 
@@ -37,77 +37,92 @@ UNSET_PARTS = ("contact_handling.approach.command_ratio", "contact_handling.appr
 _WEIGHT_SUM_TOLERANCE = 1e-6
 
 
-def read(controls: ControllerStack, root_context: Context) -> dict[str, np.ndarray]:
-    """The learned state in (a finished trial's) `root_context`, by name (copies)."""
-    c = controls.controller
-    out = {"controller": c.learned(c.GetMyContextFromRoot(root_context))}
-    md = controls.mode_detector
-    if md is not None:
-        out["mode_library"] = md.library_state(md.GetMyContextFromRoot(root_context))
-    a = controls.anticipator
-    if a is not None:
-        out["contact_beliefs"], out["approach_models"] = a.learned_state(a.GetMyContextFromRoot(root_context))
+@runtime_checkable
+class LearningSystem(Protocol):
+    """A system that learns: which of its discrete state groups carry over from trial to trial,
+    and how they are written to its part of learned_state.json (one of `PARTS`)."""
+
+    learned_part: str
+
+    def learned_groups(self) -> Mapping[str, int]:
+        """Its learned groups: name -> discrete state index."""
+
+    def dump_learned(self, groups: Mapping[str, np.ndarray]) -> dict:
+        """Its part of learned_state.json from the groups' values (JSON-able; NaN allowed in UNSET_PARTS)."""
+
+    def load_learned(self, part: Mapping[str, Any]) -> dict[str, np.ndarray]:
+        """The groups' values from its part of a learned_state.json (format 1 or 2); raises
+        KeyError, ValueError, TypeError... when the part does not fit this system."""
+
+
+@dataclass(frozen=True)
+class Learned:
+    """What a run has learned so far: by part (`LearningSystem.learned_part`), each learned group's
+    value. A part it lacks has learned nothing yet (its system's defaults stand)."""
+
+    parts: Mapping[str, Mapping[str, np.ndarray]] = field(default_factory=dict)
+
+    def replace(self, part: str, groups: Mapping[str, np.ndarray]) -> Learned:
+        """A copy with `part`'s groups replaced."""
+        return Learned({**self.parts, part: dict(groups)})
+
+
+def learning_systems(systems: Mapping[str, LeafSystem]) -> dict[str, LearningSystem]:
+    """The learning systems among `systems`, by part."""
+    return {s.learned_part: s for s in systems.values() if isinstance(s, LearningSystem)}
+
+
+def read(systems: Mapping[str, LearningSystem], root_context: Context) -> Learned:
+    """The learned groups' values in (a finished trial's) `root_context` (copies)."""
+    parts = {}
+    for part, system in systems.items():
+        context = system.GetMyContextFromRoot(root_context)
+        parts[part] = {name: context.get_discrete_state(index).value().copy()
+                       for name, index in system.learned_groups().items()}
+    return Learned(parts)
+
+
+def write(systems: Mapping[str, LearningSystem], root_context: Context, learned: Learned) -> None:
+    """Start `root_context` from `learned` (the parts it lacks keep the Context's defaults)."""
+    for part, groups in learned.parts.items():
+        system = systems[part]
+        context = system.GetMyMutableContextFromRoot(root_context)
+        for name, index in system.learned_groups().items():
+            context.SetDiscreteState(index, np.asarray(groups[name], dtype=float))
+
+
+def dump(systems: Mapping[str, LearningSystem], learned: Learned) -> dict:
+    """learned_state.json's parts (None: no such system, or nothing learned yet); NaN as null
+    where it means not learned yet (UNSET_PARTS)."""
+    out: dict[str, Any] = dict.fromkeys(PARTS)
+    for part, groups in learned.parts.items():
+        out[part] = _unset_as_null(systems[part].dump_learned(groups), part)
     return out
 
 
-def write(controls: ControllerStack, root_context: Context, learned: Mapping[str, np.ndarray]) -> None:
-    """Start `root_context` from `learned` (parts it lacks keep the Context's defaults: nothing
-    learned yet) and, with contact handling, set the trial's transition schedule from it."""
-    c = controls.controller
-    if "controller" in learned:
-        c.set_learned(c.GetMyMutableContextFromRoot(root_context), learned["controller"])
-    md = controls.mode_detector
-    if md is not None and "mode_library" in learned:
-        md.set_library_state(md.GetMyMutableContextFromRoot(root_context), learned["mode_library"])
-    learner, a = controls.contact_learner, controls.anticipator
-    if learner is not None:
-        if "contact_beliefs" in learned:
-            learner.load_arrays(learned["contact_beliefs"], learned["approach_models"])
-        schedule = learner.start_trial(controls.plan)     # makes the approach models of new collisions
-        retimer = controls.plan_source
-        retimer.set_schedule(retimer.GetMyMutableContextFromRoot(root_context), schedule)
-        a.set_learned_state(a.GetMyMutableContextFromRoot(root_context), learner.belief_array(),
-                            learner.approach_array())
-
-
-def dump(controls: ControllerStack, learned: Mapping[str, np.ndarray]) -> dict:
-    """The JSON-able named dumps of `learned` (`learned_state.json`'s parts)."""
-    c, md, learner = controls.controller, controls.mode_detector, controls.contact_learner
-    out = {"controller_state": c.law.export_learned_state(learned.get("controller", c.law.initial_learned())),
-           "mode_library": None, "contact_handling": None}
-    if md is not None and "mode_library" in learned:
-        out["mode_library"] = md.library_from_state(learned["mode_library"]).to_dict()
-    if learner is not None:
-        if "contact_beliefs" in learned:
-            learner.load_arrays(learned["contact_beliefs"], learned["approach_models"])
-        handling = out["contact_handling"] = learner.to_dict()
-        for key in ("command_ratio", "models"):         # NaN: not learned yet (UNSET_PARTS)
-            handling["approach"][key] = _nan_as_none(handling["approach"][key])
-    return out
-
-
-def _nan_as_none(value: Any) -> Any:
-    """Lists with NaN as None (an infinity stays, for `problem` to refuse)."""
-    if isinstance(value, list):
-        return [_nan_as_none(v) for v in value]
-    return None if isinstance(value, float) and math.isnan(value) else value
-
-
-def load(controls: ControllerStack, state: Mapping) -> dict[str, np.ndarray]:
-    """The learned vectors of a `learned_state.json`'s content (format 1 or 2). Raises
-    ValueError (naming the format) for another format, and the parts' own errors
-    (KeyError, ValueError, TypeError...) when a dump does not fit this controller stack."""
+def load(systems: Mapping[str, LearningSystem], state: Mapping) -> Learned:
+    """The learned state of a `learned_state.json`'s content (format 1 or 2). Raises ValueError
+    (naming the format) for another format, and the systems' own errors (KeyError, ValueError,
+    TypeError...) when a part does not fit this controller stack."""
     version = state.get("format", 1)
     if version not in READABLE_FORMATS:
         raise ValueError(f"format {version!r} is not one this version reads {READABLE_FORMATS}")
-    out = {"controller": controls.controller.import_learned_state(state.get("controller_state") or {})}
-    md, learner = controls.mode_detector, controls.contact_learner
-    if md is not None and state.get("mode_library"):
-        out["mode_library"] = md.library_state_from_dict(state["mode_library"])
-    if learner is not None and state.get("contact_handling"):
-        learner.import_state(state["contact_handling"])
-        out["contact_beliefs"], out["approach_models"] = learner.belief_array(), learner.approach_array()
-    return out
+    parts = {}
+    for part, system in systems.items():
+        given = state.get(part)
+        if given or part == "controller_state":        # an empty controller part: nothing learned
+            parts[part] = system.load_learned(given or {})
+    return Learned(parts)
+
+
+def _unset_as_null(value: Any, path: str) -> Any:
+    """`value` with NaN as None under UNSET_PARTS (an infinity stays, for `problem` to refuse)."""
+    if isinstance(value, Mapping):
+        return {k: _unset_as_null(v, f"{path}.{k}") for k, v in value.items()}
+    if isinstance(value, list):
+        return [_unset_as_null(v, path) for v in value]
+    unset = isinstance(value, float) and math.isnan(value) and path.startswith(UNSET_PARTS)
+    return None if unset else value
 
 
 def problem(state: Mapping, law=None) -> str | None:

@@ -38,21 +38,13 @@ from drake_avic.io import metrics, plots, results
 from drake_avic.io.progress import Progress
 from drake_avic.io.replay import frame_task, make_meshcat
 from drake_avic.config.scene_moves import scene_change_trials, scene_for_trial
-from drake_avic.core.learning.contact_learning import impactless_transitions
-from drake_avic.config import Scenario, ScenarioError
-from drake_avic.core.motion.plan import TaskPlan
-from drake_avic import learned
+from drake_avic.config import Scenario
+from drake_avic import learned as learned_state
 from drake_avic.closed_loop import ClosedLoop, build_closed_loop
-from drake_avic.controllers import make_contact_learner
-from drake_avic.law_factory import make_control_law
+from drake_avic.learned import Learned
+from drake_avic.resolved import MAX_RUN_STEPS, SETTLE_S, ResolvedScenario, resolve
 
-SETTLE_S = 0.5                 # simulated after the plan ends
 CHECK_END_S = 0.5              # with contact handling, how often the re-timed end is looked at
-MAX_TRACKING_ERROR_M = 0.25    # beyond this a trial has diverged
-JOINT_LIMIT_MARGIN_RAD = 1e-3  # SAP holds a joint at its limit: reaching it fails the trial
-# A run estimated to need more simulation steps than this is refused unless forced (`--force`): a
-# step of the whole framework takes a few ms here, so this is about an hour of simulation.
-MAX_RUN_STEPS = 500_000
 _MISSING = object()
 _STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _logger = logging.getLogger(__name__)
@@ -73,50 +65,19 @@ class RunOptions:
     learned_state: dict | None = None   # a learned_state.json's content to start from
 
 
-def _make_monitor(loop: ClosedLoop, progress: Progress | None):
-    plant, iiwa = loop.station.plant, loop.station.iiwa
-    plan_source = loop.controls.plan_source
-    desired_pose = plan_source.GetOutputPort("desired_pose")
-    lower = plant.GetPositionLowerLimits() + JOINT_LIMIT_MARGIN_RAD
-    upper = plant.GetPositionUpperLimits() - JOINT_LIMIT_MARGIN_RAD
-
-    def monitor(root_context):
-        plant_ctx = plant.GetMyContextFromRoot(root_context)
-        q = plant.GetPositions(plant_ctx, iiwa)
-        v = plant.GetVelocities(plant_ctx, iiwa)
-        t = root_context.get_time()
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
-            return EventStatus.Failed(plant, f"non-finite robot state at t = {t:.3f} s")
-        bad = np.flatnonzero((q < lower) | (q > upper))
-        if bad.size:
-            j = bad[0]
-            return EventStatus.Failed(plant, f"joint {j + 1} reached its limit ({q[j]:.3f} rad) "
-                                             f"at t = {t:.3f} s")
-        p = loop.station.tool_position(plant_ctx)
-        err = np.linalg.norm(desired_pose.Eval(plan_source.GetMyContextFromRoot(root_context))[:3] - p)
-        if err > MAX_TRACKING_ERROR_M:
-            return EventStatus.Failed(plant, f"diverged: tool {err:.3f} m from the plan at t = {t:.3f} s")
-        if progress is not None:
-            progress.update_to(t)
-        return EventStatus.Succeeded()
-    return monitor
-
-
-def simulate_trial(loop: ClosedLoop, trial: int, label: str = "",
-                   progress: bool = False) -> tuple[dict[str, np.ndarray], dict]:
-    """One trial; returns (log, summary entry). A failure is recorded, not raised. `progress`:
-    over simulated time, a bar on a terminal, else INFO lines (every 10 %, at most one a wall second)."""
+def simulate_trial(loop: ClosedLoop, trial: int, learned: Learned = Learned(), label: str = "",
+                   progress: bool = False) -> tuple[dict[str, np.ndarray], dict, Learned]:
+    """One trial, begun from `learned`; returns (log, summary entry, what has been learned after
+    it). A failure is recorded, not raised. `progress`: over simulated time, a bar on a terminal,
+    else INFO lines (every 10 %, at most one a wall second)."""
     entry = results.empty_trial(trial)
     simulator = Simulator(loop.diagram)
     context = simulator.get_mutable_context()
-    loop.set_initial_state(context, trial)      # the arm, this trial's sensor noise, what was learned
-    end_s = _plan_end_s(loop, context) + SETTLE_S
+    loop.begin_trial(context, trial, learned)      # the arm, this trial's sensor noise, what was learned
+    end_s = loop.plan_end_s(context) + SETTLE_S
     bar = Progress(end_s, label or f"trial {trial}", bar=sys.stderr.isatty(), logger=_logger, unit="s",
                    stats="{n:.2f}/{total:.2f} s [{elapsed}<{remaining}]", leave=False) if progress else None
-    simulator.set_monitor(_make_monitor(loop, bar))
-    if loop.station.visualizer is not None:
-        loop.station.visualizer.DeleteRecording()
-        loop.station.visualizer.StartRecording()
+    simulator.set_monitor(loop.monitor(bar.update_to if bar is not None else None))
     wall = time.perf_counter()
     failure = None
     stops: list[int] = []
@@ -127,7 +88,7 @@ def simulate_trial(loop: ClosedLoop, trial: int, label: str = "",
             # ends SETTLE_S after the re-timed plan does, so advance in pieces and look again.
             while context.get_time() < end_s - 1e-9:
                 simulator.AdvanceTo(min(end_s, context.get_time() + CHECK_END_S))
-                end_s = min(end_s, _plan_end_s(loop, context) + SETTLE_S)
+                end_s = min(end_s, loop.plan_end_s(context) + SETTLE_S)
                 if bar is not None:
                     bar.set_total(end_s)
     except Exception as exc:           # the monitor's failure, a solver's, or any system's
@@ -138,26 +99,16 @@ def simulate_trial(loop: ClosedLoop, trial: int, label: str = "",
         if bar is not None:
             bar.close()
     wall = time.perf_counter() - wall
-    if loop.station.visualizer is not None:
-        loop.station.visualizer.StopRecording()
-        loop.station.visualizer.PublishRecording()
     log = loop.logs(context)
     sim_time = context.get_time()
-    plan_end_s = _plan_end_s(loop, context)
-    md = loop.controls.mode_detector
-    decisions = md.decisions(md.GetMyContextFromRoot(context)) if md is not None else []
-    loop.learned.update(learned.read(loop.controls, context))      # the next trial starts from it
-    if loop.controls.contact_learner is not None:
-        entry.update(_learn_contacts(loop, context, decisions))
-    entry.update(metrics.trial_metrics(log, plan_end_s))
-    entry.update({"completed": failure is None, "duration_s": plan_end_s,
+    ended, learned = loop.end_trial(context)
+    entry.update(metrics.trial_metrics(log, ended["duration_s"]))
+    entry.update(ended)
+    entry.update({"completed": failure is None,
                   "wall_time_s": wall, "real_time_factor": sim_time / wall if wall > 0 else 0.0})
-    if md is not None:
-        entry["modes"] = decisions
-        entry["mode_count"] = md.mode_count(md.GetMyContextFromRoot(context))
     if failure is not None:
         entry["failure"] = failure
-    return log, entry
+    return log, entry, learned
 
 
 def _last_line(exc: Exception) -> str:
@@ -174,57 +125,6 @@ def _failure_message(exc: Exception, t: float) -> str:
     return f"{type(exc).__name__}: {message} (at t = {t:.3f} s)"
 
 
-def _plan_end_s(loop: ClosedLoop, context) -> float:
-    """When the plan ends: its duration, or with contact handling the re-timed one (so far, in
-    the trial of the root `context`)."""
-    if loop.controls.contact_learner is None:
-        return loop.controls.plan.duration_s
-    return float(_schedule(loop, context).time_map.t_of_tau(loop.controls.plan.duration_s))
-
-
-def _schedule(loop: ClosedLoop, context):
-    """The retimer's effective schedule in the root `context` (as the collisions felt changed it)."""
-    return loop.controls.plan_source.schedule(loop.controls.plan_source.GetMyContextFromRoot(context))
-
-
-def _learn_contacts(loop: ClosedLoop, context, decisions: list[dict]) -> dict:
-    """Between trials: beliefs and approach speeds learn from the contacts felt (contacts[]) and
-    the mode decisions (summary `modes`), read from the finished trial's root `context`."""
-    schedule = _schedule(loop, context)
-    md = loop.controls.mode_detector
-    transitions = impactless_transitions(decisions, md.params.settle_travel_m if md is not None else 0.0)
-    detector, anticipator = loop.controls.collision_detector, loop.controls.anticipator
-    learner = loop.controls.contact_learner
-    contacts = learner.learn(
-        detector.events(detector.GetMyContextFromRoot(context)), transitions,
-        lambda t: float(schedule.time_map.tau(t)), loop.controls.plan.segment_index,
-        *anticipator.learned_state(anticipator.GetMyContextFromRoot(context)))
-    loop.learned["contact_beliefs"], loop.learned["approach_models"] = learner.belief_array(), learner.approach_array()
-    return {"contacts": contacts,
-            "time_in_transition_s": schedule.time_in_transition_s(_plan_end_s(loop, context))}
-
-
-def trial_length_estimate_s(scenario: Scenario) -> float:
-    """Simulated time of a first trial: the plan (with contact handling re-timed around the expected
-    contacts, as trial 1 runs it) and SETTLE_S."""
-    plan = TaskPlan.from_scenario(scenario.plan)
-    end_s = plan.duration_s
-    if scenario.contact_handling.enabled:
-        end_s = float(make_contact_learner(scenario).start_trial(plan).time_map.t_of_tau(plan.duration_s))
-    return end_s + SETTLE_S
-
-
-def check_run_size(scenario: Scenario, trials: int, source: str = "<scenario>") -> None:
-    """Raise ScenarioError if `trials` trials need more than MAX_RUN_STEPS simulation steps (each
-    trial estimated as long as the first; the CLI's --force skips this)."""
-    length_s = trial_length_estimate_s(scenario)
-    steps = trials * length_s / scenario.time_step
-    if steps > MAX_RUN_STEPS:
-        raise ScenarioError(source, "time_step",
-                            f"{trials} trial(s) of about {length_s:.3g} s at {scenario.time_step:g} s need about "
-                            f"{steps:.3g} simulation steps, above {MAX_RUN_STEPS}; give --force to run them anyway")
-
-
 @dataclass
 class _Progress:
     """How far a run got: for the line an interruption prints, and what to clean up."""
@@ -235,22 +135,24 @@ class _Progress:
     trial: int | None = None    # the trial under way (or just committed, while its figures are drawn)
 
 
-def run_trials(scenario: Scenario, out_dir: Path, options: RunOptions | None = None,
+def run_trials(scenario: Scenario | ResolvedScenario, out_dir: Path, options: RunOptions | None = None,
                source: str = "<scenario>") -> dict:
-    """Simulate the scenario's trials into out_dir; returns the summary (also on disk).
+    """Simulate the scenario's trials into out_dir; returns the summary (also on disk). A plain
+    Scenario is resolved first (`resolve`, with `options.controller_kind` and `source`).
 
     Ctrl-C or SIGTERM (KeyboardInterrupt) raises `results.Interrupted`, whose message says what
     was kept; any other exception gets that as a note. Either way the uncommitted trial's folder
     is removed, and out_dir too when this call made it and no trial was committed."""
     options = options or RunOptions()
     out_dir = Path(out_dir)
-    kind = options.controller_kind or scenario.controller.kind
+    resolved = scenario if isinstance(scenario, ResolvedScenario) else resolve(
+        scenario, controller_kind=options.controller_kind, source=source)
     # A bad --resume folder is told before the slow build, and nothing is created.
-    resumed = _read_resume(out_dir, scenario, kind, source) if options.resume else None
+    resumed = _read_resume(out_dir, resolved) if options.resume else None
     progress = _Progress(out_dir, None if resumed else _first_missing(out_dir),
                          committed=len(resumed[0]) if resumed else 0)
     try:
-        return _run(scenario, out_dir, options, kind, source, resumed, progress)
+        return _run(resolved, out_dir, options, resumed, progress)
     except KeyboardInterrupt:
         raise results.Interrupted(f"interrupted {_stopped_at(progress)}; {_discard(progress)}") from None
     except Exception as exc:
@@ -258,8 +160,9 @@ def run_trials(scenario: Scenario, out_dir: Path, options: RunOptions | None = N
         raise
 
 
-def _run(scenario: Scenario, out_dir: Path, options: RunOptions, kind: str, source: str,
+def _run(resolved: ResolvedScenario, out_dir: Path, options: RunOptions,
          resumed: tuple[list[dict], dict] | None, progress: _Progress) -> dict:
+    scenario, kind = resolved.scenario, resolved.kind
     summary = {"scenario": scenario.name, "controller": kind, **results.versions(),
                "nominal_duration_s": scenario.nominal_duration_s, "trials": []}
     if scenario.contact_handling.enabled:
@@ -270,21 +173,22 @@ def _run(scenario: Scenario, out_dir: Path, options: RunOptions, kind: str, sour
         frame_task(meshcat, scenario.plan)
     built = time.perf_counter()
     first = (len(resumed[0]) if resumed is not None else 0) + 1
-    loop = build_closed_loop(scene_for_trial(scenario, first), meshcat, controller_kind=kind, source=source)
+    loop = build_closed_loop(resolved.with_scene(scene_for_trial(scenario, first)), meshcat)
     _logger.debug(f"built the {kind} closed loop of {scenario.name} in {time.perf_counter() - built:.2f} s")
     out_dir.mkdir(parents=True, exist_ok=True)      # after the build: bad input leaves no folder
+    learned = Learned()
     if options.learned_state is not None:
-        _import_learned_state(loop, options.learned_state)
+        learned = loop.load_learned(options.learned_state)
     if resumed is not None:
         summary["trials"], state = resumed
         try:
-            _import_learned_state(loop, state)
+            learned = loop.load_learned(state)
         except (AttributeError, KeyError, TypeError, ValueError, IndexError) as exc:
             raise ResumeError(f"--resume: {out_dir / results.LEARNED_STATE}: its learned state does not "
                               f"fit this controller ({type(exc).__name__}: {exc})") from None
     count = options.trials or scenario.trials
     last = first + count - 1
-    committed_state = _learned_record(loop, scenario, kind, first - 1)
+    committed_state = _learned_record(loop, learned, first - 1)
     # Nominal segment ends: the figure re-times them through the log's plan_time when it has one.
     segment_ends_s = np.cumsum([s.duration for s in scenario.plan.segments])
     trials_bar = Progress(count, scenario.name, bar=sys.stderr.isatty(), logger=_logger, unit="trial",
@@ -294,18 +198,19 @@ def _run(scenario: Scenario, out_dir: Path, options: RunOptions, kind: str, sour
     for trial in range(first, last + 1):
         progress.trial = trial
         if trial > first and trial in moves:        # the world moved under what was learned
-            loop = build_closed_loop(scene_for_trial(scenario, trial), meshcat, controller_kind=kind, source=source)
-            _import_learned_state(loop, committed_state)
-        log, entry = simulate_trial(loop, trial, f"{scenario.name} trial {trial}/{last}", options.progress)
+            loop = build_closed_loop(resolved.with_scene(scene_for_trial(scenario, trial)), meshcat)
+            learned = loop.load_learned(committed_state)
+        log, entry, learned = simulate_trial(loop, trial, learned, f"{scenario.name} trial {trial}/{last}",
+                                             options.progress)
         if scenario.faults.scene_moves:
             entry["scene_moves"] = [asdict(m) for m in scenario.faults.scene_moves if m.trial <= trial]
-        state = _learned_record(loop, scenario, kind, trial)
-        if (problem := learned.problem(state, loop.controls.controller.law)) is not None:
+        state = _learned_record(loop, learned, trial)
+        if (problem := learned_state.problem(state, resolved.law)) is not None:
             # Never saved: every later trial would start from it and fail at once.
             entry["completed"] = False
             entry["failure"] = f"unusable learned state after the trial ({problem}); the one before it kept"
             state = {**committed_state, "trials_completed": trial}
-        judge(entry, scenario, contacts_learned=loop.controls.contact_learner is not None)
+        judge(entry, scenario, contacts_learned=scenario.contact_handling.enabled)
         _logger.info(trial_line(entry))
         trial_dir = out_dir / f"trial_{trial}"
         results.write_log(trial_dir / "log.npz", log)
@@ -319,7 +224,7 @@ def _run(scenario: Scenario, out_dir: Path, options: RunOptions, kind: str, sour
         with _signals_held():
             _commit(out_dir, summary, state, committed_state)
             progress.committed, committed_state = trial, state
-        _draw_figures(loop, log, summary, out_dir, f"{scenario.name}, {kind}, trial {trial}", segment_ends_s)
+        _draw_figures(scenario, log, summary, out_dir, f"{scenario.name}, {kind}, trial {trial}", segment_ends_s)
         if trials_bar is not None:
             trials_bar.update_to(trial - first + 1)
         if not summary["trials"][-1]["completed"]:
@@ -337,11 +242,12 @@ def judge(entry: dict, scenario: Scenario, contacts_learned: bool = True) -> Non
     entry.update(succeeded=not failed, failed_criteria=failed)
 
 
-def _learned_record(loop: ClosedLoop, scenario: Scenario, kind: str, trials_completed: int) -> dict:
+def _learned_record(loop: ClosedLoop, learned: Learned, trials_completed: int) -> dict:
     """learned_state.json's content after `trials_completed` trials."""
-    return {"format": learned.FORMAT, "scenario": scenario.name, "controller": kind,
+    scenario = loop.resolved.scenario
+    return {"format": learned_state.FORMAT, "scenario": scenario.name, "controller": loop.resolved.kind,
             "trials_completed": trials_completed, "scenario_fields": _scenario_fields(scenario),
-            **learned.dump(loop.controls, loop.learned)}
+            **loop.dump_learned(learned)}
 
 
 def _commit(out_dir: Path, summary: dict, state: dict, previous: dict) -> None:
@@ -353,14 +259,14 @@ def _commit(out_dir: Path, summary: dict, state: dict, previous: dict) -> None:
     results.write_json(out_dir / results.SUMMARY, summary)
 
 
-def _draw_figures(loop: ClosedLoop, log: dict, summary: dict, out_dir: Path, title: str,
+def _draw_figures(scenario: Scenario, log: dict, summary: dict, out_dir: Path, title: str,
                   segment_ends_s: np.ndarray) -> None:
     """The latest trial's figures, after its commit: one that fails is told, named in the trial's
     entry (`figure_error`, summary.json written again), and the trial stays."""
     entry = summary["trials"][-1]
     figures = [(out_dir / f"trial_{entry['trial']}" / "overview.png",
                 lambda path: plots.plot_trial(log, path, title, segment_ends_s=segment_ends_s))]
-    if loop.controls.contact_learner is not None:
+    if scenario.contact_handling.enabled:
         figures.append((out_dir / "contact_learning.png",
                         lambda path: plots.plot_contact_learning(summary, path)))
     errors = []
@@ -479,9 +385,9 @@ def trial_line(entry: dict) -> str:
     return line
 
 
-def _read_resume(out_dir: Path, scenario: Scenario, kind: str,
-                 source: str = "<scenario>") -> tuple[list[dict], dict]:
+def _read_resume(out_dir: Path, resolved: ResolvedScenario) -> tuple[list[dict], dict]:
     """(earlier trials, learned state) from out_dir, checked whole; ResumeError names what is wrong."""
+    scenario, kind = resolved.scenario, resolved.kind
     summary_path, state_path = out_dir / results.SUMMARY, out_dir / results.LEARNED_STATE
     if not out_dir.is_dir():
         raise ResumeError(f"--resume {out_dir}: no such folder")
@@ -499,9 +405,9 @@ def _read_resume(out_dir: Path, scenario: Scenario, kind: str,
     if (numbers := [t["trial"] for t in trials]) != list(range(1, len(trials) + 1)):
         raise ResumeError(f"--resume: {summary_path}: the trials are numbered {numbers}, not from 1 on")
     state_path, state = _committed_state(out_dir, len(trials))
-    if state.get("format") not in learned.READABLE_FORMATS:
+    if state.get("format") not in learned_state.READABLE_FORMATS:
         raise ResumeError(f"--resume: {state_path}: format {state.get('format')!r} is not one this version "
-                          f"reads ({', '.join(map(str, learned.READABLE_FORMATS))})")
+                          f"reads ({', '.join(map(str, learned_state.READABLE_FORMATS))})")
     optional = (dict, type(None))
     for key, kinds in (("controller_state", dict), ("mode_library", optional), ("contact_handling", optional)):
         if not isinstance(state.get(key, {}), kinds):
@@ -515,7 +421,7 @@ def _read_resume(out_dir: Path, scenario: Scenario, kind: str,
     if state.get("trials_completed") != len(trials):
         raise ResumeError(f"--resume: {state_path}: trials_completed is {state.get('trials_completed')!r} "
                           f"but {summary_path} holds {len(trials)} trials (the run stopped between the two)")
-    if (problem := _state_problem(state, scenario, kind, source)) is not None:
+    if (problem := _state_problem(state, resolved)) is not None:
         raise ResumeError(f"--resume: {state_path}: {problem}")
     if "scenario_fields" in state:
         changed = _changed_fields(state["scenario_fields"], _scenario_fields(scenario))
@@ -550,11 +456,12 @@ def _committed_state(out_dir: Path, trials: int) -> tuple[Path, dict]:
     return path, state
 
 
-def _state_problem(state: dict, scenario: Scenario, kind: str, source: str) -> str | None:
-    """Whether the learned state is usable (`learned.problem`, with the law of `kind`) and made
+def _state_problem(state: dict, resolved: ResolvedScenario) -> str | None:
+    """Whether the learned state is usable (`learned.problem`, with the resolved law) and made
     for the scenario's expected contacts."""
-    law = make_control_law(scenario.controller, kind, source) if state.get("controller_state") else None
-    if (problem := learned.problem(state, law)) is not None:
+    scenario = resolved.scenario
+    law = resolved.law if state.get("controller_state") else None
+    if (problem := learned_state.problem(state, law)) is not None:
         return problem
     handling = state.get("contact_handling") or {}
     names, expected = handling.get("expected_names"), [c.name for c in scenario.expected_contacts]
@@ -594,8 +501,3 @@ def _changed_fields(old: dict, new: dict) -> list[str]:
     """Fields that differ between two `_scenario_fields` (the trial count may change)."""
     a, b = _flatten(old), _flatten(new)
     return sorted(k for k in a.keys() | b.keys() if k != "trials" and a.get(k, _MISSING) != b.get(k, _MISSING))
-
-
-def _import_learned_state(loop: ClosedLoop, state: dict) -> None:
-    """Start the next trial from a learned_state.json's content."""
-    loop.learned = learned.load(loop.controls, state)

@@ -24,9 +24,9 @@ from pydrake.multibody.tree import ModelInstanceIndex
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import RandomSource
 
-from drake_avic.arm import SENSOR_FRAME, TOOL_FRAME, Tool, add_arm_and_tool, make_controller_plant
-from drake_avic.config import Scenario, initial_positions
-from drake_avic.core.motion.plan import TaskPlan
+from drake_avic.arm import SENSOR_FRAME, TOOL_FRAME, Tool, add_arm_and_tool
+from drake_avic.config import Scenario
+from drake_avic.resolved import ResolvedScenario
 from drake_avic.systems.force_field import ForceField
 from drake_avic.systems.state_outputs import SIGNALS_PORT
 from drake_avic.systems.wrench_sensor import WrenchSensor, add_noise_source, seed_noise
@@ -134,16 +134,16 @@ class Station:
         return self.plant.GetFrameByName(TOOL_FRAME).CalcPoseInWorld(plant_context).translation()
 
 
-def build_station(scenario: Scenario, meshcat: Meshcat | None = None,
-                  q0: np.ndarray | None = None, source: str = "<scenario>", *, sensing: bool = True) -> Station:
+def build_station(resolved: ResolvedScenario, meshcat: Meshcat | None = None, *, sensing: bool = True) -> Station:
     """The scenario's world as a Diagram: the plant with hydroelastic contact, its scene graph,
     the wrench sensor and the force field, exporting the robot's interface (`WORLD_PORTS`).
     Without `sensing`: the plant and its scene graph only (no Python system, no
     `tool.wrench_measured`; the cost of the physics alone, benchmarks/bench_station.py).
 
     With `meshcat`, a MeshcatVisualizer draws the scene (as manipulation's MakeHardwareStation).
-    `q0` (default: `initial_positions(scenario, ...)`) are the arm's initial and default positions.
+    The arm's initial and default positions are the resolved ones.
     """
+    scenario, q0 = resolved.scenario, resolved.initial_positions
     builder = DiagramBuilder()
     config = MultibodyPlantConfig(time_step=scenario.time_step, discrete_contact_approximation="sap",
                                   contact_model="hydroelastic_with_fallback")
@@ -154,12 +154,11 @@ def build_station(scenario: Scenario, meshcat: Meshcat | None = None,
     plant.Finalize()
     _filter_robot_self_collisions(plant, scene_graph, [iiwa, tool_instance])
     tool_body = plant.GetBodyByName(TOOL_FRAME, tool_instance)
-    q0 = initial_positions(scenario, make_controller_plant(scenario.tool), source) if q0 is None else q0
     plant.SetDefaultPositions(iiwa, q0)      # so a default or random Context (Monte Carlo) starts there too
 
     sensor = sensor_noise = None
     if sensing:
-        sensor, sensor_noise = _add_sensing(builder, scenario, plant, tool_body)
+        sensor, sensor_noise = _add_sensing(builder, scenario, plant, tool_body, resolved.plan.duration_s)
     builder.ExportOutput(plant.get_state_output_port(iiwa), "iiwa.state_estimated")
     builder.ExportInput(plant.get_actuation_input_port(iiwa), "iiwa.torque")
     if sensor is not None:
@@ -176,7 +175,7 @@ def build_station(scenario: Scenario, meshcat: Meshcat | None = None,
 
 
 def _add_sensing(builder: DiagramBuilder, scenario: Scenario, plant: MultibodyPlant,
-                 tool_body) -> tuple[WrenchSensor, RandomSource | None]:
+                 tool_body, duration_s: float) -> tuple[WrenchSensor, RandomSource | None]:
     """The wrench sensor (with its noise source) and the force field, on the plant's ports."""
     sensor = builder.AddNamedSystem("wrench_sensor", WrenchSensor(
         plant, tool_body, plant.GetFrameByName(SENSOR_FRAME),
@@ -191,7 +190,6 @@ def _add_sensing(builder: DiagramBuilder, scenario: Scenario, plant: MultibodyPl
     builder.Connect(plant.get_body_spatial_accelerations_output_port(),
                     sensor.GetInputPort("body_spatial_accelerations"))
     if scenario.force_field is not None:
-        duration_s = TaskPlan.from_scenario(scenario.plan).duration_s
         field = builder.AddNamedSystem("force_field", ForceField(plant, tool_body, scenario.force_field, duration_s))
         builder.Connect(plant.get_body_poses_output_port(), field.GetInputPort("body_poses"))
         builder.Connect(plant.get_body_spatial_velocities_output_port(),

@@ -56,7 +56,7 @@ def simulate(text: str, duration_s: float | None = None, overrides=()) -> dict[s
     loop = build_closed_loop(scenario)
     simulator = Simulator(loop.diagram)
     context = simulator.get_mutable_context()
-    loop.set_initial_state(context)
+    loop.begin_trial(context)
     simulator.Initialize()
     simulator.AdvanceTo(duration_s or scenario.nominal_duration_s)
     return loop.logs(context)

@@ -118,7 +118,7 @@ def _check_clear(scenario: Scenario, source: str, field_path: str, points, where
                             f"{100 * half_height:g} cm (half the tool's height) is allowed")
 
 
-def check_plan_clear_of_scene(scenario: Scenario, source: str = "<scenario>") -> None:
+def check_plan_clear_of_scene(scenario: Scenario, source: str = "<scenario>", plan: TaskPlan | None = None) -> None:
     """Raise ScenarioError if the table or an obstacle cuts into the robot's base, or if the tool, at
     plan.start, a waypoint or anywhere on the path between them, is deep inside one.
 
@@ -129,7 +129,7 @@ def check_plan_clear_of_scene(scenario: Scenario, source: str = "<scenario>") ->
     _check_clear(scenario, source, "plan.start", [scenario.plan.start])
     for i, seg in enumerate(scenario.plan.segments):
         _check_clear(scenario, source, f"plan.segments[{i}].to", [seg.to])
-    plan = TaskPlan.from_scenario(scenario.plan)
+    plan = TaskPlan.from_scenario(scenario.plan) if plan is None else plan
     for i, (seg, path) in enumerate(zip(scenario.plan.segments, plan.paths)):
         samples = _path_samples(path, SWEEP_SPACING_M)
         if samples:
@@ -146,21 +146,21 @@ def _path_samples(path, spacing: float = REACH_SPACING_M) -> list[tuple[float, n
 
 
 def check_plan_reachable(scenario: Scenario, source: str = "<scenario>",
-                         controller_plant: MultibodyPlant | None = None) -> None:
+                         controller_plant: MultibodyPlant | None = None, plan: TaskPlan | None = None) -> None:
     """Raise ScenarioError naming the first plan point the arm cannot reach facing down.
 
     Also checks, first, that plan points are clear of the scene and that
     robot.initial_positions put the tool at plan.start. Points along each segment
     are checked every REACH_SPACING_M, not only its end.
     """
-    check_plan_clear_of_scene(scenario, source)
+    plan = TaskPlan.from_scenario(scenario.plan) if plan is None else plan
+    check_plan_clear_of_scene(scenario, source, plan)
     plant = controller_plant or make_controller_plant(scenario.tool)
     if scenario.robot.initial_positions is not None:
         check_initial_positions(np.asarray(scenario.robot.initial_positions, dtype=float), plant,
                                 scenario.plan.start, source)
     ik = ToolIK(plant)
     q = _solve_facing_down(ik, scenario.plan.start, "plan.start", source)
-    plan = TaskPlan.from_scenario(scenario.plan)
     for i, (seg, path) in enumerate(zip(scenario.plan.segments, plan.paths)):
         for s, point in _path_samples(path):
             q_next = ik.solve(point, q)

@@ -34,7 +34,7 @@ from pydrake.systems.framework import Context, EventStatus, LeafSystem
 from drake_avic.core.events.collision_detection import MAX_EVENTS
 from drake_avic.core.estimators.contact_beliefs import (
     CONTACT_KINDS, MAX_CONTACTS, ContactBeliefs, belief_layout, first_ahead)
-from drake_avic.core.learning.contact_learning import approach_state_layout
+from drake_avic.core.learning.contact_learning import ContactLearner, approach_state_layout
 from drake_avic.core.layout import Layout
 from drake_avic.core.motion.transition_schedule import REGION_N_STD
 from drake_avic.core.vec3 import norm3
@@ -49,10 +49,15 @@ _COLLISION = CONTACT_KINDS.index("collision")
 
 class ContactAnticipator(LeafSystem):
     def __init__(self, beliefs: ContactBeliefs, period_s: float = 1e-3, region_n_std: float = REGION_N_STD,
-                 expected_names: Sequence[str] | None = None, max_contacts: int = MAX_CONTACTS) -> None:
+                 expected_names: Sequence[str] | None = None, max_contacts: int = MAX_CONTACTS, *,
+                 learner: ContactLearner | None = None) -> None:
         """`beliefs` are the default (first trial's) beliefs; `expected_names` (default: their
-        names) name the first entries of the belief array."""
+        names) name the first entries of the belief array. `learner` (default: one over `beliefs`)
+        learns between trials (`ControllerStack.end_trial`) and turns the learned groups into
+        learned_state.json's part and back; it is never used in a callback, and always starts
+        from the arrays it is given."""
         super().__init__()
+        self.learner = learner or ContactLearner(beliefs, region_n_std=region_n_std, max_contacts=max_contacts)
         self.region_n_std = float(region_n_std)
         self.expected_names = tuple(beliefs.names if expected_names is None else expected_names)
         self.max_contacts = int(max_contacts)
@@ -87,6 +92,20 @@ class ContactAnticipator(LeafSystem):
         """The learned state a new trial starts from (between trials)."""
         context.SetDiscreteState(self._beliefs, np.asarray(beliefs, dtype=float))
         context.SetDiscreteState(self._approach, np.asarray(approach, dtype=float))
+
+    # --- learned.LearningSystem: the beliefs and approach models, from trial to trial ----
+    learned_part = "contact_handling"
+
+    def learned_groups(self) -> dict[str, int]:
+        return {"beliefs": self._beliefs, "approach": self._approach}
+
+    def dump_learned(self, groups) -> dict:
+        self.learner.load_arrays(groups["beliefs"], groups["approach"])
+        return self.learner.to_dict()
+
+    def load_learned(self, part) -> dict[str, np.ndarray]:
+        self.learner.import_state(part)
+        return {"beliefs": self.learner.belief_array(), "approach": self.learner.approach_array()}
 
     def anticipate(self, beliefs: np.ndarray, memory: np.ndarray, p: np.ndarray, v: np.ndarray,
                    collision_count: float, t: float) -> tuple[np.ndarray, np.ndarray]:

@@ -101,3 +101,15 @@ class ModeDetector(LeafSystem):
     def library_state_from_dict(self, data: dict) -> np.ndarray:
         """The state array of a learned_state.json `mode_library` (ModeLibrary.to_dict, version 1 or 2)."""
         return self.library.state_from_dict(data)
+
+    # --- learned.LearningSystem: the mode library, from trial to trial -------------------
+    learned_part = "mode_library"
+
+    def learned_groups(self) -> dict[str, int]:
+        return {"library": self._library}
+
+    def dump_learned(self, groups) -> dict:
+        return self.library_from_state(groups["library"]).to_dict()
+
+    def load_learned(self, part) -> dict[str, np.ndarray]:
+        return {"library": self.library_state_from_dict(part)}

@@ -121,6 +121,18 @@ class TaskSpaceController(LeafSystem):
         """The learned vector of what `export_learned_state` wrote (for `set_learned`)."""
         return self.law.import_learned_state(state)
 
+    # --- learned.LearningSystem: the law's learned state, from trial to trial -------------
+    learned_part = "controller_state"
+
+    def learned_groups(self) -> dict[str, int]:
+        return {"learned": self._learned_index}
+
+    def dump_learned(self, groups) -> dict:
+        return self.law.export_learned_state(groups["learned"])
+
+    def load_learned(self, part) -> dict[str, np.ndarray]:
+        return {"learned": self.law.import_learned_state(part)}
+
     def _bias_torques(self, ctx) -> np.ndarray:
         """C(q, q̇)q̇ − τ_g(q), or C(q, q̇)q̇ alone when the driver adds gravity: inverse dynamics at
         zero acceleration under the model's force elements, one recursion where the bias term and

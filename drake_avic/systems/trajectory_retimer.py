@@ -24,6 +24,8 @@ outputs share one retimed sample per time (another).
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import (AbstractParameterIndex, BasicVector, CacheEntry, Context, LeafSystem,
@@ -34,7 +36,7 @@ from drake_avic.core.events.collision_detection import MAX_EVENTS
 from drake_avic.core.layout import Layout
 from drake_avic.core.motion.contact_hold import HOLD_ROW, ContactHold, holds_from_rows
 from drake_avic.core.motion.plan import PLAN_SAMPLE, TaskPlan, write_sample_values
-from drake_avic.core.motion.retiming import retime_sample
+from drake_avic.core.motion.retiming import retime_sample, retimed_reference, retimed_values
 from drake_avic.core.motion.transition_schedule import TransitionSchedule
 from drake_avic.systems.state_outputs import SIGNALS_PORT, declare_slice_outputs, layout_slices
 
@@ -119,33 +121,14 @@ class TrajectoryRetimer(LeafSystem):
         schedule = base
         for t in times[~np.isnan(times)]:
             schedule = schedule.after_contact(float(t))
-        holds = holds_from_rows(rows, lambda t: self._reference_at(schedule, t), self._motion_at,
-                                self.plan.duration_s, lambda tau: self.plan.sample_values(tau)[4])
+        holds = holds_from_rows(rows, functools.partial(retimed_reference, self.plan, schedule.time_map),
+                                self.plan.motion_at, self.plan.duration_s, self.plan.force_axes_at)
         value.set_value((base, key, schedule, tuple(holds)))
-
-    def _reference_at(self, schedule: TransitionSchedule, t: float):
-        """(plan time, position, velocity) of the re-timed reference at time t, without holds."""
-        tau, p, v, _, _ = self._retimed(schedule, t)
-        return tau, p, v
-
-    def _retimed(self, schedule: TransitionSchedule, t: float):
-        """(plan time, position, velocity, acceleration, plan values) at time t, without holds:
-        `retime_sample` without its jerk, on `TaskPlan.sample_values` (the same arithmetic, fewer
-        objects per tick)."""
-        tau, tau1, tau2, _ = schedule.time_map.derivatives_at(t)
-        values = self.plan.sample_values(tau)
-        _, dp, d2p = values[:3]
-        return tau, values[0], dp * tau1, d2p * tau1 ** 2 + dp * tau2, values
-
-    def _motion_at(self, tau: float):
-        """(position, velocity) of the plan at plan time tau."""
-        s = self.plan.sample(tau)
-        return s.position, s.velocity
 
     def CalcSample(self, context, out: np.ndarray) -> None:
         _, _, schedule, holds = self._schedule_cache.Eval(context)
         t = context.get_time()
-        tau, p, v, a, values = self._retimed(schedule, t)
+        tau, p, v, a, values = retimed_values(self.plan, schedule.time_map, t)
         alpha, active = schedule.blend_at(t)
         for hold in holds:
             p, v, a = hold.apply(t, tau, p, v, a)

@@ -14,7 +14,7 @@ from drake_avic.core.laws.mrac import MRACLaw
 from drake_avic.core.laws.hybrid import TaskSpaceState
 from drake_avic.io.metrics import trial_metrics
 from drake_avic.config import load_scenario
-from drake_avic import learned
+from drake_avic.learned import Learned
 from drake_avic.closed_loop import build_closed_loop
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -211,15 +211,15 @@ def simulate_with(kind: str, overrides=(), trials: int = 1) -> list[dict]:
     learned state of the last one), return their metrics."""
     loop = build_closed_loop(load_scenario(ROOT / "diagrams" / "porridge.yaml", [*SHORT, *overrides]),
                              controller_kind=kind)
-    results = []
+    results, learned = [], Learned()
     for _ in range(trials):
         simulator = Simulator(loop.diagram)
         context = simulator.get_mutable_context()
-        loop.set_initial_state(context)
+        loop.begin_trial(context, 1, learned)
         simulator.Initialize()
         simulator.AdvanceTo(loop.controls.plan.duration_s)
         log = loop.logs(context)
-        loop.learned.update(learned.read(loop.controls, context))
+        _, learned = loop.end_trial(context)
         assert np.all(np.isfinite(log["tool_pose"])) and np.all(np.isfinite(log["joint_torques"]))
         results.append(trial_metrics(log, loop.controls.plan.duration_s))
     return results

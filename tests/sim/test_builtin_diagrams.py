@@ -12,6 +12,7 @@ from drake_avic.io import results
 from drake_avic.io.resources import builtin_diagrams, models_dir
 from drake_avic.config import ExpectedContact, check_plan_reachable, load_scenario
 from drake_avic.runner import RunOptions, run_trials
+from drake_avic.resolved import resolve
 from drake_avic.station import build_station
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -90,7 +91,7 @@ def test_installed_package_finds_models_and_diagrams_from_another_directory(tmp_
 
 def test_models_resolve_through_our_package_xml():
     assert (models_dir() / "package.xml").read_text().count("<name>drake_avic</name>") == 1
-    station = build_station(load_scenario(builtin_diagrams()["sliding_surfaces"]))
+    station = build_station(resolve(load_scenario(builtin_diagrams()["sliding_surfaces"])))
     assert station.plant.num_actuators() == 7
     gear = [station.plant.get_joint_actuator(i).default_gear_ratio()
             for i in station.plant.GetJointActuatorIndices()]

@@ -20,6 +20,7 @@ from drake_avic.closed_loop import ClosedLoop, build_closed_loop
 from drake_avic.io.resources import builtin_diagrams
 from drake_avic.config import load_scenario, parse_scenario
 from drake_avic.core.force_fields import ForceFieldSpec
+from drake_avic.resolved import resolve
 from drake_avic.station import build_station
 
 CLONE_AT_S, CLONE_END_S = 2.0, 4.0     # multi_collision: the slowed approach touches the table at 2.7 s
@@ -92,7 +93,7 @@ def _output_values(system: LeafSystem, context) -> list:
 
 def _simulate(station: ClosedLoop, end_s: float, trial: int = 1) -> Simulator:
     simulator = Simulator(station.diagram)
-    station.set_initial_state(simulator.get_mutable_context(), trial)
+    station.begin_trial(simulator.get_mutable_context(), trial)
     simulator.Initialize()
     simulator.AdvanceTo(end_s)
     return simulator
@@ -209,7 +210,7 @@ def _world(scenario, torques: PiecewisePolynomial, with_sensor: bool):
         field = ForceFieldSpec(damping_start_N_s_m=2.0, damping_end_N_s_m=4.0)
         scenario = dataclasses.replace(scenario, sensor=sensor, force_field=field)
     builder = DiagramBuilder()
-    world = build_station(scenario)
+    world = build_station(resolve(scenario))
     station = builder.AddSystem(world.diagram)
     source = builder.AddSystem(TrajectorySource(torques))
     builder.Connect(source.get_output_port(), station.GetInputPort("iiwa.torque"))
@@ -298,5 +299,5 @@ def test_each_trial_has_its_own_noise_stream_set_in_its_context():
     assert np.array_equal(trial_1, _measured_force(PRESS, 1))
     assert not np.array_equal(trial_1, _measured_force(PRESS, 2))
     quiet = PRESS.replace("force_noise_std: 0.5, torque_noise_std: 0.05", "force_noise_std: 0.0")
-    assert build_station(parse_scenario(quiet, "<test>")).sensor_noise is None
+    assert build_station(resolve(parse_scenario(quiet, "<test>"))).sensor_noise is None
     assert np.array_equal(_measured_force(quiet, 1), _measured_force(quiet, 2))   # the noise is what differs

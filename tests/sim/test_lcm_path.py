@@ -32,7 +32,7 @@ def _direct(duration_s: float) -> dict:
 
     loop = build_closed_loop(_scenario())
     simulator = Simulator(loop.diagram)
-    loop.set_initial_state(simulator.get_mutable_context())
+    loop.begin_trial(simulator.get_mutable_context())
     simulator.Initialize()
     simulator.AdvanceTo(duration_s)
     return loop.logs(simulator.get_context())

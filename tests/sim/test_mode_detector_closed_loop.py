@@ -4,8 +4,7 @@ import json
 import numpy as np
 
 from drake_avic.config import parse_scenario
-from drake_avic.runner import _import_learned_state, simulate_trial
-from drake_avic import learned
+from drake_avic.runner import simulate_trial
 from drake_avic.closed_loop import build_closed_loop
 
 TWO_PATCHES_AND_BACK = """
@@ -26,7 +25,7 @@ mode_detection: {enabled: true}
 
 def test_two_patches_and_back_give_two_contact_modes_and_recognise_the_revisit():
     loop = build_closed_loop(parse_scenario(TWO_PATCHES_AND_BACK, "<test>"))
-    log, entry = simulate_trial(loop, 1)
+    log, entry, learned = simulate_trial(loop, 1)
     assert entry["completed"]
     decisions = [(round(m["position"][1], 3), m["mode"], m["new"]) for m in entry["modes"] if m["transition"]]
     assert entry["mode_count"] == 3, decisions                  # free space, low, high
@@ -43,12 +42,12 @@ def test_two_patches_and_back_give_two_contact_modes_and_recognise_the_revisit()
     assert np.all(k[detecting] == 2000.0) and k[~detecting].min() < 400.0
 
     # learned_state.json's content, into a new closed loop: its first trial knows the three modes
-    state = json.loads(json.dumps(learned.dump(loop.controls, loop.learned)))
+    state = json.loads(json.dumps(loop.dump_learned(learned)))
     assert state["mode_library"]["version"] == 2 and state["mode_library"]["mode_count"] == 3
     again = build_closed_loop(parse_scenario(TWO_PATCHES_AND_BACK, "<test>"))
-    _import_learned_state(again, state)
-    assert np.array_equal(again.learned["mode_library"], loop.learned["mode_library"])
-    _, second = simulate_trial(again, 2)
+    loaded = again.load_learned(state)
+    assert np.array_equal(loaded.parts["mode_library"]["library"], learned.parts["mode_library"]["library"])
+    _, second, _ = simulate_trial(again, 2, loaded)
     assert second["completed"] and second["mode_count"] == 3
     assert [m["mode"] for m in second["modes"] if m["transition"]][:3] == [0, low, high]
     assert not any(m["new"] for m in second["modes"])
@@ -58,7 +57,7 @@ def test_an_injected_sensor_spike_creates_no_mode():
     text = TWO_PATCHES_AND_BACK.replace("name: two_patches",
                                         "name: spiky\nsensor: {spike_times_s: [3.2], spike_force_N: [0, -6, 8]}")
     loop = build_closed_loop(parse_scenario(text, "<test>"))
-    _, entry = simulate_trial(loop, 1)
+    _, entry, _ = simulate_trial(loop, 1)
     at_spike = [m for m in entry["modes"] if abs(m["trigger_t"] - 3.2) < 0.01]
     assert at_spike and at_spike[0]["trigger"] == "force jump"       # the spike opened a detection ...
     assert not at_spike[0]["transition"] and not at_spike[0]["new"]  # ... and was judged an anomaly

@@ -218,11 +218,12 @@ def test_resume_refuses_a_poisoned_learned_state_before_the_build(avic_run, tmp_
 def test_a_non_finite_learned_state_is_never_written(avic_run, tmp_path, monkeypatch, tiny_file):
     read, calls = learned.read, []
 
-    def poisoned(controls, context):           # trial 2's forward model learns a NaN
-        out = read(controls, context)
+    def poisoned(systems, context):           # trial 2's forward model learns a NaN
+        out = read(systems, context)
         calls.append(1)
         if len(calls) == 2:
-            models = controls.controller.law.LEARNED.view(out["controller"], "models")     # a view
+            controller = systems["controller_state"]
+            models = controller.law.LEARNED.view(out.parts["controller_state"]["learned"], "models")   # a view
             models[1, _IGMM.slices["means"].start] = np.nan
         return out
     monkeypatch.setattr(learned, "read", poisoned)

@@ -52,7 +52,7 @@ def test_in_the_closed_loop_the_plan_is_drakes_systems_and_the_logs_hold_each_ti
     plan_source = loop.controls.plan_source
     assert {type(s).__module__.split(".")[0] for s in plan_source.GetSystems()} == {"pydrake"}
     simulator = Simulator(loop.diagram)
-    loop.set_initial_state(simulator.get_mutable_context())
+    loop.begin_trial(simulator.get_mutable_context())
     simulator.AdvanceTo(1.0)
     log = loop.logs(simulator.get_context())
     logged = np.hstack([log[name] for name in PLAN_SAMPLE.slices])

@@ -21,7 +21,7 @@ def _station(name="porridge", overrides=PORRIDGE, kind=None):
 def _started(station, t):
     simulator = Simulator(station.diagram)
     context = simulator.get_mutable_context()
-    station.set_initial_state(context)
+    station.begin_trial(context)
     simulator.Initialize()
     if t > 0:
         simulator.AdvanceTo(t)

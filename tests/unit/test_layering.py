@@ -46,10 +46,11 @@ FLOORS = {
     "drake_avic.kinematics": 2,
     "drake_avic.config": 3,
     "drake_avic.law_factory": 4,
+    "drake_avic.resolved": 5,   # the scenario resolved once: plan, controller plant, law, run size
     "drake_avic.systems": 5,
+    "drake_avic.learned": 6,    # generic over the learning systems
     "drake_avic.station": 6,
-    "drake_avic.controllers": 6,
-    "drake_avic.learned": 7,
+    "drake_avic.controllers": 7,
     "drake_avic.closed_loop": 8,
     "drake_avic.runner": 9,
     "drake_avic.hardware": 9,   # the real arm over LCM: uses the runner's pieces

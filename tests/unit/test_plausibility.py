@@ -6,7 +6,7 @@ from drake_avic.cli import main
 from drake_avic.config import ScenarioError, check_plan_clear_of_scene, load_scenario, parse_scenario
 from drake_avic.io.resources import builtin_diagrams
 from drake_avic import runner
-from drake_avic.runner import MAX_RUN_STEPS, check_run_size
+from drake_avic.resolved import MAX_RUN_STEPS, resolve
 
 # down 13 cm in 2 s, then +y 30 cm pressing 10 N, then +y 30 cm
 SCENE = """\
@@ -85,7 +85,7 @@ def test_every_builtin_diagram_is_plausible_and_clear_of_the_scene():
     for name, path in builtin_diagrams().items():
         scenario = load_scenario(path)
         check_plan_clear_of_scene(scenario, name)          # its contacts are touched, not crossed
-        check_run_size(scenario, 5, name)                  # make demo runs 3 trials, reproduce h4 5
+        resolve(scenario, source=name).check_run_size(5)                  # make demo runs 3 trials, reproduce h4 5
 
 
 def test_an_obstacle_across_the_path_between_waypoints_is_named():
@@ -118,7 +118,7 @@ def test_an_obstacle_beside_the_base_is_accepted():
 def test_a_run_of_too_many_steps_is_refused_naming_the_estimate():
     scenario = load_scenario(COLLISION, ["time_step=1e-4", "controller.control_rate_hz=1000"])
     with pytest.raises(ScenarioError) as info:
-        check_run_size(scenario, 3, "scene.yaml")
+        resolve(scenario, source="scene.yaml").check_run_size(3)
     err = info.value
     assert err.field == "time_step" and f"above {MAX_RUN_STEPS}; give --force" in err.message
     assert "3 trial(s) of about 21 s" in err.message     # trial 1, re-timed around the wide regions, and 0.5 s
@@ -131,7 +131,7 @@ def test_the_cli_refuses_a_long_run_before_anything_is_written_unless_forced(cap
     assert len(err.strip().splitlines()) == 1 and "give --force" in err and "30 trial(s)" in err
     assert not out.exists()
     started = []            # with --force the run starts (stopped here: 30 trials are ~1 h of simulation)
-    monkeypatch.setattr(runner, "run_trials", lambda scenario, out, options, source: started.append(options.trials)
+    monkeypatch.setattr(runner, "run_trials", lambda resolved, out, options: started.append(options.trials)
                         or {"trials": []})
     assert main(["run", "multi_collision", "--trials", "30", "--out", str(out), "--force"]) == 0
     assert started == [30]

@@ -41,7 +41,7 @@ from drake_avic.core.events.collision_detection import CollisionEvent
 from drake_avic.core.estimators.contact_beliefs import MAX_CONTACTS, ContactBeliefs, belief_layout
 from drake_avic.core.layout import Layout
 from drake_avic.core.motion.transition_schedule import (
-    BLEND_TIME_S, REGION_N_STD, TransitionSchedule, transition_windows)
+    BLEND_TIME_S, REGION_N_STD, ContactRegion, TransitionSchedule, transition_windows)
 
 __all__ = ["ApproachSettings", "CONTACT_FIELDS", "ContactLearner", "ImpactlessTransition", "approach_state_layout",
            "contact_record", "impactless_transitions", "LEARNED_FORMAT"]
@@ -217,7 +217,8 @@ class ContactLearner:
         self.beliefs.start_trial()
         v_nominal = plan_speed_max(plan)
         speeds = {b.name: self.commanded_speed(b.name, v_nominal) for b in self.beliefs if b.kind == "collision"}
-        return TransitionSchedule(transition_windows(plan, self.beliefs, speeds, self.region_n_std), self.blend_s)
+        regions = [ContactRegion(b.name, b.kind, b.mean, b.covariance, b.segment) for b in self.beliefs]
+        return TransitionSchedule(transition_windows(plan, regions, speeds, self.region_n_std), self.blend_s)
 
     def belief_array(self) -> np.ndarray:
         """The beliefs as the ContactAnticipator's fixed-size learned state (`belief_layout`)."""

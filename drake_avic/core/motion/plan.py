@@ -156,6 +156,15 @@ class TaskPlan:
     def sample(self, t: float) -> PlanSample:
         return PlanSample(*self.sample_values(t))
 
+    def motion_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """(position, velocity) at time t."""
+        values = self.sample_values(t)
+        return values[0], values[1]
+
+    def force_axes_at(self, t: float) -> np.ndarray:
+        """The force-controlled axes at time t (3, 1 where controlled)."""
+        return self.sample_values(t)[4]
+
     def sample_values(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """`sample` as a tuple (position, velocity, acceleration, force, force_axes): the
         retimer's tick, without the dataclass."""

@@ -484,3 +484,19 @@ class RetimedPlan:
             return dataclasses.replace(r.source, position=r.position, velocity=r.velocity,
                                        acceleration=r.acceleration)
         return r
+
+
+def retimed_values(plan, time_map: TimeMap, t: float):
+    """(plan time, position, velocity, acceleration, plan values) of `plan` (a `TaskPlan`)
+    re-timed by `time_map` at time t: `retime_sample` without its jerk, on
+    `TaskPlan.sample_values` (the same arithmetic, fewer objects per tick)."""
+    tau, tau1, tau2, _ = time_map.derivatives_at(t)
+    values = plan.sample_values(tau)
+    _, dp, d2p = values[:3]
+    return tau, values[0], dp * tau1, d2p * tau1 ** 2 + dp * tau2, values
+
+
+def retimed_reference(plan, time_map: TimeMap, t: float) -> tuple[float, np.ndarray, np.ndarray]:
+    """(plan time, position, velocity) of `plan` re-timed by `time_map` at time t."""
+    tau, p, v, _, _ = retimed_values(plan, time_map, t)
+    return tau, p, v

@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from typing import Iterable, Mapping
+from typing import Iterable, Mapping, NamedTuple, Optional
 
 import numpy as np
 
@@ -48,7 +48,7 @@ BLEND_TIME_S = 0.2
 #: (`contact_handling.region_n_std`).
 REGION_N_STD = 2.0
 
-__all__ = ["TransitionWindow", "ScheduledWindow", "TransitionSchedule", "transition_windows"]
+__all__ = ["ContactRegion", "TransitionWindow", "ScheduledWindow", "TransitionSchedule", "transition_windows"]
 
 MIN_BLEND_S = 0.02        # a blend squeezed by a window that starts too early is never shorter
 _SAMPLE_S = 0.002         # plan-time resolution of the window search
@@ -95,12 +95,23 @@ def _mahalanobis(P: np.ndarray, mean: np.ndarray, cov: np.ndarray, axes: np.ndar
     return np.sqrt(np.einsum("ij,jk,ik->i", d, np.linalg.inv(cov[np.ix_(axes, axes)]), d))
 
 
-def transition_windows(plan, beliefs: Iterable, approach_speeds: Mapping[str, float],
+class ContactRegion(NamedTuple):
+    """A contact belief as the schedule reads it (a snapshot: this floor does not call the
+    estimators' beliefs)."""
+
+    name: str
+    kind: str                       # "collision" | "impactless"
+    mean: np.ndarray                # 3
+    covariance: np.ndarray          # 3 x 3
+    segment: Optional[int] = None   # the plan segment it is met in (None: the closest)
+
+
+def transition_windows(plan, beliefs: Iterable[ContactRegion], approach_speeds: Mapping[str, float],
                        n_std: float = REGION_N_STD) -> list[TransitionWindow]:
     """The windows of every belief the plan enters (module docstring, step 1).
 
-    `plan` is a `plan.TaskPlan`; `beliefs` yields objects with `name`, `kind`,
-    `mean`, `covariance`; `approach_speeds` maps collision names to v2 (m/s).
+    `plan` is a `plan.TaskPlan`; `beliefs` yields `ContactRegion`s (or objects with their
+    fields); `approach_speeds` maps collision names to v2 (m/s).
     """
     taus = np.arange(0.0, plan.duration_s + _SAMPLE_S, _SAMPLE_S)
     samples = [plan.sample(t) for t in taus]
