@@ -190,7 +190,8 @@ class ExpectedContact:
 
 @dataclass
 class Controller(NullSpaceGains, SharedGains):
-    """The controller: the host's fields every law shares and one law, the key of its section.
+    """The controller: the host's fields every law shares and one law, the key of its section,
+    for example::
 
         controller:
           stiffness_max: [2000, 2000, 2000, 150, 150, 150]
