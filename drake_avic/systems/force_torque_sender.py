@@ -12,12 +12,14 @@ from pydrake.common.value import AbstractValue
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import LeafSystem
 
+from drake_avic.systems.scratch import declare_scratch, scratch
+
 
 class ForceTorqueSender(LeafSystem):
     def __init__(self, plant: MultibodyPlant, sensor_frame_name: str = "ft_sensor") -> None:
         super().__init__()
         self._plant = plant
-        self._plant_context = plant.CreateDefaultContext()     # scratch for kinematics only
+        self._plant_context_entry = declare_scratch(self, "scratch plant context", plant.CreateDefaultContext)
         self._frame = plant.GetFrameByName(sensor_frame_name)
         self._robot_state_port = self.DeclareVectorInputPort("robot_state", 2 * plant.num_positions())
         self._wrench_port = self.DeclareVectorInputPort("wrench", 6)
@@ -25,9 +27,9 @@ class ForceTorqueSender(LeafSystem):
                                        self.CalcMessage)
 
     def CalcMessage(self, context, output: AbstractValue) -> None:
-        plant = self._plant
-        plant.SetPositions(self._plant_context, self._robot_state_port.Eval(context)[:plant.num_positions()])
-        R_SW = self._frame.CalcPoseInWorld(self._plant_context).rotation().matrix().T
+        plant, plant_context = self._plant, scratch(self._plant_context_entry, context)   # this Context's own
+        plant.SetPositions(plant_context, self._robot_state_port.Eval(context)[:plant.num_positions()])
+        R_SW = self._frame.CalcPoseInWorld(plant_context).rotation().matrix().T
         w = self._wrench_port.Eval(context)
         m = lcmt_force_torque()
         m.timestamp = int(round(context.get_time() * 1e6))

@@ -35,6 +35,7 @@ from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, TaskSpaceState
 from drake_avic.core.laws.transition import TransitionBlendLaw
 from drake_avic.core.motion.plan import PLAN_SAMPLE
 from drake_avic.core.task_space import NullSpaceGains, control_torques, task_space_terms
+from drake_avic.systems.scratch import declare_scratch, scratch
 from drake_avic.systems.state_outputs import SUCCEEDED, declare_state_outputs
 
 _ORIGIN = np.zeros(3)                   # of the tool frame: the point whose motion is controlled
@@ -66,7 +67,10 @@ class TaskSpaceController(LeafSystem):
                  compensate_gravity: bool = True) -> None:
         super().__init__()
         self._plant = plant
-        self._context = plant.CreateDefaultContext()
+        # Per Context (a cache entry, `systems.scratch`): a plant Context and the force elements'
+        # MultibodyForces, both rewritten at every tick before they are read.
+        self._scratch_entry = declare_scratch(self, "scratch plant context and forces",
+                                              lambda: (plant.CreateDefaultContext(), MultibodyForces(plant)))
         self._frame = plant.GetFrameByName(tool_frame_name)
         self._world = plant.world_frame()
         self.law = law
@@ -75,7 +79,6 @@ class TaskSpaceController(LeafSystem):
         self._q_nominal = np.zeros(n) if nominal_posture is None else np.asarray(nominal_posture, float)
         self._k_null, self._d_null = float(nullspace_stiffness), float(nullspace_damping)
         self._compensate_gravity = compensate_gravity   # False: the iiwa's torque-only driver adds g(q)
-        self._force_elements = MultibodyForces(plant)      # scratch, rewritten at every tick
         self._zero_acceleration = np.zeros(plant.num_velocities())
         self._effort = np.array([plant.get_joint_actuator(i).effort_limit()
                                  for i in plant.GetJointActuatorIndices()])
@@ -133,7 +136,7 @@ class TaskSpaceController(LeafSystem):
     def load_learned(self, part) -> dict[str, np.ndarray]:
         return {"learned": self.law.import_learned_state(part)}
 
-    def _bias_torques(self, ctx) -> np.ndarray:
+    def _bias_torques(self, ctx, force_elements: MultibodyForces) -> np.ndarray:
         """C(q, q̇)q̇ − τ_g(q), or C(q, q̇)q̇ alone when the driver adds gravity: inverse dynamics at
         zero acceleration under the model's force elements, one recursion where the bias term and
         gravity take two. Those are gravity and joint damping, which would be compensated too;
@@ -141,12 +144,13 @@ class TaskSpaceController(LeafSystem):
         plant = self._plant
         if not self._compensate_gravity:
             return plant.CalcBiasTerm(ctx)
-        plant.CalcForceElementsContribution(ctx, self._force_elements)
-        return plant.CalcInverseDynamics(ctx, self._zero_acceleration, self._force_elements)
+        plant.CalcForceElementsContribution(ctx, force_elements)
+        return plant.CalcInverseDynamics(ctx, self._zero_acceleration, force_elements)
 
     def CalcControl(self, context, discrete_state) -> EventStatus:
         t = context.get_time()
-        plant, ctx, T, W = self._plant, self._context, self._frame, self._world
+        plant, T, W = self._plant, self._frame, self._world
+        ctx, force_elements = scratch(self._scratch_entry, context)      # this Context's own
         x = self._robot_state_port.Eval(context)
         q, v = x[:self._n], x[self._n:]
         plant.SetPositionsAndVelocities(ctx, x)
@@ -155,7 +159,7 @@ class TaskSpaceController(LeafSystem):
         J_wv = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, T, _ORIGIN, W, W)
         bias_wv = plant.CalcBiasSpatialAcceleration(ctx, JacobianWrtVariable.kV, T, _ORIGIN, W, W).get_coeffs()
         M = plant.CalcMassMatrix(ctx)
-        bias = self._bias_torques(ctx)
+        bias = self._bias_torques(ctx, force_elements)
 
         R_WT = X_WT.rotation()
         p_WT = X_WT.translation()

@@ -25,6 +25,7 @@ from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
 from drake_avic.core.low_pass import low_pass_alpha, low_pass_into
+from drake_avic.systems.scratch import declare_scratch, scratch
 from drake_avic.systems.state_outputs import SUCCEEDED
 
 SOURCES = ("external_torque", "ft_sensor")
@@ -38,7 +39,7 @@ class ToolWrenchEstimator(LeafSystem):
         if source not in SOURCES:
             raise ValueError(f"source must be one of {SOURCES}, got {source!r}")
         self._plant = plant
-        self._plant_context = plant.CreateDefaultContext()     # scratch for kinematics only
+        self._plant_context_entry = declare_scratch(self, "scratch plant context", plant.CreateDefaultContext)
         self._frame = plant.GetFrameByName(sensor_frame_name)
         self._source = source
         self._alpha = low_pass_alpha(cutoff_hz, period_s)
@@ -56,7 +57,8 @@ class ToolWrenchEstimator(LeafSystem):
 
     def raw_wrench(self, context) -> np.ndarray:
         """The untared, unfiltered [force; torque] on the tool (world frame, about the sensor origin)."""
-        plant, ctx, S, W = self._plant, self._plant_context, self._frame, self._plant.world_frame()
+        plant, S, W = self._plant, self._frame, self._plant.world_frame()
+        ctx = scratch(self._plant_context_entry, context)               # this Context's own
         x = self._robot_state_port.Eval(context)
         plant.SetPositions(ctx, x[:plant.num_positions()])
         measured = self._measurement_port.Eval(context)

@@ -20,6 +20,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
 from drake_avic.core.safety import WATCHDOG, SafetyLimits, guard, rate_limited
+from drake_avic.systems.scratch import declare_scratch, scratch
 from drake_avic.systems.state_outputs import SUCCEEDED
 
 _TORQUE, _STATUS_T, _FRESH_T, _REASON, _STOP_T = slice(0, 7), 7, 8, 9, 10
@@ -30,7 +31,7 @@ class TorqueSafety(LeafSystem):
                  period_s: float = 1e-3, dry_run: bool = False, tool_frame_name: str = "tool_body") -> None:
         super().__init__()
         self._plant = plant
-        self._plant_context = plant.CreateDefaultContext()     # scratch for kinematics only
+        self._plant_context_entry = declare_scratch(self, "scratch plant context", plant.CreateDefaultContext)
         self._frame = plant.GetFrameByName(tool_frame_name)
         self._limits = limits
         self._lower, self._upper = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
@@ -64,8 +65,9 @@ class TorqueSafety(LeafSystem):
             if t - x[_FRESH_T] >= lim.watchdog_s - 1e-9:
                 reason = WATCHDOG
             else:
-                self._plant.SetPositions(self._plant_context, q)
-                p_tool = self._frame.CalcPoseInWorld(self._plant_context).translation()
+                plant_context = scratch(self._plant_context_entry, context)     # this Context's own
+                self._plant.SetPositions(plant_context, q)
+                p_tool = self._frame.CalcPoseInWorld(plant_context).translation()
                 reason = guard(q, self._lower, self._upper, lim.joint_limit_margin_rad, p_tool, *self._box,
                                self._torque_external_port.Eval(context), self._tau_ext_limit)
             if reason:
