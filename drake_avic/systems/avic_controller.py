@@ -20,6 +20,39 @@ from drake_avic.systems.task_space_controller import TaskSpaceController
 
 
 class AVICController(TaskSpaceController):
+    """The `TaskSpaceController` of the AVIC law: `eq:final_control_eq` with the stiffness of
+    `eq:kp_update` and λ of `eq:logistic_func`, blended with the transition-phase controller
+    (`eq:ctrl_interp`, `eq:transition_ctrl_law`) when contact handling is on.
+
+    Memory: `TaskSpaceController`'s three discrete state groups; the `learned` group holds the
+    forward models, one IGMM per mode (`forward_models`). No parameters. The `transition_*`
+    inputs exist with contact handling (a `TransitionBlendLaw`):
+
+    .. pydrake_system::
+
+        name: AVICController
+        input_ports:
+        - robot_state
+        - plan_sample
+        - measured_wrench
+        - mode
+        - force_max_stiffness
+        - transition_alpha (with contact handling)
+        - transition_stiffness (with contact handling)
+        - transition_kind (with contact handling)
+        output_ports:
+        - joint_torques
+        - stiffness
+        - force_error
+        - commanded_wrench
+        - tool_pose
+        - tool_velocity
+        - lambda
+        - predicted_wrench
+        - prediction_error
+        - signals
+    """
+
     def __init__(self, plant: MultibodyPlant, law: AVICLaw | TransitionBlendLaw, period_s: float = 1e-3,
                  nominal_posture: np.ndarray | None = None,
                  nullspace_stiffness: float = NullSpaceGains.nullspace_stiffness,

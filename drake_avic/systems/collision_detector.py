@@ -27,6 +27,29 @@ from drake_avic.core.motion.contact_hold import HOLD_ROW
 from drake_avic.systems.state_outputs import SUCCEEDED, declare_state_outputs
 
 class CollisionDetector(LeafSystem):
+    """Collisions felt by the wrench sensor, online (`sec:probform-kf-pred`): the core detector
+    (`core.events.collision_detection`) sampled at `period_s`.
+
+    Memory: three discrete state groups, the detector's `memory` (its layout: reference window,
+    candidate, timers, the measured events), the outputs `collision_count` and `collision_state`
+    (the `signals`), and the holds (`contact_holds`, rewritten when a collision is confirmed);
+    no parameters.
+
+    .. pydrake_system::
+
+        name: CollisionDetector
+        input_ports:
+        - tool_pose
+        - tool_velocity
+        - measured_force
+        - force_noise_std
+        output_ports:
+        - collision_count
+        - collision_state
+        - signals
+        - contact_holds
+    """
+
     def __init__(self, params: CollisionParams | None = None, period_s: float = 1e-3,
                  max_events: int = MAX_EVENTS) -> None:
         super().__init__()

@@ -48,6 +48,30 @@ _COLLISION = CONTACT_KINDS.index("collision")
 
 
 class ContactAnticipator(LeafSystem):
+    """Where the next contact change is expected along the motion (`sec:probform-kf-pred`): one
+    Kalman belief per contact location, its region of anticipated transition the covariance
+    ellipsoid at `region_n_std` standard deviations.
+
+    Memory: four discrete state groups, the learned `beliefs` and `approach` models (constant
+    within a trial, carried from trial to trial), the per-tick `memory` (direction, contacts
+    felt, collision count, collision times) and the outputs (the `signals`); no parameters.
+
+    .. pydrake_system::
+
+        name: ContactAnticipator
+        input_ports:
+        - tool_pose
+        - tool_velocity
+        - collision_count
+        output_ports:
+        - next_contact_position
+        - next_contact_kind
+        - distance_to_region
+        - in_region
+        - collision_times
+        - signals
+    """
+
     def __init__(self, beliefs: ContactBeliefs, period_s: float = 1e-3, region_n_std: float = REGION_N_STD,
                  expected_names: Sequence[str] | None = None, max_contacts: int = MAX_CONTACTS, *,
                  learner: ContactLearner | None = None) -> None:

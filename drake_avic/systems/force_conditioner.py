@@ -18,6 +18,25 @@ from drake_avic.systems.state_outputs import SUCCEEDED, declare_state_outputs
 
 
 class ForceConditioner(LeafSystem):
+    """The measured force as the event detectors see it (low-passed, the sensor's own filter
+    undone) and its noise floor: the core conditioner (`core.events.force_conditioning`) at
+    `period_s`.
+
+    Memory: two discrete state groups, the conditioner's `memory` (filter, last samples, mean
+    absolute difference) and the outputs (the `signals`); no parameters.
+
+    .. pydrake_system::
+
+        name: ForceConditioner
+        input_ports:
+        - measured_force
+        output_ports:
+        - filtered_force
+        - force_noise_std
+        - raw_noise_std
+        - signals
+    """
+
     def __init__(self, period_s: float = 1e-3, sensor_cutoff_hz: float = 0.0) -> None:
         """`sensor_cutoff_hz`: the sensor's own first-order low-pass (0: none), undone first."""
         super().__init__()

@@ -16,7 +16,20 @@ from drake_avic.core.force_fields import ForceFieldSpec, field_force
 
 
 class ForceField(LeafSystem):
-    """Inputs `body_poses`, `body_spatial_velocities` (the plant's); output `applied_spatial_force`."""
+    """The force of a scenario's `force_field` on the tool, at the tool frame's origin, for the
+    plant's applied-spatial-force input; its inputs are the plant's body poses and velocities.
+
+    Memory: none (no state, no parameters); the output is a pure function of time and inputs.
+
+    .. pydrake_system::
+
+        name: ForceField
+        input_ports:
+        - body_poses
+        - body_spatial_velocities
+        output_ports:
+        - applied_spatial_force
+    """
 
     def __init__(self, plant: MultibodyPlant, tool_body: RigidBody, spec: ForceFieldSpec,
                  duration_s: float) -> None:

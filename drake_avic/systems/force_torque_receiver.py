@@ -13,6 +13,19 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 
 
 class ForceTorqueReceiver(LeafSystem):
+    """The newest `lcmt_force_torque` message as the vector [fx, fy, fz, tx, ty, tz] (sensor frame).
+
+    Memory: none (no state, no parameters).
+
+    .. pydrake_system::
+
+        name: ForceTorqueReceiver
+        input_ports:
+        - lcmt_force_torque
+        output_ports:
+        - sensor_wrench
+    """
+
     def __init__(self) -> None:
         super().__init__()
         self._message_port = self.DeclareAbstractInputPort(

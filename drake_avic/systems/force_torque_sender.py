@@ -16,6 +16,22 @@ from drake_avic.systems.scratch import declare_scratch, scratch
 
 
 class ForceTorqueSender(LeafSystem):
+    """The simulated sensor's world-frame wrench as an `lcmt_force_torque` message in the sensor
+    frame (rotated with R_SW(q)).
+
+    Memory: none (no state, no parameters); a scratch plant Context per Context (a cache entry,
+    `systems.scratch`).
+
+    .. pydrake_system::
+
+        name: ForceTorqueSender
+        input_ports:
+        - robot_state
+        - wrench
+        output_ports:
+        - lcmt_force_torque
+    """
+
     def __init__(self, plant: MultibodyPlant, sensor_frame_name: str = "ft_sensor") -> None:
         super().__init__()
         self._plant = plant

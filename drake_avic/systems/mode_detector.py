@@ -35,6 +35,31 @@ _OUTPUTS = ("mode", "confidence", "runner_up_confidence", "in_detection")
 
 
 class ModeDetector(LeafSystem):
+    """Contact modes learned and recognised online (Algorithm 1, `alg:control`; the friction
+    feature ‖F_t‖/R of `eq:mu_f_R`, `sec:probform-moderecog`), at `period_s`.
+
+    Memory: four discrete state groups, the outputs (the `signals`), the detector's `memory`
+    (`TransitionDetector.MEMORY`), the trial's `decisions` and the mode `library` (learned,
+    carried from trial to trial); no parameters.
+
+    .. pydrake_system::
+
+        name: ModeDetector
+        input_ports:
+        - measured_force
+        - tool_velocity
+        - tool_pose
+        - prediction_error
+        - force_axes
+        - force_noise_std
+        output_ports:
+        - mode
+        - confidence
+        - runner_up_confidence
+        - in_detection
+        - signals
+    """
+
     def __init__(self, library: ModeLibrary, params: DetectorParams | None = None, period_s: float = 1e-3,
                  contact_normal=(0.0, 0.0, 1.0)) -> None:
         """`library`: the library's parameters, and its learned state (if any) as the default."""

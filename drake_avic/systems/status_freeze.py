@@ -13,6 +13,20 @@ from drake_avic.systems.state_outputs import SUCCEEDED
 
 
 class StatusFreeze(LeafSystem):
+    """`[u; t]` passed through until `cut_s`, then frozen at its last sample (for the tests of
+    the real arm's watchdog).
+
+    Memory: one discrete state group, the last sample `[u; t]`; no parameters.
+
+    .. pydrake_system::
+
+        name: StatusFreeze
+        input_ports:
+        - u
+        output_ports:
+        - y
+    """
+
     def __init__(self, size: int, cut_s: float, period_s: float = 1e-3) -> None:
         super().__init__()
         self._cut_s = cut_s

@@ -36,6 +36,20 @@ class TaskPlanSource(Diagram):
 
     The orientation is held facing down. `TrajectoryRetimer` re-times this plan
     by sampling `plan.sample(s(t))`.
+
+    Memory: none (a Diagram of Drake's `TrajectorySource` and `Demultiplexer`; no state, no
+    parameters).
+
+    .. pydrake_system::
+
+        name: TaskPlanSource
+        output_ports:
+        - desired_pose
+        - desired_velocity
+        - desired_acceleration
+        - force_target
+        - force_axes
+        - signals
     """
 
     def __init__(self, plan: TaskPlan, control_period_s: float = 1e-3) -> None:

@@ -57,7 +57,33 @@ def control_tick_times(period_s: float, until_s: float) -> np.ndarray:
 
 
 class TaskSpaceController(LeafSystem):
-    """Hosts a task-space control law on the iiwa (ports in docs/architecture.md)."""
+    """A task-space control law on the iiwa: `eq:basic_ctrl` in operational-space form (the
+    module's docstring), the law (`self.law`) supplying its terms, at `period_s`.
+
+    Memory: three discrete state groups, the published outputs (the `signals`, end to end), the
+    law's per-trial `memory` (`law.MEMORY`) and its `learned` state (`law.LEARNED`, carried from
+    trial to trial); no parameters. A scratch plant Context per Context (a cache entry,
+    `systems.scratch`). The law adds its inputs (`law.INPUTS`, optional: their defaults when
+    unconnected) and outputs (`law.OUTPUTS`):
+
+    .. pydrake_system::
+
+        name: TaskSpaceController
+        input_ports:
+        - robot_state
+        - plan_sample
+        - measured_wrench
+        - <law.INPUTS>
+        output_ports:
+        - joint_torques
+        - stiffness
+        - force_error
+        - commanded_wrench
+        - tool_pose
+        - tool_velocity
+        - <law.OUTPUTS>
+        - signals
+    """
 
     def __init__(self, plant: MultibodyPlant, law: HybridForceImpedanceLaw | TransitionBlendLaw,
                  period_s: float = 1e-3,

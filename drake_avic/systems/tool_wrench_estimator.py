@@ -33,6 +33,25 @@ _WRENCH, _BIAS, _COUNT = slice(0, 6), slice(6, 12), 12
 
 
 class ToolWrenchEstimator(LeafSystem):
+    """The wrench on the tool of the real arm, with the simulated sensor's conventions: from the
+    external joint torques (`source="external_torque"`) or a force-torque sensor's wrench
+    (`source="ft_sensor"`), tared, low-passed, at `period_s`.
+
+    Memory: one discrete state group [wrench (6) | bias sum (6) | samples (1)]; no parameters; a
+    scratch plant Context per Context (a cache entry, `systems.scratch`). The measurement input
+    is the source's:
+
+    .. pydrake_system::
+
+        name: ToolWrenchEstimator
+        input_ports:
+        - robot_state
+        - torque_external (source external_torque)
+        - sensor_wrench (source ft_sensor)
+        output_ports:
+        - wrench
+    """
+
     def __init__(self, plant: MultibodyPlant, source: str = "external_torque", period_s: float = 1e-3,
                  cutoff_hz: float = 0.0, tare_s: float = 0.1, sensor_frame_name: str = "ft_sensor") -> None:
         super().__init__()

@@ -27,6 +27,27 @@ _TORQUE, _STATUS_T, _FRESH_T, _REASON, _STOP_T = slice(0, 7), 7, 8, 9, 10
 
 
 class TorqueSafety(LeafSystem):
+    """The guards between the controller stack and the iiwa's torque command on the real arm
+    (watchdog, joint limits, workspace box, external torques; then the damped hold), rate
+    limited, at `period_s`.
+
+    Memory: one discrete state group [torque (7) | status time | last fresh status at | stop
+    reason | stopped at]; no parameters; a scratch plant Context per Context (a cache entry,
+    `systems.scratch`).
+
+    .. pydrake_system::
+
+        name: TorqueSafety
+        input_ports:
+        - torque_desired
+        - robot_state
+        - torque_external
+        - status_time
+        output_ports:
+        - torque
+        - stop_reason
+    """
+
     def __init__(self, plant: MultibodyPlant, limits: SafetyLimits, workspace: tuple[np.ndarray, np.ndarray],
                  period_s: float = 1e-3, dry_run: bool = False, tool_frame_name: str = "tool_body") -> None:
         super().__init__()

@@ -73,6 +73,34 @@ def _declare_plan_outputs(system: LeafSystem, sample_cache: CacheEntry, slices: 
 
 
 class TrajectoryRetimer(LeafSystem):
+    """The task plan under the transition schedule's time map (`eq:vel_prof`), with α of
+    `eq:ctrl_interp` and the transition-phase stiffness of the window in force; a drop-in
+    replacement for `TaskPlanSource`.
+
+    Memory: no state; one abstract parameter, the trial's `TransitionSchedule`
+    (`set_schedule`); two cache entries, the effective schedule and holds, and the retimed
+    sample the outputs share.
+
+    .. pydrake_system::
+
+        name: TrajectoryRetimer
+        input_ports:
+        - collision_times
+        - contact_holds
+        output_ports:
+        - desired_pose
+        - desired_velocity
+        - desired_acceleration
+        - force_target
+        - force_axes
+        - plan_time
+        - transition_alpha
+        - transition_stiffness
+        - transition_kind
+        - signals
+        - desired_jerk
+    """
+
     def __init__(self, plan: TaskPlan, schedule: TransitionSchedule | None = None, *,
                  collision_stiffness=np.zeros(6), impactless_stiffness=np.zeros(6)) -> None:
         """`schedule` is the parameter's default (none: the plan as it is)."""

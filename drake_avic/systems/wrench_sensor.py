@@ -32,6 +32,29 @@ from drake_avic.systems.state_outputs import SUCCEEDED, declare_state_outputs
 
 
 class WrenchSensor(LeafSystem):
+    """A force-torque sensor between the flange and the tool: the plant's reaction force at the
+    weld less the tool's weight and inertial load, with optional noise, spikes, faults and a
+    first-order low-pass filter, sampled at `period_s`.
+
+    Memory: one discrete state group, the outputs [force; torque] (the `signals`, also the
+    filter's state), and with a delay fault a second, the delay line; no parameters. The `noise`
+    input exists when a noise std or a noise burst is set (`noisy`):
+
+    .. pydrake_system::
+
+        name: WrenchSensor
+        input_ports:
+        - reaction_forces
+        - body_poses
+        - body_spatial_velocities
+        - body_spatial_accelerations
+        - noise (when noisy)
+        output_ports:
+        - force
+        - torque
+        - signals
+    """
+
     def __init__(self, plant: MultibodyPlant, tool_body: RigidBody, sensor_frame: Frame,
                  period_s: float = 1e-3, force_noise_std: float = 0.0, torque_noise_std: float = 0.0,
                  cutoff_hz: float = 0.0, spike_times_s=(), spike_force_N=(0.0, 0.0, 0.0),
