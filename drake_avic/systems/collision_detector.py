@@ -19,7 +19,7 @@ decodes the measured events (read by the runner after the trial).
 from __future__ import annotations
 
 import numpy as np
-from pydrake.systems.framework import Context, EventStatus, LeafSystem
+from pydrake.systems.framework import Context, EventStatus, InputPort, LeafSystem, OutputPort
 
 from drake_avic.core.events.collision_detection import (
     MAX_EVENTS, MEASURING, CollisionDetector as _Detector, CollisionEvent, CollisionParams)
@@ -61,8 +61,24 @@ class CollisionDetector(LeafSystem):
         self._memory = self.DeclareDiscreteState(self.detector.initial_memory())
         self._outputs, self.signal_slices = declare_state_outputs(self, {"collision_count": 1, "collision_state": 1})
         self._holds = self.DeclareDiscreteState(np.full(self.detector.max_events * HOLD_ROW.size, np.nan))
-        self.DeclareStateOutputPort("contact_holds", self._holds)
+        self._contact_holds_port = self.DeclareStateOutputPort("contact_holds", self._holds)
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self.CalcDetection)
+
+    # --- ports, as pydrake's systems give theirs: each name is declared once, in __init__ ----
+    def get_tool_pose_input_port(self) -> InputPort:
+        return self._pose_port
+
+    def get_tool_velocity_input_port(self) -> InputPort:
+        return self._velocity_port
+
+    def get_measured_force_input_port(self) -> InputPort:
+        return self._force_port
+
+    def get_force_noise_std_input_port(self) -> InputPort:
+        return self._noise_port
+
+    def get_contact_holds_output_port(self) -> OutputPort:
+        return self._contact_holds_port
 
     def events(self, context: Context) -> list[CollisionEvent]:
         """The collisions measured so far in the trial of this system's context."""

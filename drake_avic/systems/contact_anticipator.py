@@ -29,7 +29,7 @@ from __future__ import annotations
 from typing import Sequence
 
 import numpy as np
-from pydrake.systems.framework import Context, EventStatus, LeafSystem
+from pydrake.systems.framework import Context, EventStatus, InputPort, LeafSystem
 
 from drake_avic.core.events.collision_detection import MAX_EVENTS
 from drake_avic.core.estimators.contact_beliefs import (
@@ -103,6 +103,16 @@ class ContactAnticipator(LeafSystem):
         self._outputs, self.signal_slices = declare_state_outputs(self, _OUTPUTS, np.concatenate([_NOTHING_AHEAD,
                                                                                  np.full(MAX_EVENTS, np.nan)]))
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self.CalcAnticipation)
+
+    # --- ports, as pydrake's systems give theirs: each name is declared once, in __init__ ----
+    def get_tool_pose_input_port(self) -> InputPort:
+        return self._pose_port
+
+    def get_tool_velocity_input_port(self) -> InputPort:
+        return self._velocity_port
+
+    def get_collision_count_input_port(self) -> InputPort:
+        return self._count_port
 
     def learned_state(self, context: Context) -> tuple[np.ndarray, np.ndarray]:
         """(belief array, approach array) of this system's context (copies)."""

@@ -10,7 +10,7 @@ samples' own noise per axis), which the ModeDetector reads beside the measured f
 """
 from __future__ import annotations
 
-from pydrake.systems.framework import EventStatus, LeafSystem
+from pydrake.systems.framework import EventStatus, InputPort, LeafSystem
 
 from drake_avic.core.events.force_conditioning import ForceConditioner as _Conditioner
 from drake_avic.core.low_pass import low_pass_alpha
@@ -46,6 +46,10 @@ class ForceConditioner(LeafSystem):
         self._outputs, self.signal_slices = declare_state_outputs(
             self, {"filtered_force": 3, "force_noise_std": 1, "raw_noise_std": 1})
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self.CalcConditioning)
+
+    # --- ports, as pydrake's systems give theirs: each name is declared once, in __init__ ----
+    def get_measured_force_input_port(self) -> InputPort:
+        return self._force_port
 
     def CalcConditioning(self, context, discrete_state) -> EventStatus:
         """One tick, in place (`discrete_state` starts as the current state)."""

@@ -10,7 +10,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.multibody.math import SpatialForce
 from pydrake.multibody.plant import ExternallyAppliedSpatialForce, MultibodyPlant
 from pydrake.multibody.tree import RigidBody
-from pydrake.systems.framework import LeafSystem
+from pydrake.systems.framework import InputPort, LeafSystem
 
 from drake_avic.core.force_fields import ForceFieldSpec, field_force
 
@@ -43,6 +43,13 @@ class ForceField(LeafSystem):
         self.DeclareAbstractOutputPort(
             "applied_spatial_force", lambda: AbstractValue.Make([ExternallyAppliedSpatialForce()]),
             self.CalcForce)
+
+    # --- ports, as pydrake's systems give theirs: each name is declared once, in __init__ ----
+    def get_body_poses_input_port(self) -> InputPort:
+        return self._poses_port
+
+    def get_body_spatial_velocities_input_port(self) -> InputPort:
+        return self._velocities_port
 
     def CalcForce(self, context, output) -> None:
         i = int(self._body_index)

@@ -10,7 +10,7 @@ from __future__ import annotations
 from drake import lcmt_force_torque
 from pydrake.common.value import AbstractValue
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.systems.framework import LeafSystem
+from pydrake.systems.framework import InputPort, LeafSystem
 
 from drake_avic.systems.scratch import declare_scratch, scratch
 
@@ -41,6 +41,13 @@ class ForceTorqueSender(LeafSystem):
         self._wrench_port = self.DeclareVectorInputPort("wrench", 6)
         self.DeclareAbstractOutputPort("lcmt_force_torque", lambda: AbstractValue.Make(lcmt_force_torque()),
                                        self.CalcMessage)
+
+    # --- ports, as pydrake's systems give theirs: each name is declared once, in __init__ ----
+    def get_robot_state_input_port(self) -> InputPort:
+        return self._robot_state_port
+
+    def get_wrench_input_port(self) -> InputPort:
+        return self._wrench_port
 
     def CalcMessage(self, context, output: AbstractValue) -> None:
         plant, plant_context = self._plant, scratch(self._plant_context_entry, context)   # this Context's own

@@ -23,7 +23,7 @@ trial with `library_state` / `set_library_state`.
 from __future__ import annotations
 
 import numpy as np
-from pydrake.systems.framework import Context, EventStatus, LeafSystem
+from pydrake.systems.framework import Context, EventStatus, InputPort, LeafSystem
 
 from drake_avic.core.estimators.modes import ModeLibrary
 from drake_avic.core.events.mode_detection import (DetectorParams, TransitionDetector, decision_buffer,
@@ -81,6 +81,25 @@ class ModeDetector(LeafSystem):
         self._library = self.DeclareDiscreteState(
             library.state_ if hasattr(library, "state_") else library.empty_state())
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self.CalcDetection)
+
+    # --- ports, as pydrake's systems give theirs: each name is declared once, in __init__ ----
+    def get_measured_force_input_port(self) -> InputPort:
+        return self._force_port
+
+    def get_tool_velocity_input_port(self) -> InputPort:
+        return self._velocity_port
+
+    def get_tool_pose_input_port(self) -> InputPort:
+        return self._position_port
+
+    def get_prediction_error_input_port(self) -> InputPort:
+        return self._error_port
+
+    def get_force_axes_input_port(self) -> InputPort:
+        return self._axes_port
+
+    def get_force_noise_std_input_port(self) -> InputPort:
+        return self._noise_port
 
     def CalcDetection(self, context: Context, discrete_state) -> EventStatus:
         """One tick of the detector on the state groups, in place (they start as the current state)."""

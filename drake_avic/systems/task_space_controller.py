@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable, MultibodyForces
-from pydrake.systems.framework import EventStatus, LeafSystem
+from pydrake.systems.framework import EventStatus, InputPort, LeafSystem
 
 from drake_avic.arm import TOOL_FRAME
 from drake_avic.core.laws.hybrid import HybridForceImpedanceLaw, TaskSpaceState
@@ -124,6 +124,20 @@ class TaskSpaceController(LeafSystem):
         # (`control_tick_times`).
         self.DeclareInitializationDiscreteUpdateEvent(self.CalcControl)
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, period_s, self.CalcControl)
+
+    # --- ports, as pydrake's systems give theirs: each name is declared once, in __init__ ----
+    def get_robot_state_input_port(self) -> InputPort:
+        return self._robot_state_port
+
+    def get_plan_sample_input_port(self) -> InputPort:
+        return self._plan_port
+
+    def get_measured_wrench_input_port(self) -> InputPort:
+        return self._wrench_port
+
+    def get_law_input_port(self, name: str) -> InputPort:
+        """The input of the law's `INPUTS` named `name`."""
+        return self._law_inputs[name][0]
 
     # --- the state the runner carries between trials ----------------------------------------
     def memory(self, context) -> np.ndarray:

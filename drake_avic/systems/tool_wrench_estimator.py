@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable
-from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
+from pydrake.systems.framework import BasicVector, EventStatus, InputPort, LeafSystem, OutputPort
 
 from drake_avic.core.low_pass import low_pass_alpha, low_pass_into
 from drake_avic.systems.scratch import declare_scratch, scratch
@@ -70,9 +70,20 @@ class ToolWrenchEstimator(LeafSystem):
         else:
             self._measurement_port = self.DeclareVectorInputPort("sensor_wrench", 6)
         self._state_index = self.DeclareDiscreteState(13)
-        self.DeclareVectorOutputPort("wrench", 6, self.CalcWrench,
+        self._wrench_port = self.DeclareVectorOutputPort("wrench", 6, self.CalcWrench,
                                      prerequisites_of_calc={self.discrete_state_ticket(self._state_index)})
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self.CalcSample)
+
+    # --- ports, as pydrake's systems give theirs: each name is declared once, in __init__ ----
+    def get_robot_state_input_port(self) -> InputPort:
+        return self._robot_state_port
+
+    def get_measurement_input_port(self) -> InputPort:
+        """The source's measurement: `torque_external` or `sensor_wrench`."""
+        return self._measurement_port
+
+    def get_wrench_output_port(self) -> OutputPort:
+        return self._wrench_port
 
     def raw_wrench(self, context) -> np.ndarray:
         """The untared, unfiltered [force; torque] on the tool (world frame, about the sensor origin)."""

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
+from pydrake.systems.framework import BasicVector, EventStatus, InputPort, LeafSystem, OutputPort
 
 from drake_avic.core.safety import WATCHDOG, SafetyLimits, guard, rate_limited
 from drake_avic.systems.scratch import declare_scratch, scratch
@@ -69,9 +69,29 @@ class TorqueSafety(LeafSystem):
         initial[_STATUS_T] = -1.0                                # any first status is fresh
         self._state_index = self.DeclareDiscreteState(initial)
         ticket = {self.discrete_state_ticket(self._state_index)}
-        self.DeclareVectorOutputPort("torque", n, self.CalcTorque)
-        self.DeclareVectorOutputPort("stop_reason", 1, self.CalcStopReason, prerequisites_of_calc=ticket)
+        self._torque_port = self.DeclareVectorOutputPort("torque", n, self.CalcTorque)
+        self._stop_reason_port = self.DeclareVectorOutputPort("stop_reason", 1, self.CalcStopReason,
+                                                              prerequisites_of_calc=ticket)
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self.CalcUpdate)
+
+    # --- ports, as pydrake's systems give theirs: each name is declared once, in __init__ ----
+    def get_torque_desired_input_port(self) -> InputPort:
+        return self._torque_desired_port
+
+    def get_robot_state_input_port(self) -> InputPort:
+        return self._robot_state_port
+
+    def get_torque_external_input_port(self) -> InputPort:
+        return self._torque_external_port
+
+    def get_status_time_input_port(self) -> InputPort:
+        return self._status_time_port
+
+    def get_torque_output_port(self) -> OutputPort:
+        return self._torque_port
+
+    def get_stop_reason_output_port(self) -> OutputPort:
+        return self._stop_reason_port
 
     def _decide(self, context) -> np.ndarray:
         """This tick's new state; its first slice is the command."""

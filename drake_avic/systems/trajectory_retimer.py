@@ -28,7 +28,8 @@ import functools
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import (AbstractParameterIndex, BasicVector, CacheEntry, Context, LeafSystem,
+from pydrake.systems.framework import (AbstractParameterIndex, BasicVector, CacheEntry, Context, InputPort,
+                                       LeafSystem,
                                        ValueProducer)
 
 from drake_avic.core.estimators.contact_beliefs import CONTACT_KINDS
@@ -125,6 +126,13 @@ class TrajectoryRetimer(LeafSystem):
         _declare_plan_outputs(self, self._sample_cache, self.signal_slices)
         self.DeclareVectorOutputPort("desired_jerk", 6, self.CalcJerk, prerequisites_of_calc={
             self.time_ticket(), self._schedule_cache.ticket()})
+
+    # --- ports, as pydrake's systems give theirs: each name is declared once, in __init__ ----
+    def get_collision_times_input_port(self) -> InputPort:
+        return self._times_port
+
+    def get_contact_holds_input_port(self) -> InputPort:
+        return self._holds_port
 
     def set_schedule(self, context: Context, schedule: TransitionSchedule) -> None:
         """The schedule of the trial of this (new) context."""

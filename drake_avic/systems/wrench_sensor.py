@@ -22,7 +22,7 @@ import numpy as np
 from pydrake.common import RandomDistribution, RandomGenerator
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import Frame, RigidBody
-from pydrake.systems.framework import Context, DiagramBuilder, EventStatus, LeafSystem
+from pydrake.systems.framework import Context, DiagramBuilder, EventStatus, InputPort, LeafSystem
 from pydrake.systems.primitives import RandomSource
 
 from drake_avic.core.low_pass import low_pass_alpha, low_pass_into
@@ -93,6 +93,25 @@ class WrenchSensor(LeafSystem):
         self._pipeline = self.DeclareDiscreteState(6 * (delay + 1)) if delay else None
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self.CalcSample)
 
+    # --- ports, as pydrake's systems give theirs: each name is declared once, in __init__ ----
+    def get_reaction_forces_input_port(self) -> InputPort:
+        return self._reaction_port
+
+    def get_body_poses_input_port(self) -> InputPort:
+        return self._poses_port
+
+    def get_body_spatial_velocities_input_port(self) -> InputPort:
+        return self._velocities_port
+
+    def get_body_spatial_accelerations_input_port(self) -> InputPort:
+        return self._accelerations_port
+
+    def get_noise_input_port(self) -> InputPort:
+        """The `noise` input (only `noisy` sensors have one)."""
+        if self._noise_port is None:
+            raise RuntimeError(f"wrench sensor {self.get_name()!r} has no noise input: it is not noisy")
+        return self._noise_port
+
     @property
     def noisy(self) -> bool:
         """Whether a noise std > 0 or a noise burst (then the `noise` input must be connected)."""
@@ -145,7 +164,7 @@ def add_noise_source(builder: DiagramBuilder, sensor: WrenchSensor) -> RandomSou
     """
     source = builder.AddNamedSystem(sensor.get_name() + "_noise", RandomSource(
         RandomDistribution.kGaussian, 6, sensor.period_s))
-    builder.Connect(source.get_output_port(), sensor.GetInputPort("noise"))
+    builder.Connect(source.get_output_port(), sensor.get_noise_input_port())
     return source
 
 
