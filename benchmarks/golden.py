@@ -6,8 +6,8 @@ must stay bit for bit through a refactoring.
 
 To capture the code before a change, check it out beside (`git worktree add /tmp/base HEAD`)
 and put it first on the path: `PYTHONPATH=/tmp/base python benchmarks/golden.py capture ...`.
-Wall times (`wall_time_s`, `real_time_factor`) are left out of the compare; the rest must be
-identical, NaN where NaN. Exit 0: all equal; 1: the first differences are printed.
+Wall times (`wall_time_s`, `real_time_factor`) and the learned state's echo of the scenario
+(`scenario_fields`) are left out of the compare; the rest must be identical, NaN where NaN. Exit 0: all equal; 1: the first differences are printed.
 """
 from __future__ import annotations
 
@@ -54,6 +54,8 @@ def _json(path: Path):
     for trial in data.get("trials", []) if isinstance(data, dict) else []:
         for key in TIMINGS:
             trial.pop(key, None)
+    if path.name.startswith("learned_state"):
+        data.pop("scenario_fields", None)    # the scenario's echo (its form may change), not what was learned
     return data
 
 
