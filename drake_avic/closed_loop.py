@@ -20,6 +20,7 @@ from pydrake.systems.framework import Context, Diagram, DiagramBuilder, EventSta
 from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
 from drake_avic.config import Scenario
+from drake_avic.io import metrics
 from drake_avic.controllers import STATE_PORT, TORQUE_PORT, WRENCH_PORT, ControllerStack, build_controller
 from drake_avic.learned import Learned
 from drake_avic.resolved import ResolvedScenario, resolve
@@ -172,3 +173,11 @@ def build_closed_loop(scenario: Scenario | ResolvedScenario, meshcat: Meshcat | 
     diagram = builder.Build()
     diagram.set_name(scenario.name)
     return ClosedLoop(diagram=diagram, resolved=resolved, station=station, controls=controls, loggers=loggers)
+
+
+def judge(entry: dict, scenario: Scenario, contacts_learned: bool = True) -> None:
+    """Set a finished trial's `succeeded` and `failed_criteria` by the scenario's `success` criteria;
+    the expected contacts count only where the trial learned its contacts (contact handling)."""
+    expected = [ec.name for ec in scenario.expected_contacts] if contacts_learned else []
+    failed = metrics.failed_criteria(entry, scenario.success, expected)
+    entry.update(succeeded=not failed, failed_criteria=failed)

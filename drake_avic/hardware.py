@@ -32,14 +32,13 @@ from pydrake.systems.framework import Context, Diagram, DiagramBuilder, EventSta
 from pydrake.systems.lcm import LcmInterfaceSystem, LcmPublisherSystem, LcmSubscriberSystem
 from pydrake.systems.primitives import Demultiplexer, Multiplexer
 
-from drake_avic.closed_loop import SignalLog, add_loggers, halves, log_port, read_logs
+from drake_avic.closed_loop import SignalLog, add_loggers, halves, judge, log_port, read_logs
 from drake_avic.config import Scenario, check_initial_positions
 from drake_avic.controllers import STATE_PORT, TORQUE_PORT, WRENCH_PORT, ControllerStack, build_controller
 from drake_avic.core.safety import STOP_REASONS, workspace_box
 from drake_avic.io import metrics, plots, results
 from drake_avic.learned import Learned
 from drake_avic.resolved import SETTLE_S, ResolvedScenario, resolve
-from drake_avic.runner import judge
 from drake_avic.station import Station, build_station
 from drake_avic.systems.force_torque_receiver import ForceTorqueReceiver
 from drake_avic.systems.force_torque_sender import ForceTorqueSender

@@ -40,7 +40,7 @@ from drake_avic.io.replay import frame_task, make_meshcat
 from drake_avic.config.scene_moves import scene_change_trials, scene_for_trial
 from drake_avic.config import Scenario
 from drake_avic import learned as learned_state
-from drake_avic.closed_loop import ClosedLoop, build_closed_loop
+from drake_avic.closed_loop import ClosedLoop, build_closed_loop, judge
 from drake_avic.learned import Learned
 from drake_avic.resolved import MAX_RUN_STEPS, SETTLE_S, ResolvedScenario, resolve
 
@@ -232,14 +232,6 @@ def _run(resolved: ResolvedScenario, out_dir: Path, options: RunOptions,
     if trials_bar is not None:
         trials_bar.close()
     return summary
-
-
-def judge(entry: dict, scenario: Scenario, contacts_learned: bool = True) -> None:
-    """Set a finished trial's `succeeded` and `failed_criteria` by the scenario's `success` criteria;
-    the expected contacts count only where the trial learned its contacts (contact handling)."""
-    expected = [ec.name for ec in scenario.expected_contacts] if contacts_learned else []
-    failed = metrics.failed_criteria(entry, scenario.success, expected)
-    entry.update(succeeded=not failed, failed_criteria=failed)
 
 
 def _learned_record(loop: ClosedLoop, learned: Learned, trials_completed: int) -> dict:

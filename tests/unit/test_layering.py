@@ -53,7 +53,7 @@ FLOORS = {
     "drake_avic.controllers": 7,
     "drake_avic.closed_loop": 8,
     "drake_avic.runner": 9,
-    "drake_avic.hardware": 9,   # the real arm over LCM: uses the runner's pieces
+    "drake_avic.hardware": 9,   # the real arm over LCM: the controller stack beside the runner
     "drake_avic.experiments": 10,
     "drake_avic.cli": 11,
     "drake_avic": 11,           # the package's __init__

@@ -9,7 +9,8 @@ from drake_avic.cli import _exit_code
 from drake_avic.config import ScenarioError, SuccessCriteria, parse_scenario
 from drake_avic.core.learning.contact_learning import contact_record
 from drake_avic.io import metrics, results
-from drake_avic.runner import judge, trial_line
+from drake_avic.closed_loop import judge
+from drake_avic.runner import trial_line
 
 SCENE = """\
 name: press
