@@ -206,11 +206,11 @@ def build_controller(resolved: ResolvedScenario, *, compensate_gravity: bool = T
     signal.add("plan", plan_source)
     signal.add("controller", controller)
 
-    builder.ExportInput(controller.GetInputPort("robot_state"), STATE_PORT)
-    builder.ExportInput(controller.GetInputPort("measured_wrench"), WRENCH_PORT)
+    builder.ExportInput(controller.get_robot_state_input_port(), STATE_PORT)
+    builder.ExportInput(controller.get_measured_wrench_input_port(), WRENCH_PORT)
     wrench = builder.AddNamedSystem("wrench_split", Demultiplexer([3, 3]))     # the force, for the detectors
     builder.ConnectInput(WRENCH_PORT, wrench.get_input_port())
-    builder.Connect(_plan_sample(builder, plan_source), controller.GetInputPort("plan_sample"))
+    builder.Connect(_plan_sample(builder, plan_source), controller.get_plan_sample_input_port())
     builder.ExportOutput(signal("controller", "joint_torques"), TORQUE_PORT)
 
     roles: dict[str, LeafSystem] = {"plan": plan_source, "controller": controller}
@@ -222,21 +222,22 @@ def build_controller(resolved: ResolvedScenario, *, compensate_gravity: bool = T
     with_modes = md.enabled and spec.mode_detection
     if with_modes or ch.enabled:            # the event detectors' noise floor (and the collision detector's force)
         conditioner = builder.AddNamedSystem("force_conditioner", ForceConditioner(period, scenario.sensor.cutoff_hz))
-        builder.Connect(wrench.get_output_port(0), conditioner.GetInputPort("measured_force"))
+        builder.Connect(wrench.get_output_port(0), conditioner.get_measured_force_input_port())
         roles["force_conditioner"] = conditioner
         signal.add("force_conditioner", conditioner)
         exported += [(name, "force_conditioner") for name in ("force_noise_std", "raw_noise_std")]
     if with_modes:
         library = ModeLibrary(threshold=md.threshold, confidence_threshold=md.confidence_threshold)
         mode_detector = builder.AddNamedSystem("mode_detector", ModeDetector(library, md, period))  # md IS-A DetectorParams
-        builder.Connect(wrench.get_output_port(0), mode_detector.GetInputPort("measured_force"))
-        builder.Connect(signal("force_conditioner", "raw_noise_std"), mode_detector.GetInputPort("force_noise_std"))
-        for name in ("tool_velocity", "tool_pose", "prediction_error"):
-            builder.Connect(signal("controller", name), mode_detector.GetInputPort(name))
-        builder.Connect(signal("plan", "force_axes"), mode_detector.GetInputPort("force_axes"))
+        builder.Connect(wrench.get_output_port(0), mode_detector.get_measured_force_input_port())
+        builder.Connect(signal("force_conditioner", "raw_noise_std"), mode_detector.get_force_noise_std_input_port())
+        builder.Connect(signal("controller", "tool_velocity"), mode_detector.get_tool_velocity_input_port())
+        builder.Connect(signal("controller", "tool_pose"), mode_detector.get_tool_pose_input_port())
+        builder.Connect(signal("controller", "prediction_error"), mode_detector.get_prediction_error_input_port())
+        builder.Connect(signal("plan", "force_axes"), mode_detector.get_force_axes_input_port())
         signal.add("mode_detector", mode_detector)
-        builder.Connect(signal("mode_detector", "mode"), controller.GetInputPort("mode"))
-        builder.Connect(signal("mode_detector", "in_detection"), controller.GetInputPort("force_max_stiffness"))
+        builder.Connect(signal("mode_detector", "mode"), controller.get_law_input_port("mode"))
+        builder.Connect(signal("mode_detector", "in_detection"), controller.get_law_input_port("force_max_stiffness"))
         roles["mode_detector"] = mode_detector
         exported += [(name, "mode_detector") for name in _MODE_SIGNALS]
 
@@ -273,16 +274,16 @@ def _add_contact_handling(builder: DiagramBuilder, resolved: ResolvedScenario, s
     anticipator = builder.AddNamedSystem("contact_anticipator", ContactAnticipator(
         learner.beliefs, period, ch.region_n_std, learner=learner))
     for system in (detector, anticipator):
-        for name in ("tool_pose", "tool_velocity"):
-            builder.Connect(signal("controller", name), system.GetInputPort(name))
+        builder.Connect(signal("controller", "tool_pose"), system.get_tool_pose_input_port())
+        builder.Connect(signal("controller", "tool_velocity"), system.get_tool_velocity_input_port())
     # The conditioned force and its noise floor.
-    builder.Connect(signal("force_conditioner", "filtered_force"), detector.GetInputPort("measured_force"))
-    builder.Connect(signal("force_conditioner", "force_noise_std"), detector.GetInputPort("force_noise_std"))
+    builder.Connect(signal("force_conditioner", "filtered_force"), detector.get_measured_force_input_port())
+    builder.Connect(signal("force_conditioner", "force_noise_std"), detector.get_force_noise_std_input_port())
     signal.add("collision_detector", detector)
     signal.add("anticipator", anticipator)
-    builder.Connect(signal("collision_detector", "collision_count"), anticipator.GetInputPort("collision_count"))
-    builder.Connect(signal("anticipator", "collision_times"), retimer.GetInputPort("collision_times"))
-    builder.Connect(detector.GetOutputPort("contact_holds"), retimer.GetInputPort("contact_holds"))
+    builder.Connect(signal("collision_detector", "collision_count"), anticipator.get_collision_count_input_port())
+    builder.Connect(signal("anticipator", "collision_times"), retimer.get_collision_times_input_port())
+    builder.Connect(detector.get_contact_holds_output_port(), retimer.get_contact_holds_input_port())
     for name in ("transition_alpha", "transition_stiffness", "transition_kind"):
-        builder.Connect(signal("plan", name), controller.GetInputPort(name))
+        builder.Connect(signal("plan", name), controller.get_law_input_port(name))
     return detector, anticipator

@@ -97,34 +97,34 @@ def build_lcm_interface(scenario: Scenario, lcm: DrakeLcmInterface, controller_p
     wrench = builder.AddNamedSystem("tool_wrench_estimator", ToolWrenchEstimator(
         controller_plant, "ft_sensor" if channel else "external_torque", period,
         cutoff_hz=scenario.sensor.cutoff_hz, tare_s=TARE_S))
-    builder.Connect(state.get_output_port(), wrench.GetInputPort("robot_state"))
+    builder.Connect(state.get_output_port(), wrench.get_robot_state_input_port())
     if channel:
         ft = builder.AddNamedSystem("ft_subscriber", LcmSubscriberSystem.Make(channel, lcmt_force_torque, lcm_system))
         ft_receiver = builder.AddNamedSystem("ft_receiver", ForceTorqueReceiver())
         builder.Connect(ft.get_output_port(), ft_receiver.get_input_port())
-        builder.Connect(ft_receiver.get_output_port(), wrench.GetInputPort("sensor_wrench"))
+        builder.Connect(ft_receiver.get_output_port(), wrench.get_measurement_input_port())
     else:
-        builder.Connect(receiver.get_torque_external_output_port(), wrench.GetInputPort("torque_external"))
+        builder.Connect(receiver.get_torque_external_output_port(), wrench.get_measurement_input_port())
 
     safety = builder.AddNamedSystem("torque_safety", TorqueSafety(
         controller_plant, scenario.robot.safety, workspace(scenario), period, dry_run))
-    builder.Connect(state.get_output_port(), safety.GetInputPort("robot_state"))
-    builder.Connect(receiver.get_torque_external_output_port(), safety.GetInputPort("torque_external"))
-    builder.Connect(receiver.get_time_measured_output_port(), safety.GetInputPort("status_time"))
+    builder.Connect(state.get_output_port(), safety.get_robot_state_input_port())
+    builder.Connect(receiver.get_torque_external_output_port(), safety.get_torque_external_input_port())
+    builder.Connect(receiver.get_time_measured_output_port(), safety.get_status_time_input_port())
     sender = builder.AddNamedSystem("iiwa_command_sender", IiwaCommandSender(7, IiwaControlMode.kTorqueOnly))
-    builder.Connect(safety.GetOutputPort("torque"), sender.get_torque_input_port())
+    builder.Connect(safety.get_torque_output_port(), sender.get_torque_input_port())
     builder.Connect(receiver.get_time_measured_output_port(), sender.get_time_input_port())   # the status it answers
     command = builder.AddNamedSystem("iiwa_command_publisher", LcmPublisherSystem.Make(
         IIWA_COMMAND, lcmt_iiwa_command, lcm_system, publish_period=LCM_PERIOD_S, use_cpp_serializer=True))
     builder.Connect(sender.get_output_port(), command.get_input_port())
 
     builder.ExportOutput(state.get_output_port(), STATE_PORT)
-    builder.ExportOutput(wrench.GetOutputPort("wrench"), WRENCH_PORT)
-    builder.ExportInput(safety.GetInputPort("torque_desired"), TORQUE_PORT)
+    builder.ExportOutput(wrench.get_wrench_output_port(), WRENCH_PORT)
+    builder.ExportInput(safety.get_torque_desired_input_port(), TORQUE_PORT)
     builder.ExportOutput(receiver.get_torque_external_output_port(), "iiwa.torque_external")
     builder.ExportOutput(receiver.get_time_measured_output_port(), "iiwa.status_time")
-    builder.ExportOutput(safety.GetOutputPort("torque"), "iiwa.torque_commanded")
-    builder.ExportOutput(safety.GetOutputPort("stop_reason"), "safety.stop_reason")
+    builder.ExportOutput(safety.get_torque_output_port(), "iiwa.torque_commanded")
+    builder.ExportOutput(safety.get_stop_reason_output_port(), "safety.stop_reason")
     diagram = builder.Build()
     diagram.set_name("lcm_interface")
     return LcmInterface(diagram=diagram, safety=safety, wrench=wrench)
@@ -196,8 +196,8 @@ def build_sim_robot(resolved: ResolvedScenario, lcm: DrakeLcmInterface, *,
 
     if scenario.sensor.lcm_channel:
         ft = builder.AddNamedSystem("ft_sender", ForceTorqueSender(controller_plant))
-        builder.Connect(world.GetOutputPort(STATE_PORT), ft.GetInputPort("robot_state"))
-        builder.Connect(world.GetOutputPort(WRENCH_PORT), ft.GetInputPort("wrench"))
+        builder.Connect(world.GetOutputPort(STATE_PORT), ft.get_robot_state_input_port())
+        builder.Connect(world.GetOutputPort(WRENCH_PORT), ft.get_wrench_input_port())
         ft_publisher = builder.AddNamedSystem("ft_publisher", LcmPublisherSystem.Make(
             scenario.sensor.lcm_channel, lcmt_force_torque, lcm_system, publish_period=LCM_PERIOD_S))
         builder.Connect(ft.get_output_port(), ft_publisher.get_input_port())

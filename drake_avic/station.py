@@ -184,15 +184,15 @@ def _add_sensing(builder: DiagramBuilder, scenario: Scenario, plant: MultibodyPl
         spike_times_s=scenario.sensor.spike_times_s, spike_force_N=scenario.sensor.spike_force_N,
         faults=scenario.faults))
     sensor_noise = add_noise_source(builder, sensor) if sensor.noisy else None
-    builder.Connect(plant.get_reaction_forces_output_port(), sensor.GetInputPort("reaction_forces"))
-    builder.Connect(plant.get_body_poses_output_port(), sensor.GetInputPort("body_poses"))
-    builder.Connect(plant.get_body_spatial_velocities_output_port(), sensor.GetInputPort("body_spatial_velocities"))
+    builder.Connect(plant.get_reaction_forces_output_port(), sensor.get_reaction_forces_input_port())
+    builder.Connect(plant.get_body_poses_output_port(), sensor.get_body_poses_input_port())
+    builder.Connect(plant.get_body_spatial_velocities_output_port(), sensor.get_body_spatial_velocities_input_port())
     builder.Connect(plant.get_body_spatial_accelerations_output_port(),
-                    sensor.GetInputPort("body_spatial_accelerations"))
+                    sensor.get_body_spatial_accelerations_input_port())
     if scenario.force_field is not None:
         field = builder.AddNamedSystem("force_field", ForceField(plant, tool_body, scenario.force_field, duration_s))
-        builder.Connect(plant.get_body_poses_output_port(), field.GetInputPort("body_poses"))
+        builder.Connect(plant.get_body_poses_output_port(), field.get_body_poses_input_port())
         builder.Connect(plant.get_body_spatial_velocities_output_port(),
-                        field.GetInputPort("body_spatial_velocities"))
+                        field.get_body_spatial_velocities_input_port())
         builder.Connect(field.get_output_port(), plant.get_applied_spatial_force_input_port())
     return sensor, sensor_noise
