@@ -1,13 +1,10 @@
-"""The docs: `make docs` builds without a warning (Sphinx's own check of every internal link
-between the pages and of every docstring autodoc reads), every relative link of the Markdown
-pages points at a file and heading that exist, and `.. pydrake_system::` renders its ports."""
+"""The docs' pages: every relative link of the Markdown pages points at a file and heading that
+exist, and architecture.md's floors are test_layering's. The Sphinx build (`make docs`) is
+tested in tests/systems/test_docs_build.py (it takes about 25 s)."""
 from __future__ import annotations
 
 import importlib.util
 import re
-import subprocess
-import sys
-import textwrap
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -27,34 +24,6 @@ github_slug = _load(DOCS / "_ext" / "repo_links.py", "_docs_repo_links").github_
 
 _LINK = re.compile(r"(?<!!)\[[^\]]*\]\(([^)\s]+)\)|!\[[^\]]*\]\(([^)\s]+)\)")
 _FENCE = re.compile(r"^(```|~~~).*?^\1", re.S | re.M)
-
-
-def sphinx(source: Path, out: Path, *extra: str) -> subprocess.CompletedProcess:
-    """`make docs`' command (warnings as errors), from scratch, into `out`."""
-    return subprocess.run([sys.executable, "-m", "sphinx", "-W", "--keep-going", "-E", "-q", "-b", "html",
-                           "-d", str(out / ".doctrees"), *extra, str(source), str(out)],
-                          capture_output=True, text=True, cwd=ROOT, timeout=600)
-
-
-def test_docs_build_without_warnings(tmp_path):
-    done = sphinx(DOCS, tmp_path)
-    assert done.returncode == 0, done.stderr[-6000:]
-    assert not done.stderr.strip(), done.stderr[-6000:]
-    # Every public module is in the API reference (a module that failed to import is a warning).
-    index = (tmp_path / "py-modindex.html").read_text()
-    for module in ("drake_avic.closed_loop", "drake_avic.station", "drake_avic.controllers", "drake_avic.runner",
-                   "drake_avic.learned", "drake_avic.config", "drake_avic.systems.mode_detector",
-                   "drake_avic.core.laws.avic", "drake_avic.core.estimators.igmm", "drake_avic.core.motion.plan",
-                   "drake_avic.core.events.mode_detection"):
-        assert f">{module}<" in index, module
-    # ... and every LeafSystem is, its class and its methods (undocumented ones too).
-    systems = (tmp_path / "api" / "systems.html").read_text()
-    for path in sorted((ROOT / "drake_avic" / "systems").glob("*.py")):
-        for name in re.findall(r"^class (\w+)\((?:LeafSystem|Diagram)\)", path.read_text(), re.M):
-            assert f'id="drake_avic.systems.{path.stem}.{name}"' in systems, name
-    for page in PAGES:
-        if page.parent == DOCS:
-            assert (tmp_path / f"{page.stem}.html").exists(), page.name
 
 
 def _anchors(page: Path) -> set[str]:
@@ -116,34 +85,3 @@ def test_a_broken_link_is_found(tmp_path):
                     "[gone](missing.md) [no heading](there.md#nowhere)\n\n```\n[in code](ignored.md)\n```\n")
     assert [line.split(": ", 1)[1] for line in broken_links([page])] == [
         "missing.md (no such file)", "there.md#nowhere (no such heading)"]
-
-
-def test_pydrake_system_renders_the_ports_and_rejects_a_malformed_block(tmp_path):
-    source = tmp_path / "src"
-    source.mkdir()
-    (source / "conf.py").write_text(f"import sys\nsys.path.insert(0, {str(DOCS / '_ext')!r})\n"
-                                    "extensions = ['pydrake_system']\n")
-    block = textwrap.dedent("""\
-        Good
-        ====
-
-        .. pydrake_system::
-
-            name: ModeDetector
-            input_ports:
-            - measured_force
-            - tool_velocity
-            output_ports:
-            - mode
-        """)
-    (source / "index.rst").write_text(block)
-    done = sphinx(source, tmp_path / "out")
-    assert done.returncode == 0, done.stderr
-    html = (tmp_path / "out" / "index.html").read_text()
-    # the block: inputs into the system's box on the left, outputs out of it on the right
-    assert "measured_force ──▶│" in html and "tool_velocity  ──▶│" in html and "│──▶ mode" in html, html
-    assert "ModeDetector" in html
-
-    (source / "index.rst").write_text(block.replace("output_ports:", "outputs:"))
-    done = sphinx(source, tmp_path / "bad")
-    assert done.returncode != 0 and "pydrake_system: unknown keys ['outputs']" in done.stderr, done.stderr
