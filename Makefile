@@ -13,9 +13,9 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m ipykernel install --sys-prefix --name python3 >/dev/null
 	touch $(STAMP)
 
-# Rewrites results/ each time (--overwrite clears only a results folder of ours).
+# Rewrites results/demo/ each time (--overwrite replaces only the files its run before wrote).
 demo: $(STAMP)
-	$(BIN)/drake-avic run diagrams/multi_collision.yaml --trials 3 --out results --overwrite --record-html
+	$(BIN)/drake-avic run diagrams/multi_collision.yaml --trials 3 --out results/demo --overwrite --record-html
 
 # JupyterLab on notebooks/, from .venv (installs the notebooks extra first).
 lab: $(STAMP) $(VENV)/.lab

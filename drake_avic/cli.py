@@ -31,15 +31,12 @@ from pathlib import Path
 from typing import Sequence
 
 from drake_avic.experiments.registry import EXPERIMENTS
+from drake_avic.io import ownership
 from drake_avic.io.progress import configure_logging
 from drake_avic.io.resources import builtin_diagrams, resolve_scenario_path
 
 _logger = logging.getLogger("drake_avic.cli")     # also as __main__ (python -m drake_avic.cli)
 
-# What a results folder of ours holds (the runner's and `reproduce`'s outputs): --overwrite
-# clears a folder only when it holds one of the first two.
-_RESULTS_MARKERS = ("summary.json", "learned_state.json")
-_TRIAL_DIR = re.compile(r"trial_\d+")
 # LaTeX labels the diagrams' comments cite, as in "(fig:collision_task_setup)".
 _LATEX_LABEL = re.compile(r"\s*\((?:(?:fig|tab|sec|eq|alg):[\w-]+(?:,\s*)?)+\)")
 
@@ -69,7 +66,8 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--controller", help="controller kind (default: the scenario's; drake-avic list shows them)")
     run.add_argument("--out", type=_folder, help="output folder, new or empty (default: results; not with --resume)")
     run.add_argument("--overwrite", action="store_true",
-                     help="clear the --out folder first (only a results folder: summary.json or trial_K/ in it)")
+                     help="replace the run in the --out folder (only the files its .drake-avic marker lists; "
+                          "kept until the new trial 1 is committed)")
     run.add_argument("--resume", type=_folder, metavar="DIR",
                      help="continue the trials in DIR from its learned_state.json (writes into DIR)")
     run.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
@@ -143,39 +141,39 @@ def _unknown_scenario(name: str) -> str:
             f"built-in: {', '.join(builtin)}")
 
 
-def _is_results_folder(folder: Path) -> bool:
-    return any((folder / m).is_file() for m in _RESULTS_MARKERS) or any(
-        p.is_dir() and _TRIAL_DIR.fullmatch(p.name) for p in folder.iterdir())
+def _locked_problem(folder: Path, option: str) -> str | None:
+    """Whether another run holds `folder`'s lock (told at once, naming its pid), or None."""
+    if folder.is_dir() and (pid := ownership.lock_holder(folder)) is not None:
+        return ownership.held_message(f"{option} {folder}", pid)
+    return None
 
 
 def _out_problem(out: Path, overwrite: bool = False) -> str | None:
     """Why results cannot be written into `out`, or None (nothing is created or cleared here).
-    A non-empty `out` is refused unless `overwrite`, and even then unless it is a results
-    folder of ours and not the current folder, an ancestor of it, home or root."""
+    A folder another run holds is refused at once. A non-empty `out` (its lock file aside) is
+    refused unless `overwrite`, and even then unless it carries our marker (ownership: only the
+    files it lists are replaced) and is not the current folder, an ancestor of it, home or root."""
     existing = next(p for p in (out, *out.absolute().parents) if p.exists())
     if not existing.is_dir():
         return f"--out {out}: {existing} exists and is not a folder"
     if not os.access(existing, os.W_OK | os.X_OK):
         return f"--out {out}: cannot write in {existing}"
-    if existing != out or not any(out.iterdir()):
-        return None
+    if existing != out or not any(p.name != ownership.LOCK for p in out.iterdir()):
+        return _locked_problem(out, "--out") if existing == out else None
+    if problem := _locked_problem(out, "--out"):
+        return problem
     if not overwrite:
         return f"--out {out}: not empty; give --overwrite to replace it, or --resume {out} to add trials"
     resolved, cwd = out.resolve(), Path.cwd().resolve()
     if resolved in (Path.home().resolve(), Path(resolved.anchor)) or cwd == resolved or resolved in cwd.parents:
         return f"--out {out}: --overwrite will not clear {resolved} (the current folder, one above it, home or root)"
-    if not _is_results_folder(out):
-        return (f"--out {out}: --overwrite clears only a results folder, and {out} holds no "
-                f"{' or '.join(_RESULTS_MARKERS)} or trial_K/")
-    return None
+    return ownership.overwrite_problem(out, f"--out {out}")
 
 
 def _clear(folder: Path) -> None:
-    for child in folder.iterdir():
-        if child.is_dir() and not child.is_symlink():
-            shutil.rmtree(child)
-        else:
-            child.unlink()
+    """Delete what the marked run in `folder` wrote, nothing else (for `--robot lcm`; `run` in
+    simulation sets the old run aside instead, until its trial 1 is committed)."""
+    ownership.clear_marked(folder, f"--out {folder}")
 
 
 def _description(path: Path) -> str:
@@ -211,6 +209,7 @@ def _export(args: argparse.Namespace) -> int:
     written = export_run(args.run_dir)
     if not written:
         return _fail(f"export {args.run_dir}: no trial_K/log.npz there")
+    ownership.note_written(args.run_dir, written)     # a marked run's: --overwrite replaces them with it
     for path in written:
         print(path)
     return 0
@@ -239,6 +238,8 @@ def _run(args: argparse.Namespace) -> int:
     out = args.resume or args.out or Path("results")
     if args.resume is None and (problem := _out_problem(out, args.overwrite)):
         return _fail(problem)
+    if args.resume is not None and (problem := _locked_problem(out, "--resume")):
+        return _fail(problem)
     # Imported here so that `--help`, `list` and bad arguments answer fast.
     from drake_avic.io.replay import frame_task, make_meshcat
     from drake_avic.config import load_scenario
@@ -257,9 +258,9 @@ def _run(args: argparse.Namespace) -> int:
     resolved = resolve(scenario, controller_kind=args.controller, source=str(path), check_reach=True)
     if args.robot == "sim" and not args.force:
         resolved.check_run_size(args.trials or scenario.trials)
-    if args.resume is None and out.is_dir():
-        _clear(out)                 # only now: bad input above leaves the folder as it was
     if args.robot == "lcm":
+        if args.resume is None and args.overwrite and out.is_dir():
+            _clear(out)             # only now: bad input above leaves the folder as it was
         return _run_lcm(args, resolved, out)
     meshcat = None
     if args.meshcat or args.record_html:
@@ -270,7 +271,7 @@ def _run(args: argparse.Namespace) -> int:
             _logger.info(f"Meshcat: {meshcat.web_url()}")
     # The runner tells each trial as it finishes (and its progress, unless -q).
     summary = run_trials(resolved, out, RunOptions(
-        trials=args.trials, resume=args.resume is not None,
+        trials=args.trials, resume=args.resume is not None, overwrite=args.overwrite,
         meshcat=meshcat, record_html=args.record_html, progress=args.verbosity >= 0))
     _logger.info(f"results in {out}/ (summary.json, trial_K/log.npz, figures)")
     if args.meshcat:
@@ -349,6 +350,8 @@ def _sweep(args: argparse.Namespace) -> int:
             return _fail(f"--resume {args.resume}: the sweep is the one planned in {args.resume}; "
                          "give no SCENARIO, --out or axes")
         out = args.resume
+        if problem := _locked_problem(out, "--resume"):
+            return _fail(problem)
     else:
         if args.scenario is None:
             return _fail("sweep: give a SCENARIO (or --resume DIR)")
@@ -409,7 +412,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             from drake_avic.config import ScenarioError
             from drake_avic.experiments.sweep import SweepError
 
-            if isinstance(exc, (ScenarioError, ResumeError, SweepError)):
+            if isinstance(exc, (ScenarioError, ResumeError, SweepError, ownership.FolderError)):
                 return _fail(str(exc))
             return _unexpected(exc, _results_folder(args))
 
@@ -475,6 +478,7 @@ def _unexpected(exc: Exception, folder: Path | None) -> int:
             with open(folder / ERROR_LOG, "a", encoding="utf-8") as f:
                 f.write(text)
             log = folder / ERROR_LOG
+            ownership.note_written(folder, [log])
         except OSError:
             pass
     if log is None:

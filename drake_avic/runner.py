@@ -19,7 +19,6 @@ from __future__ import annotations
 import json
 import logging
 import os
-import shutil
 import signal
 import sys
 import tempfile
@@ -34,7 +33,8 @@ from pydrake.geometry import Meshcat
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import EventStatus
 
-from drake_avic.io import metrics, plots, results
+from drake_avic.io import metrics, ownership, plots, results
+from drake_avic.io.ownership import FolderError, RunFolder
 from drake_avic.io.progress import Progress
 from drake_avic.io.replay import frame_task, make_meshcat
 from drake_avic.config.scene_moves import scene_change_trials, scene_for_trial
@@ -63,6 +63,7 @@ class RunOptions:
     record_html: bool = False
     progress: bool = True               # a bar on a terminal, else periodic INFO lines; per trial and over trials
     learned_state: dict | None = None   # a learned_state.json's content to start from
+    overwrite: bool = False             # out_dir holds a marked run: set it aside, deleted once trial 1 commits
 
 
 def simulate_trial(loop: ClosedLoop, trial: int, learned: Learned = Learned(), label: str = "",
@@ -133,6 +134,7 @@ class _Progress:
     created: Path | None        # the outermost folder this run made (None: out_dir was there)
     committed: int = 0          # trials in summary.json
     trial: int | None = None    # the trial under way (or just committed, while its figures are drawn)
+    owned: RunFolder | None = None      # out_dir locked and claimed: its marker lists what this run wrote
 
 
 def run_trials(scenario: Scenario | ResolvedScenario, out_dir: Path, options: RunOptions | None = None,
@@ -142,26 +144,60 @@ def run_trials(scenario: Scenario | ResolvedScenario, out_dir: Path, options: Ru
 
     Ctrl-C or SIGTERM (KeyboardInterrupt) raises `results.Interrupted`, whose message says what
     was kept; any other exception gets that as a note. Either way the uncommitted trial's folder
-    is removed, and out_dir too when this call made it and no trial was committed."""
+    is removed, and out_dir too when this call made it and no trial was committed.
+
+    out_dir is locked for the whole call (`ownership.RunFolder`: a second run into it raises
+    FolderError naming this one's pid) and carries the marker listing every file this call
+    writes; only those are ever removed. `options.overwrite`: the marked run in out_dir is set
+    aside until trial 1 is committed, and put back if the call stops before that."""
     options = options or RunOptions()
     out_dir = Path(out_dir)
     resolved = scenario if isinstance(scenario, ResolvedScenario) else resolve(
         scenario, controller_kind=options.controller_kind, source=source)
-    # A bad --resume folder is told before the slow build, and nothing is created.
-    resumed = _read_resume(out_dir, resolved) if options.resume else None
+    locked = None
+    if options.resume and out_dir.is_dir():         # locked before it is read: no run writes it meanwhile
+        locked = RunFolder(out_dir)
+        locked.lock(f"--resume {out_dir}")
+    try:
+        # A bad --resume folder is told before the slow build, and nothing is created.
+        resumed = _read_resume(out_dir, resolved) if options.resume else None
+    except BaseException:
+        locked.release() if locked else None
+        raise
     progress = _Progress(out_dir, None if resumed else _first_missing(out_dir),
                          committed=len(resumed[0]) if resumed else 0)
     try:
-        return _run(resolved, out_dir, options, resumed, progress)
+        return _run(resolved, out_dir, options, resumed, progress, locked)
     except KeyboardInterrupt:
         raise results.Interrupted(f"interrupted {_stopped_at(progress)}; {_discard(progress)}") from None
+    except FolderError:
+        raise                           # another run's folder: nothing of this run's there to discard
     except Exception as exc:
         exc.add_note(f"{_stopped_at(progress)}; {_discard(progress)}")
         raise
+    finally:
+        for owned in {id(o): o for o in (locked, progress.owned) if o is not None}.values():
+            owned.release()
+
+
+def _claim(out_dir: Path, options: RunOptions, resumed, progress: _Progress, locked: RunFolder | None) -> RunFolder:
+    """out_dir locked (if not yet) and claimed, its marker written first; `progress.owned` only once
+    it is ours, so that a failure here discards nothing of another run's."""
+    owned = locked or RunFolder(out_dir)
+    what = f"--resume {out_dir}" if resumed is not None else f"--out {out_dir}"
+    if locked is None:
+        owned.lock(what)
+    try:
+        owned.claim(overwrite=options.overwrite, adopt=resumed is not None, what=what)
+    except BaseException:
+        owned.release()
+        raise
+    progress.owned = owned
+    return owned
 
 
 def _run(resolved: ResolvedScenario, out_dir: Path, options: RunOptions,
-         resumed: tuple[list[dict], dict] | None, progress: _Progress) -> dict:
+         resumed: tuple[list[dict], dict] | None, progress: _Progress, locked: RunFolder | None = None) -> dict:
     scenario, kind = resolved.scenario, resolved.kind
     summary = {"scenario": scenario.name, "controller": kind, **results.versions(),
                "nominal_duration_s": scenario.nominal_duration_s, "trials": []}
@@ -176,6 +212,7 @@ def _run(resolved: ResolvedScenario, out_dir: Path, options: RunOptions,
     loop = build_closed_loop(resolved.with_scene(scene_for_trial(scenario, first)), meshcat)
     _logger.debug(f"built the {kind} closed loop of {scenario.name} in {time.perf_counter() - built:.2f} s")
     out_dir.mkdir(parents=True, exist_ok=True)      # after the build: bad input leaves no folder
+    owned = _claim(out_dir, options, resumed, progress, locked)
     learned = Learned()
     if options.learned_state is not None:
         learned = loop.load_learned(options.learned_state)
@@ -213,18 +250,23 @@ def _run(resolved: ResolvedScenario, out_dir: Path, options: RunOptions,
         judge(entry, scenario, contacts_learned=scenario.contact_handling.enabled)
         _logger.info(trial_line(entry))
         trial_dir = out_dir / f"trial_{trial}"
+        owned.add(trial_dir / "log.npz")
         results.write_log(trial_dir / "log.npz", log)
         _logger.debug(f"trial {trial}: {len(log['t'])} samples, {entry['wall_time_s']:.2f} s wall; "
                       f"wrote {trial_dir}")
         if options.record_html and meshcat is not None:
             html = meshcat.StaticHtml()
+            owned.add(trial_dir / "replay.html")
+            owned.add(out_dir / "replay.html")
             results.write_text(trial_dir / "replay.html", html)
             results.write_text(out_dir / "replay.html", html)   # the latest trial's
         summary["trials"].append(results.flag_non_finite(entry))
         with _signals_held():
-            _commit(out_dir, summary, state, committed_state)
+            _commit(out_dir, summary, state, committed_state, owned)
             progress.committed, committed_state = trial, state
-        _draw_figures(scenario, log, summary, out_dir, f"{scenario.name}, {kind}, trial {trial}", segment_ends_s)
+            owned.commit()                  # the old run set aside by --overwrite: gone now
+        _draw_figures(scenario, log, summary, out_dir, f"{scenario.name}, {kind}, trial {trial}", segment_ends_s,
+                      owned)
         if trials_bar is not None:
             trials_bar.update_to(trial - first + 1)
         if not summary["trials"][-1]["completed"]:
@@ -242,9 +284,11 @@ def _learned_record(loop: ClosedLoop, learned: Learned, trials_completed: int) -
             **loop.dump_learned(learned)}
 
 
-def _commit(out_dir: Path, summary: dict, state: dict, previous: dict) -> None:
+def _commit(out_dir: Path, summary: dict, state: dict, previous: dict, owned: RunFolder) -> None:
     """A trial's learned state, then summary.json, the commit point. The learned state before it
     is kept in learned_state.prev.json, so that a stop between the two writes resumes from it."""
+    for name in (results.LEARNED_STATE_PREV, results.LEARNED_STATE, results.SUMMARY):
+        owned.add(out_dir / name)
     if previous["trials_completed"] > 0:
         results.write_json(out_dir / results.LEARNED_STATE_PREV, previous)
     results.write_json(out_dir / results.LEARNED_STATE, state)
@@ -252,7 +296,7 @@ def _commit(out_dir: Path, summary: dict, state: dict, previous: dict) -> None:
 
 
 def _draw_figures(scenario: Scenario, log: dict, summary: dict, out_dir: Path, title: str,
-                  segment_ends_s: np.ndarray) -> None:
+                  segment_ends_s: np.ndarray, owned: RunFolder) -> None:
     """The latest trial's figures, after its commit: one that fails is told, named in the trial's
     entry (`figure_error`, summary.json written again), and the trial stays."""
     entry = summary["trials"][-1]
@@ -264,6 +308,7 @@ def _draw_figures(scenario: Scenario, log: dict, summary: dict, out_dir: Path, t
     errors = []
     for path, draw in figures:
         try:
+            owned.add(path)
             draw(path)
         except Exception as exc:        # matplotlib's own, or a value it cannot draw
             errors.append(f"{path.name}: {type(exc).__name__}: {_last_line(exc)}")
@@ -337,22 +382,31 @@ def _stopped_at(progress: _Progress) -> str:
 
 
 def _discard(progress: _Progress) -> str:
-    """Remove what was not committed: the trial under way's folder, and out_dir (and the empty
-    parents made with it) when this run made it and committed nothing. Says what was kept."""
-    out_dir = progress.out_dir
+    """Remove what was not committed, and only files this run wrote (its marker's list): the trial
+    under way's; with no trial committed every one, the old run set aside by --overwrite put back,
+    and out_dir (and the empty parents made with it) when this run made it and it is empty again.
+    Says what was kept."""
+    out_dir, owned = progress.out_dir, progress.owned
+    if owned is None:                       # never claimed: nothing of this run's is there
+        return "nothing kept"
     if progress.trial is not None and progress.trial > progress.committed:
-        shutil.rmtree(out_dir / f"trial_{progress.trial}", ignore_errors=True)
+        owned.discard(under=f"trial_{progress.trial}")
     if progress.committed == 0:
+        owned.discard()
+        if owned.previous is not None:
+            owned.restore()
+            return f"nothing kept; the run before in {out_dir} is back"
         if progress.created is None:
             return "nothing kept"
-        shutil.rmtree(out_dir, ignore_errors=True)
-        for parent in out_dir.parents:          # only those this run made, and only if empty
-            if parent == progress.created.parent:
+        owned.release()
+        (out_dir / ownership.LOCK).unlink(missing_ok=True)
+        for folder in (out_dir, *out_dir.parents):     # only those this run made, and only if empty
+            if folder == progress.created.parent:
                 break
             try:
-                parent.rmdir()
+                folder.rmdir()
             except OSError:
-                break
+                return f"nothing kept (what this run wrote in {out_dir} removed)"
         return f"nothing kept ({out_dir} removed)"
     kept = "trial 1" if progress.committed == 1 else f"trials 1-{progress.committed}"
     return f"{kept} kept; continue with `--resume {out_dir}`"

@@ -35,8 +35,9 @@ def run_job(job: Job) -> dict:
     state = None
     if job.learned_state_from is not None:
         state = read_json(job.learned_state_from)
+    # overwrite: an earlier reproduction's run there (its marked files only) is replaced.
     return run_trials(scenario, job.out_dir, RunOptions(trials=job.trials, learned_state=state,
-                                                        progress=False))
+                                                        progress=False, overwrite=True))
 
 
 def run_jobs(jobs: list[Job], workers: int = 2) -> list[dict]:

@@ -20,7 +20,7 @@ import io
 import itertools
 import logging
 import os
-import shutil
+import re
 import socket
 import sys
 import time
@@ -32,7 +32,7 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from drake_avic.experiments import cluster
-from drake_avic.io import results
+from drake_avic.io import ownership, results
 from drake_avic.io.progress import Progress
 
 _logger = logging.getLogger(__name__)
@@ -43,6 +43,8 @@ CELL = "cell.json"
 ATTEMPTS = "attempts.txt"        # one line per start of the cell: the worker's host, pid and Ray node
 FORMAT = 1
 DONE = ("ok", "failed")          # statuses --resume keeps
+CELLS = "cells"
+CELL_ID = re.compile(r"[0-9A-Za-z][0-9A-Za-z_-]{0,63}")     # we write 0000, 0001, ...
 # The summary.json trial entry's scalar fields (docs/formats.md, "Results"), one column each.
 METRICS = tuple(k for k, v in results.empty_trial(0).items() if not isinstance(v, list) and k != "trial") + (
     "failure",)
@@ -168,10 +170,39 @@ def read_spec(out_dir: Path) -> SweepSpec:
         data = results.read_json(path)
     except (OSError, ValueError) as exc:
         raise SweepError(f"{out_dir}: no readable {SWEEP} ({exc})") from None
-    if not isinstance(data, dict) or data.get("format") != FORMAT:
+    if not isinstance(data, dict) or type(data.get("format")) is not int or data["format"] != FORMAT:
         raise SweepError(f"{path}: not a sweep of format {FORMAT}")
-    return SweepSpec(data["scenario_text"], data["source"], [Axis(**a) for a in data["axes"]],
-                     data["cells"], data["trials"], data["overrides"])
+    try:
+        spec = SweepSpec(data["scenario_text"], data["source"], [Axis(**a) for a in data["axes"]],
+                         data["cells"], data["trials"], data["overrides"])
+    except (KeyError, TypeError) as exc:
+        raise SweepError(f"{path}: not a sweep of format {FORMAT} ({type(exc).__name__}: {exc})") from None
+    if (problem := _cells_problem(Path(out_dir), spec.cells)) is not None:
+        raise SweepError(f"{path}: {problem}")
+    return spec
+
+
+def _cells_problem(out_dir: Path, cells: object) -> str | None:
+    """Why a sweep.json's cells are not ones we wrote, or None: each an object whose id is a plain
+    name (no `..`, no separator, not absolute) naming a folder inside DIR/cells/, ids unique."""
+    if not isinstance(cells, list):
+        return "'cells' is not a list"
+    seen = set()
+    for i, cell in enumerate(cells):
+        if not isinstance(cell, dict):
+            return f"cells[{i}] is not an object"
+        cid = cell.get("id")
+        if not isinstance(cid, str) or not CELL_ID.fullmatch(cid):
+            return f"cells[{i}].id {cid!r} is not a cell id (letters, digits, _ and -)"
+        if (problem := ownership.path_problem(out_dir, f"{CELLS}/{cid}/{CELL}")) is not None:
+            return f"cells[{i}].id: {problem}"
+        if cid in seen:
+            return f"cells[{i}].id {cid!r} twice"
+        seen.add(cid)
+        if not isinstance(cell.get("overrides"), list) or not all(isinstance(o, str) for o in cell["overrides"]) \
+                or not isinstance(cell.get("values"), dict) or not isinstance(cell.get("controller"), str):
+            return f"cells[{i}]: its overrides, values or controller are not as a sweep writes them"
+    return None
 
 
 # --------------------------------------------------------------------------
@@ -192,18 +223,14 @@ def run_cell(task: dict) -> dict:
     worker = f"{socket.gethostname()}:{os.getpid()}:{ray.get_runtime_context().get_node_id()[:8]}"
     with open(cell_dir / ATTEMPTS, "a") as f:       # a retried cell shows two lines
         f.write(worker + "\n")
-    for child in cell_dir.iterdir():                 # a killed attempt's results: this one rewrites them
-        if child.is_dir():
-            shutil.rmtree(child)
-        elif child.name != ATTEMPTS:
-            child.unlink()
     wall = time.perf_counter()
     record = {"id": cell["id"], "worker": worker, "trials": []}
     try:
         scenario = parse_scenario(task["text"], source, cell["overrides"])
         check_plan_reachable(scenario, source)
+        # A killed attempt's results (its marker's files, nothing else) are replaced by this one's.
         summary = run_trials(scenario, cell_dir, RunOptions(trials=task["trials"], controller_kind=cell["controller"],
-                                                            progress=False), source=source)
+                                                            progress=False, overwrite=True), source=source)
         record["trials"] = [{k: t.get(k) for k in ("trial",) + METRICS} for t in summary["trials"]]
         failed = [t for t in summary["trials"] if not t["completed"]]
         record["status"] = "failed" if failed else "ok"
@@ -271,10 +298,13 @@ def finished_records(out_dir: Path, spec: SweepSpec) -> dict[str, dict]:
     """The records of the cells already complete in out_dir (status ok or failed)."""
     out = {}
     for cell in spec.cells:
-        path = Path(out_dir) / "cells" / cell["id"] / CELL
-        if path.exists():
-            record = results.read_json(path)
-            if record.get("status") in DONE:
+        path = Path(out_dir) / CELLS / cell["id"] / CELL
+        if path.is_file() and not path.is_symlink():
+            try:
+                record = results.read_json(path)
+            except (OSError, ValueError, RecursionError):
+                continue                # unreadable: the cell runs again
+            if isinstance(record, dict) and record.get("status") in DONE and isinstance(record.get("trials"), list):
                 out[cell["id"]] = record
     return out
 
@@ -289,6 +319,21 @@ def run_sweep(out_dir: Path, spec: SweepSpec, workers: int | None = None, addres
     or the cluster at `address`); returns the table's rows. Progress over cells with an ETA (a bar
     on a terminal, else lines) and a line per finished cell on the package's logger."""
     out_dir = Path(out_dir).absolute()
+    if (problem := _cells_problem(out_dir, spec.cells)) is not None:
+        raise SweepError(f"{out_dir}: {problem}")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    owned = ownership.RunFolder(out_dir)         # the driver holds the sweep's folder; each cell its own
+    try:
+        owned.lock(f"sweep {out_dir}")
+    except ownership.FolderError as exc:
+        raise SweepError(str(exc)) from None
+    try:
+        return _run_sweep(out_dir, spec, workers, address, resume)
+    finally:
+        owned.release()
+
+
+def _run_sweep(out_dir: Path, spec: SweepSpec, workers: int | None, address: str | None, resume: bool) -> list[dict]:
     records = finished_records(out_dir, spec) if resume else {}
     if not resume:
         write_spec(out_dir, spec)

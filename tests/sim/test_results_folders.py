@@ -1,4 +1,4 @@
-"""A run into a used results folder with --overwrite, recorded for the replay, then exported
+"""A run into a used results folder (a marked run's) with --overwrite, recorded for the replay, then exported
 to MCAP: the old results are gone, the recording server said nothing, and every MCAP channel
 equals the trial's log.npz. A trial's figures come after its commit, their text plain: one
 that cannot be drawn is recorded in the trial's entry, and the trial kept."""
@@ -25,8 +25,12 @@ def run(tmp_path_factory):
     out = tmp / "results"
     for leftover in ("trial_1", "trial_2", "trial_3"):           # an earlier run's, with more trials
         (out / leftover).mkdir(parents=True)
+        (out / leftover / "log.npz").write_bytes(b"old")
     (out / "summary.json").write_text('{"scenario": "multi_collision"}')
     (out / "contact_learning.png").write_bytes(b"old")
+    (out / ".drake-avic").write_text(json.dumps({          # its marker lists what it wrote
+        "format": 1, "tool": "drake-avic", "run_id": "earlier", "pid": 1,
+        "files": ["summary.json", "contact_learning.png", *(f"trial_{k}/log.npz" for k in (1, 2, 3))]}))
     done = subprocess.run([sys.executable, "-m", "drake_avic.cli", "run", str(tmp / "short.yaml"), "--trials", "1",
                            "--out", str(out), "--overwrite", "--record-html"], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
@@ -36,7 +40,7 @@ def run(tmp_path_factory):
 def test_overwrite_leaves_only_this_runs_results(run):
     out, _ = run
     assert sorted(p.name for p in out.iterdir()) == [
-        "learned_state.json", "replay.html", "summary.json", "trial_1"]
+        ".drake-avic", ".drake-avic.lock", "learned_state.json", "replay.html", "summary.json", "trial_1"]
     assert '"short_press"' in (out / "summary.json").read_text()
 
 

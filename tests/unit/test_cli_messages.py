@@ -1,5 +1,6 @@
 """The `drake-avic` command's answers that need no simulation: --help without Drake, "did you
 mean" for a misspelled diagram or controller, `list`, and the refusals of --out."""
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -51,8 +52,11 @@ def test_list_gives_one_clean_sentence_per_diagram(capsys):
 
 
 def _results_folder(path: Path) -> Path:
+    """A run's folder as this version marks it (.drake-avic lists what the run wrote)."""
     (path / "trial_1").mkdir(parents=True)
     (path / "summary.json").write_text("{}")
+    (path / ".drake-avic").write_text(json.dumps({"format": 1, "tool": "drake-avic", "run_id": "x", "pid": 1,
+                                                  "files": ["summary.json"]}))
     return path
 
 
@@ -60,7 +64,7 @@ def test_a_non_empty_out_is_refused_without_overwrite(capsys, tmp_path):
     out = _results_folder(tmp_path / "res")
     assert main(["run", SCENARIO, "--out", str(out)]) == 2
     assert f"--out {out}: not empty; give --overwrite to replace it, or --resume {out}" in one_line_error(capsys)
-    assert sorted(p.name for p in out.iterdir()) == ["summary.json", "trial_1"]
+    assert sorted(p.name for p in out.iterdir()) == [".drake-avic", "summary.json", "trial_1"]
 
 
 @pytest.mark.parametrize("argv, option", [
@@ -81,7 +85,7 @@ def test_overwrite_refuses_a_folder_that_is_not_ours(capsys, tmp_path):
     out.mkdir()
     (out / "chapter1.tex").write_text("keep me")
     assert main(["run", SCENARIO, "--out", str(out), "--overwrite"]) == 2
-    assert "--overwrite clears only a results folder" in one_line_error(capsys)
+    assert "--overwrite clears only a results folder of ours (one with a .drake-avic marker)" in one_line_error(capsys)
     assert (out / "chapter1.tex").read_text() == "keep me"
 
 
@@ -105,7 +109,7 @@ def test_bad_input_after_overwrite_leaves_the_folder_as_it_was(capsys, tmp_path)
     out = _results_folder(tmp_path / "res")
     assert main(["run", SCENARIO, "--out", str(out), "--overwrite", "--set", "plan.segments[1].duration=0"]) == 2
     assert "plan.segments[1].duration" in one_line_error(capsys)
-    assert sorted(p.name for p in out.iterdir()) == ["summary.json", "trial_1"]
+    assert sorted(p.name for p in out.iterdir()) == [".drake-avic", "summary.json", "trial_1"]
 
 
 def test_export_needs_a_format_and_a_run_folder(capsys, tmp_path):
