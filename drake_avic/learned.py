@@ -25,7 +25,9 @@ import numpy as np
 from pydrake.systems.framework import Context, LeafSystem
 
 from drake_avic.core.estimators.contact_beliefs import MAX_CONTACTS, belief_layout
-from drake_avic.core.learning.contact_learning import approach_state_layout
+from drake_avic.core.estimators.learned_fields import FieldError
+from drake_avic.core.estimators.modes import ModeLibrary
+from drake_avic.core.learning.contact_learning import approach_state_layout, learned_arrays
 
 FORMAT = 2
 READABLE_FORMATS = (1, 2)     # format 1: the objects' own dumps, before the learned state was arrays
@@ -130,7 +132,17 @@ def problem(state: Mapping, law=None) -> str | None:
     that is not finite (null or NaN only in UNSET_PARTS), contact beliefs of inconsistent shapes
     or with a covariance that is not symmetric positive definite, and, with the controller's
     `law`, a controller state that does not fit it or a forward model whose mixture weights are
-    not positive summing to 1 or whose covariances are not symmetric positive definite."""
+    not positive summing to 1 or whose covariances are not symmetric positive definite.
+
+    Before those, the file's schema (`_schema_problem`): `format` an integer this version reads,
+    `trials_completed` a non-negative integer, every number a JSON number (not a bool, not a
+    string such as "NaN" or "1.0"), and the counts whole, non-negative and within their caps:
+    an IGMM's `n_components` at most `max_components`, the mode library's modes and centroids,
+    the contact beliefs' and approach models' counts (each part's own import checks,
+    `learned_fields.FieldError`, naming the field: `controller_state.models[1].n_components:
+    13 is above the cap 12`)."""
+    if (found := _schema_problem(state)) is not None:
+        return found
     for key in PARTS:          # a part that is null: this controller stack has none
         if state.get(key) is not None and (found := _non_finite(state[key], key)) is not None:
             return found
@@ -138,7 +150,76 @@ def problem(state: Mapping, law=None) -> str | None:
     if handling and handling.get("format") == 2:
         if (found := _beliefs_problem(handling)) is not None:
             return found
+        if (found := _field_problem("contact_handling", lambda: learned_arrays(handling))) is not None:
+            return found
+    if (library := state.get("mode_library")) is not None:
+        if (found := _field_problem("mode_library", lambda: ModeLibrary().state_from_dict(library))) is not None:
+            return found
     return _law_problem(state.get("controller_state") or {}, law) if law is not None else None
+
+
+def _schema_problem(state: Mapping) -> str | None:
+    """The file's own fields and the JSON types of every value under its parts (see `problem`)."""
+    version = state.get("format", 1)
+    if type(version) is not int:            # True == 1 and 2.0 == 2 in Python: neither is a format
+        return f"format: {version!r} is not an integer"
+    if version not in READABLE_FORMATS:
+        return f"format: {version!r} is not one this version reads {READABLE_FORMATS}"
+    if "trials_completed" in state:
+        done = state["trials_completed"]
+        if type(done) is not int or done < 0:
+            return f"trials_completed: {done!r} is not a non-negative integer"
+    for key in ("scenario", "controller"):
+        if key in state and not isinstance(state[key], str):
+            return f"{key}: {state[key]!r} is not a string"
+    for key in PARTS:
+        if state.get(key) is not None and not isinstance(state[key], Mapping):
+            return f"{key}: a JSON {type(state[key]).__name__}, not an object"
+        if state.get(key) is not None and (found := _type_problem(state[key], key)) is not None:
+            return found
+    handling = state.get("contact_handling") or {}
+    if "format" in handling and (type(handling["format"]) is not int or handling["format"] not in (1, 2)):
+        return f"contact_handling.format: {handling['format']!r} is not 1 or 2"
+    return None
+
+
+_TEXT_LISTS = ("contact_handling.expected_names",)     # the only lists of strings
+
+
+def _type_problem(value: Any, path: str, in_list: bool = False) -> str | None:
+    """The first value under `value` whose JSON type no run writes there, or None: a bool
+    anywhere (no learned state holds one), a string in a list of numbers, a string that reads
+    as a number (written as "NaN" or "1.0", where numpy would take it for one)."""
+    if isinstance(value, Mapping):
+        return next((found for k, v in value.items()
+                     if (found := _type_problem(v, f"{path}.{k}")) is not None), None)
+    if isinstance(value, list):
+        return next((found for i, v in enumerate(value)
+                     if (found := _type_problem(v, f"{path}[{i}]", True)) is not None), None)
+    if isinstance(value, bool):
+        return f"{path}: {value!r} is a boolean, not a number"
+    if isinstance(value, str) and ((in_list and not path.startswith(_TEXT_LISTS)) or _reads_as_number(value)):
+        return f"{path}: {value!r} is a string, not a number"
+    return None
+
+
+def _reads_as_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _field_problem(part: str, check) -> str | None:
+    """What `check()` (a part's import) refuses, under `part`'s name, or None."""
+    try:
+        check()
+    except FieldError as exc:
+        return f"{part}.{exc}"
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
+        return f"{part}: {exc}"
+    return None
 
 
 def _non_finite(value: Any, path: str) -> str | None:
@@ -187,6 +268,8 @@ def _law_problem(controller_state: Mapping, law) -> str | None:
         return None
     try:
         vector = law.import_learned_state(controller_state)
+    except FieldError as exc:
+        return f"controller_state.{exc}"
     except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
         return f"controller_state: {exc}"
     base = getattr(law, "base", law)         # a transition blend learns what its base law learns

@@ -138,6 +138,7 @@ from sklearn.exceptions import NotFittedError
 from drake_avic.core.estimators.igmm_kernels import (BAD, FLAT_PARTS, NOVEL, PRUNE, REFRESH, SPLIT, finish_row,
                                                      learn_and_regress_step, learn_row_step, regress_row_flat,
                                                      track_spread)
+from drake_avic.core.estimators.learned_fields import count, flag, non_negative
 from drake_avic.core.layout import Layout
 
 _LOG_2PI = float(np.log(2.0 * np.pi))
@@ -788,6 +789,24 @@ class IncrementalGMM(BaseEstimator):
         var = w @ (np.diagonal(self.covariances_, axis1=1, axis2=2) + (mu - mean) ** 2)
         self._all_data_mean[:] = mean
         self._all_data_m2[:] = var * n
+
+
+def check_state(vector: np.ndarray, n_features: int, n_inputs: int, max_components: int) -> None:
+    """Whether a state vector read from a file (`state_layout`, today's size) is one a model
+    writes: its counts whole numbers within the cap (`initialized` 0 or 1, `n_components` at
+    most `max_components`, none when not initialized), the supports `sp` and `v` of the active
+    components and the running `data_m2` non-negative. FieldError names the part."""
+    slices = state_layout(n_features, n_inputs, max_components).slices
+    header = {name: vector[slices[name].start] for name in ("initialized", "n_components", "n_samples_seen",
+                                                             "updates_since_refresh")}
+    initialized = flag(header["initialized"], "initialized")
+    k = count(header["n_components"], "n_components", cap=int(max_components) if initialized else 0)
+    count(header["n_samples_seen"], "n_samples_seen")
+    count(header["updates_since_refresh"], "updates_since_refresh")
+    for name in ("sp", "v"):
+        non_negative(vector[slices[name]][:k], name)
+    for name in ("data_m2", "split_rows"):
+        non_negative(vector[slices[name]], name)
 
 
 def upgrade_state(vector: np.ndarray, n_features: int, n_inputs: int, max_components: int) -> np.ndarray:

@@ -57,6 +57,8 @@ import numpy as np
 from sklearn.base import BaseEstimator
 from sklearn.cluster import Birch
 
+from drake_avic.core.estimators.learned_fields import FieldError, count, non_negative, numbers
+
 FREE_SPACE_FEATURE = -1.0
 """Feature value of a free-space sample (no contact): far from every friction."""
 
@@ -263,27 +265,39 @@ class ModeLibrary(BaseEstimator):
     def state_from_dict(self, data: dict) -> np.ndarray:
         """The state array, in this library's layout, of a ``to_dict`` dump (version 2, or 1 of
         earlier releases: the same numbers as a list of per-mode records)."""
-        if data.get("format") != _FORMAT or data.get("version") not in (1, 2):
-            raise ValueError(f"mode_library: format {data.get('format')!r} version {data.get('version')!r} "
+        version = data.get("version")
+        if data.get("format") != _FORMAT or type(version) is not int or version not in (1, 2):
+            raise ValueError(f"mode_library: format {data.get('format')!r} version {version!r} "
                              f"is not a {_FORMAT} of version 1 or 2")
-        if data["version"] == 1:
+        if version == 1:
             modes = data["modes"]
-            rows = {"centroids": [r["centroids"] for r in modes], "weights": [r["weights"] for r in modes],
-                    **{name: [r[name] for r in modes] for name in ("sample_count", "visits", "mean", "m2")},
-                    "centroid_count": [len(r["centroids"]) for r in modes]}
+            if not isinstance(modes, list) or not all(isinstance(r, dict) for r in modes):
+                raise FieldError("modes", "is not a list of objects")
+            rows = {name: [numbers(r[name], f"modes[{m}].{name}") for m, r in enumerate(modes)]
+                    for name in ("centroids", "weights") + _PER_MODE}
+            rows["centroid_count"] = [float(len(c)) for c in rows["centroids"]]
             n = len(modes)
         else:
-            n = int(data["mode_count"])
-            rows = {name: data[name] for name in state_layout(1, 1) if name != "mode_count"}
+            n = count(data["mode_count"], "mode_count")
         if n > self.max_modes:
-            raise ValueError(f"mode_library: {n} modes do not fit max_modes={self.max_modes}")
+            raise FieldError("mode_count", f"{n} is above the cap {self.max_modes} "
+                                           f"({n} modes do not fit max_modes={self.max_modes})")
+        if version == 2:
+            rows = {name: numbers(data[name], name) for name in state_layout(1, 1) if name != "mode_count"}
+            for name, row in rows.items():
+                if row.ndim != (2 if name in ("centroids", "weights") else 1) or len(row) < n:
+                    raise FieldError(name, f"has shape {row.shape}, not {n} rows (mode_count)")
         lib = type(self)(**self.get_params()).set_state(self.empty_state())
         lib.state_[0] = n
         for m in range(n):
-            k = int(rows["centroid_count"][m])
-            if k > self.max_subclusters:
-                raise ValueError(f"mode_library: mode {m} has {k} centroids, more than "
-                                 f"max_subclusters={self.max_subclusters}")
+            k = count(rows["centroid_count"][m], f"centroid_count[{m}]", cap=self.max_subclusters)
+            for name in ("centroids", "weights"):
+                if len(rows[name][m]) < k:
+                    raise FieldError(f"{name}[{m}]", f"has {len(rows[name][m])} values for {k} centroids")
+            non_negative(rows["weights"][m][:k], f"weights[{m}]")
+            for name in ("sample_count", "visits"):
+                count(float(rows[name][m]), f"{name}[{m}]")
+            non_negative(rows["m2"][m], f"m2[{m}]")
             lib.centroids_[m, :k] = rows["centroids"][m][:k]
             lib.weights_[m, :k] = rows["weights"][m][:k]
             for name in ("centroid_count",) + _PER_MODE:

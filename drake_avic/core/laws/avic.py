@@ -32,10 +32,11 @@ from numba import njit
 from drake_avic.core.layout import EMPTY, Layout
 from drake_avic.core.laws.hybrid import (HybridForceImpedanceLaw, LawOutput, ParamsCheck, SharedGains,
                                         TaskSpaceState, cached_damping, force_gains, pi_force_control)
-from drake_avic.core.estimators.igmm import IGMMParams
+from drake_avic.core.estimators.igmm import IGMMParams, check_state
+from drake_avic.core.estimators.learned_fields import FieldError, flag, numbers
 from drake_avic.core.estimators.modes import MAX_MODES
 from drake_avic.core.estimators.forward_model import (FixedForwardModel, ForwardModelState, IncrementalForwardModel,
-                                                      tick_features)
+                                                      N_INPUTS, tick_features)
 from drake_avic.core.vec3 import norm3_at
 
 FEEDFORWARD_DIRECTIONS = ("motion", "force")
@@ -317,12 +318,27 @@ class AVICLaw(HybridForceImpedanceLaw):
             return learned
         models = state.get("models")
         if models is not None:        # forward models saved before the IGMM kept its running spread
-            rows = np.asarray(models, dtype=float)
+            rows = numbers(models, "models")
             size = self.LEARNED.parts["models"][1]
             if rows.ndim == 2 and rows.shape[0] == self.max_modes + 1 and rows.shape[1] != size:
                 upgrade = IncrementalForwardModel.upgrade_state
                 state = {**state, "models": np.array([upgrade(row, **self.model_params) for row in rows])}
-        return super().import_learned_state(state)
+        learned = super().import_learned_state(state)
+        self.check_learned(learned)
+        return learned
+
+    def check_learned(self, learned: np.ndarray) -> None:
+        """Whether `learned` is what models write: `mode_present` flags 0 or 1, and each slot's
+        IGMM state its counts within the cap (`igmm.check_state`); FieldError names the field,
+        e.g. `models[1].n_components`."""
+        for slot, present in enumerate(self.LEARNED.view(learned, "mode_present")):
+            flag(present, f"mode_present[{slot}]")
+        cap = {**IGMMParams().__dict__, **self.model_params}["max_components"]
+        for slot, row in enumerate(self.LEARNED.view(learned, "models")):
+            try:
+                check_state(row, N_INPUTS + 2, N_INPUTS, cap)
+            except FieldError as exc:
+                raise exc.under(f"models[{slot}]") from None
 
     # --- the law --------------------------------------------------------------------------
     def compute(self, s: TaskSpaceState, memory: np.ndarray,

@@ -67,6 +67,7 @@ from typing import Sequence
 
 import numpy as np
 
+from drake_avic.core.estimators.learned_fields import FieldError, count, numbers
 from drake_avic.core.layout import Layout
 from drake_avic.core.laws.hybrid import (
     STIFFNESS_FREE, STIFFNESS_MAX, ForceGains, HybridForceImpedanceLaw, LawOutput, ParamsCheck, SharedGains,
@@ -154,14 +155,16 @@ class BACLaw(HybridForceImpedanceLaw):
         L, learned = self.LEARNED, self.initial_learned()
         if not state:
             return learned
-        arrays = [np.asarray(state.get(k, []), dtype=float).reshape(-1, 6) for k in "FKD"]
+        if state.get("kind", "bac") != "bac":
+            raise FieldError("kind", f"{state['kind']!r} is not 'bac'")
+        arrays = [numbers(state.get(k, []), k).reshape(-1, 6) for k in "FKD"]
         n = max(len(X) for X in arrays)
         if n > self.max_ticks:
             raise ValueError(f"learned state: BAC's {n} time indices exceed max_ticks = {self.max_ticks}")
         for name, X in zip("FKD", arrays):
             L.view(learned, name)[:len(X)] = X
         L.view(learned, "ticks_learned")[0] = n
-        L.view(learned, "trials_learned")[0] = int(state.get("trials_learned", 0))
+        L.view(learned, "trials_learned")[0] = count(state.get("trials_learned", 0), "trials_learned")
         return learned
 
     # --- the law ---------------------------------------------------------------------------

@@ -24,6 +24,7 @@ from typing import Protocol, Sequence
 import numpy as np
 from numba import njit
 
+from drake_avic.core.estimators.learned_fields import numbers
 from drake_avic.core.layout import EMPTY, Layout
 
 #: Task-space stiffness [x, y, z (N/m), rx, ry, rz (N·m/rad)] in free space (`controller.stiffness_free`;
@@ -269,7 +270,7 @@ class HybridForceImpedanceLaw:
         for name, shape in self.LEARNED.parts.items():
             if name not in state:
                 raise ValueError(f"learned state: no {name!r} (expected {sorted(self.LEARNED.parts)})")
-            value = np.asarray(state[name], dtype=float)
+            value = numbers(state[name], name)          # exact: no bool, no "1.0" (FieldError)
             if value.shape != shape:
                 raise ValueError(f"learned state: {name!r} has shape {value.shape}, expected {shape}")
             self.LEARNED.view(learned, name)[...] = value

@@ -38,7 +38,8 @@ import numpy as np
 
 from drake_avic.core.estimators.approach_velocity import MAX_RECORDS, ApproachVelocityModel, approach_layout
 from drake_avic.core.events.collision_detection import CollisionEvent
-from drake_avic.core.estimators.contact_beliefs import MAX_CONTACTS, ContactBeliefs, belief_layout
+from drake_avic.core.estimators.contact_beliefs import CONTACT_KINDS, MAX_CONTACTS, ContactBeliefs, belief_layout
+from drake_avic.core.estimators.learned_fields import FieldError, count, flag, non_negative, numbers
 from drake_avic.core.layout import Layout
 from drake_avic.core.motion.transition_schedule import (
     BLEND_TIME_S, REGION_N_STD, ContactRegion, TransitionSchedule, transition_windows)
@@ -288,6 +289,8 @@ class ContactLearner:
     def import_state(self, state: Mapping[str, Any]) -> None:
         """Restore what `to_dict` wrote, or the format-1 dump of the objects (no "format" key)."""
         version = state.get("format", 1)
+        if type(version) is not int:             # True == 1, 2.0 == 2 in Python
+            raise FieldError("format", f"{version!r} is not an integer")
         if version == 1:
             self.beliefs = ContactBeliefs.from_dict(state["beliefs"])
             self.approach_models_ = {k: ApproachVelocityModel.from_dict(d)
@@ -298,11 +301,45 @@ class ContactLearner:
             if list(state["expected_names"]) != list(self.expected_names):
                 raise ValueError(f"contact handling: the learned state's expected contacts "
                                  f"{state['expected_names']} are not the scenario's {list(self.expected_names)}")
-            self.load_arrays(belief_layout(self.max_contacts).from_dict(state["beliefs"]),
-                             approach_state_layout(self.max_contacts).from_dict(state["approach"]))
+            self.load_arrays(*learned_arrays(state, self.max_contacts))
         else:
             raise ValueError(f"contact handling: learned state format {version!r} is not known "
                              f"(this version reads 1 and {LEARNED_FORMAT})")
+
+
+def learned_arrays(state: Mapping[str, Any], max_contacts: int = MAX_CONTACTS) -> tuple[np.ndarray, np.ndarray]:
+    """(belief array, approach array) of a learned state's `contact_handling` (format 2), read
+    exactly (`learned_fields.numbers`: no bool, no number as a string; null only where not
+    learned yet) and checked: the flags 0 or 1, `kind` an index of CONTACT_KINDS, `segment` -1
+    or more, the counts whole and non-negative, `n_records` within the records, the stds
+    non-negative. FieldError names the field (`beliefs.n_updates[0]`)."""
+    arrays = []
+    for group, layout in (("beliefs", belief_layout(max_contacts)), ("approach", approach_state_layout(max_contacts))):
+        given = state.get(group)
+        if not isinstance(given, Mapping):
+            raise FieldError(group, f"is a {type(given).__name__}, not an object")
+        x = layout.zeros()
+        for name in layout.names:
+            if name not in given:
+                raise FieldError(group, f"no {name!r}")
+            layout.set(x, name, numbers(given[name], f"{group}.{name}", layout.view(x, name).shape,
+                                        unset=group == "approach" and name != "modelled"))
+        arrays.append(x)
+    beliefs, approach = arrays
+    b, a = belief_layout(max_contacts), approach_state_layout(max_contacts)
+    for i in range(int(max_contacts)):
+        flag(b.view(beliefs, "active")[i], f"beliefs.active[{i}]")
+        count(b.view(beliefs, "kind")[i], f"beliefs.kind[{i}]", cap=len(CONTACT_KINDS) - 1)
+        count(b.view(beliefs, "segment")[i], f"beliefs.segment[{i}]", low=-1)
+        for name in ("n_updates", "n_widened"):
+            count(b.view(beliefs, name)[i], f"beliefs.{name}[{i}]")
+        flag(a.view(approach, "modelled")[i], f"approach.modelled[{i}]")
+        row, rows = approach_layout(), a.view(approach, "models")[i]
+        count(rows[row.slices["step"]][0], f"approach.models[{i}].step")
+        count(rows[row.slices["n_records"]][0], f"approach.models[{i}].n_records", cap=row.parts["records"][0])
+    count(b.view(beliefs, "n_trials")[0], "beliefs.n_trials")
+    non_negative(b.view(beliefs, "std"), "beliefs.std")
+    return beliefs, approach
 
 
 def plan_speed_max(plan, step_s: float = 0.01) -> float:
