@@ -25,6 +25,7 @@ from drake_avic.core.laws.registry import law_kinds, law_spec
 from drake_avic.core.motion.plan import (
     MAX_FORCE_AXIS_TRAVEL_M, MAX_FORCE_TARGET_N, MAX_TOOL_ACCELERATION_M_S2, MAX_TOOL_SPEED_M_S,
     MIN_SEGMENT_DURATION_S, TaskPlan)
+from drake_avic.core.safety import SafetyLimits
 
 __all__ = ["combined_friction", "validate"]
 
@@ -200,6 +201,7 @@ def _check_fields(c: _Checker, scenario: Scenario) -> None:
 
     if scenario.robot.initial_positions is not None:
         c.length("robot.initial_positions", scenario.robot.initial_positions, 7)
+    _check_safety(c, scenario.robot.safety)
 
     tool = scenario.tool
     c.positive_vec("tool.size", tool.size, 3)
@@ -274,6 +276,18 @@ def _check_fields(c: _Checker, scenario: Scenario) -> None:
     for name in ("max_tracking_error_rms_m", "max_force_error_rms_N"):
         if getattr(scenario.success, name) is not None:
             c.positive(f"success.{name}", getattr(scenario.success, name))
+
+
+def _check_safety(c: _Checker, safety: SafetyLimits) -> None:
+    """Every limit of `robot.safety` (core.safety.SafetyLimits) positive (finite: `validate`'s
+    first check), the external torque limit one per joint: a limit of 0 or less would stop
+    every run at its first tick or never let the guard act."""
+    for f in dataclasses.fields(SafetyLimits):
+        path, value = f"robot.safety.{f.name}", getattr(safety, f.name)
+        if isinstance(value, (list, tuple)):
+            c.positive_vec(path, value, 7)             # one per iiwa joint
+        else:
+            c.positive(path, value)
 
 
 def _check_controller(c: _Checker, ctrl: Controller) -> None:
