@@ -170,12 +170,6 @@ def _out_problem(out: Path, overwrite: bool = False) -> str | None:
     return ownership.overwrite_problem(out, f"--out {out}")
 
 
-def _clear(folder: Path) -> None:
-    """Delete what the marked run in `folder` wrote, nothing else (for `--robot lcm`; `run` in
-    simulation sets the old run aside instead, until its trial 1 is committed)."""
-    ownership.clear_marked(folder, f"--out {folder}")
-
-
 def _description(path: Path) -> str:
     """The first sentence of a diagram's leading comment, without its LaTeX labels."""
     lines = []
@@ -259,8 +253,6 @@ def _run(args: argparse.Namespace) -> int:
     if args.robot == "sim" and not args.force:
         resolved.check_run_size(args.trials or scenario.trials)
     if args.robot == "lcm":
-        if args.resume is None and args.overwrite and out.is_dir():
-            _clear(out)             # only now: bad input above leaves the folder as it was
         return _run_lcm(args, resolved, out)
     meshcat = None
     if args.meshcat or args.record_html:
@@ -298,7 +290,11 @@ def _run_lcm(args: argparse.Namespace, resolved, out: Path) -> int:
     if args.trials not in (None, 1) or args.resume is not None or args.meshcat or args.record_html:
         return _fail("--robot lcm runs one trial: not with --trials, --resume, --meshcat or --record-html")
     try:
-        summary = run_lcm(resolved, out, lcm_url=args.lcm_url, sim_robot=args.sim_robot, dry_run=args.dry_run)
+        # Locked and marked as `run` in simulation is: --overwrite sets the run before aside until
+        # this one's trial is written, and replaces only its marked files.
+        with ownership.writing(out, ("summary.json", "trial_1/log.npz", "trial_1/overview.png"),
+                               overwrite=args.overwrite, what=f"--out {out}"):
+            summary = run_lcm(resolved, out, lcm_url=args.lcm_url, sim_robot=args.sim_robot, dry_run=args.dry_run)
     except StartError as exc:
         _logger.error(str(exc))
         return 1

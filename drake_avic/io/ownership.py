@@ -23,6 +23,7 @@ import os
 import re
 import tempfile
 import uuid
+from contextlib import contextmanager
 from pathlib import Path, PurePosixPath
 
 MARKER = ".drake-avic"
@@ -343,18 +344,54 @@ def overwrite_problem(folder: Path, what: str) -> str | None:
     return None
 
 
-def clear_marked(folder: Path, what: str) -> None:
-    """Delete the files a folder's valid marker lists, and the marker (for a writer that keeps no
-    marker of its own, `--robot lcm`), under the folder's lock."""
+@contextmanager
+def writing(folder: Path, files, overwrite: bool = False, what: str = ""):
+    """For a writer that keeps no marker of its own (`--robot lcm`): in the block `folder` is
+    locked and claimed, `files` (relative paths) listed in its marker. An exception in the block
+    removes them and puts back the run set aside by `overwrite` (and the folder, if made here and
+    empty again); else the run set aside is deleted."""
+    folder = Path(folder)
+    created = next((p for p in (*reversed(folder.absolute().parents), folder.absolute()) if not p.exists()), None)
+    folder.mkdir(parents=True, exist_ok=True)
     owned = RunFolder(folder)
-    owned.lock(what)
     try:
-        marker = read_marker(folder, what)
-        if marker is not None:
-            owned.files = list(marker["files"])
-            owned.discard()
+        owned.lock(what)
+        owned.claim(overwrite=overwrite, what=what)
+    except BaseException:
+        owned.release()
+        _remove_made(folder, created)
+        raise
+    try:
+        for rel in files:
+            owned.add(folder / rel)
+        yield owned
+    except BaseException:
+        owned.discard()
+        owned.restore()
+        owned.release()
+        _remove_made(folder, created)
+        raise
+    else:
+        owned.commit()
     finally:
         owned.release()
+
+
+def _remove_made(folder: Path, created: Path | None) -> None:
+    """Remove `folder` and its parents up to `created` (the outermost made), while they hold
+    nothing but our lock file."""
+    if created is None:
+        return
+    here = folder.absolute()
+    while True:
+        try:
+            (here / LOCK).unlink(missing_ok=True) if [p.name for p in here.iterdir()] == [LOCK] else None
+            here.rmdir()
+        except OSError:
+            return
+        if here == created:
+            return
+        here = here.parent
 
 
 def note_written(folder: Path, paths) -> None:

@@ -154,3 +154,18 @@ def test_two_runs_started_together_into_one_new_out_never_mix(tiny_file, tmp_pat
     assert summary["nominal_duration_s"] == (0.6 if winner is a else 0.8)
     assert sorted(p.name for p in out.glob("trial_*")) == [f"trial_{k}" for k in range(1, trials + 1)]
     assert strict_json(out / ownership.MARKER)["pid"] == winner.pid
+
+
+def test_a_run_over_lcm_is_marked_and_overwritten_as_one_in_simulation(tmp_path):
+    out = tmp_path / "lcm"
+    plan = "plan.segments=[{to: [0.55, -0.38, 0.22], duration: 1.0}, {to: [0.55, -0.38, 0.30], duration: 0.5}]"
+    argv = ["-q", "run", "sliding_surfaces", "--robot", "lcm", "--lcm-url", "memq://", "--sim-robot", "--out",
+            str(out), "--set", plan]
+    assert main(argv) == 0
+    assert sorted(strict_json(out / ownership.MARKER)["files"]) == [
+        "summary.json", "trial_1/log.npz", "trial_1/overview.png"]
+    seed_user_files(out)
+    user = _user_files(out)
+    assert main([*argv, "--overwrite"]) == 0
+    assert _user_files(out) == user and not (out / ownership.PREVIOUS).exists()
+    assert strict_json(out / "summary.json")["robot"] == "lcm"
