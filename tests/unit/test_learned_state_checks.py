@@ -233,3 +233,18 @@ def test_the_mode_library_refuses_what_learned_load_would_take(edit, message):
     with pytest.raises(FieldError, match=re.escape(message)):
         ModeLibrary().state_from_dict(data)
     assert ModeLibrary().state_from_dict(copy.deepcopy(_LIBRARY))[0] == 1
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda s: s.__setitem__("trials_learned", True), "controller_state.trials_learned: True is a boolean, not a number"),
+    (lambda s: s.__setitem__("trials_learned", -1), "controller_state.trials_learned: -1 is negative"),
+    (lambda s: s["F"][0].__setitem__(2, "1.0"), "controller_state.F[0][2]: '1.0' is a string, not a number"),
+    (lambda s: s.__setitem__("kind", "avic"), "controller_state.kind: 'avic' is not 'bac'"),
+])
+def test_bac_s_learned_gains_are_read_exactly(edit, message):
+    bac = make_control_law(Controller(), "bac")
+    exported = bac.export_learned_state(bac.initial_learned())
+    exported.update(F=[[0.5] * 6] * 3, K=[[10.0] * 6] * 3, D=[[1.0] * 6] * 3, trials_learned=1)
+    assert learned.problem({"format": learned.FORMAT, "controller_state": exported}, bac) is None
+    edit(exported)
+    assert learned.problem({"format": learned.FORMAT, "controller_state": exported}, bac) == message
