@@ -170,10 +170,9 @@ def run_trials(scenario: Scenario | ResolvedScenario, out_dir: Path, options: Ru
         return _run(resolved, out_dir, options, resumed, progress, locked)
     except KeyboardInterrupt:
         raise results.Interrupted(f"interrupted {_stopped_at(progress)}; {_discard(progress)}") from None
-    except FolderError:
-        raise                           # another run's folder: nothing of this run's there to discard
     except Exception as exc:
-        exc.add_note(f"{_stopped_at(progress)}; {_discard(progress)}")
+        if not (isinstance(exc, FolderError) and progress.owned is None):   # else another run's folder:
+            exc.add_note(f"{_stopped_at(progress)}; {_discard(progress)}")   # nothing of this run's there
         raise
     finally:
         for owned in {id(o): o for o in (locked, progress.owned) if o is not None}.values():

@@ -226,8 +226,12 @@ class RunFolder:
         self._write_marker()
 
     def add(self, path: Path) -> None:
-        """List a file this run is about to write (a path inside the folder), marker first."""
+        """List a file this run is about to write (a path inside the folder), marker first;
+        FolderError if the path (or the file itself) goes through a symlink out of our hands."""
         rel = Path(path).relative_to(self.folder).as_posix()
+        if (problem := path_problem(self.folder, rel)) is not None or (
+                Path(path).is_symlink() and (problem := f"{rel!r} is a symlink")):
+            raise FolderError(f"{self.folder}: not written, as {problem}")
         if rel not in self.files:
             self.files.append(rel)
             self._write_marker()

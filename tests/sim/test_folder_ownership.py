@@ -169,3 +169,19 @@ def test_a_run_over_lcm_is_marked_and_overwritten_as_one_in_simulation(tmp_path)
     assert main([*argv, "--overwrite"]) == 0
     assert _user_files(out) == user and not (out / ownership.PREVIOUS).exists()
     assert strict_json(out / "summary.json")["robot"] == "lcm"
+
+
+def test_resume_will_not_write_through_a_symlinked_trial_folder(tiny_file, tmp_path, capsys):
+    victim = tmp_path / "victim"
+    victim.mkdir()
+    (victim / "log.npz").write_bytes(b"the user's")
+    out = tmp_path / "r"
+    assert main(["-q", "run", str(tiny_file), "--trials", "1", "--out", str(out)]) == 0
+    (out / "trial_2").symlink_to(victim)              # planted where the next trial would go
+    before = snapshot(out)
+    assert main(["-q", "run", str(tiny_file), "--trials", "1", "--resume", str(out)]) == 2
+    assert f"{out}: not written, as 'trial_2/log.npz' goes through the symlink trial_2" in one_line_error(capsys)
+    assert (victim / "log.npz").read_bytes() == b"the user's" and [p.name for p in victim.iterdir()] == ["log.npz"]
+    after = snapshot(out)
+    assert {k: v for k, v in after.items() if k != ownership.MARKER} == \
+        {k: v for k, v in before.items() if k != ownership.MARKER}        # trial 1 kept as it was
