@@ -107,7 +107,7 @@ def load(systems: Mapping[str, LearningSystem], state: Mapping) -> Learned:
     (naming the format) for another format, and the systems' own errors (KeyError, ValueError,
     TypeError...) when a part does not fit this controller stack."""
     version = state.get("format", 1)
-    if version not in READABLE_FORMATS:
+    if type(version) is not int or version not in READABLE_FORMATS:
         raise ValueError(f"format {version!r} is not one this version reads {READABLE_FORMATS}")
     parts = {}
     for part, system in systems.items():
