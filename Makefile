@@ -18,8 +18,9 @@ demo: $(STAMP)
 	$(BIN)/drake-avic run diagrams/multi_collision.yaml --trials 3 --out results/demo --overwrite --record-html
 
 # JupyterLab on notebooks/, from .venv (installs the notebooks extra first).
+# JupyterLab on this machine only (127.0.0.1), and as root too (it refuses root without --allow-root).
 lab: $(STAMP) $(VENV)/.lab
-	$(BIN)/jupyter lab --notebook-dir=notebooks
+	$(BIN)/jupyter lab --notebook-dir=notebooks --ServerApp.ip=127.0.0.1 $(if $(filter 0,$(shell id -u)),--allow-root)
 
 $(VENV)/.lab: pyproject.toml
 	$(BIN)/pip install --quiet -e ".[test,notebooks]"

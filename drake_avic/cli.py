@@ -78,7 +78,10 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--meshcat", action="store_true",
                      help="show the simulation live in Meshcat; the server stays up after the run until Enter")
     run.add_argument("--meshcat-port", type=int, metavar="PORT",
-                     help="Meshcat's port (default: the first free one from 7000)")
+                     help="Meshcat's port: 1024..65535, or 0 for any free one (default: the first free one from 7000)")
+    run.add_argument("--meshcat-host", default="127.0.0.1", metavar="HOST",
+                     help="the address Meshcat listens on (default 127.0.0.1: this machine only; "
+                          "0.0.0.0 or * for every interface, with a warning)")
     run.add_argument("--record-html", action="store_true", help="write a self-contained replay.html")
     run.add_argument("--robot", choices=("sim", "lcm"), default="sim",
                      help="sim: the simulated world (default); lcm: an iiwa over Drake's LCM driver interface "
@@ -235,7 +238,9 @@ def _run(args: argparse.Namespace) -> int:
     if args.resume is not None and (problem := _locked_problem(out, "--resume")):
         return _fail(problem)
     # Imported here so that `--help`, `list` and bad arguments answer fast.
-    from drake_avic.io.replay import frame_task, make_meshcat
+    from drake_avic.io.replay import MeshcatError, frame_task, make_meshcat, meshcat_problem
+    if (args.meshcat or args.record_html) and (problem := meshcat_problem(args.meshcat_port, args.meshcat_host)):
+        return _fail(problem)       # before anything is simulated or written
     from drake_avic.config import load_scenario
     from drake_avic.core.laws.registry import law_kinds
 
@@ -257,7 +262,10 @@ def _run(args: argparse.Namespace) -> int:
     meshcat = None
     if args.meshcat or args.record_html:
         # Only a live view announces its server; a recording's is quiet and gone at the end.
-        meshcat = make_meshcat(args.meshcat_port, quiet=not args.meshcat)
+        try:
+            meshcat = make_meshcat(args.meshcat_port, quiet=not args.meshcat, host=args.meshcat_host)
+        except MeshcatError as exc:
+            return _fail(str(exc))
         frame_task(meshcat, scenario.plan)
         if args.meshcat:
             _logger.info(f"Meshcat: {meshcat.web_url()}")
@@ -311,6 +319,10 @@ def _workers_problem(args: argparse.Namespace) -> str | None:
         return f"--workers: must be >= 1, got {args.workers}"
     if args.workers is not None and args.address is not None:
         return "--workers and --address: give one (the cluster at --address has its own CPUs)"
+    if args.address is not None:
+        from drake_avic.experiments.cluster import address_problem
+
+        return address_problem(args.address)        # fails in seconds where Ray would wait minutes
     return None
 
 

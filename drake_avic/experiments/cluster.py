@@ -4,26 +4,107 @@ fork of the driver, which may hold Meshcat or LCM threads) and builds its own di
 take plain data (scenario text, overrides, paths), since Drake diagrams cannot be pickled."""
 from __future__ import annotations
 
+import ipaddress
 import os
-from contextlib import contextmanager
+import socket
+from contextlib import contextmanager, nullcontext
 from typing import Any, Callable, Iterator, Sequence
+
+# How long an --address may take to accept a TCP connection before we say it does not answer.
+CONNECT_TIMEOUT_S = 5.0
+# Ray resolves a node address of 127.0.0.1 to the machine's network address (services.
+# resolve_ip_for_localhost) unless "Ray clusters" are off, as Ray has them on Windows and macOS:
+# then the node's address is the loopback one, and the GCS server, the raylet, the runtime-env
+# agent, the workers and the driver all listen on 127.0.0.1 only (tests/sim/test_localhost_only.py).
+_RAY_CLUSTERS_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
+
+
+class ClusterError(ConnectionError):
+    """An --address that does not answer, or is not HOST:PORT: one line, exit 2 from the CLI."""
+
+
+def address_problem(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> str | None:
+    """Why Ray at `address` cannot be joined (one line), or None: a HOST:PORT (or ray://HOST:PORT)
+    must accept a TCP connection within `timeout_s`, where Ray itself would retry for minutes.
+    Ray's own words ("auto", "local") are left to Ray."""
+    if address in ("auto", "local"):
+        return None
+    target = address.removeprefix("ray://")
+    host, sep, port_text = target.rpartition(":")
+    host = host.strip("[]")
+    if not sep or not host or not port_text.isdigit() or not 0 < int(port_text) < 65536:
+        return f"--address {address}: not HOST:PORT (e.g. 127.0.0.1:6379)"
+    try:
+        with socket.create_connection((host, int(port_text)), timeout=timeout_s):
+            return None
+    except socket.timeout:
+        return f"--address {address}: no answer within {timeout_s:g} s (is a Ray cluster running there?)"
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        return f"--address {address}: cannot connect ({reason}; is a Ray cluster running there?)"
+
+
+def _loopback_cluster(address: str) -> bool:
+    """Whether the cluster at `address` (which answers) is on this machine's loopback only, as a
+    local cluster of ours is: its host a loopback one and its port closed on the network address.
+    The driver's node address must be the cluster's own (Ray waits for a matching raylet forever)."""
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    try:
+        hosts = {info[4][0] for info in socket.getaddrinfo(host.strip("[]"), int(port), type=socket.SOCK_STREAM)}
+        if not all(ipaddress.ip_address(h).is_loopback for h in hosts):
+            return False
+    except (OSError, ValueError):       # "auto", "local": Ray's own
+        return False
+    from ray._private.services import node_ip_address_from_perspective
+
+    try:
+        with socket.create_connection((node_ip_address_from_perspective(), int(port)), timeout=1.0):
+            return False                # the port answers beyond loopback: a cluster on the network
+    except OSError:
+        return True
+
+
+@contextmanager
+def _loopback_node() -> Iterator[None]:
+    """Ray's node address is 127.0.0.1 for the `ray.init` in the block (module docstring above)."""
+    before = os.environ.get(_RAY_CLUSTERS_ENV)
+    os.environ[_RAY_CLUSTERS_ENV] = "0"            # read when Ray is imported, and by its processes
+    import ray._private.ray_constants as ray_constants
+
+    flag = ray_constants.ENABLE_RAY_CLUSTER
+    ray_constants.ENABLE_RAY_CLUSTER = False        # when Ray was imported before the block
+    try:
+        yield
+    finally:
+        ray_constants.ENABLE_RAY_CLUSTER = flag
+        if before is None:
+            os.environ.pop(_RAY_CLUSTERS_ENV, None)
+        else:
+            os.environ[_RAY_CLUSTERS_ENV] = before
 
 
 @contextmanager
 def session(workers: int | None = None, address: str | None = None) -> Iterator[Any]:
     """Ray for the block: joined at `address`, or a local cluster of `workers` CPUs (default: the
     machine's cores), shut down at the end. Inside a session already running (`reproduce` opens one
-    for all its experiments) the block reuses it and leaves it running."""
-    import ray
+    for all its experiments) the block reuses it and leaves it running. A local cluster listens on
+    127.0.0.1 only, its dashboard off; an `address` that does not answer raises ClusterError within
+    CONNECT_TIMEOUT_S."""
+    if address is not None and (problem := address_problem(address)):
+        raise ClusterError(problem)
+    with _loopback_node() if address is None or _loopback_cluster(address) else nullcontext():
+        import ray
 
-    if ray.is_initialized():
+        running = ray.is_initialized()
+        if not running:
+            if address is not None:
+                ray.init(address=address, log_to_driver=False, _node_ip_address="127.0.0.1")
+            else:
+                ray.init(num_cpus=workers or os.cpu_count(), include_dashboard=False, log_to_driver=False,
+                         _node_ip_address="127.0.0.1")      # this machine only: never its network interface
+    if running:
         yield ray
         return
-    if address is not None:
-        ray.init(address=address, log_to_driver=False, _node_ip_address="127.0.0.1")
-    else:
-        ray.init(num_cpus=workers or os.cpu_count(), include_dashboard=False, log_to_driver=False,
-                 _node_ip_address="127.0.0.1")      # this machine only: never its network interface
     try:
         yield ray
     finally:
