@@ -24,10 +24,42 @@ from drake_avic.io import metrics
 from drake_avic.controllers import STATE_PORT, TORQUE_PORT, WRENCH_PORT, ControllerStack, build_controller
 from drake_avic.learned import Learned
 from drake_avic.resolved import ResolvedScenario, resolve
-from drake_avic.station import Station, build_station
+from drake_avic.station import TRUE_WRENCH_PORT, Station, build_station
 
 MAX_TRACKING_ERROR_M = 0.25    # beyond this a trial has diverged
 JOINT_LIMIT_MARGIN_RAD = 1e-3  # SAP holds a joint at its limit: reaching it fails the trial
+
+
+class JointLimitPeaks:
+    """The worst ratio of each joint's |velocity| and |torque| to its limit over a trial, and
+    when, as the monitor sees them every step (`ClosedLoop.monitor`). The plant's own limits:
+    `GetVelocityUpperLimits()` (the iiwa14's rated joint speeds) and the actuators' `effort_limit()`.
+    The torque is the one the plant is given, the controller's command after its saturation at
+    the effort limits (`task_space_controller`): its ratio is at most 1, and 1 where the
+    controller asked for more than the joint can give."""
+
+    def __init__(self, velocity_limits: np.ndarray, effort_limits: np.ndarray) -> None:
+        self.limits = {"velocity": np.asarray(velocity_limits, float), "torque": np.asarray(effort_limits, float)}
+        self.ratio = {kind: np.zeros(len(lim)) for kind, lim in self.limits.items()}
+        self.t = {kind: np.zeros(len(lim)) for kind, lim in self.limits.items()}
+
+    def update(self, t: float, v: np.ndarray, tau: np.ndarray) -> None:
+        for kind, value in (("velocity", v), ("torque", tau)):
+            ratio, worst = np.abs(value) / self.limits[kind], self.ratio[kind]
+            higher = ratio > worst
+            if higher.any():
+                worst[higher] = ratio[higher]
+                self.t[kind][higher] = t
+
+    def fields(self) -> dict:
+        """summary.json's `peak_joint_velocity_ratio`, `peak_joint_torque_ratio` and
+        `joint_limit_peaks` (docs/formats.md)."""
+        peaks = {kind: [{"joint": j + 1, "ratio": float(self.ratio[kind][j]), "t": float(self.t[kind][j]),
+                         "limit": float(self.limits[kind][j])} for j in range(len(self.limits[kind]))]
+                 for kind in self.limits}
+        return {"peak_joint_velocity_ratio": float(np.max(self.ratio["velocity"])),
+                "peak_joint_torque_ratio": float(np.max(self.ratio["torque"])),
+                "joint_limit_peaks": peaks}
 
 
 @dataclass
@@ -60,12 +92,14 @@ class ClosedLoop:
     station: Station
     controls: ControllerStack
     loggers: dict[str, SignalLog] = field(default_factory=dict)
+    limit_peaks: JointLimitPeaks | None = None       # the trial's, while a `monitor` watches it
 
     def begin_trial(self, root_context: Context, trial: int = 1, learned: Learned = Learned()) -> None:
         """A trial's initial state: the arm at rest at its initial positions, trial `trial`'s
         sensor noise stream, and what was learned so far; every other state starts at its
         default (a new trial's memory). With Meshcat, the trial's recording starts."""
         self.station.set_initial_state(root_context, trial)
+        self.limit_peaks = None                      # a new trial: its monitor (`monitor`) measures again
         self.controls.begin_trial(root_context, learned)
         if self.station.visualizer is not None:
             self.station.visualizer.DeleteRecording()
@@ -73,11 +107,16 @@ class ClosedLoop:
 
     def end_trial(self, root_context: Context) -> tuple[dict, Learned]:
         """The finished trial's summary fields from the controller stack (`ControllerStack.end_trial`)
-        and what has been learned after it. With Meshcat, the trial's recording is published."""
+        and, when a `monitor` watched it, its joints' peak ratios to their limits
+        (`JointLimitPeaks.fields`); and what has been learned after it. With Meshcat, the trial's
+        recording is published."""
         if self.station.visualizer is not None:
             self.station.visualizer.StopRecording()
             self.station.visualizer.PublishRecording()
-        return self.controls.end_trial(root_context)
+        ended, learned = self.controls.end_trial(root_context)
+        if self.limit_peaks is not None:
+            ended = {**ended, **self.limit_peaks.fields()}
+        return ended, learned
 
     def plan_end_s(self, root_context: Context) -> float:
         """When the (re-timed) plan ends, as the trial of `root_context` has it so far."""
@@ -85,10 +124,17 @@ class ClosedLoop:
 
     def monitor(self, on_time: Callable[[float], None] | None = None):
         """A Simulator monitor that fails the trial on a non-finite state, a joint at its limit or
-        a tool MAX_TRACKING_ERROR_M from the plan, naming it and when; `on_time(t)` is told each step."""
+        a tool MAX_TRACKING_ERROR_M from the plan, naming it and when; `on_time(t)` is told each step.
+        Every step it also records each joint's |velocity| and |torque| against its limit
+        (`limit_peaks`, a new JointLimitPeaks): a trial over them runs on and is judged not
+        succeeded (`metrics.failed_criteria`), so its summary shows how far over, where and when."""
         plant, iiwa = self.station.plant, self.station.iiwa
         lower = plant.GetPositionLowerLimits() + JOINT_LIMIT_MARGIN_RAD
         upper = plant.GetPositionUpperLimits() - JOINT_LIMIT_MARGIN_RAD
+        peaks = self.limit_peaks = JointLimitPeaks(
+            plant.GetVelocitiesFromArray(iiwa, plant.GetVelocityUpperLimits()),
+            [plant.get_joint_actuator(i).effort_limit() for i in plant.GetJointActuatorIndices(iiwa)])
+        actuation = plant.get_actuation_input_port(iiwa)
 
         def monitor(root_context):
             plant_ctx = plant.GetMyContextFromRoot(root_context)
@@ -102,6 +148,7 @@ class ClosedLoop:
                 j = bad[0]
                 return EventStatus.Failed(plant, f"joint {j + 1} reached its limit ({q[j]:.3f} rad) "
                                                  f"at t = {t:.3f} s")
+            peaks.update(t, v, actuation.Eval(plant_ctx))
             err = np.linalg.norm(self.controls.desired_position(root_context) - self.station.tool_position(plant_ctx))
             if err > MAX_TRACKING_ERROR_M:
                 return EventStatus.Failed(plant, f"diverged: tool {err:.3f} m from the plan at t = {t:.3f} s")
@@ -128,13 +175,17 @@ def add_loggers(builder: DiagramBuilder, world: Diagram, stack: Diagram, control
                 period_s: float) -> dict[str, SignalLog]:
     """Loggers, every `period_s`, of the arm's state and the measured wrench (the world's
     ports), the commanded joint torques and every signal the controller stack exports: one
-    per system, of its `SIGNALS_PORT` (`ControllerStack.signal_groups`)."""
+    per system, of its `SIGNALS_PORT` (`ControllerStack.signal_groups`); and where the world
+    has it (the simulated station), the physics' wrench on the tool (`contact_force`, `contact_torque`)."""
     state, wrench = world.GetOutputPort(STATE_PORT), world.GetOutputPort(WRENCH_PORT)
     loggers = {STATE_PORT: log_port(builder, state, period_s,
                                     halves("joint_positions", "joint_velocities", state.size())),
                WRENCH_PORT: log_port(builder, wrench, period_s, halves("measured_force", "measured_torque", 6))}
     for group, slices in controls.signal_groups.items():
         loggers[group] = log_port(builder, stack.GetOutputPort(group), period_s, slices)
+    if world.HasOutputPort(TRUE_WRENCH_PORT):      # (added) the simulated station's: the physics' wrench
+        loggers[TRUE_WRENCH_PORT] = log_port(builder, world.GetOutputPort(TRUE_WRENCH_PORT), period_s,
+                                             halves("contact_force", "contact_torque", 6))
     return loggers
 
 

@@ -104,7 +104,10 @@ WORLD_PORTS = {
     "iiwa.torque": "in: joint torques commanded (7), gravity compensation included",
     "tool.wrench_measured": "out: [force; torque] the environment exerts on the tool (6), the sensor's",
     "iiwa.generalized_contact_forces": "out: the contact forces on the arm in joint space (7), for SimIiwaDriver",
+    # (added) for the results only, never the controllers: what the physics did, not what was measured
+    "tool.wrench_true": "out: [force; torque] the environment exerts on the tool (6), the physics' (no sensor noise or fault)",
 }
+TRUE_WRENCH_PORT = "tool.wrench_true"
 
 
 @dataclass
@@ -163,6 +166,7 @@ def build_station(resolved: ResolvedScenario, meshcat: Meshcat | None = None, *,
     builder.ExportInput(plant.get_actuation_input_port(iiwa), "iiwa.torque")
     if sensor is not None:
         builder.ExportOutput(sensor.GetOutputPort(SIGNALS_PORT), "tool.wrench_measured")   # [force; torque]
+        builder.ExportOutput(sensor.get_true_wrench_output_port(), TRUE_WRENCH_PORT)
     builder.ExportOutput(plant.get_generalized_contact_forces_output_port(iiwa), "iiwa.generalized_contact_forces")
     visualizer = None
     if meshcat is not None:

@@ -33,7 +33,7 @@ SIGNAL_UNITS: dict[str, tuple[str, ...]] = {
     "force_target": ("N",), "force_axes": ("1",), "force_error": ("N",),
     "stiffness": ("N/m",) * 3 + ("N·m/rad",) * 3, "transition_stiffness": ("N/m",) * 3 + ("N·m/rad",) * 3,
     "commanded_wrench": _WRENCH, "predicted_wrench": _WRENCH,
-    "measured_force": ("N",), "measured_torque": ("N·m",),
+    "measured_force": ("N",), "measured_torque": ("N·m",), "contact_force": ("N",), "contact_torque": ("N·m",),
     "joint_positions": ("rad",), "joint_velocities": ("rad/s",), "joint_torques": ("N·m",),
     "lambda": ("1",), "prediction_error": ("1",), "mode": ("1",), "confidence": ("1",),
     "runner_up_confidence": ("1",), "in_detection": ("1",),

@@ -16,6 +16,8 @@ JERK_SMOOTHING_S = 0.005
 #: weight is 1): in a blend the force is shared with motion control, and where a segment leaves
 #: force control the target is held while the tool lifts off (the error there is the blend's).
 FULL_FORCE_WEIGHT = 1.0 - 1e-9
+#: A joint's torque ratio at least this is at its effort limit: the controller saturated its command.
+SATURATED_RATIO = 1.0 - 1e-9
 
 
 @dataclass
@@ -42,11 +44,13 @@ def motion_axis_tracking_error(log: Mapping[str, np.ndarray]) -> np.ndarray:
     return np.linalg.norm(np.where(motion, err, 0.0), axis=1)
 
 
-def force_axis_tracking_error(log: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+def force_axis_tracking_error(log: Mapping[str, np.ndarray],
+                              force: str = "measured_force") -> tuple[np.ndarray, np.ndarray]:
     """Per-sample norm of the force error F_target − F_applied (N) on the fully force-controlled
-    axes (FULL_FORCE_WEIGHT), and which samples have such an axis."""
+    axes (FULL_FORCE_WEIGHT), and which samples have such an axis. F_applied is −`force`: the
+    sensor's (`measured_force`) or the physics' (`contact_force`)."""
     full = log["force_axes"] >= FULL_FORCE_WEIGHT
-    err = np.where(full, log["force_target"] + log["measured_force"], 0.0)    # F_applied = −measured
+    err = np.where(full, log["force_target"] + log[force], 0.0)    # F_applied = −measured
     return np.linalg.norm(err, axis=1), full.any(axis=1)
 
 
@@ -82,8 +86,11 @@ def trial_metrics(log: Mapping[str, np.ndarray], plan_end_s: float) -> dict[str,
     smooth = moving_average(acc, max(1, int(round(JERK_SMOOTHING_S / dt))))
     jerk = finite_difference(t, smooth)
     force = np.linalg.norm(log["measured_force"], axis=1)
+    contact = np.linalg.norm(log["contact_force"], axis=1) if "contact_force" in log else None
     force_err, force_controlled = force_axis_tracking_error(log)
     force_err = force_err[within & force_controlled]
+    contact_err = (force_axis_tracking_error(log, "contact_force")[0][within & force_controlled]
+                   if contact is not None else None)
     return {
         "tracking_error_rms_m": float(np.sqrt(np.mean(err**2))) if err.size else 0.0,
         "tracking_error_max_m": float(np.max(err)) if err.size else 0.0,
@@ -91,6 +98,13 @@ def trial_metrics(log: Mapping[str, np.ndarray], plan_end_s: float) -> dict[str,
         "force_error_max_N": float(np.max(force_err)) if force_err.size else None,
         "stiffness_mean_N_m": float(np.mean(log["stiffness"][:, :3])) if len(t) else 0.0,
         "peak_force_N": float(np.max(force)) if len(t) else 0.0,
+        # (added) the physics' (null without it in the log: over LCM); the sensor's are
+        # peak_force_N and force_error_rms_N
+        "peak_contact_force_N": (float(np.max(contact)) if len(t) else 0.0) if contact is not None else None,
+        "contact_force_error_rms_N": (float(np.sqrt(np.mean(contact_err**2)))
+                                      if contact_err is not None and contact_err.size else None),
+        # (added) set by the simulation's monitor (closed_loop.JointLimitPeaks); null over LCM
+        "peak_joint_velocity_ratio": None, "peak_joint_torque_ratio": None, "joint_limit_peaks": None,
         "peak_acceleration_m_s2": float(np.max(np.linalg.norm(acc, axis=1))) if len(t) else 0.0,
         "peak_jerk_m_s3": float(np.max(np.linalg.norm(jerk, axis=1))) if len(t) else 0.0,
     }
@@ -104,10 +118,36 @@ def failed_criteria(entry: Mapping, criteria: SuccessCriteria, expected_contacts
     if limit is not None and rms > limit:
         failed.append(f"tracking_error_rms_m: {1e3 * rms:.2f} mm > {1e3 * limit:g} mm")
     limit, rms = criteria.max_force_error_rms_N, entry["force_error_rms_N"]
-    if limit is not None and rms is not None and rms > limit:
+    sensed = limit is not None and rms is not None and rms > limit
+    if sensed:
         failed.append(f"force_error_rms_N: {rms:.2f} N > {limit:g} N")
+    # The same threshold on the physics' force: a sensor that reads the target while the tool
+    # presses otherwise (a bias, a lost signal) must not make the trial a success. Named where
+    # the sensor's error held (where both fail, the sensor's names it; both numbers are in the entry).
+    rms = entry.get("contact_force_error_rms_N")
+    if limit is not None and rms is not None and rms > limit and not sensed:
+        failed.append(f"contact_force_error_rms_N: {rms:.2f} N > {limit:g} N (the physics' force; "
+                      f"the sensor's {entry['force_error_rms_N']:.2f} N)")
+    failed += joint_limit_criteria(entry.get("joint_limit_peaks"))
     felt = {c["name"] for c in entry["contacts"] if c["detected"]}
     missed = [name for name in expected_contacts if name not in felt]
     if criteria.expected_contacts_felt and missed:
         failed.append(f"expected_contacts: {', '.join(missed)} not felt")
+    return failed
+
+
+def joint_limit_criteria(peaks: Mapping | None) -> list[str]:
+    """The physical limits a trial went past, from its `joint_limit_peaks` (None: not watched, as
+    over LCM, where the arm's safety layer stops it instead): `joint_velocity_limit` where a joint's
+    |velocity| exceeded its limit, `joint_torque_limit` where a joint's commanded torque reached its
+    effort limit (the controller saturates its command there: it asked for more than the joint
+    gives). Never a threshold of the scenario's: a result never claims success past a physical limit."""
+    failed = []
+    for kind, name, unit in (("velocity", "joint_velocity_limit", "rad/s"), ("torque", "joint_torque_limit", "N·m")):
+        over = [p for p in (peaks or {}).get(kind, [])
+                if (p["ratio"] > 1.0 if kind == "velocity" else p["ratio"] >= SATURATED_RATIO)]
+        if over:
+            failed.append(f"{name}: " + ", ".join(
+                f"joint {p['joint']} at {p['ratio']:.2f}x its limit ({p['limit']:g} {unit}) at t = {p['t']:.3f} s"
+                for p in sorted(over, key=lambda p: -p["ratio"])))
     return failed

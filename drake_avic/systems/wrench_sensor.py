@@ -8,6 +8,9 @@ Optional Gaussian noise, injected spikes (for tests of the mode detector)
 and a first-order low-pass filter, sampled at `period_s`; the outputs are the sensor's state (a zero-order hold).
 `faults` (`core.sensor_faults.SensorFaults`) add a bias and drift, noise bursts, a delay of
 whole samples and lost samples (the last one held), in the order that module gives.
+`true_wrench` (added) is the same wrench as the physics has it, before any noise, spike, fault
+or filter, computed whenever it is read (the loggers read it: `peak_contact_force_N`); zero
+before the plant's first step, whose reaction forces are all zero until then.
 
 With a noise std > 0 the sensor has a `noise` input (6, unit-variance Gaussian)
 that it scales by the stds: `add_noise_source` connects a Drake `RandomSource`
@@ -22,7 +25,7 @@ import numpy as np
 from pydrake.common import RandomDistribution, RandomGenerator
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import Frame, RigidBody
-from pydrake.systems.framework import Context, DiagramBuilder, EventStatus, InputPort, LeafSystem
+from pydrake.systems.framework import Context, DiagramBuilder, EventStatus, InputPort, LeafSystem, OutputPort
 from pydrake.systems.primitives import RandomSource
 
 from drake_avic.core.low_pass import low_pass_alpha, low_pass_into
@@ -53,6 +56,7 @@ class WrenchSensor(LeafSystem):
         - force
         - torque
         - signals
+        - true_wrench
     """
 
     def __init__(self, plant: MultibodyPlant, tool_body: RigidBody, sensor_frame: Frame,
@@ -92,6 +96,8 @@ class WrenchSensor(LeafSystem):
         # the filter's state); the output is the oldest.
         self._pipeline = self.DeclareDiscreteState(6 * (delay + 1)) if delay else None
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self.CalcSample)
+        self._true_wrench_port = self.DeclareVectorOutputPort(
+            "true_wrench", 6, self._calc_true_wrench)
 
     # --- ports, as pydrake's systems give theirs: each name is declared once, in __init__ ----
     def get_reaction_forces_input_port(self) -> InputPort:
@@ -106,6 +112,11 @@ class WrenchSensor(LeafSystem):
     def get_body_spatial_accelerations_input_port(self) -> InputPort:
         return self._accelerations_port
 
+    def get_true_wrench_output_port(self) -> OutputPort:
+        """[force; torque] the environment exerts on the tool as the physics has it (no noise,
+        spike, fault or filter), world frame, the torque about the sensor origin."""
+        return self._true_wrench_port
+
     def get_noise_input_port(self) -> InputPort:
         """The `noise` input (only `noisy` sensors have one)."""
         if self._noise_port is None:
@@ -119,6 +130,9 @@ class WrenchSensor(LeafSystem):
 
     def contact_wrench(self, context) -> np.ndarray:
         """[force, torque about the sensor origin] the environment exerts on the tool, world frame."""
+        return self._environment_wrench(context)
+
+    def _environment_wrench(self, context) -> np.ndarray:
         F_CJc_Jc = self._reaction_port.Eval(context)[self._weld_index]
         X_WB = self._poses_port.Eval(context)[self._body_index]
         V_WB = self._velocities_port.Eval(context)[self._body_index]
@@ -126,6 +140,15 @@ class WrenchSensor(LeafSystem):
         return environment_wrench_of(X_WB.GetAsMatrix34(), self._R_BS, self._p_BS, self._p_BoBcm, self._I_Bcm,
                                      self._mass, self._gravity, F_CJc_Jc.get_coeffs(), V_WB.get_coeffs(),
                                      A_WB.get_coeffs())
+
+    def _calc_true_wrench(self, context, output) -> None:
+        # Before the plant's first step (t = 0) its reaction forces and accelerations are all
+        # zero, which would read as the tool's weight pushing up: the physics has reported no
+        # force yet, and the output is zero.
+        if not self._reaction_port.Eval(context)[self._weld_index].get_coeffs().any():
+            output.SetFromVector(np.zeros(6))
+            return
+        output.SetFromVector(self._environment_wrench(context))
 
     def CalcSample(self, context, discrete_state) -> EventStatus:
         """One sample; a non-finite wrench raises RuntimeError (the runner records it, the trial fails)."""
