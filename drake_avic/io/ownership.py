@@ -175,7 +175,11 @@ class RunFolder:
     def lock(self, what: str = "") -> None:
         """Take the folder's lock (the folder must exist); FolderError naming the holder if another
         run has it (`what`, as "--out DIR", begins its line)."""
-        fd = os.open(self.folder / LOCK, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+        try:
+            fd = os.open(self.folder / LOCK, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+        except OSError as exc:              # a read-only folder or disk, a symlink planted as the lock
+            raise FolderError(f"{what or f'--out {self.folder}'}: cannot write in it "
+                              f"({exc.strerror or type(exc).__name__})") from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError as exc:

@@ -177,3 +177,14 @@ def test_a_held_lock_is_told_at_once_with_the_holders_pid(tiny, tmp_path, capsys
     finally:
         holder.release()
     assert ownership.lock_holder(out) is None
+
+
+def test_a_symlink_planted_as_the_lock_file_is_refused_not_followed(tmp_path):
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep")
+    out = tmp_path / "r"
+    out.mkdir()
+    (out / ownership.LOCK).symlink_to(victim)
+    with pytest.raises(ownership.FolderError, match=f"--out {out}: cannot write in it"):
+        ownership.RunFolder(out).lock()
+    assert victim.read_text() == "keep" and ownership.lock_holder(out) is None
