@@ -35,13 +35,29 @@ def address_problem(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> str |
     if not sep or not host or not port_text.isdigit() or not 0 < int(port_text) < 65536:
         return f"--address {address}: not HOST:PORT (e.g. 127.0.0.1:6379)"
     try:
-        with socket.create_connection((host, int(port_text)), timeout=timeout_s):
-            return None
+        with socket.create_connection((host, int(port_text)), timeout=timeout_s) as conn:
+            if os.environ.get("RAY_USE_TLS", "0") not in ("", "0") or _speaks_grpc(conn):
+                return None
+        return f"--address {address}: a server answers there, but not Ray's (no gRPC reply within " \
+               f"{timeout_s:g} s)"
     except socket.timeout:
         return f"--address {address}: no answer within {timeout_s:g} s (is a Ray cluster running there?)"
     except OSError as exc:
         reason = exc.strerror or type(exc).__name__
         return f"--address {address}: cannot connect ({reason}; is a Ray cluster running there?)"
+
+
+def _speaks_grpc(conn: socket.socket) -> bool:
+    """Whether the server on `conn` answers the HTTP/2 connection preface with its SETTINGS frame,
+    as Ray's GCS server (gRPC) does at once; anything else at the port would keep Ray waiting."""
+    conn.sendall(b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + bytes([0, 0, 0, 4, 0, 0, 0, 0, 0]))
+    head = b""
+    try:
+        while len(head) < 9 and (chunk := conn.recv(9 - len(head))):
+            head += chunk
+    except OSError:                 # the timeout, or a reset
+        return False
+    return len(head) == 9 and head[3] == 4          # frame type 4: SETTINGS
 
 
 def _loopback_cluster(address: str) -> bool:

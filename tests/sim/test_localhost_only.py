@@ -165,6 +165,18 @@ def test_an_address_that_does_not_answer_is_one_line_exit_2(tmp_path, capsys):
     assert not (tmp_path / "s").exists()
 
 
+def test_an_address_where_a_server_that_is_not_ray_answers_is_one_line_exit_2(tmp_path, capsys):
+    """A TCP server that never speaks gRPC: Ray itself would wait on it for minutes."""
+    with socket.socket() as server:
+        server.bind(("127.0.0.1", 0))
+        server.listen()
+        address = f"127.0.0.1:{server.getsockname()[1]}"
+        assert main(["sweep", "sliding_surfaces", "--address", address, "--out", str(tmp_path / "s")]) == 2
+    assert capsys.readouterr().err.strip().splitlines() == \
+        [f"drake-avic: error: --address {address}: a server answers there, but not Ray's (no gRPC reply within 5 s)"]
+    assert not (tmp_path / "s").exists()
+
+
 def test_an_address_that_is_not_host_port_is_one_line_exit_2(tmp_path, capsys):
     assert main(["sweep", "sliding_surfaces", "--address", "127.0.0.1", "--out", str(tmp_path / "s")]) == 2
     assert capsys.readouterr().err.strip().splitlines() == \
