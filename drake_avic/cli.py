@@ -418,9 +418,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             # Imported only now (Drake with them): bad input is told in one line, exit 2.
             from drake_avic.runner import ResumeError
             from drake_avic.config import ScenarioError
+            from drake_avic.experiments.cluster import ClusterError
             from drake_avic.experiments.sweep import SweepError
 
-            if isinstance(exc, (ScenarioError, ResumeError, SweepError, ownership.FolderError)):
+            if isinstance(exc, (ScenarioError, ResumeError, SweepError, ClusterError, ownership.FolderError)):
                 return _fail(str(exc))
             return _unexpected(exc, _results_folder(args))
 

@@ -213,7 +213,9 @@ def _run(resolved: ResolvedScenario, out_dir: Path, options: RunOptions,
     out_dir.mkdir(parents=True, exist_ok=True)      # after the build: bad input leaves no folder
     owned = _claim(out_dir, options, resumed, progress, locked)
     learned = Learned()
-    if options.learned_state is not None:
+    if options.learned_state is not None:         # checked as --resume checks its file
+        if (problem := learned_state.problem(options.learned_state, resolved.law)) is not None:
+            raise ResumeError(f"learned state to start from: {problem}")
         learned = loop.load_learned(options.learned_state)
     if resumed is not None:
         summary["trials"], state = resumed
