@@ -83,12 +83,14 @@ def _loopback_cluster(address: str) -> bool:
 @contextmanager
 def _loopback_node() -> Iterator[None]:
     """Ray's node address is 127.0.0.1 for the `ray.init` in the block (module docstring above)."""
-    before = os.environ.get(_RAY_CLUSTERS_ENV)
-    os.environ[_RAY_CLUSTERS_ENV] = "0"            # read when Ray is imported, and by its processes
+    # Ray first, outside the variable: the flag restored afterwards is the one Ray has without it
+    # (read after the variable, it would stay off for every later session of this process).
     import ray._private.ray_constants as ray_constants
 
+    before = os.environ.get(_RAY_CLUSTERS_ENV)
     flag = ray_constants.ENABLE_RAY_CLUSTER
-    ray_constants.ENABLE_RAY_CLUSTER = False        # when Ray was imported before the block
+    os.environ[_RAY_CLUSTERS_ENV] = "0"            # read by the processes Ray starts
+    ray_constants.ENABLE_RAY_CLUSTER = False        # read by this process's Ray
     try:
         yield
     finally:

@@ -230,3 +230,15 @@ def test_make_lab_binds_jupyterlab_to_loopback():
     makefile = (Path(__file__).parents[2] / "Makefile").read_text()
     (lab,) = [line for line in makefile.splitlines() if "jupyter lab" in line]
     assert "--ServerApp.ip=127.0.0.1" in lab and "--allow-root" in makefile
+
+
+def test_a_local_session_leaves_rays_clusters_as_they_were():
+    """The loopback switch is undone after a session even when Ray is first imported inside it (a
+    later `--address` session in the same process must resolve its node address as Ray does)."""
+    code = ("from drake_avic.experiments import cluster\n"
+            "with cluster.session(1):\n    pass\n"
+            "import os, ray._private.ray_constants as rc\n"
+            "print(rc.ENABLE_RAY_CLUSTER, os.environ.get('RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER'))\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.split() == ["True", "None"], done.stdout
